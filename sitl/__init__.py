@@ -1,0 +1,1 @@
+"""Pure-Python MAVLink SITL swarm: the flight-hardware stand-in (see issue 3)."""
