@@ -1,0 +1,170 @@
+"""Mission configuration: one validated TOML file (pydantic models).
+
+The same fields can be given as CLI flags; :func:`load_mission` merges a file with overrides.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal, Self
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from ocu.errors import ConfigError
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class LatLon(_Model):
+    """A geodetic position in degrees (WGS-84)."""
+
+    lat: float = Field(ge=-90.0, le=90.0)
+    lon: float = Field(ge=-180.0, le=180.0)
+
+    @classmethod
+    def parse(cls, text: str) -> LatLon:
+        """Parse ``"LAT,LON"`` (degrees)."""
+        parts = text.split(",")
+        if len(parts) != 2:
+            raise ConfigError(f"{text!r} is not LAT,LON (example: 40.2,-74.05)")
+        try:
+            lat, lon = (float(p) for p in parts)
+        except ValueError:
+            raise ConfigError(
+                f"{text!r} is not LAT,LON with numbers (example: 40.2,-74.05)"
+            ) from None
+        try:
+            return cls(lat=lat, lon=lon)
+        except ValidationError as exc:
+            raise ConfigError(f"{text!r}: {_first_error(exc)}") from None
+
+
+class AreaConfig(_Model):
+    """Area of interest: a centre + radius, or a GeoJSON polygon (largest inscribed circle)."""
+
+    center: LatLon | None = None
+    radius_m: float | None = Field(default=None, gt=0.0)
+    polygon_geojson: Path | dict[str, Any] | None = None
+    inset_m: float = Field(default=0.0, ge=0.0)
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> Self:
+        circle = self.center is not None or self.radius_m is not None
+        if circle and self.polygon_geojson is not None:
+            raise ValueError("give either center + radius_m or polygon_geojson, not both")
+        if self.polygon_geojson is None and (self.center is None or self.radius_m is None):
+            raise ValueError("the area needs center and radius_m (or a polygon_geojson)")
+        return self
+
+
+class PadConfig(_Model):
+    """Launch/landing pads (Section VI-B).
+
+    ``radial`` (space division): pad i stands ``offset_m`` radially outside vertex i, so launch
+    and landing legs stay clear of the other drones' legs. ``site``: pads clustered at the
+    maintenance site ``spacing_m`` apart; their legs converge, so the launch schedule keeps
+    conflicting ones apart in time (time division).
+    """
+
+    layout: Literal["radial", "site"] = "radial"
+    offset_m: float = Field(default=20.0, gt=0.0)
+    spacing_m: float = Field(default=6.0, gt=0.0)
+    altitude_m: float = 0.0
+
+
+class MissionConfig(_Model):
+    """Everything a plan is built from. Altitudes are metres relative to home (the site)."""
+
+    k: int = Field(ge=3, description="number of drones (swarm IDs 0..k-1)")
+    n: int = Field(description="vertices of G_n(1, k-1); a multiple of k greater than k")
+    site: LatLon = Field(description="maintenance site: home of every drone")
+    area: AreaConfig
+    low_m: float = Field(description="low altitude L of waypoints j^1")
+    high_m: float = Field(description="high altitude H of waypoints j^2")
+    ceiling_m: float = Field(default=120.0, gt=0.0, description="legal ceiling for the advisor")
+    bearing_deg: float = Field(default=0.0, description="compass bearing of vertex 0 from centre")
+    separation_m: float = Field(default=5.0, gt=0.0, description="minimum drone separation")
+    corridor_m: float = Field(default=2.0, ge=0.0, description="GPS + tracking allowance per drone")
+    cruise_speed_mps: float = Field(default=8.0, gt=0.0)
+    climb_speed_mps: float = Field(default=2.5, gt=0.0)
+    descent_speed_mps: float = Field(default=1.5, gt=0.0)
+    pads: PadConfig = PadConfig()
+
+    @model_validator(mode="after")
+    def _method_constraints(self) -> Self:
+        if self.n <= self.k:
+            raise ValueError(
+                f"n = {self.n} must be greater than k = {self.k} (try n = {2 * self.k})"
+            )
+        if self.n % self.k:
+            lo = (self.n // self.k) * self.k
+            hint = f"{lo} or {lo + self.k}" if lo > self.k else f"{lo + self.k}"
+            raise ValueError(f"k = {self.k} must divide n = {self.n} (try n = {hint})")
+        if not self.low_m < self.high_m:
+            raise ValueError(f"low_m = {self.low_m} must be below high_m = {self.high_m}")
+        if self.low_m <= 0:
+            raise ValueError(f"low_m = {self.low_m} must be above the ground (> 0 m)")
+        if self.pads.altitude_m > self.low_m:
+            raise ValueError(
+                f"pad altitude Z = {self.pads.altitude_m} must not exceed low_m = {self.low_m}"
+            )
+        if self.high_m > self.ceiling_m:
+            raise ValueError(f"high_m = {self.high_m} is above ceiling_m = {self.ceiling_m}")
+        return self
+
+    @property
+    def requirement_m(self) -> float:
+        """Minimum leg-to-leg distance a plan must keep: separation + 2 x corridor."""
+        return self.separation_m + 2.0 * self.corridor_m
+
+
+def _first_error(exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(x) for x in err["loc"])
+        msg = err["msg"].removeprefix("Value error, ")
+        parts.append(f"{loc}: {msg}" if loc else msg)
+    return "; ".join(parts)
+
+
+def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    node = data
+    for key in keys[:-1]:
+        node = node.setdefault(key, {})
+    node[keys[-1]] = value
+
+
+def load_mission(
+    path: Path | None = None, overrides: dict[str, Any] | None = None
+) -> MissionConfig:
+    """Load a mission file (TOML) and apply dotted-key overrides (e.g. ``{"area.radius_m": 300}``).
+
+    Raises :class:`ConfigError` with every problem named by its field.
+    """
+    data: dict[str, Any] = {}
+    if path is not None:
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError(f"mission file {path} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"mission file {path} is not valid TOML: {exc}") from None
+        data = data.get("mission", data)
+        poly = data.get("area", {}).get("polygon_geojson")
+        if isinstance(poly, str):
+            data["area"]["polygon_geojson"] = str((path.parent / poly).resolve())
+    for key, value in (overrides or {}).items():
+        if value is not None:
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ConfigError(f"{key} = {value} is not a finite number")
+            _set_path(data, key, value)
+    try:
+        return MissionConfig.model_validate(data)
+    except ValidationError as exc:
+        where = f" in {path}" if path else ""
+        raise ConfigError(f"invalid mission{where}: {_first_error(exc)}") from None

@@ -1,0 +1,140 @@
+"""The swarm-size advisor: which n, which H - L or radius reaches the separation — or none.
+
+The circulant's clearance shrinks like (H - L) / (k - 1) (DESIGN.md): under a legal ceiling a
+single cell cannot keep a real separation for many drones. Operators need to know before they
+pick a swarm size. Figures come from the same certificate code as every plan (circulation legs
+of an evenly spaced cell, computed through its symmetry).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ocu.planning.cell import Cell
+from ocu.planning.vertex import place_on_circle
+from ocu.safety.segment import PairKernel
+from ocu.safety.symmetry import symmetric_near
+
+
+def circulation_clearance(*, k: int, n: int, radius: float, low: float, high: float) -> float:
+    """Minimum distance between a1/a2 legs of different drones for an evenly spaced cell."""
+    xy = place_on_circle(center=(0.0, 0.0), radius=radius, n=n, bearing_deg=0.0)
+    cell = Cell(
+        index=0,
+        k=k,
+        n=n,
+        first_drone=0,
+        xy=xy,
+        low=low,
+        high=high,
+        center=(0.0, 0.0),
+        radius=radius,
+    )
+    a1s, a1e, a2s, a2e = cell.leg_endpoints()
+    j = np.arange(n)
+    owner = np.concatenate([j % k, (j - 1) % k])
+    kernel = PairKernel(np.concatenate([a1s, a2s]), np.concatenate([a1e, a2e]), owner)
+    return float(symmetric_near(kernel, cell, 0).d.min())
+
+
+@dataclass(frozen=True, slots=True)
+class Option:
+    n: int
+    clearance_m: float
+    ok: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Advice:
+    k: int
+    radius_m: float
+    low_m: float
+    high_m: float
+    ceiling_m: float
+    requirement_m: float
+    options: tuple[Option, ...]
+    best: Option
+    high_needed_m: float | None  #: H reaching the requirement at the best n (None: impossible)
+    radius_needed_m: float | None  #: radius reaching it at the current H - L (None: impossible)
+
+    def words(self) -> str:
+        b = self.best
+        lines = [
+            f"best n = {b.n}: circulation clearance {b.clearance_m:.2f} m "
+            f"(requirement {self.requirement_m:.2f} m) — {'OK' if b.ok else 'too small'}"
+        ]
+        if not b.ok:
+            if self.high_needed_m is not None:
+                lines.append(
+                    f"raise H to {self.high_needed_m:.1f} m (H - L = "
+                    f"{self.high_needed_m - self.low_m:.1f} m) at n = {b.n}"
+                )
+            else:
+                lines.append(f"no H under the ceiling {self.ceiling_m:g} m reaches it at n = {b.n}")
+            if self.radius_needed_m is not None:
+                lines.append(f"or enlarge the radius to {self.radius_needed_m:.0f} m")
+            else:
+                lines.append("no radius reaches it at this H - L (the altitude gap is the limit)")
+            if self.high_needed_m is None and self.radius_needed_m is None:
+                lines.append(f"impossible for k = {self.k} in one cell: fly fewer drones per cell")
+        return "; ".join(lines)
+
+
+def _bisect(f: object, lo: float, hi: float, target: float, steps: int = 50) -> float | None:
+    assert callable(f)
+    if f(hi) < target:
+        return None
+    if f(lo) >= target:
+        return lo
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        if f(mid) >= target:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def advise(
+    *,
+    k: int,
+    radius: float,
+    low: float,
+    high: float,
+    ceiling: float,
+    requirement: float,
+    max_q: int = 12,
+) -> Advice:
+    """Clearance for each admissible n = q k (q = 2..max_q) and what it takes to pass."""
+    options = []
+    for q in range(2, max_q + 1):
+        c = circulation_clearance(k=k, n=q * k, radius=radius, low=low, high=high)
+        options.append(Option(n=q * k, clearance_m=c, ok=c >= requirement))
+    best = max(options, key=lambda o: o.clearance_m)
+
+    def by_high(h: float) -> float:
+        return circulation_clearance(k=k, n=best.n, radius=radius, low=low, high=h)
+
+    def by_radius(r: float) -> float:
+        return circulation_clearance(k=k, n=best.n, radius=r, low=low, high=high)
+
+    high_needed = (
+        _bisect(by_high, high, ceiling, requirement)
+        if ceiling > high
+        else (high if best.ok else None)
+    )
+    radius_needed = _bisect(by_radius, radius, radius * 100.0, requirement)
+    return Advice(
+        k=k,
+        radius_m=radius,
+        low_m=low,
+        high_m=high,
+        ceiling_m=ceiling,
+        requirement_m=requirement,
+        options=tuple(options),
+        best=best,
+        high_needed_m=high_needed,
+        radius_needed_m=radius_needed,
+    )

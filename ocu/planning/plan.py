@@ -1,0 +1,211 @@
+"""The plan: H_{n+1} placed on the map — cells, vertices, waypoints, pads and legs.
+
+Algorithm 1, steps 1-3: label the vertices, add the maintenance site, build the circulant and
+place it over the area of interest. Pure data; the clearance certificate lives in
+:mod:`ocu.safety`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+
+import numpy as np
+
+from firmware_rules import RuleError, check_swarm
+from ocu.config import MissionConfig
+from ocu.errors import PlanError
+from ocu.planning.area import Area, resolve_area
+from ocu.planning.cell import Cell
+from ocu.planning.geodesy import FloatArray, LocalFrame
+from ocu.planning.leg import IntArray, LegKind, LegSet
+from ocu.planning.pads import place_pads
+from ocu.planning.vertex import place_on_circle
+
+_MIN_LEG_M = 1e-6  # shorter legs are points a drone does not travel (e.g. pad at altitude L)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A complete mission plan in one local ENU frame centred on the maintenance site."""
+
+    config: MissionConfig
+    frame: LocalFrame
+    area: Area
+    cells: tuple[Cell, ...]
+    pads: FloatArray  #: (drones, 3) pad positions by global drone index
+    edits: tuple[tuple[int, int, float, float], ...] = field(default=())  #: (cell, j, lat, lon)
+
+    @property
+    def drones(self) -> int:
+        return sum(c.k for c in self.cells)
+
+    @property
+    def requirement_m(self) -> float:
+        return self.config.requirement_m
+
+    def cell_of(self, drone: int) -> tuple[Cell, int]:
+        """(cell, swarm ID within it) of a global drone index."""
+        for c in self.cells:
+            if c.first_drone <= drone < c.first_drone + c.k:
+                return c, drone - c.first_drone
+        raise PlanError(f"drone {drone} is not in this plan (0..{self.drones - 1})")
+
+    # -- legs -------------------------------------------------------------------------------
+    @cached_property
+    def legs(self) -> LegSet:
+        """Every leg of the plan: per cell a1 then a2 legs, then every drone's access legs."""
+        p0s, p1s, kinds, owners, cellv, tails, heads = [], [], [], [], [], [], []
+        for c in self.cells:
+            a1s, a1e, a2s, a2e = c.leg_endpoints()
+            j = np.arange(c.n)
+            for kind, s, e, head in (
+                (LegKind.A1, a1s, a1e, (j + 1) % c.n),
+                (LegKind.A2, a2s, a2e, (j + c.m) % c.n),
+            ):
+                p0s.append(s)
+                p1s.append(e)
+                kinds.append(np.full(c.n, int(kind)))
+                owner = j % c.k if kind is LegKind.A1 else (j - 1) % c.k
+                owners.append(owner + c.first_drone)
+                cellv.append(np.full(c.n, c.index))
+                tails.append(j)
+                heads.append(head)
+        access = self._access_legs()
+        p0s.append(access[0])
+        p1s.append(access[1])
+        kinds.append(access[2])
+        owners.append(access[3])
+        cellv.append(access[4])
+        tails.append(access[5])
+        heads.append(access[5])
+        return LegSet(
+            p0=np.concatenate(p0s).astype(np.float64),
+            p1=np.concatenate(p1s).astype(np.float64),
+            kind=np.concatenate(kinds).astype(np.int64),
+            owner=np.concatenate(owners).astype(np.int64),
+            cell=np.concatenate(cellv).astype(np.int64),
+            vertex=np.concatenate(tails).astype(np.int64),
+            head=np.concatenate(heads).astype(np.int64),
+        )
+
+    def _access_legs(self) -> tuple[FloatArray, FloatArray, IntArray, IntArray, IntArray, IntArray]:
+        p0, p1, kind, owner, cell, vertex = [], [], [], [], [], []
+        for c in self.cells:
+            for i in range(c.k):
+                g = c.first_drone + i
+                pad = self.pads[g]
+                above = np.array([pad[0], pad[1], c.low])
+                first = c.low_point(i)
+                for k_, s, e in ((LegKind.TAKEOFF, pad, above), (LegKind.TRANSIT, above, first)):
+                    if np.linalg.norm(e - s) < _MIN_LEG_M:
+                        continue
+                    p0.append(s)
+                    p1.append(e)
+                    kind.append(int(k_))
+                    owner.append(g)
+                    cell.append(c.index)
+                    vertex.append(i)
+        empty3 = np.zeros((0, 3))
+        return (
+            np.array(p0).reshape(-1, 3) if p0 else empty3,
+            np.array(p1).reshape(-1, 3) if p1 else empty3,
+            np.array(kind, dtype=np.int64),
+            np.array(owner, dtype=np.int64),
+            np.array(cell, dtype=np.int64),
+            np.array(vertex, dtype=np.int64),
+        )
+
+    @cached_property
+    def _cell_leg_base(self) -> dict[int, int]:
+        base, out = 0, {}
+        for c in self.cells:
+            out[c.index] = base
+            base += 2 * c.n
+        return out
+
+    def legs_touching(self, cell_index: int, j: int) -> IntArray:
+        """Indices of every leg with an end at vertex j of a cell (what moving j changes)."""
+        c = self.cells[cell_index]
+        base = self._cell_leg_base[cell_index]
+        n, m = c.n, c.m
+        idx = [base + j, base + (j - 1) % n, base + n + j, base + n + (j - m) % n]
+        legs = self.legs
+        if j < c.k:
+            own = c.first_drone + j
+            acc = np.flatnonzero((legs.owner == own) & (legs.kind == int(LegKind.TRANSIT)))
+            idx.extend(int(x) for x in acc)
+        return np.array(sorted(set(idx)), dtype=np.int64)
+
+    # -- edits --------------------------------------------------------------------------------
+    def with_vertex(self, cell_index: int, j: int, lat: float, lon: float) -> Plan:
+        """A new plan with vertex j of a cell moved to (lat, lon); pads stay where they are."""
+        if not 0 <= cell_index < len(self.cells):
+            raise PlanError(f"cell {cell_index} does not exist (0..{len(self.cells) - 1})")
+        c = self.cells[cell_index]
+        if not 0 <= j < c.n:
+            raise PlanError(f"vertex {j} does not exist (0..{c.n - 1})")
+        xy = self.frame.to_enu(lat, lon)
+        cells = list(self.cells)
+        moved = c.with_vertex(j, (float(xy[0]), float(xy[1])))
+        cells[cell_index] = moved
+        new = replace(self, cells=tuple(cells), edits=(*self.edits, (cell_index, j, lat, lon)))
+        if "legs" in self.__dict__:  # derive the new legs from the old ones: O(changed legs)
+            idx = self.legs_touching(cell_index, j)
+            p0, p1 = new._endpoints(idx, self.legs)
+            new.__dict__["legs"] = self.legs.with_points(idx, p0, p1)
+            new.__dict__["_cell_leg_base"] = self._cell_leg_base
+        return new
+
+    def _endpoints(self, idx: IntArray, legs: LegSet) -> tuple[FloatArray, FloatArray]:
+        """Start and end points of legs ``idx`` (of layout ``legs``) from this plan's vertices."""
+        p0 = legs.p0[idx].copy()
+        p1 = legs.p1[idx].copy()
+        for row, leg in enumerate(idx):
+            c = self.cells[int(legs.cell[leg])]
+            kind, tail, head = int(legs.kind[leg]), int(legs.vertex[leg]), int(legs.head[leg])
+            if kind == LegKind.A1:
+                p0[row], p1[row] = c.low_point(tail), c.high_point(head)
+            elif kind == LegKind.A2:
+                p0[row], p1[row] = c.high_point(tail), c.low_point(head)
+            elif kind == LegKind.TRANSIT:
+                p1[row] = c.low_point(head)
+        return p0, p1
+
+    # -- geodetic views -----------------------------------------------------------------------
+    def vertex_latlon(self, cell_index: int = 0) -> FloatArray:
+        """(n, 2) lat, lon of a cell's vertices."""
+        c = self.cells[cell_index]
+        enu = np.column_stack([c.xy, np.zeros(c.n)])
+        return self.frame.to_geodetic(enu)[:, :2]
+
+    def pads_geodetic(self) -> FloatArray:
+        """(drones, 3) lat, lon, relative altitude of the pads."""
+        return self.frame.to_geodetic(self.pads)
+
+
+def build_plan(cfg: MissionConfig) -> Plan:
+    """Algorithm 1 steps 1-3 for a mission configuration (one cell)."""
+    try:
+        check_swarm(cfg.k, cfg.n)
+    except RuleError as exc:
+        raise PlanError(str(exc)) from None
+    frame = LocalFrame(cfg.site.lat, cfg.site.lon, 0.0)
+    area = resolve_area(cfg.area, frame)
+    circle = area.circle
+    xy = place_on_circle(
+        center=circle.center, radius=circle.radius, n=cfg.n, bearing_deg=cfg.bearing_deg
+    )
+    cell = Cell(
+        index=0,
+        k=cfg.k,
+        n=cfg.n,
+        first_drone=0,
+        xy=xy,
+        low=cfg.low_m,
+        high=cfg.high_m,
+        center=circle.center,
+        radius=circle.radius,
+    )
+    pads = place_pads([cell], cfg.pads, (0.0, 0.0))
+    return Plan(config=cfg, frame=frame, area=area, cells=(cell,), pads=pads)
