@@ -1,0 +1,115 @@
+"""``ocu plan``: build a plan, certify it, print the summary, export files."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from ocu.cli.render import render_advice, render_summary
+from ocu.config import LatLon, load_mission
+from ocu.errors import CertificateError, OcuError
+from ocu.export.files import export_all
+from ocu.planning.advisor import advise
+from ocu.planning.plan import build_plan
+from ocu.summary import PlannedMission, mission_json
+
+
+def _latlon(text: str | None, what: str) -> dict[str, float] | None:
+    if text is None:
+        return None
+    try:
+        ll = LatLon.parse(text)
+    except OcuError as exc:
+        raise OcuError(f"--{what}: {exc}") from None
+    return {"lat": ll.lat, "lon": ll.lon}
+
+
+def plan_command(
+    config: Annotated[Path | None, typer.Option("--config", "-c", help="mission TOML file")] = None,
+    k: Annotated[int | None, typer.Option(help="drones (k >= 3)")] = None,
+    n: Annotated[int | None, typer.Option(help="vertices (a multiple of k, > k)")] = None,
+    site: Annotated[str | None, typer.Option(help="maintenance site LAT,LON")] = None,
+    center: Annotated[str | None, typer.Option(help="area centre LAT,LON")] = None,
+    radius: Annotated[float | None, typer.Option(help="area radius (m)")] = None,
+    polygon: Annotated[Path | None, typer.Option(help="area as a GeoJSON polygon file")] = None,
+    inset: Annotated[float | None, typer.Option(help="inset inside the area (m)")] = None,
+    low: Annotated[float | None, typer.Option(help="low altitude L (m above home)")] = None,
+    high: Annotated[float | None, typer.Option(help="high altitude H (m above home)")] = None,
+    ceiling: Annotated[float | None, typer.Option(help="legal ceiling (m)")] = None,
+    bearing: Annotated[float | None, typer.Option(help="bearing of vertex 0 (deg)")] = None,
+    separation: Annotated[float | None, typer.Option(help="minimum separation (m)")] = None,
+    corridor: Annotated[float | None, typer.Option(help="corridor allowance per drone (m)")] = None,
+    speed: Annotated[float | None, typer.Option(help="cruise speed (m/s)")] = None,
+    pads: Annotated[str | None, typer.Option(help="pad layout: radial or site")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+    export: Annotated[Path | None, typer.Option(help="write GeoJSON, QGC files, PNG here")] = None,
+    advise_: Annotated[bool, typer.Option("--advise", help="advise on n, H - L, radius")] = False,
+) -> None:
+    """Plan a mission, certify its clearance and print the summary (exit 2 if it fails)."""
+    if config is None and k is None:
+        raise OcuError(
+            "give --config FILE or the mission as flags (at least --k --n --site "
+            "--center --radius --low --high)"
+        )
+    overrides: dict[str, Any] = {
+        "k": k,
+        "n": n,
+        "site": _latlon(site, "site"),
+        "low_m": low,
+        "high_m": high,
+        "ceiling_m": ceiling,
+        "bearing_deg": bearing,
+        "separation_m": separation,
+        "corridor_m": corridor,
+        "cruise_speed_mps": speed,
+        "area.radius_m": radius,
+        "area.center": _latlon(center, "center"),
+        "area.inset_m": inset,
+        "area.polygon_geojson": str(polygon) if polygon else None,
+        "pads.layout": pads,
+    }
+    cfg = load_mission(config, overrides)
+    mission = PlannedMission.of(build_plan(cfg))
+    report = mission.report
+    advice = None
+    if advise_ or not report.ok:
+        c = mission.plan.cells[0]
+        advice = advise(
+            k=c.k,
+            radius=c.radius,
+            low=c.low,
+            high=c.high,
+            ceiling=cfg.ceiling_m,
+            requirement=cfg.requirement_m,
+        )
+    if as_json:
+        doc = mission_json(mission)
+        if advice is not None:
+            doc["advice"] = {
+                "best_n": advice.best.n,
+                "words": advice.words(),
+                "options": [
+                    {"n": o.n, "clearance_m": o.clearance_m, "ok": o.ok} for o in advice.options
+                ],
+                "high_needed_m": advice.high_needed_m,
+                "radius_needed_m": advice.radius_needed_m,
+            }
+        json.dump(doc, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        render_summary(mission)
+        if advice is not None:
+            render_advice(advice)
+    if export is not None:
+        if report.ok:
+            written = export_all(mission, export)
+            if not as_json:
+                typer.echo(f"wrote {len(written)} files to {export}")
+        else:
+            typer.echo(f"not exporting to {export}: the plan fails its certificate", err=True)
+    if not report.ok:
+        raise CertificateError(report.verdict())

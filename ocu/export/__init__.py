@@ -1,0 +1,1 @@
+"""Exports of a plan: GeoJSON, QGroundControl missions, a PNG plot."""
