@@ -1,0 +1,244 @@
+"""Fault and control operations, and the JSON-over-UDP control channel that exposes them.
+
+Control channel (``--control-port``): send one JSON object per UDP datagram to
+``127.0.0.1:PORT``; the reply (to the sender) is one JSON object::
+
+    -> {"id": 1, "cmd": "kill", "sysid": 3}
+    <- {"id": 1, "ok": true, "result": null}
+    <- {"id": 1, "ok": false, "error": "no vehicle with sysid 3"}
+
+Commands and their arguments (``sysid`` picks the vehicle; ``link`` is "gcs", "companion"
+or "shared"; percentages are 0..100):
+
+- ``ping`` → ``{"sim_time", "vehicles", "speedup", "real_time_factor"}``
+- ``state`` {sysid} → the vehicle's true state (position, mode, battery, faults ...)
+- ``kill`` {sysid}: the vehicle goes silent and loses thrust; ``revive`` {sysid} reboots it
+- ``link`` {sysid, link, cut?, drop?, duplicate?, reorder?, corrupt?}: set link faults
+  (fields not given are kept)
+- ``battery`` {sysid, drain_factor?, to_percent?, fail?}: drain faster, set the charge, or
+  fail the battery (power lost: a flying vehicle falls)
+- ``recharge`` {sysid}: full battery (only when disarmed on the ground)
+- ``clear`` {sysid?, link?}: clear faults (of one link, one vehicle, or every vehicle)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from typing import TYPE_CHECKING, Any
+
+from sitl._errors import ControlError, SitlError
+from sitl._faults import LinkFaults
+from sitl._flight import Mode
+
+if TYPE_CHECKING:
+    from sitl._core import SwarmCore
+    from sitl._link import Addr, Endpoint
+
+log = logging.getLogger("sitl.control")
+LINKS = ("gcs", "companion", "shared")
+
+
+class Controls:
+    """Fault/control operations on a running core. Call on the loop thread."""
+
+    def __init__(self, core: SwarmCore) -> None:
+        self.core = core
+
+    def _link(self, sysid: int, link: str) -> Any:
+        if link not in LINKS:
+            raise ControlError(f"link must be one of {', '.join(LINKS)}, got {link!r}")
+        ch = self.core.links.get((self.core.vehicle(sysid).sysid, link))
+        if ch is None:
+            raise ControlError(f"vehicle {sysid} has no {link} link")
+        return ch
+
+    def kill(self, sysid: int) -> None:
+        self.core.vehicle(sysid).kill()
+
+    def revive(self, sysid: int) -> None:
+        v = self.core.vehicle(sysid)
+        if not v.alive:
+            v.reboot()
+
+    def set_link_fault(self, sysid: int, link: str, **fields: Any) -> dict[str, Any]:
+        allowed = {"cut", "drop", "duplicate", "reorder", "corrupt"}
+        unknown = sorted(set(fields) - allowed)
+        if unknown:
+            raise ControlError(f"unknown link fault(s): {', '.join(unknown)}")
+        faults: LinkFaults = self._link(sysid, link).faults
+        faults.update(**fields)
+        return faults.as_dict()
+
+    def clear_link_faults(self, sysid: int, link: str | None = None) -> None:
+        for name in [link] if link else LINKS:
+            if (sysid, name) in self.core.links or link:
+                self._link(sysid, name).faults.clear()
+
+    def drain_battery(
+        self, sysid: int, *, factor: float | None = None, to_percent: float | None = None
+    ) -> None:
+        v = self.core.vehicle(sysid)
+        b = v.fleet.batt
+        if factor is not None:
+            if not (isinstance(factor, int | float) and math.isfinite(factor) and factor >= 0):
+                raise ControlError(f"drain factor must be >= 0, got {factor!r}")
+            b.drain_factor[v.i] = float(factor)
+        if to_percent is not None:
+            if not (isinstance(to_percent, int | float) and 0 <= to_percent <= 100):
+                raise ControlError(f"to_percent must be within 0..100, got {to_percent!r}")
+            frac = float(to_percent) / 100.0
+            b.energy_wh[v.i] = b.capacity_wh[v.i] * frac
+            b.consumed_mah[v.i] = b.capacity_mah(v.i) * (1.0 - frac)
+            if frac <= 0 and v.flight.armed and not v.flight.airborne:
+                v.flight.on_battery_empty()
+
+    def fail_battery(self, sysid: int) -> None:
+        v = self.core.vehicle(sysid)
+        v.fleet.batt.failed[v.i] = True
+        v.flight.on_battery_empty()
+
+    def recharge(self, sysid: int) -> None:
+        v = self.core.vehicle(sysid)
+        if v.flight.armed or v.flight.airborne:
+            raise ControlError(f"vehicle {sysid} must be disarmed on the ground to recharge")
+        v.fleet.batt.recharge(v.i)
+
+    def clear_faults(self, sysid: int | None = None) -> None:
+        targets = [self.core.vehicle(sysid)] if sysid is not None else self.core.vehicles
+        for v in targets:
+            self.clear_link_faults(v.sysid)
+            v.fleet.batt.drain_factor[v.i] = 1.0
+            v.fleet.batt.failed[v.i] = False
+            if not v.alive:
+                v.reboot()
+
+    def ping(self) -> dict[str, Any]:
+        c = self.core
+        return {
+            "sim_time": c.clock.now,
+            "vehicles": len(c.vehicles),
+            "speedup": c.clock.speedup,
+            "real_time_factor": c.clock.real_time_factor(),
+        }
+
+    def state(self, sysid: int) -> dict[str, Any]:
+        v = self.core.vehicle(sysid)
+        f, i = v.fleet, v.i
+        lat, lon, alt = v.flight.position()
+        b = f.batt
+        links = {}
+        for name in LINKS:
+            ch = self.core.links.get((v.sysid, name))
+            if ch is not None:
+                links[name] = {
+                    "faults": ch.faults.as_dict(),
+                    "counters": ch.injector.counters(),
+                    "peers": [f"{h}:{p}" for h, p in ch.endpoint.peers],
+                    "rx_messages": ch.rx_messages,
+                    "rx_errors": ch.rx_errors,
+                }
+        mode = v.flight.mode
+        return {
+            "sysid": v.sysid,
+            "alive": v.alive,
+            "armed": v.flight.armed,
+            "airborne": v.flight.airborne,
+            "mode": mode.name if isinstance(mode, Mode) else str(mode),
+            "custom_mode": int(mode),
+            "gps_fix": v.flight.has_fix,
+            "lat": lat,
+            "lon": lon,
+            "alt": alt,
+            "relative_alt": alt - v.flight.home_alt(),
+            "velocity": [float(x) for x in f.kin.vel[i]],
+            "home": list(v.flight.home) if v.flight.home else None,
+            "battery": {
+                "remaining_pct": round(b.soc_of(i) * 100.0, 3),
+                "energy_wh": float(b.energy_wh[i]),
+                "capacity_wh": float(b.capacity_wh[i]),
+                "voltage": b.voltage_of(i),
+                "failed": bool(b.failed[i]),
+                "drain_factor": float(b.drain_factor[i]),
+            },
+            "mission": {
+                "count": len(v.mission.plans[0]),
+                "current": v.runner.current,
+                "running": v.runner.running,
+                "fence_count": len(v.mission.plans[1]),
+                "rally_count": len(v.mission.plans[2]),
+            },
+            "links": links,
+            "sim_time": self.core.clock.now,
+        }
+
+
+class ControlServer:
+    """Serves :class:`Controls` as JSON datagrams on an endpoint (loop thread)."""
+
+    def __init__(self, core: SwarmCore, endpoint: Endpoint) -> None:
+        self.controls = Controls(core)
+        self.endpoint = endpoint
+
+    def on_datagram(self, data: bytes, addr: Addr) -> None:
+        req_id: Any = None
+        try:
+            try:
+                request = json.loads(data)
+            except ValueError:
+                raise ControlError("request is not valid JSON") from None
+            if not isinstance(request, dict):
+                raise ControlError("request must be a JSON object")
+            req_id = request.pop("id", None)
+            result = self.dispatch(request)
+            reply: dict[str, Any] = {"id": req_id, "ok": True, "result": result}
+        except (SitlError, TypeError, ValueError) as exc:
+            reply = {"id": req_id, "ok": False, "error": str(exc)}
+        try:
+            self.endpoint.sock.sendto(json.dumps(reply).encode(), addr)
+        except OSError:
+            log.warning("could not answer control request from %s", addr)
+
+    def dispatch(self, request: dict[str, Any]) -> Any:
+        c = self.controls
+        cmd = request.pop("cmd", None)
+        sysid = request.pop("sysid", None)
+        if sysid is not None and (isinstance(sysid, bool) or not isinstance(sysid, int)):
+            raise ControlError("sysid must be an integer")
+
+        def need() -> int:
+            if sysid is None:
+                raise ControlError(f"{cmd} needs a sysid")
+            return int(sysid)
+
+        if cmd == "ping":
+            return c.ping()
+        if cmd == "state":
+            return c.state(need())
+        if cmd == "kill":
+            return c.kill(need())
+        if cmd == "revive":
+            return c.revive(need())
+        if cmd == "link":
+            link = request.pop("link", None)
+            return c.set_link_fault(need(), str(link), **request)
+        if cmd == "battery":
+            s = need()
+            fail = request.pop("fail", False)
+            factor = request.pop("drain_factor", None)
+            to_percent = request.pop("to_percent", None)
+            if request:
+                raise ControlError(f"unknown battery argument(s): {', '.join(sorted(request))}")
+            c.drain_battery(s, factor=factor, to_percent=to_percent)
+            if fail:
+                c.fail_battery(s)
+            return None
+        if cmd == "recharge":
+            return c.recharge(need())
+        if cmd == "clear":
+            link = request.pop("link", None)
+            if link is not None:
+                return c.clear_link_faults(need(), str(link))
+            return c.clear_faults(sysid)
+        raise ControlError(f"unknown command {cmd!r}")

@@ -1,0 +1,323 @@
+"""The swarm engine: sockets, the single-threaded event loop, and the simulation step.
+
+Everything runs on one thread: UDP input is handled as it arrives (so commands are answered
+at once), the physics steps on the simulated-time schedule of :class:`~sitl._clock.SimClock`,
+telemetry is sent when due, and protocol timers run on wall time. Other threads talk to the
+loop only through :meth:`SwarmCore.call`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import itertools
+import logging
+import queue
+import resource
+import selectors
+import socket
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl._clock import SimClock
+from sitl._config import VehicleConfig
+from sitl._errors import ConfigError, SitlError
+from sitl._fleet import Fleet
+from sitl._link import Addr, Channel, Endpoint, split_frames
+from sitl._telemetry import Streams
+from sitl._vehicle import Vehicle
+
+log = logging.getLogger("sitl")
+T = TypeVar("T")
+
+LINK_NAMES = ("gcs", "companion", "shared")
+MISSION_POLL_S = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class CoreOptions:
+    """Resolved options of a swarm (see :class:`sitl.Swarm` for their meaning)."""
+
+    configs: list[VehicleConfig]
+    host: str = "127.0.0.1"
+    base_port: int = 5760
+    speedup: float = 1.0
+    outs: list[Addr] = field(default_factory=list)
+    shared_gcs_port: int | None = None
+    control_port: int | None = None
+    seed: int = 0
+    step_hz: float = 20.0
+
+
+def _raise_fd_limit(needed: int) -> None:
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft >= needed:
+        return
+    target = needed if hard == resource.RLIM_INFINITY else min(hard, needed)
+    with contextlib.suppress(ValueError, OSError):
+        resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+    if resource.getrlimit(resource.RLIMIT_NOFILE)[0] < needed:
+        raise SitlError(f"need {needed} open files but the limit is {soft} (ulimit -n)")
+
+
+class SwarmCore:
+    """Builds every vehicle and endpoint, then runs the loop until :meth:`request_stop`."""
+
+    def __init__(self, opts: CoreOptions) -> None:
+        if not opts.configs:
+            raise ConfigError("a swarm needs at least one vehicle")
+        if not 0 < opts.speedup <= 10_000:
+            raise ConfigError(f"speedup must be within (0, 10000], got {opts.speedup}")
+        n = len(opts.configs)
+        if opts.base_port and opts.base_port + 10 * (n - 1) + 1 > 65535:
+            raise ConfigError(f"base port {opts.base_port} leaves no room for {n} vehicles")
+        _raise_fd_limit(2 * n + 64)
+        self.opts = opts
+        self.clock = SimClock(speedup=opts.speedup, dt=1.0 / opts.step_hz)
+        self.fleet = Fleet(opts.configs, seed=opts.seed)
+        self.streams = Streams(n, seed=opts.seed)
+        self.vehicles: list[Vehicle] = []
+        self.by_sysid: dict[int, Vehicle] = {}
+        self.endpoints: list[Endpoint] = []
+        self.links: dict[tuple[int, str], Channel] = {}
+        self._timers: list[tuple[float, int, Callable[[], None]]] = []
+        self._timer_seq = itertools.count()
+        self._calls: queue.SimpleQueue[tuple[Callable[[], Any], Future[Any]]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._sel = selectors.DefaultSelector()
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self._sel.register(self._wake_r, selectors.EVENT_READ, None)
+        self.shared: Endpoint | None = None
+        self.control: Endpoint | None = None
+        self._probe = mavlink.MAVLink(None)
+        self.steps_run = 0
+        try:
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    # -------------------------------------------------------------------------- build
+    def _build(self) -> None:
+        o = self.opts
+        for i, cfg in enumerate(o.configs):
+            v = Vehicle(
+                i, cfg, fleet=self.fleet, streams=self.streams, clock=self.clock, speedup=o.speedup
+            )
+            self.vehicles.append(v)
+            self.by_sysid[v.sysid] = v
+            for j, name in enumerate(("gcs", "companion")):
+                port = o.base_port + 10 * i + j if o.base_port else 0
+                ep = self._endpoint(port, f"vehicle {v.sysid} {name} link")
+                if name == "gcs":
+                    ep.outs = list(o.outs)
+                ch = self._channel(v, name, ep, link_id=j)
+                ep.on_datagram = self._direct_handler(ep, ch)
+        if o.shared_gcs_port is not None:
+            self.shared = self._endpoint(o.shared_gcs_port, "shared GCS port")
+            for v in self.vehicles:
+                self._channel(v, "shared", self.shared, link_id=2)
+            self.shared.on_datagram = self._shared_datagram
+        if o.control_port is not None:
+            from sitl._control import ControlServer
+
+            self.control = self._endpoint(o.control_port, "control port")
+            server = ControlServer(self, self.control)
+            self.control.on_datagram = server.on_datagram
+
+    def _endpoint(self, port: int, name: str) -> Endpoint:
+        ep = Endpoint(self.opts.host, port, name)
+        self.endpoints.append(ep)
+        self._sel.register(ep.sock, selectors.EVENT_READ, ep)
+        return ep
+
+    def _channel(self, v: Vehicle, name: str, ep: Endpoint, link_id: int) -> Channel:
+        ch = Channel(
+            name=name, endpoint=ep, sysid=v.sysid, compid=1, link_id=link_id,
+            signing_key=v.config.signing_key, schedule=self.schedule,
+            seed=v.config.seed * 7 + link_id,
+        )  # fmt: skip
+        ch.deliver = v.on_message
+        v.channels.append(ch)
+        self.links[(v.sysid, name)] = ch
+        return ch
+
+    @staticmethod
+    def _direct_handler(ep: Endpoint, ch: Channel) -> Callable[[bytes, Addr], None]:
+        def handle(data: bytes, addr: Addr) -> None:
+            ep.note_peer(addr)
+            ch.receive(data)
+
+        return handle
+
+    def _shared_datagram(self, data: bytes, addr: Addr) -> None:
+        assert self.shared is not None
+        self.shared.note_peer(addr)
+        for frame in split_frames(data):
+            try:
+                msg = self._probe.decode(bytearray(frame))
+            except Exception:
+                continue
+            target = getattr(msg, "target_system", 0)
+            if target > 0:
+                v = self.by_sysid.get(target)
+                if v is not None:
+                    self.links[(v.sysid, "shared")].receive(frame)
+            else:
+                for v in self.vehicles:
+                    self.links[(v.sysid, "shared")].receive(frame)
+
+    # ------------------------------------------------------------------------ services
+    def schedule(self, delay: float, fn: Callable[[], None]) -> None:
+        """Run ``fn`` on the loop after ``delay`` wall seconds (loop thread only)."""
+        heapq.heappush(self._timers, (time.monotonic() + delay, next(self._timer_seq), fn))
+
+    def call(self, fn: Callable[[], T], timeout: float = 10.0) -> T:
+        """Run ``fn`` on the loop thread and return its result (from any other thread)."""
+        if threading.current_thread() is getattr(self, "_thread", None):
+            return fn()
+        fut: Future[T] = Future()
+        self._calls.put((fn, fut))
+        with contextlib.suppress(BlockingIOError, OSError):
+            self._wake_w.send(b"x")
+        return fut.result(timeout)
+
+    def request_stop(self) -> None:
+        self._stop.set()
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+
+    # ---------------------------------------------------------------------------- loop
+    def run(self) -> None:
+        """Run until :meth:`request_stop` (call from the thread that owns the loop)."""
+        self._thread = threading.current_thread()
+        clock = self.clock
+        clock.restart()
+        next_poll = time.monotonic()
+        sel = self._sel
+        while not self._stop.is_set():
+            now = time.monotonic()
+            wake = clock.next_due_wall()
+            if self._timers:
+                wake = min(wake, self._timers[0][0])
+            for key, _ in sel.select(max(0.0, min(wake - now, 0.1))):
+                ep = key.data
+                if ep is None:
+                    self._drain_wake()
+                else:
+                    ep.read_ready()
+            self._run_calls()
+            now = time.monotonic()
+            while self._timers and self._timers[0][0] <= now:
+                heapq.heappop(self._timers)[2]()
+            steps = 0
+            while clock.due(time.monotonic()) and steps < 50:
+                self.step()
+                steps += 1
+            if now >= next_poll:
+                next_poll = now + MISSION_POLL_S
+                for v in self.vehicles:
+                    v.mission.poll()
+        self._run_calls()
+
+    def _drain_wake(self) -> None:
+        try:
+            while self._wake_r.recv(4096):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+
+    def _run_calls(self) -> None:
+        while True:
+            try:
+                fn, fut = self._calls.get_nowait()
+            except queue.Empty:
+                return
+            if not fut.set_running_or_notify_cancel():
+                continue
+            try:
+                fut.set_result(fn())
+            except BaseException as exc:
+                fut.set_exception(exc)
+
+    def step(self) -> None:
+        """One simulation step: physics, events, telemetry."""
+        clock = self.clock
+        t = clock.advance()
+        ev = self.fleet.step(clock.dt, t)
+        vs = self.vehicles
+        for i in ev.gps_fix.tolist():
+            vs[i].flight.on_gps_fix()
+        for i in ev.crashed.tolist():
+            vs[i].flight.on_crashed()
+        for i in ev.touchdown.tolist():
+            vs[i].flight.on_touchdown()
+        for i in ev.battery_empty.tolist():
+            vs[i].flight.on_battery_empty()
+        for i in ev.arrived.tolist():
+            vs[i].flight.on_arrived()
+        for i in ev.timer.tolist():
+            vs[i].flight.on_timer()
+        for i in ev.auto_disarm.tolist():
+            vs[i].flight.disarm(force=True, reason="auto disarm")
+        vi, si = self.streams.due(t)
+        if vi.size:
+            alive = self.fleet.alive
+            for i, k in zip(vi.tolist(), si.tolist(), strict=True):
+                v = vs[i]
+                if alive[i] and v.linked:
+                    v.send_stream(k)
+        self.steps_run += 1
+
+    # --------------------------------------------------------------------------- close
+    def close(self) -> None:
+        for ep in self.endpoints:
+            with contextlib.suppress(KeyError, ValueError):
+                self._sel.unregister(ep.sock)
+            ep.close()
+        self.endpoints.clear()
+        for s in (self._wake_r, self._wake_w):
+            with contextlib.suppress(KeyError, ValueError):
+                self._sel.unregister(s)
+            s.close()
+        self._sel.close()
+
+    # --------------------------------------------------------------------------- info
+    def vehicle(self, sysid: int) -> Vehicle:
+        from sitl._errors import ControlError
+
+        v = self.by_sysid.get(sysid)
+        if v is None:
+            raise ControlError(f"no vehicle with sysid {sysid}")
+        return v
+
+    def describe(self) -> list[dict[str, Any]]:
+        """One JSON-ready record per vehicle (what the CLI prints)."""
+        out = []
+        for v in self.vehicles:
+            out.append(
+                {
+                    "sysid": v.sysid,
+                    "index": v.i,
+                    "host": self.opts.host,
+                    "gcs_port": self.links[(v.sysid, "gcs")].endpoint.port,
+                    "companion_port": self.links[(v.sysid, "companion")].endpoint.port,
+                    "shared_gcs_port": self.shared.port if self.shared else None,
+                    "control_port": self.control.port if self.control else None,
+                    "home": {
+                        "lat": v.config.home[0],
+                        "lon": v.config.home[1],
+                        "alt": v.config.home[2],
+                    },
+                    "signing": v.config.signing_key is not None,
+                }
+            )
+        return out
