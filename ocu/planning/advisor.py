@@ -56,8 +56,10 @@ class Advice:
     requirement_m: float
     options: tuple[Option, ...]
     best: Option
-    high_needed_m: float | None  #: H reaching the requirement at the best n (None: impossible)
-    radius_needed_m: float | None  #: radius reaching it at the current H - L (None: impossible)
+    high_needed_m: float | None  #: lowest H reaching the requirement (None: impossible)
+    high_needed_n: int | None  #: the n at which that H works
+    radius_needed_m: float | None  #: smallest radius reaching it at this H - L (None: none)
+    radius_needed_n: int | None
 
     def words(self) -> str:
         b = self.best
@@ -113,19 +115,27 @@ def advise(
         c = circulation_clearance(k=k, n=q * k, radius=radius, low=low, high=high)
         options.append(Option(n=q * k, clearance_m=c, ok=c >= requirement))
     best = max(options, key=lambda o: o.clearance_m)
+    # the limiting pair changes with n (an a2 crossing gains with H - L, a shared-vertex pair
+    # does not), so search every n and keep the cheapest fix
+    highs: list[tuple[float, int]] = []
+    radii: list[tuple[float, int]] = []
+    for o in options:
+        nn = o.n
 
-    def by_high(h: float) -> float:
-        return circulation_clearance(k=k, n=best.n, radius=radius, low=low, high=h)
+        def by_high(h: float, nn: int = nn) -> float:
+            return circulation_clearance(k=k, n=nn, radius=radius, low=low, high=h)
 
-    def by_radius(r: float) -> float:
-        return circulation_clearance(k=k, n=best.n, radius=r, low=low, high=high)
+        def by_radius(r: float, nn: int = nn) -> float:
+            return circulation_clearance(k=k, n=nn, radius=r, low=low, high=high)
 
-    high_needed = (
-        _bisect(by_high, high, ceiling, requirement)
-        if ceiling > high
-        else (high if best.ok else None)
-    )
-    radius_needed = _bisect(by_radius, radius, radius * 100.0, requirement)
+        h = _bisect(by_high, high, max(ceiling, high), requirement)
+        if h is not None:
+            highs.append((h, nn))
+        r = _bisect(by_radius, radius, radius * 100.0, requirement)
+        if r is not None:
+            radii.append((r, nn))
+    hn = min(highs) if highs else None
+    rn = min(radii) if radii else None
     return Advice(
         k=k,
         radius_m=radius,
@@ -135,6 +145,8 @@ def advise(
         requirement_m=requirement,
         options=tuple(options),
         best=best,
-        high_needed_m=high_needed,
-        radius_needed_m=radius_needed,
+        high_needed_m=hn[0] if hn else None,
+        high_needed_n=hn[1] if hn else None,
+        radius_needed_m=rn[0] if rn else None,
+        radius_needed_n=rn[1] if rn else None,
     )

@@ -60,7 +60,9 @@ class LegSet:
 
     @property
     def circulation_count(self) -> int:
-        return int(np.count_nonzero(self.kind <= LegKind.A2))
+        """a1/a2 legs come first: the index of the first access leg."""
+        first = np.searchsorted(self.kind, int(LegKind.TAKEOFF), side="left")
+        return int(first) if self.kind.size and self.kind[-1] >= LegKind.TAKEOFF else len(self)
 
     def indices(self, part: slice) -> IntArray:
         return np.arange(part.start, part.stop, dtype=np.int64)

@@ -140,6 +140,12 @@ class Plan:
     # -- edits --------------------------------------------------------------------------------
     def with_vertex(self, cell_index: int, j: int, lat: float, lon: float) -> Plan:
         """A new plan with vertex j of a cell moved to (lat, lon); pads stay where they are."""
+        return self.moved_vertex(cell_index, j, lat, lon)[0]
+
+    def moved_vertex(
+        self, cell_index: int, j: int, lat: float, lon: float
+    ) -> tuple[Plan, IntArray]:
+        """:meth:`with_vertex`, also returning the indices of the legs that moved."""
         if not 0 <= cell_index < len(self.cells):
             raise PlanError(f"cell {cell_index} does not exist (0..{len(self.cells) - 1})")
         c = self.cells[cell_index]
@@ -150,12 +156,12 @@ class Plan:
         moved = c.with_vertex(j, (float(xy[0]), float(xy[1])))
         cells[cell_index] = moved
         new = replace(self, cells=tuple(cells), edits=(*self.edits, (cell_index, j, lat, lon)))
-        if "legs" in self.__dict__:  # derive the new legs from the old ones: O(changed legs)
-            idx = self.legs_touching(cell_index, j)
-            p0, p1 = new._endpoints(idx, self.legs)
-            new.__dict__["legs"] = self.legs.with_points(idx, p0, p1)
-            new.__dict__["_cell_leg_base"] = self._cell_leg_base
-        return new
+        idx = self.legs_touching(cell_index, j)
+        # derive the new legs from the old ones: O(changed legs)
+        p0, p1 = new._endpoints(idx, self.legs)
+        new.__dict__["legs"] = self.legs.with_points(idx, p0, p1)
+        new.__dict__["_cell_leg_base"] = self._cell_leg_base
+        return new, idx
 
     def _endpoints(self, idx: IntArray, legs: LegSet) -> tuple[FloatArray, FloatArray]:
         """Start and end points of legs ``idx`` (of layout ``legs``) from this plan's vertices."""

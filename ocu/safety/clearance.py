@@ -14,18 +14,21 @@ incrementally (:meth:`Clearance.moved`) with the same result as a rebuild.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
+from ocu.planning.geodesy import LocalFrame
 from ocu.planning.leg import LegKind, LegSet
 from ocu.planning.plan import Plan
+from ocu.safety.convexity import convexity_problem
 from ocu.safety.nearset import BoolArray, FloatArray, IntArray, NearSet, PairClass
 from ocu.safety.search import all_pairs_near, radius_near
-from ocu.safety.segment import PairKernel
+from ocu.safety.segment import PairKernel, Rows, segment_distance
 from ocu.safety.symmetry import is_symmetric, symmetric_near
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class ClosestPair:
     """A pair of legs of different drones and their closest points."""
 
@@ -36,8 +39,14 @@ class ClosestPair:
     distance_m: float
     point_a: tuple[float, float, float]  #: ENU metres
     point_b: tuple[float, float, float]
-    where: tuple[float, float, float]  #: lat, lon, relative altitude of the midpoint
     pair_class: PairClass
+    frame: LocalFrame = field(repr=False, compare=False)
+
+    @cached_property
+    def where(self) -> tuple[float, float, float]:
+        """Lat, lon, relative altitude of the midpoint (converted when first asked for)."""
+        mid = (np.asarray(self.point_a) + np.asarray(self.point_b)) / 2.0
+        return _t3(self.frame.to_geodetic(mid))
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,15 +89,44 @@ class ClearanceReport:
         )
 
 
+class _LazyKernel:
+    """The kernel of an edited plan, made from its parent's only when first needed.
+
+    An edit check computes with the parent's kernel plus the moved legs' own terms, so a
+    verdict costs no O(L) copy; the copy is paid once, by the next edit made from this plan.
+    """
+
+    __slots__ = ("_base", "_idx", "_kernel", "_p0", "_p1")
+
+    def __init__(self, base: PairKernel, idx: IntArray, p0: FloatArray, p1: FloatArray) -> None:
+        self._base, self._idx, self._p0, self._p1 = base, idx, p0, p1
+        self._kernel: PairKernel | None = None
+
+    def get(self) -> PairKernel:
+        if self._kernel is None:
+            self._kernel = self._base.with_legs(self._idx, self._p0, self._p1)
+        return self._kernel
+
+
 @dataclass(frozen=True)
 class Clearance:
     """A certificate for one plan: per-class near sets over the plan's legs."""
 
     plan: Plan
-    kernel: PairKernel
     near: dict[PairClass, NearSet]
     method: str
     _legs: LegSet = field(repr=False)
+    _kernel: PairKernel | _LazyKernel = field(repr=False)
+
+    @cached_property
+    def convexity(self) -> tuple[str | None, ...]:
+        """Per cell, None if its polygon is strictly convex, else what is wrong (rule 1)."""
+        return tuple(convexity_problem(c.xy) for c in self.plan.cells)
+
+    @property
+    def kernel(self) -> PairKernel:
+        k = self._kernel
+        return k.get() if isinstance(k, _LazyKernel) else k
 
     # -- construction ------------------------------------------------------------------------
     @classmethod
@@ -98,7 +136,7 @@ class Clearance:
         near = {pc: cls._build_class(plan, kernel, legs, pc) for pc in PairClass}
         symmetric = len(plan.cells) == 1 and is_symmetric(plan.cells[0])
         method = "symmetric" if symmetric else "all-pairs"
-        return cls(plan=plan, kernel=kernel, near=near, method=method, _legs=legs)
+        return cls(plan=plan, near=near, method=method, _legs=legs, _kernel=kernel)
 
     @staticmethod
     def _build_class(plan: Plan, kernel: PairKernel, legs: LegSet, pc: PairClass) -> NearSet:
@@ -124,41 +162,76 @@ class Clearance:
         """The certificate of ``new_plan``, which differs from this plan in legs ``changed``.
 
         Recomputes only the pairs that touch a changed leg; every near set keeps its invariant,
-        so the figures equal those of :meth:`build` on ``new_plan``. Circulation pairs go
-        through the dense kernel (long chords defeat any box filter); pairs with a short
-        launch/landing leg are first filtered by bounding boxes.
+        so the figures equal those of :meth:`build` on ``new_plan``. The moved legs' new terms
+        are computed against this plan's kernel, and the few columns that moved are patched.
+        Circulation pairs go through the dense kernel (long chords defeat any box filter);
+        pairs with a short launch/landing leg are first filtered by bounding boxes.
         """
         legs = new_plan.legs
-        kernel = self.kernel.with_legs(changed, legs.p0[changed], legs.p1[changed])
-        circ, acc = legs.circulation, legs.access
-        is_acc = legs.kind[changed] >= int(LegKind.TAKEOFF)
-        rows_c, rows_a = changed[~is_acc], changed[is_acc]
-        lim = {pc: ns.limit for pc, ns in self.near.items()}
-        # circulation: changed a1/a2 legs against every a1/a2 leg
-        d2 = kernel.squared(rows_c, circ)
-        ri, ci = np.nonzero(d2 <= lim[PairClass.CIRCULATION] ** 2 + kernel.tol_sq)
-        pairs = {PairClass.CIRCULATION: (rows_c[ri], (ci + circ.start).astype(np.int64))}
-        # access: changed a1/a2 x access legs, changed access x a1/a2; pads: access x access
-        la, lb = kernel.box_pairs(rows_c, acc, lim[PairClass.ACCESS])
-        lc, ld = kernel.box_pairs(rows_a, circ, lim[PairClass.ACCESS])
-        pairs[PairClass.ACCESS] = (np.concatenate([la, lc]), np.concatenate([lb, ld]))
-        pairs[PairClass.PADS] = kernel.box_pairs(rows_a, acc, lim[PairClass.PADS])
-        all_i = np.concatenate([p[0] for p in pairs.values()])
-        all_j = np.concatenate([p[1] for p in pairs.values()])
-        all_d = kernel.exact(all_i, all_j)[0] if all_i.size else np.zeros(0)
+        base = self.kernel
         mask: BoolArray = np.zeros(len(legs), dtype=bool)
         mask[changed] = True
+        is_acc = legs.kind[changed] >= int(LegKind.TAKEOFF)
+        rows_c, rows_a = changed[~is_acc], changed[is_acc]
+        circ, acc = legs.circulation, legs.access
+        lim = {pc: ns.limit for pc, ns in self.near.items()}
+        new_c = base.rows_of(legs.p0[rows_c], legs.p1[rows_c], legs.owner[rows_c])
+        new_a = base.rows_of(legs.p0[rows_a], legs.p1[rows_a], legs.owner[rows_a])
+        # circulation: moved a1/a2 legs against every a1/a2 leg (moved columns patched below)
+        d2 = base.squared(new_c, circ)
+        ri, ci = np.nonzero(d2 <= lim[PairClass.CIRCULATION] ** 2 + base.tol_sq)
+        cand = {PairClass.CIRCULATION: [(rows_c[ri], ci + circ.start)]}
+        # access and pads: bounding boxes first
+        cand[PairClass.ACCESS] = [
+            self._hits(base, new_c, rows_c, acc, lim[PairClass.ACCESS]),
+            self._hits(base, new_a, rows_a, circ, lim[PairClass.ACCESS]),
+        ]
+        cand[PairClass.PADS] = [self._hits(base, new_a, rows_a, acc, lim[PairClass.PADS])]
+        # pairs of two moved legs: the columns above used their old positions
+        both_i = np.repeat(changed, changed.size)
+        both_j = np.tile(changed, changed.size)
+        acc_i, acc_j = legs.kind[both_i] >= 2, legs.kind[both_j] >= 2
+        ok = legs.owner[both_i] != legs.owner[both_j]
+        for pc, sel in (
+            (PairClass.CIRCULATION, ~acc_i & ~acc_j),
+            (PairClass.ACCESS, acc_i ^ acc_j),
+            (PairClass.PADS, acc_i & acc_j),
+        ):
+            cand[pc] = [(i[~mask[j]], j[~mask[j]]) for i, j in cand[pc]]
+            cand[pc].append((both_i[sel & ok], both_j[sel & ok]))
+        flat = {
+            pc: (np.concatenate([c[0] for c in cs]), np.concatenate([c[1] for c in cs]))
+            for pc, cs in cand.items()
+        }
+        all_i = np.concatenate([f[0] for f in flat.values()]).astype(np.int64)
+        all_j = np.concatenate([f[1] for f in flat.values()]).astype(np.int64)
+        all_d = (
+            segment_distance(legs.p0[all_i], legs.p1[all_i], legs.p0[all_j], legs.p1[all_j])[0]
+            if all_i.size
+            else np.zeros(0)
+        )
         near: dict[PairClass, NearSet] = {}
         at = 0
-        for pc, (i, _) in pairs.items():
+        for pc, (i, _) in flat.items():
             sl = slice(at, at + i.size)
             at += i.size
             old = self.near[pc]
             updated = old.replaced(mask, all_i[sl], all_j[sl], all_d[sl])
             if len(updated) == 0 and len(old) > 0:
+                kernel = base.with_legs(changed, legs.p0[changed], legs.p1[changed])
                 updated = self._build_class(new_plan, kernel, legs, pc)
             near[pc] = updated
-        return Clearance(plan=new_plan, kernel=kernel, near=near, method="incremental", _legs=legs)
+        lazy = _LazyKernel(base, changed, legs.p0[changed], legs.p1[changed])
+        return Clearance(plan=new_plan, near=near, method="incremental", _legs=legs, _kernel=lazy)
+
+    @staticmethod
+    def _hits(
+        base: PairKernel, rows: Rows, idx: IntArray, cols: slice, limit: float
+    ) -> tuple[IntArray, IntArray]:
+        if idx.size == 0:
+            return idx, idx
+        ri, ci = base.box_hits(rows, cols, limit)
+        return idx[ri], (ci + cols.start).astype(np.int64)
 
     # -- figures -----------------------------------------------------------------------------
     def class_min(self, pc: PairClass) -> float:
@@ -167,55 +240,58 @@ class Clearance:
             return float(ns.d.min())
         return float("inf")
 
-    def _pair(self, pc: PairClass, pos: int) -> ClosestPair:
-        ns = self.near[pc]
-        a, b = int(ns.i[pos]), int(ns.j[pos])
-        d, s, t = self.kernel.exact(np.array([a]), np.array([b]))
-        legs = self._legs
-        pa = legs.p0[a] + s[0] * (legs.p1[a] - legs.p0[a])
-        pb = legs.p0[b] + t[0] * (legs.p1[b] - legs.p0[b])
-        where = self.plan.frame.to_geodetic((pa + pb) / 2.0)
-        return ClosestPair(
-            leg_a=a,
-            leg_b=b,
-            leg_a_text=legs.describe(a),
-            leg_b_text=legs.describe(b),
-            distance_m=float(d[0]),
-            point_a=_t3(pa),
-            point_b=_t3(pb),
-            where=_t3(where),
-            pair_class=pc,
-        )
-
     def worst(self, count: int = 5) -> list[ClosestPair]:
-        """The ``count`` closest pairs over all classes, closest first."""
-        cands: list[tuple[float, PairClass, int]] = []
+        """The ``count`` closest pairs over all classes, closest first (one batched pass)."""
+        cands: list[tuple[float, PairClass, int, int]] = []
         for pc, ns in self.near.items():
             for pos in ns.smallest(count):
-                cands.append((float(ns.d[pos]), pc, int(pos)))
+                cands.append((float(ns.d[pos]), pc, int(ns.i[pos]), int(ns.j[pos])))
         cands.sort(key=lambda x: x[0])
-        return [self._pair(pc, pos) for _, pc, pos in cands[:count]]
+        cands = cands[:count]
+        if not cands:
+            return []
+        a = np.array([c[2] for c in cands], dtype=np.int64)
+        b = np.array([c[3] for c in cands], dtype=np.int64)
+        legs = self._legs
+        d, s, t = segment_distance(legs.p0[a], legs.p1[a], legs.p0[b], legs.p1[b])
+        pa = legs.p0[a] + s[:, None] * (legs.p1[a] - legs.p0[a])
+        pb = legs.p0[b] + t[:, None] * (legs.p1[b] - legs.p0[b])
+        return [
+            ClosestPair(
+                leg_a=int(a[m]),
+                leg_b=int(b[m]),
+                leg_a_text=legs.describe(int(a[m])),
+                leg_b_text=legs.describe(int(b[m])),
+                distance_m=float(d[m]),
+                point_a=_t3(pa[m]),
+                point_b=_t3(pb[m]),
+                pair_class=cands[m][1],
+                frame=self.plan.frame,
+            )
+            for m in range(len(cands))
+        ]
 
     def access_conflicts(self) -> tuple[tuple[int, int], ...]:
         """Drone pairs whose launch/landing legs come closer than the requirement."""
         ns = self.near[PairClass.PADS]
         bad = ns.d < self.plan.requirement_m
-        owners = self.kernel.owner
+        owners = self._legs.owner
         pairs = {
             tuple(sorted((int(owners[a]), int(owners[b]))))
             for a, b in zip(ns.i[bad], ns.j[bad], strict=True)
         }
         return tuple(sorted(pairs))  # type: ignore[arg-type]
 
-    def report(self) -> ClearanceReport:
+    def report(self, *, worst: int = 5) -> ClearanceReport:
+        """The figures; ``worst`` is how many closest pairs to describe (1 on the edit path)."""
         cfg = self.plan.config
         req = cfg.requirement_m
         circ = self.class_min(PairClass.CIRCULATION)
         acc = self.class_min(PairClass.ACCESS)
         pads = self.class_min(PairClass.PADS)
         time_divided = cfg.pads.layout == "site"
-        worst = self.worst(5)
-        closest = worst[0] if worst else None
+        pairs = self.worst(max(worst, 1))
+        closest = pairs[0] if pairs else None
         ok = circ >= req and acc >= req and (pads >= req or time_divided)
         return ClearanceReport(
             requirement_m=req,
@@ -227,7 +303,7 @@ class Clearance:
             pads_min_m=pads,
             pads_time_divided=time_divided,
             closest=closest,
-            worst_pairs=tuple(worst),
+            worst_pairs=tuple(pairs),
             method=self.method,
             ok=bool(ok),
         )

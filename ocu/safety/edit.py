@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from ocu.planning.plan import Plan
 from ocu.safety.clearance import Clearance, ClearanceReport
-from ocu.safety.convexity import convexity_problem
+from ocu.safety.convexity import moved_convexity_problem
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,11 +42,16 @@ def check_move(
     """Check moving ``vertex`` of ``cell`` to (lat, lon) against the current certificate."""
     t0 = time.perf_counter()
     plan = current.plan
-    moved = plan.with_vertex(cell, vertex, lat, lon)
-    changed = plan.legs_touching(cell, vertex)
+    moved, changed = plan.moved_vertex(cell, vertex, lat, lon)
     cert = current.moved(moved, changed)
-    problem = convexity_problem(moved.cells[cell].xy)
-    report = cert.report()
+    before = current.convexity
+    problem = moved_convexity_problem(
+        plan.cells[cell].xy, moved.cells[cell].xy, vertex, before[cell]
+    )
+    cert.__dict__["convexity"] = tuple(
+        problem if c.index == cell else before[c.index] for c in moved.cells
+    )
+    report = cert.report(worst=1)
     elapsed = time.perf_counter() - t0
     if problem is not None:
         reason = f"rejected: {problem}; keep the polygon strictly convex (Section VI, rule 1)"

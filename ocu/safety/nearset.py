@@ -64,8 +64,12 @@ class NearSet:
 
     def smallest(self, count: int) -> IntArray:
         """Positions of the ``count`` closest pairs, closest first."""
-        order = np.argsort(self.d, kind="stable")
-        return order[:count].astype(np.int64)
+        if count == 1 and self.d.size:
+            return np.array([int(np.argmin(self.d))], dtype=np.int64)
+        if self.d.size <= count:
+            return np.argsort(self.d, kind="stable").astype(np.int64)
+        part = np.argpartition(self.d, count - 1)[:count]
+        return part[np.argsort(self.d[part], kind="stable")].astype(np.int64)
 
     def replaced(self, changed: BoolArray, i: IntArray, j: IntArray, d: FloatArray) -> NearSet:
         """Drop every pair touching a changed leg; add the new pairs ``(i, j, d)`` under limit.

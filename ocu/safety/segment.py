@@ -7,6 +7,8 @@ branch-free with numpy so one call handles millions of pairs. Robust for paralle
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -32,35 +34,44 @@ def segment_distance(
     b = np.einsum("...i,...i->...", d1, d2)
     c = np.einsum("...i,...i->...", d1, r)
     f = np.einsum("...i,...i->...", d2, r)
-    s, t = _closest_params(a, b, c, e, f)
+    s, t = closest_params(a, b, c, e, f)
     diff = r + s[..., None] * d1 - t[..., None] * d2
     dist = np.sqrt(np.einsum("...i,...i->...", diff, diff))
     return dist, s, t
 
 
-def _closest_params(
+def closest_params(
     a: FloatArray, b: FloatArray, c: FloatArray, e: FloatArray, f: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """Parameters (s, t) of the closest points, from the five dot products of Ericson 5.1.9."""
-    a_pt = a <= _EPS
-    e_pt = e <= _EPS
-    safe_a = np.where(a_pt, 1.0, a)
-    safe_e = np.where(e_pt, 1.0, e)
-    denom = a * e - b * b
-    # Non-parallel: the unconstrained minimiser along the first segment, clamped.
-    parallel = denom <= 1e-12 * a * e
-    s = np.where(parallel, 0.0, np.clip((b * f - c * e) / np.where(parallel, 1.0, denom), 0, 1))
-    t = (b * s + f) / safe_e
-    # t outside [0, 1]: clamp it and recompute s for that end of the second segment.
-    s = np.where(t < 0.0, np.clip(-c / safe_a, 0.0, 1.0), s)
-    s = np.where(t > 1.0, np.clip((b - c) / safe_a, 0.0, 1.0), s)
-    t = np.clip(t, 0.0, 1.0)
-    # Degenerate segments (points).
-    s = np.where(a_pt, 0.0, s)
-    t = np.where(a_pt, np.clip(f / safe_e, 0.0, 1.0), t)
-    s = np.where(e_pt & ~a_pt, np.clip(-c / safe_a, 0.0, 1.0), s)
-    t = np.where(e_pt, 0.0, t)
+    """Parameters (s, t) of the closest points from the dot products ``a = d1.d1``,
+    ``b = d1.d2``, ``c = d1.r``, ``e = d2.d2``, ``f = d2.r`` (``r = p0 - q0``).
+
+    Ericson's clamping sequence written without branches: the clamped interior ``s``, then
+    the best ``t`` for it, then the best ``s`` for that ``t``. Each step can only lower the
+    distance and Ericson's case analysis shows the result is the minimum. For (near-)parallel
+    segments the first ``s`` is arbitrary in [0, 1], which is still right; for a point segment
+    its parameter is arbitrary and irrelevant (its direction is zero), so the safe divisions
+    below need no special case.
+    """
+    denom = np.maximum(a * e - b * b, 1e-300)
+    s = np.clip((b * f - c * e) / denom, 0.0, 1.0)
+    t = np.clip((b * s + f) / np.maximum(e, _EPS), 0.0, 1.0)
+    s = np.clip((b * t - c) / np.maximum(a, _EPS), 0.0, 1.0)
     return s, t
+
+
+@dataclass(frozen=True, slots=True)
+class Rows:
+    """Per-leg terms of a block of row legs (relative to a kernel's origin)."""
+
+    p0: FloatArray
+    d: FloatArray
+    a: FloatArray
+    p0d: FloatArray
+    pp: FloatArray
+    lo: FloatArray
+    hi: FloatArray
+    owner: NDArray[np.int64]
 
 
 class PairKernel:
@@ -111,21 +122,43 @@ class PairKernel:
         self._hiT = np.ascontiguousarray(np.maximum(self._p0, self._p1).T)
         self._owner = np.asarray(owner, dtype=np.int64)
 
-    def box_pairs(
-        self, rows: NDArray[np.int64], cols: slice, limit: float
-    ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """Pairs (rows x cols, different owners) whose bounding boxes are within ``limit``.
+    def rows_of(self, p0: FloatArray, p1: FloatArray, owner: NDArray[np.int64]) -> Rows:
+        """Row terms for arbitrary segments (e.g. moved legs) against this kernel's columns."""
+        q0 = np.ascontiguousarray(p0 - self.origin)
+        d = np.ascontiguousarray(p1 - p0)
+        return Rows(
+            p0=q0,
+            d=d,
+            a=np.einsum("ij,ij->i", d, d),
+            p0d=np.einsum("ij,ij->i", q0, d),
+            pp=np.einsum("ij,ij->i", q0, q0),
+            lo=np.minimum(q0, q0 + d),
+            hi=np.maximum(q0, q0 + d),
+            owner=np.asarray(owner, dtype=np.int64),
+        )
 
-        A cheap, conservative filter: the box distance never exceeds the segment distance.
-        """
-        if rows.size == 0:
-            empty = np.zeros(0, dtype=np.int64)
-            return empty, empty
+    def rows(self, idx: NDArray[np.int64]) -> Rows:
+        """Row terms of this kernel's own legs ``idx``."""
+        return Rows(
+            p0=self._p0[idx],
+            d=self._d[idx],
+            a=self._a[idx],
+            p0d=self._p0d[idx],
+            pp=self._pp[idx],
+            lo=self._loT[:, idx].T,
+            hi=self._hiT[:, idx].T,
+            owner=self._owner[idx],
+        )
+
+    def box_hits(self, rows: Rows, cols: slice, limit: float) -> tuple[NDArray[np.intp], ...]:
+        """Positions (row, column - cols.start) of pairs of different owners whose bounding
+        boxes are within ``limit``: a cheap, conservative filter (box distance never exceeds
+        the segment distance)."""
         d2: FloatArray | None = None
         for ax in range(3):
             lo_c, hi_c = self._loT[ax, cols], self._hiT[ax, cols]
-            gap = lo_c[None, :] - self._hiT[ax, rows][:, None]
-            np.maximum(gap, self._loT[ax, rows][:, None] - hi_c[None, :], out=gap)
+            gap = lo_c[None, :] - rows.hi[:, ax, None]
+            np.maximum(gap, rows.lo[:, ax, None] - hi_c[None, :], out=gap)
             np.maximum(gap, 0.0, out=gap)
             gap *= gap
             if d2 is None:
@@ -134,19 +167,18 @@ class PairKernel:
                 d2 += gap
         assert d2 is not None
         hit = d2 <= limit * limit
-        hit &= self._owner[rows, None] != self._owner[cols][None, :]
-        ri, ci = np.nonzero(hit)
-        first = cols.start or 0
-        return rows[ri].astype(np.int64), (ci + first).astype(np.int64)
+        hit &= rows.owner[:, None] != self._owner[cols][None, :]
+        return tuple(np.nonzero(hit))
 
     def squared(
-        self, rows: NDArray[np.int64], cols: NDArray[np.int64] | slice = _ALL
+        self, rows: NDArray[np.int64] | Rows, cols: NDArray[np.int64] | slice = _ALL
     ) -> FloatArray:
         """Squared distances, shape (len(rows), len(cols)); pairs of one owner are +inf.
 
-        ``cols`` may be a slice (a view, no copy: the fast path) or an index array.
+        ``rows`` are leg indices or :class:`Rows` terms; ``cols`` a slice (a view, no copy:
+        the fast path) or an index array.
         """
-        p0r, dr = self._p0[rows], self._d[rows]
+        r = rows if isinstance(rows, Rows) else self.rows(rows)
         p0cT, dcT = self._p0T[:, cols], self._dT[:, cols]
         a_c, p0d_c, pp_c, own_c = (
             self._a[cols],
@@ -154,19 +186,19 @@ class PairKernel:
             self._pp[cols],
             self._owner[cols],
         )
-        b = dr @ dcT
-        c = dr @ p0cT
-        np.subtract(self._p0d[rows, None], c, out=c)
-        f = p0r @ dcT
+        b = r.d @ dcT
+        c = r.d @ p0cT
+        np.subtract(r.p0d[:, None], c, out=c)
+        f = r.p0 @ dcT
         f -= p0d_c[None, :]
-        rr = p0r @ p0cT
+        rr = r.p0 @ p0cT
         rr *= -2.0
-        rr += self._pp[rows, None]
+        rr += r.pp[:, None]
         rr += pp_c[None, :]
-        d2 = _projected_min(self._a[rows, None], b, c, a_c[None, :], f)
+        d2 = _projected_min(r.a[:, None], b, c, a_c[None, :], f)
         d2 += rr
         np.maximum(d2, 0.0, out=d2)
-        d2[self._owner[rows, None] == own_c[None, :]] = np.inf
+        d2[r.owner[:, None] == own_c[None, :]] = np.inf
         return d2
 
     def with_legs(self, idx: NDArray[np.int64], p0: FloatArray, p1: FloatArray) -> PairKernel:
