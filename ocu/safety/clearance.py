@@ -66,13 +66,26 @@ class ClearanceReport:
     method: str
     ok: bool
 
+    def _closest_in(self, classes: set[PairClass]) -> ClosestPair | None:
+        return next((p for p in self.worst_pairs if p.pair_class in classes), None)
+
     def verdict(self) -> str:
         """One plain sentence: PASS/FAIL, the figure, the pair and what to do."""
         req = (
             f"{self.requirement_m:.2f} m (separation {self.separation_m:g} m + 2 x corridor "
             f"{self.corridor_m:g} m)"
         )
-        c = self.closest
+        space = {PairClass.CIRCULATION, PairClass.ACCESS}
+        if not self.pads_time_divided:
+            space.add(PairClass.PADS)
+        figures = {
+            PairClass.CIRCULATION: self.circulation_min_m,
+            PairClass.ACCESS: self.access_min_m,
+            PairClass.PADS: self.pads_min_m,
+        }
+        worst_class = min(space, key=lambda pc: figures[pc])
+        figure = figures[worst_class]
+        c = self._closest_in({worst_class})
         pair = f" between {c.leg_a_text} and {c.leg_b_text}" if c else ""
         if self.ok:
             extra = ""
@@ -81,12 +94,16 @@ class ClearanceReport:
                     f"; launch/landing legs come within {self.pads_min_m:.2f} m of each other"
                     " and rely on the time-division launch schedule"
                 )
-            return f"PASS: minimum clearance {self.min_m:.2f} m{pair} meets {req}{extra}."
-        return (
-            f"FAIL: minimum clearance {self.min_m:.3f} m{pair} is below {req}. Raise H - L, "
-            "enlarge the radius, choose another n, or fly fewer drones per cell "
-            "(`ocu plan --advise` shows what works)."
-        )
+            return f"PASS: minimum clearance {figure:.2f} m{pair} meets {req}{extra}."
+        fix = {
+            PairClass.CIRCULATION: "Raise H - L, enlarge the radius, choose another n, or fly "
+            "fewer drones per cell (`ocu plan --advise` shows what works).",
+            PairClass.ACCESS: "Move the pads (pads.offset_m) or the maintenance site so launch "
+            "and landing legs stay clear of the circulation.",
+            PairClass.PADS: "Space the pads further apart (a larger pads.offset_m or radius), or "
+            "use pads.layout = 'site' with the time-division launch schedule.",
+        }[worst_class]
+        return f"FAIL: minimum clearance {figure:.3f} m{pair} is below {req}. {fix}"
 
 
 class _LazyKernel:
@@ -241,13 +258,20 @@ class Clearance:
         return float("inf")
 
     def worst(self, count: int = 5) -> list[ClosestPair]:
-        """The ``count`` closest pairs over all classes, closest first (one batched pass)."""
+        """The ``count`` closest pairs over all classes plus the closest of each class,
+        closest first (one batched pass)."""
         cands: list[tuple[float, PairClass, int, int]] = []
         for pc, ns in self.near.items():
             for pos in ns.smallest(count):
                 cands.append((float(ns.d[pos]), pc, int(ns.i[pos]), int(ns.j[pos])))
         cands.sort(key=lambda x: x[0])
-        cands = cands[:count]
+        # the overall closest, and each class's closest so every figure can name its pair
+        firsts = [
+            next(c for c in cands if c[1] is pc)
+            for pc in PairClass
+            if any(c[1] is pc for c in cands)
+        ]
+        cands = sorted(set(cands[:count]) | set(firsts), key=lambda x: x[0])
         if not cands:
             return []
         a = np.array([c[2] for c in cands], dtype=np.int64)
