@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import statistics
 import subprocess
 import sys
@@ -70,15 +69,22 @@ def naive_all_pairs(plan: Plan, chunk: int = 200_000) -> float:
     return best
 
 
-def peak_memory(k: int, n: int) -> float:
+def peak_memory(k: int, n: int, what: str) -> tuple[float, float]:
+    """(peak RSS, growth) in MiB of a fresh process doing ``what`` (VmHWM: exec resets it)."""
     code = (
-        "import resource, sys; sys.path.insert(0, 'bench');"
+        "import sys; sys.path.insert(0, 'bench');"
         "from clearance import make_plan; from ocu.safety.clearance import Clearance;"
-        f"Clearance.build(make_plan({k}, {n})).report();"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+        "import re;"
+        "from ocu.safety.search import all_pairs_near;"
+        f"plan = make_plan({k}, {n}); _ = plan.legs;"
+        "base = int(re.search(r'VmRSS:\\s+(\\d+)', open('/proc/self/status').read())[1]);"
+        f"{what};"
+        "hwm = int(re.search(r'VmHWM:\\s+(\\d+)', open('/proc/self/status').read())[1]);"
+        "print(base, hwm)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    return int(out.stdout.strip()) / 1024.0
+    base, hwm = (int(x) / 1024.0 for x in out.stdout.split())
+    return hwm, hwm - base
 
 
 def main() -> None:
@@ -114,6 +120,13 @@ def main() -> None:
         lat, lon = lat_lon[j] + rng.normal(scale=2e-5, size=2)
         verdict = check_move(cert, cell=0, vertex=j, lat=float(lat), lon=float(lon))
         edit_times.append(verdict.elapsed_s)
+    peak = peak_memory(args.k, args.n, "Clearance.build(plan).report()")
+    peak_general = peak_memory(
+        args.k,
+        args.n,
+        "kern = Clearance.build(plan).kernel; c = plan.legs.indices(plan.legs.circulation);"
+        "all_pairs_near(kern, c, c)",
+    )
     result = {
         "k": args.k,
         "n": args.n,
@@ -127,8 +140,10 @@ def main() -> None:
         "naive_minus_symmetric_m": abs(naive_min - cert.class_min(PairClass.CIRCULATION)),
         "edit_check_median_ms": 1e3 * statistics.median(edit_times),
         "edit_check_p90_ms": 1e3 * float(np.percentile(edit_times, 90)),
-        "full_certificate_peak_rss_mib": peak_memory(args.k, args.n),
-        "this_process_peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "full_certificate_peak_rss_mib": peak[0],
+        "full_certificate_rss_growth_mib": peak[1],
+        "general_all_pairs_peak_rss_mib": peak_general[0],
+        "general_all_pairs_rss_growth_mib": peak_general[1],
     }
     print(json.dumps(result, indent=2))
 
