@@ -214,7 +214,7 @@ class MissionRunner:
                 return
             fl.fly_to_local(
                 n, e, float(p[2]), radius=0.5,
-                arrive=lambda: fl.descend_and_land(lambda: self._landed(seq)),
+                arrive=lambda: fl.descend_and_land(lambda: self._landed(seq), over=(n, e)),
             )  # fmt: skip
             return
         hold = 0.0

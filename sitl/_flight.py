@@ -127,11 +127,13 @@ class Flight:
         self._on_timer = callback
         self.v.fleet.timer_at[self.i] = self.v.now + max(seconds, 0.0)
 
-    def descend_and_land(self, done: Callback | None = None) -> None:
+    def descend_and_land(
+        self, done: Callback | None = None, over: tuple[float, float] | None = None
+    ) -> None:
         self._motion(touchdown=done or self._landed_disarm)
         self.taking_off = False
         if self.airborne:
-            self.v.fleet.kin.land(self.i)
+            self.v.fleet.kin.land(self.i, *(over or (None, None)))
         elif self.armed:
             self.disarm(force=True, reason="landed")
 
@@ -299,7 +301,7 @@ class Flight:
 
         def final() -> None:
             self.rtl_stage = "land"
-            self.descend_and_land(land_done)
+            self.descend_and_land(land_done, over=(hn, he))
 
         def go_home() -> None:
             self.rtl_stage = "return"

@@ -81,9 +81,11 @@ class Kinematics:
         """Hold the current position (stop, without an arrival event)."""
         self.fly_to(i, *self.pos[i])
 
-    def land(self, i: int) -> None:
-        """Descend vertically at the land speed until the ground."""
+    def land(self, i: int, north: float | None = None, east: float | None = None) -> None:
+        """Descend at the land speed until the ground, over ``north``/``east`` (default: here)."""
         self.target[i, :2] = self.pos[i, :2]
+        if north is not None and east is not None:
+            self.target[i, :2] = (north, east)
         self.target[i, 2] = 0.0
         self.leg_start[i] = self.pos[i]
         self.landing[i] = True
