@@ -195,6 +195,9 @@ class ControlServer:
             reply: dict[str, Any] = {"id": req_id, "ok": True, "result": result}
         except (SitlError, TypeError, ValueError) as exc:
             reply = {"id": req_id, "ok": False, "error": str(exc)}
+        except Exception as exc:  # a bug: answer rather than kill the swarm
+            log.exception("control request failed")
+            reply = {"id": req_id, "ok": False, "error": f"internal error: {exc!r}"}
         try:
             self.endpoint.sock.sendto(json.dumps(reply).encode(), addr)
         except OSError:

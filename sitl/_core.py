@@ -225,7 +225,10 @@ class SwarmCore:
             if now >= next_poll:
                 next_poll = now + MISSION_POLL_S
                 for v in self.vehicles:
-                    v.mission.poll()
+                    try:
+                        v.mission.poll()
+                    except Exception:
+                        log.exception("vehicle %d: mission poll failed", v.sysid)
         self._run_calls()
 
     def _drain_wake(self) -> None:
@@ -254,27 +257,31 @@ class SwarmCore:
         t = clock.advance()
         ev = self.fleet.step(clock.dt, t)
         vs = self.vehicles
-        for i in ev.gps_fix.tolist():
-            vs[i].flight.on_gps_fix()
-        for i in ev.crashed.tolist():
-            vs[i].flight.on_crashed()
-        for i in ev.touchdown.tolist():
-            vs[i].flight.on_touchdown()
-        for i in ev.battery_empty.tolist():
-            vs[i].flight.on_battery_empty()
-        for i in ev.arrived.tolist():
-            vs[i].flight.on_arrived()
-        for i in ev.timer.tolist():
-            vs[i].flight.on_timer()
-        for i in ev.auto_disarm.tolist():
-            vs[i].flight.disarm(force=True, reason="auto disarm")
+        events: list[tuple[Any, str]] = [
+            (ev.gps_fix, "on_gps_fix"),
+            (ev.crashed, "on_crashed"),
+            (ev.touchdown, "on_touchdown"),
+            (ev.battery_empty, "on_battery_empty"),
+            (ev.arrived, "on_arrived"),
+            (ev.timer, "on_timer"),
+            (ev.auto_disarm, "auto_disarm"),
+        ]
+        for indices, name in events:
+            for i in indices.tolist():
+                try:
+                    getattr(vs[i].flight, name)()
+                except Exception:
+                    log.exception("vehicle %d: %s failed", vs[i].sysid, name)
         vi, si = self.streams.due(t)
         if vi.size:
             alive = self.fleet.alive
             for i, k in zip(vi.tolist(), si.tolist(), strict=True):
                 v = vs[i]
                 if alive[i] and v.linked:
-                    v.send_stream(k)
+                    try:
+                        v.send_stream(k)
+                    except Exception:
+                        log.exception("vehicle %d: telemetry %d failed", v.sysid, k)
         self.steps_run += 1
 
     # --------------------------------------------------------------------------- close

@@ -169,6 +169,9 @@ class Flight:
         if self.armed and not self.airborne:
             self.disarm(force=True, reason="battery")
 
+    def auto_disarm(self) -> None:
+        self.disarm(force=True, reason="auto disarm")
+
     def on_gps_fix(self) -> None:
         if self.home is None:
             self.home = self.position()

@@ -200,4 +200,7 @@ class Channel:
                 continue
             self.rx_messages += 1
             if deliver is not None:
-                deliver(msg, self, frame)
+                try:
+                    deliver(msg, self, frame)
+                except Exception:
+                    log.exception("%s: handling %s failed", self.endpoint.name, msg.get_type())

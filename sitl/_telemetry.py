@@ -121,6 +121,14 @@ CAPABILITIES = (
 )  # fmt: skip
 
 
+def _i16(x: float) -> int:
+    return max(-32768, min(32767, int(x)))
+
+
+def _i32(x: float) -> int:
+    return max(-(2**31), min(2**31 - 1, int(x)))
+
+
 def time_boot_ms(v: Vehicle) -> int:
     return max(0, int((v.now - float(v.fleet.boot_time[v.i])) * 1000.0)) & 0xFFFFFFFF
 
@@ -163,7 +171,7 @@ def sys_status(v: Vehicle) -> mavlink.MAVLink_message:
         healthy &= ~(M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK)
     volts = b.voltage_of(i)
     return M.MAVLink_sys_status_message(
-        _SENSORS, _SENSORS, healthy, 150, int(volts * 1000), int(b.current_a[i] * 100),
+        _SENSORS, _SENSORS, healthy, 150, min(int(volts * 1000), 65535), _i16(b.current_a[i] * 100),
         battery_remaining(v), 0, 0, 0, 0, 0, 0, 0, 0, 0,
     )  # fmt: skip
 
@@ -186,7 +194,7 @@ def gps_raw_int(v: Vehicle) -> mavlink.MAVLink_message:
     h_acc = int(max(300.0, 1000.0 * 2.0 * float(f.kin.gps_sigma[i])))
     return M.MAVLink_gps_raw_int_message(
         usec, M.GPS_FIX_TYPE_3D_FIX, round(lat * 1e7), round(lon * 1e7),
-        int(alt * 1000), 80, 120, int(speed * 100), int(cog * 100) % 36000, 14,
+        int(alt * 1000), 80, 120, min(int(speed * 100), 65535), int(cog * 100) % 36000, 14,
         int(alt * 1000), h_acc, int(h_acc * 1.5), 150, 0, 0,
     )  # fmt: skip
 
@@ -200,8 +208,8 @@ def global_position_int(v: Vehicle) -> mavlink.MAVLink_message:
     hdg = int(math.degrees(float(f.kin.yaw[i])) % 360.0 * 100) % 36000
     return M.MAVLink_global_position_int_message(
         time_boot_ms(v), round(lat * 1e7), round(lon * 1e7), int(alt * 1000),
-        int((alt - v.flight.home_alt()) * 1000), int(vel[0] * 100), int(vel[1] * 100),
-        int(-vel[2] * 100), hdg,
+        int((alt - v.flight.home_alt()) * 1000), _i16(vel[0] * 100), _i16(vel[1] * 100),
+        _i16(-vel[2] * 100), hdg,
     )  # fmt: skip
 
 
@@ -235,8 +243,8 @@ def battery_status(v: Vehicle) -> mavlink.MAVLink_message:
         state, fault = M.MAV_BATTERY_CHARGE_STATE_OK, 0
     return M.MAVLink_battery_status_message(
         0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells,
-        int(b.current_a[i] * 100), int(b.consumed_mah[i]), int(consumed_wh * 36.0),
-        remaining, min(t_left, 2**31 - 1), state, [0, 0, 0, 0], 0, fault,
+        _i16(b.current_a[i] * 100), _i32(b.consumed_mah[i]), _i32(consumed_wh * 36.0),
+        remaining, _i32(t_left), state, [0, 0, 0, 0], 0, fault,
     )  # fmt: skip
 
 

@@ -97,8 +97,7 @@ class Gcs:
     def drain(self, seconds: float = 0.05) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            if self.m.recv_match(blocking=True, timeout=0.01) is None:
-                break
+            self.m.recv_match(blocking=True, timeout=0.01)
 
     def command(
         self,

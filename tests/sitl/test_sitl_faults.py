@@ -1,0 +1,167 @@
+"""Every fault of the control channel behaves, and can be cleared (real subprocess)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import pytest
+from sitl_helpers import HOME, Gcs, M, SitlProcess, control_raw, sitl_process
+
+GUIDED = 4
+
+
+@pytest.fixture(scope="module")
+def sitl() -> Iterator[SitlProcess]:
+    args = ["--vehicles", "6", "--home", HOME, "--base-port", "0", "--speedup", "5"]
+    with sitl_process(*args, "--control-port", "0", "--seed", "11", vehicles=6) as p:
+        yield p
+
+
+def _count(gcs: Gcs, seconds: float, src: int) -> list[int]:
+    """Sequence numbers of every message from ``src`` during ``seconds``."""
+    seqs: list[int] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        msg = gcs.m.recv_match(blocking=True, timeout=0.05)
+        if msg is not None and msg.get_srcSystem() == src and msg.get_type() != "BAD_DATA":
+            seqs.append(msg.get_seq())
+    return seqs
+
+
+def _fly(gcs: Gcs, sysid: int, alt: float) -> None:
+    assert gcs.wait_gps(sysid) is not None
+    assert gcs.set_mode(sysid, GUIDED) == M.MAV_RESULT_ACCEPTED
+    assert gcs.command(sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert gcs.command(sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt) == 0
+    p = gcs.recv("GLOBAL_POSITION_INT", src=sysid, timeout=10,
+                 cond=lambda p: p.relative_alt > alt * 1000 - 300)  # fmt: skip
+    assert p is not None
+
+
+def test_kill_silences_and_revive_reboots(sitl: SitlProcess) -> None:
+    gcs = Gcs(sitl.port(1))
+    try:
+        _fly(gcs, 1, 6.0)
+        sitl.control(cmd="kill", sysid=1)
+        gcs.drain(0.1)
+        assert _count(gcs, 1.0, 1) == []  # silent
+        assert gcs.command(1, M.MAV_CMD_REQUEST_MESSAGE, 148, retries=1) is None
+        state = sitl.control(cmd="state", sysid=1)
+        assert not state["alive"] and not state["armed"]
+        assert state["relative_alt"] < 0.1  # it fell
+        sitl.control(cmd="revive", sysid=1)
+        hb = gcs.recv("HEARTBEAT", src=1, src_comp=1, timeout=2)
+        assert hb is not None and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+        assert hb.custom_mode == 0  # rebooted into STABILIZE
+        pos = gcs.position(1)
+        assert pos.time_boot_ms < 3000 and pos.lat == 0  # fresh boot, no fix yet
+        assert gcs.wait_gps(1) is not None
+    finally:
+        gcs.close()
+
+
+def test_cut_link_is_silent_on_that_link_only(sitl: SitlProcess) -> None:
+    gcs = Gcs(sitl.port(2))
+    agent = Gcs(sitl.port(2, "companion"), sysid=2, compid=191)
+    try:
+        assert gcs.recv("HEARTBEAT", src=2) is not None
+        sitl.control(cmd="link", sysid=2, link="gcs", cut=True)
+        gcs.drain(0.1)
+        assert _count(gcs, 0.8, 2) == []
+        assert agent.recv("HEARTBEAT", src=2, src_comp=1, timeout=1) is not None
+        assert gcs.command(2, M.MAV_CMD_REQUEST_MESSAGE, 148, retries=1) is None
+        sitl.control(cmd="clear", sysid=2, link="gcs")
+        assert gcs.command(2, M.MAV_CMD_REQUEST_MESSAGE, 148) == M.MAV_RESULT_ACCEPTED
+    finally:
+        gcs.close()
+        agent.close()
+
+
+def test_drop_duplicate_reorder_corrupt(sitl: SitlProcess) -> None:
+    gcs = Gcs(sitl.port(3))
+    try:
+        assert gcs.recv("HEARTBEAT", src=3) is not None
+        base = len(_count(gcs, 1.5, 3))
+        assert base > 80  # ~15.5 msg/s simulated at x5
+        sitl.control(cmd="link", sysid=3, link="gcs", drop=50.0)
+        dropped = len(_count(gcs, 1.5, 3))
+        assert 0.3 * base < dropped < 0.7 * base
+        sitl.control(cmd="link", sysid=3, link="gcs", drop=0.0, duplicate=100.0)
+        seqs = _count(gcs, 1.0, 3)
+        pairs = sum(1 for a, b in zip(seqs, seqs[1:], strict=False) if a == b)
+        assert pairs >= 0.4 * len(seqs)
+        sitl.control(cmd="link", sysid=3, link="gcs", duplicate=0.0, reorder=50.0)
+        seqs = _count(gcs, 1.5, 3)
+        backwards = sum(1 for a, b in zip(seqs, seqs[1:], strict=False) if 0 < (a - b) % 256 < 128)
+        assert backwards >= 5
+        sitl.control(cmd="link", sysid=3, link="gcs", reorder=0.0, corrupt=100.0)
+        gcs.drain(0.3)
+        errors_before = gcs.mav.total_receive_errors
+        assert _count(gcs, 1.0, 3) == []
+        assert gcs.mav.total_receive_errors > errors_before  # frames arrive, CRC fails
+        sitl.control(cmd="clear", sysid=3)
+        gcs.drain(0.3)
+        assert len(_count(gcs, 1.0, 3)) > 40
+        faults = sitl.control(cmd="state", sysid=3)["links"]["gcs"]["faults"]
+        assert faults == {
+            "cut": False,
+            "drop": 0.0,
+            "duplicate": 0.0,
+            "reorder": 0.0,
+            "corrupt": 0.0,
+        }
+    finally:
+        gcs.close()
+
+
+def test_battery_drain_fail_and_recharge(sitl: SitlProcess) -> None:
+    gcs = Gcs(sitl.port(4))
+    try:
+        assert gcs.wait_gps(4) is not None
+        sitl.control(cmd="battery", sysid=4, to_percent=15.0)
+        bs = gcs.recv("BATTERY_STATUS", src=4, cond=lambda b: b.battery_remaining <= 15)
+        assert bs is not None and bs.charge_state == M.MAV_BATTERY_CHARGE_STATE_LOW
+        assert bs.energy_consumed > 0 and bs.current_consumed > 0
+        assert bs.voltages[0] < 16_000
+        sitl.control(cmd="recharge", sysid=4)
+        bs = gcs.recv("BATTERY_STATUS", src=4, cond=lambda b: b.battery_remaining >= 99)
+        assert bs is not None
+        _fly(gcs, 4, 15.0)
+        with pytest.raises(AssertionError, match="disarmed"):
+            sitl.control(cmd="recharge", sysid=4)
+        # a faster drain shows in the true energy
+        e0 = sitl.control(cmd="state", sysid=4)["battery"]["energy_wh"]
+        time.sleep(0.4)
+        e1 = sitl.control(cmd="state", sysid=4)["battery"]["energy_wh"]
+        sitl.control(cmd="battery", sysid=4, drain_factor=20.0)
+        time.sleep(0.4)
+        e2 = sitl.control(cmd="state", sysid=4)["battery"]["energy_wh"]
+        assert (e1 - e2) > 8 * (e0 - e1)
+        # a failed battery: power is lost, the vehicle falls and disarms; the autopilot reports it
+        sitl.control(cmd="battery", sysid=4, drain_factor=1.0, fail=True)
+        bs = gcs.recv("BATTERY_STATUS", src=4, cond=lambda b: b.charge_state == 5)
+        assert bs is not None and bs.battery_remaining == 0  # MAV_BATTERY_CHARGE_STATE_FAILED
+        hb = gcs.recv(
+            "HEARTBEAT", src=4, src_comp=1, timeout=3, cond=lambda h: not h.base_mode & 128
+        )
+        assert hb is not None and hb.system_status == M.MAV_STATE_CRITICAL
+        assert gcs.position(4).relative_alt < 200
+        assert gcs.command(4, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
+        sitl.control(cmd="clear", sysid=4)
+        assert gcs.command(4, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert gcs.command(4, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
+    finally:
+        gcs.close()
+
+
+def test_control_channel_reports_errors(sitl: SitlProcess) -> None:
+    port = sitl.control_port
+    assert control_raw(port, b"not json")["ok"] is False
+    reply = control_raw(port, b'{"id": 7, "cmd": "kill", "sysid": 99}')
+    assert reply == {"id": 7, "ok": False, "error": "no vehicle with sysid 99"}
+    assert control_raw(port, b'{"cmd": "fly"}')["ok"] is False
+    bad = control_raw(port, b'{"cmd": "link", "sysid": 5, "link": "gcs", "drop": 150}')
+    assert bad["ok"] is False and "0..100" in bad["error"]
+    ping = sitl.control(cmd="ping")
+    assert ping["vehicles"] == 6 and ping["speedup"] == 5.0 and ping["sim_time"] > 0
