@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Iterator
 
@@ -89,11 +90,11 @@ def test_drop_duplicate_reorder_corrupt(sitl: SitlProcess) -> None:
         assert 0.3 * base < dropped < 0.7 * base
         sitl.control(cmd="link", sysid=3, link="gcs", drop=0.0, duplicate=100.0)
         seqs = _count(gcs, 1.0, 3)
-        pairs = sum(1 for a, b in zip(seqs, seqs[1:], strict=False) if a == b)
+        pairs = sum(1 for a, b in itertools.pairwise(seqs) if a == b)
         assert pairs >= 0.4 * len(seqs)
         sitl.control(cmd="link", sysid=3, link="gcs", duplicate=0.0, reorder=50.0)
         seqs = _count(gcs, 1.5, 3)
-        backwards = sum(1 for a, b in zip(seqs, seqs[1:], strict=False) if 0 < (a - b) % 256 < 128)
+        backwards = sum(1 for a, b in itertools.pairwise(seqs) if 0 < (a - b) % 256 < 128)
         assert backwards >= 5
         sitl.control(cmd="link", sysid=3, link="gcs", reorder=0.0, corrupt=100.0)
         gcs.drain(0.3)
