@@ -7,6 +7,7 @@ import sys
 import typer
 
 from ocu.cli.plan import plan_command
+from ocu.cli.serve import serve_command
 from ocu.errors import OcuError
 
 app = typer.Typer(
@@ -17,6 +18,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.command("plan")(plan_command)
+app.command("serve")(serve_command)
 
 
 @app.callback()

@@ -1,0 +1,33 @@
+"""The FastAPI application: routes, error mapping, OpenAPI at /docs."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+
+from ocu.api.routes import fleet, plan, stream, system
+from ocu.errors import ConfigError, EditRejected, OcuError, PlanError
+from ocu.service.ocu import OcuService
+from ocu.service.planbook import PlanConflict
+
+
+def create_app(ocu: OcuService, token: str) -> FastAPI:
+    app = FastAPI(
+        title="circulant-swarm OCU",
+        description="Ground station for k drones flying a circulant digraph G_n(1, k-1). "
+        "Changing requests need `Authorization: Bearer <token>`.",
+        version="0.1.0",
+    )
+    app.state.ocu = ocu
+    app.state.token = token
+
+    @app.exception_handler(OcuError)
+    async def _ocu_error(request: Request, exc: OcuError) -> JSONResponse:
+        code = 409 if isinstance(exc, PlanConflict | EditRejected) else 400
+        if isinstance(exc, ConfigError | PlanError):
+            code = 422 if isinstance(exc, ConfigError) else 400
+        return JSONResponse({"detail": str(exc)}, status_code=code)
+
+    for module in (system, plan, fleet, stream):
+        app.include_router(module.router)
+    return app

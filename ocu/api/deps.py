@@ -1,0 +1,44 @@
+"""Injected dependencies: the running service and the token guard of changing requests."""
+
+from __future__ import annotations
+
+import hmac
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from ocu.service.ocu import OcuService
+
+_bearer = HTTPBearer(auto_error=False, description="the OCU API token")
+
+
+def get_ocu(request: Request) -> OcuService:
+    ocu: OcuService = request.app.state.ocu
+    return ocu
+
+
+def require_token(
+    request: Request,
+    creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> None:
+    """Every request that changes something carries ``Authorization: Bearer <token>``."""
+    expected: str = request.app.state.token
+    given = creds.credentials if creds is not None else request.headers.get("x-ocu-token")
+    if not given:
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            "this request changes the mission: send the API token as "
+            "'Authorization: Bearer <token>'",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    if not hmac.compare_digest(given.encode(), expected.encode()):
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            "the API token is wrong",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+
+
+Ocu = Annotated[OcuService, Depends(get_ocu)]
+Token = Depends(require_token)

@@ -1,0 +1,85 @@
+"""The plan: read it, move a vertex (the edit check decides), make a new one."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Path
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field
+
+from ocu.api.deps import Ocu, Token
+from ocu.config import MissionConfig
+from ocu.export.geojson import plan_geojson
+from ocu.planning.waypoint_table import waypoint_table
+from ocu.summary import clearance_json, mission_json
+
+router = APIRouter(prefix="/api/plan", tags=["plan"])
+
+
+class VertexMove(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    lat: float = Field(ge=-90.0, le=90.0)
+    lon: float = Field(ge=-180.0, le=180.0)
+
+
+@router.get("")
+def read_plan(ocu: Ocu) -> dict[str, Any]:
+    """Vertices, cycles, schedule, revisit figures and the clearance certificate."""
+    m = ocu.planbook.mission
+    doc = mission_json(m)
+    doc["plan_id"] = ocu.planbook.plan_id
+    doc["edits"] = [list(e) for e in m.plan.edits]
+    doc["cycles"] = [
+        {
+            "drone": c.first_drone + i,
+            "cell": c.index,
+            "swarm_id": i,
+            "waypoints": [str(w) for w in c.cycle(i)],
+        }
+        for c in m.plan.cells
+        for i in range(c.k)
+    ]
+    return doc
+
+
+@router.get("/geojson")
+def read_geojson(ocu: Ocu) -> dict[str, Any]:
+    m = ocu.planbook.mission
+    return plan_geojson(m.plan, m.report)
+
+
+@router.get("/waypoints")
+def read_table(ocu: Ocu) -> list[dict[str, Any]]:
+    """The waypoint table every drone receives, in wire order."""
+    table = waypoint_table(ocu.planbook.mission.plan)
+    return [
+        {"seq": t.seq, "lat": t.lat, "lon": t.lon, "alt_m": t.alt, "name": t.name}
+        for t in table.items
+    ]
+
+
+@router.post(
+    "/cells/{cell}/vertices/{vertex}",
+    dependencies=[Token],
+    responses={409: {"description": "rejected: the reason and the clearance it would have had"}},
+)
+def move_vertex(
+    ocu: Ocu, move: VertexMove, cell: int = Path(ge=0), vertex: int = Path(ge=0)
+) -> JSONResponse:
+    """Move one vertex (Section VI). Accepted edits are pushed to every drone."""
+    verdict = ocu.move_vertex(cell=cell, vertex=vertex, lat=move.lat, lon=move.lon)
+    body = {
+        "accepted": verdict.accepted,
+        "reason": verdict.reason,
+        "clearance": clearance_json(verdict.report),
+        "check_ms": verdict.elapsed_s * 1e3,
+    }
+    return JSONResponse(body, status_code=200 if verdict.accepted else 409)
+
+
+@router.post("", dependencies=[Token], responses={409: {"description": "drones are flying"}})
+def new_plan(ocu: Ocu, config: MissionConfig) -> dict[str, Any]:
+    """Replace the plan (only while nothing flies; a failing plan is refused)."""
+    ocu.new_plan(config)
+    return read_plan(ocu)

@@ -1,0 +1,39 @@
+"""Health and the event log."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Query
+
+from ocu.api.deps import Ocu
+
+router = APIRouter(prefix="/api", tags=["system"])
+
+
+@router.get("/health")
+def health(ocu: Ocu) -> dict[str, Any]:
+    """Is the OCU up, and what does it see."""
+    return ocu.health()
+
+
+@router.get("/events")
+def events(
+    ocu: Ocu,
+    after: int = Query(0, ge=0, description="only events with a larger id"),
+    limit: int = Query(200, ge=1, le=5000),
+) -> list[dict[str, Any]]:
+    """The event log, oldest first."""
+    return [
+        {
+            "id": e.id,
+            "at": e.at,
+            "level": e.level,
+            "kind": e.kind,
+            "message": e.message,
+            "drone": e.drone,
+            "sysid": e.sysid,
+            "data": e.data,
+        }
+        for e in ocu.events.recent(after=after, limit=limit)
+    ]

@@ -1,0 +1,50 @@
+"""``ocu serve``: the ground station service (FastAPI on uvicorn, 127.0.0.1 by default)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Annotated
+
+import typer
+import uvicorn
+
+from ocu.api import create_app
+from ocu.config import load_mission
+from ocu.service.ocu import OcuService
+from ocu.settings import load_service
+
+
+def serve_command(
+    config: Annotated[Path, typer.Option("--config", "-c", help="mission + service TOML")],
+    host: Annotated[str | None, typer.Option(help="bind address (default 127.0.0.1)")] = None,
+    port: Annotated[int | None, typer.Option(help="HTTP port (default 8080)")] = None,
+    db: Annotated[Path | None, typer.Option(help="SQLite state file")] = None,
+    mavlink: Annotated[list[str] | None, typer.Option(help="pymavlink connection (repeat)")] = None,
+    log_level: Annotated[str, typer.Option(help="debug, info, warning")] = "info",
+) -> None:
+    """Run the OCU: MAVLink fleet link, Algorithm 1, REST API and live stream."""
+    settings = load_service(
+        config, {"host": host, "port": port, "db_path": db, "mavlink": mavlink or None}
+    )
+    mission = load_mission(config)
+    logging.basicConfig(level=log_level.upper(), format="%(asctime)s %(name)s %(message)s")
+    token = settings.token()
+    ocu = OcuService(settings, mission).start()
+    app = create_app(ocu, token)
+    where = settings.api_token_file or settings.db_path.with_name(settings.db_path.name + ".token")
+    typer.echo(
+        f"OCU on http://{settings.host}:{settings.port}/ (API docs at /docs); "
+        f"token in {where if settings.api_token is None else 'the configuration'}",
+        err=True,
+    )
+    try:
+        uvicorn.run(
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level=log_level.lower(),
+            access_log=False,
+        )
+    finally:
+        ocu.stop()

@@ -1,0 +1,1 @@
+"""Fleet state: every airframe the OCU hears, its binding to a swarm ID, and coverage."""

@@ -1,0 +1,129 @@
+"""The fleet: airframes by system id, updated from every MAVLink message the OCU receives.
+
+The per-message work is one dict lookup and a few attribute stores: the telemetry ingest
+benchmark runs through :meth:`Fleet.handle`. Agent messages (compid 191) are decoded by
+:mod:`ocu.fleet.agent_link`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ocu.fleet.airframe import COPTER_MODES, Airframe
+
+AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
+AGENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+GCS_TYPES = {mavlink.MAV_TYPE_GCS}
+
+Message = Any
+AgentHandler = Callable[[Airframe, Message, float], None]
+
+
+class Fleet:
+    """Live state of every airframe heard on any link."""
+
+    def __init__(
+        self,
+        *,
+        lost_after_s: float,
+        agent_handler: AgentHandler | None = None,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
+        self.lost_after_s = lost_after_s
+        self._clock = clock
+        self._agent_handler = agent_handler
+        self.airframes: dict[int, Airframe] = {}
+        self.lock = threading.Lock()
+        self.messages = 0
+        self._autopilot: dict[str, Callable[[Airframe, Message, float], None]] = {
+            "HEARTBEAT": _heartbeat,
+            "GLOBAL_POSITION_INT": _position,
+            "GPS_RAW_INT": _gps,
+            "SYS_STATUS": _sys_status,
+            "BATTERY_STATUS": _battery,
+            "EXTENDED_SYS_STATE": _extended,
+        }
+
+    def handle(self, msg: Message) -> None:
+        """Update from one received message (any system, any component)."""
+        self.messages += 1
+        sysid = msg.get_srcSystem()
+        af = self.airframes.get(sysid)
+        now = self._clock()
+        if af is None:
+            if msg.get_type() != "HEARTBEAT" or msg.type in GCS_TYPES:
+                return  # systems appear with a heartbeat; other ground stations are ignored
+            with self.lock:
+                af = self.airframes.setdefault(sysid, Airframe(sysid=sysid, first_seen=now))
+        comp = msg.get_srcComponent()
+        if comp == AGENT:
+            if self._agent_handler is not None:
+                self._agent_handler(af, msg, now)
+            return
+        if comp != AUTOPILOT:
+            return
+        fn = self._autopilot.get(msg.get_type())
+        if fn is not None:
+            af.last_seen = now
+            fn(af, msg, now)
+
+    def sweep(self) -> list[Airframe]:
+        """Mark airframes silent for longer than the timeout as lost; return the newly lost."""
+        now = self._clock()
+        newly = []
+        for af in list(self.airframes.values()):
+            silent = now - max(af.last_seen, af.agent.last_seen) > self.lost_after_s
+            if silent and not af.lost:
+                af.lost = True
+                newly.append(af)
+            elif not silent and af.lost:
+                af.lost = False
+        return newly
+
+    def get(self, sysid: int) -> Airframe | None:
+        return self.airframes.get(sysid)
+
+    def snapshot(self) -> list[dict[str, Any]]:
+        return [af.json() for af in sorted(self.airframes.values(), key=lambda a: a.sysid)]
+
+
+def _heartbeat(af: Airframe, m: Message, now: float) -> None:
+    af.custom_mode = m.custom_mode
+    af.mode = COPTER_MODES.get(m.custom_mode, f"MODE_{m.custom_mode}")
+    af.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    af.system_status = m.system_status
+
+
+def _position(af: Airframe, m: Message, now: float) -> None:
+    af.lat = m.lat * 1e-7
+    af.lon = m.lon * 1e-7
+    af.alt_rel_m = m.relative_alt * 1e-3
+    af.heading_deg = None if m.hdg == 65535 else m.hdg * 0.01
+    af.velocity_mps = (m.vx * 0.01, m.vy * 0.01, m.vz * 0.01)
+    af.position_time = now
+
+
+def _gps(af: Airframe, m: Message, now: float) -> None:
+    af.gps_fix = m.fix_type
+
+
+def _sys_status(af: Airframe, m: Message, now: float) -> None:
+    af.voltage_v = None if m.voltage_battery == 65535 else m.voltage_battery * 1e-3
+    if m.battery_remaining >= 0:
+        af.battery_pct = m.battery_remaining
+
+
+def _battery(af: Airframe, m: Message, now: float) -> None:
+    if m.energy_consumed >= 0:
+        af.energy_used_j = m.energy_consumed * 100.0  # hJ
+    if m.battery_remaining >= 0:
+        af.battery_pct = m.battery_remaining
+
+
+def _extended(af: Airframe, m: Message, now: float) -> None:
+    af.landed_state = m.landed_state

@@ -1,0 +1,207 @@
+"""Endpoints: where MAVLink bytes come in and go out.
+
+A UDP endpoint serves many vehicles: it remembers, per system id, the address that system last
+sent from, and sends a vehicle's messages there (pymavlink's ``udpin`` replies only to the last
+sender, which is wrong for a swarm on one port). ``udpin:H:P`` binds and answers whoever
+talks; ``udpout:H:P`` sends to a fixed peer. Other schemes (``tcp:``, serial devices) go through
+pymavlink's own connections. Each endpoint has its own MAVLink state (sequence numbers,
+signing) and may write every packet to a tlog.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ocu.errors import ConfigError
+from ocu.link.tlog import TlogWriter
+
+log = logging.getLogger("ocu.link")
+
+Message = Any  # pymavlink MAVLink_message (untyped library)
+Handler = Callable[[Message, "Endpoint"], None]
+
+
+def new_mavlink(source_system: int, source_component: int) -> Any:
+    mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+    mav.robust_parsing = True
+    return mav
+
+
+def _refuse_unsigned(mav: Any, msg_id: int) -> bool:
+    """With a key configured, unsigned input is ignored; RADIO_STATUS (from a local radio,
+    which cannot sign) is the spec's usual exception."""
+    return bool(msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS)
+
+
+class Endpoint:
+    """One MAVLink transport. Call :meth:`start`; messages go to ``handler``."""
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        source_system: int,
+        source_component: int,
+        handler: Handler,
+        tlog: TlogWriter | None = None,
+    ) -> None:
+        self.url = url
+        self.mav = new_mavlink(source_system, source_component)
+        self._handler = handler
+        self._tlog = tlog
+        self._lock = threading.Lock()
+        self._peers: dict[int, tuple[str, int]] = {}
+        self._fixed: tuple[str, int] | None = None
+        self._sock: socket.socket | None = None
+        self._conn: Any = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.rx_packets = 0
+        self.rx_bad = 0
+        scheme, _, rest = url.partition(":")
+        if scheme in ("udpin", "udp", "udpout"):
+            host, _, port = rest.rpartition(":")
+            try:
+                addr = (host or "127.0.0.1", int(port))
+            except ValueError:
+                raise ConfigError(f"{url!r}: the port must be a number") from None
+            self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+            if scheme == "udpout":
+                self._fixed = addr
+                self._sock.bind(("127.0.0.1" if addr[0].startswith("127.") else "", 0))
+            else:
+                try:
+                    self._sock.bind(addr)
+                except OSError as exc:
+                    raise ConfigError(f"cannot listen on {url}: {exc}") from None
+            self._sock.settimeout(0.2)
+        else:
+            try:
+                self._conn = mavutil.mavlink_connection(
+                    url,
+                    source_system=source_system,
+                    source_component=source_component,
+                    dialect="ardupilotmega",
+                    autoreconnect=True,
+                )
+            except Exception as exc:  # pymavlink raises bare exceptions for bad devices
+                raise ConfigError(f"cannot open {url}: {exc}") from None
+            self.mav = self._conn.mav
+            self.mav.robust_parsing = True
+
+    def setup_signing(self, key: bytes, *, link_id: int, timestamp: int) -> None:
+        """Sign everything sent; accept only correctly signed messages (MAVLink 2 signing).
+
+        ``timestamp`` is in the spec's units (10 us since 2015-01-01) and must never go back:
+        the service persists the last one it used.
+        """
+        signing = self.mav.signing
+        signing.secret_key = key
+        signing.link_id = link_id
+        signing.sign_outgoing = True
+        signing.timestamp = max(int(signing.timestamp or 0), timestamp)
+        signing.allow_unsigned_callback = _refuse_unsigned
+
+    @property
+    def signing_timestamp(self) -> int:
+        return int(self.mav.signing.timestamp or 0)
+
+    @property
+    def local_port(self) -> int | None:
+        return self._sock.getsockname()[1] if self._sock is not None else None
+
+    def knows(self, sysid: int) -> bool:
+        return sysid in self._peers or self._fixed is not None or self._conn is not None
+
+    def start(self) -> Endpoint:
+        self._thread = threading.Thread(target=self._run, name=f"mav {self.url}", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self._sock is not None:
+            self._sock.close()
+        if self._conn is not None:
+            self._conn.close()
+
+    # -- receive -----------------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                if self._sock is not None:
+                    try:
+                        data, addr = self._sock.recvfrom(65535)
+                    except TimeoutError:
+                        continue
+                    self.feed(data, addr)
+                else:
+                    msg = self._conn.recv_msg()
+                    if msg is None:
+                        self._stop.wait(0.005)
+                        continue
+                    self._deliver([msg], None)
+            except OSError:
+                if self._stop.is_set():
+                    return
+                self._stop.wait(0.1)
+            except Exception:  # one bad packet must never stop the link
+                log.exception("error handling MAVLink input on %s", self.url)
+
+    def feed(self, data: bytes, addr: tuple[str, int] | None) -> None:
+        """Parse one datagram and deliver its messages (also the ingest benchmark's entry)."""
+        try:
+            msgs = self.mav.parse_buffer(data)
+        except Exception:
+            self.rx_bad += 1
+            return
+        if msgs:
+            self._deliver(msgs, addr)
+
+    def _deliver(self, msgs: list[Message], addr: tuple[str, int] | None) -> None:
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                self.rx_bad += 1
+                continue
+            self.rx_packets += 1
+            sysid = msg.get_srcSystem()
+            if addr is not None and self._peers.get(sysid) != addr:
+                self._peers[sysid] = addr
+            if self._tlog is not None:
+                self._tlog.write(bytes(msg.get_msgbuf()))
+            self._handler(msg, self)
+
+    # -- send --------------------------------------------------------------------------------
+    def send(self, msg: Message, sysid: int | None = None) -> bool:
+        """Send to a system (its last address) or, with ``sysid`` None, to every known peer."""
+        with self._lock:
+            buf = msg.pack(self.mav)
+        if self._tlog is not None:
+            self._tlog.write(bytes(buf))
+        if self._conn is not None:
+            self._conn.write(buf)
+            return True
+        assert self._sock is not None
+        if self._fixed is not None:
+            targets = [self._fixed]
+        elif sysid is None:
+            targets = list(set(self._peers.values()))
+        else:
+            peer = self._peers.get(sysid)
+            targets = [peer] if peer else []
+        for t in targets:
+            try:
+                self._sock.sendto(buf, t)
+            except OSError as exc:
+                log.debug("send to %s failed: %s", t, exc)
+        return bool(targets)

@@ -1,0 +1,161 @@
+"""The link hub: every endpoint of the OCU, routing by system id, waiters and heartbeats.
+
+Messages from any endpoint reach every listener (the fleet state) and the waiters of the
+protocol clients (a mission upload waits for MISSION_REQUEST_INT from one system and
+component). Sends go to the endpoint the target system was last heard on.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ocu.link.endpoint import Endpoint, Message
+from ocu.link.tlog import TlogWriter
+
+Listener = Callable[[Message], None]
+
+MAV_COMP_ID_MISSIONPLANNER = mavlink.MAV_COMP_ID_MISSIONPLANNER
+
+
+@dataclass
+class _Waiter:
+    sysid: int
+    compid: int | None
+    types: frozenset[str]
+    q: queue.Queue[Message] = field(default_factory=queue.Queue)
+
+
+class LinkHub:
+    """All MAVLink endpoints of one OCU."""
+
+    def __init__(
+        self,
+        urls: Iterable[str],
+        *,
+        sysid: int = 255,
+        compid: int = MAV_COMP_ID_MISSIONPLANNER,
+        tlog: Path | None = None,
+        heartbeat_hz: float = 1.0,
+    ) -> None:
+        self.sysid = sysid
+        self.compid = compid
+        self._tlog = TlogWriter(tlog) if tlog else None
+        self._listeners: list[Listener] = []
+        self._waiters: list[_Waiter] = []
+        self._wlock = threading.Lock()
+        self._route: dict[int, Endpoint] = {}
+        self.endpoints = [
+            Endpoint(
+                u,
+                source_system=sysid,
+                source_component=compid,
+                handler=self._on_message,
+                tlog=self._tlog,
+            )
+            for u in urls
+        ]
+        self._hb_period = 1.0 / heartbeat_hz
+        self._stop = threading.Event()
+        self._hb_thread: threading.Thread | None = None
+        self.mav = self.endpoints[0].mav  # a packer for building messages
+
+    def start(self) -> LinkHub:
+        for ep in self.endpoints:
+            ep.start()
+        self._hb_thread = threading.Thread(
+            target=self._heartbeats, name="ocu heartbeat", daemon=True
+        )
+        self._hb_thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._hb_thread is not None:
+            self._hb_thread.join(timeout=2.0)
+        for ep in self.endpoints:
+            ep.close()
+        if self._tlog is not None:
+            self._tlog.close()
+
+    def add_listener(self, fn: Listener) -> None:
+        self._listeners.append(fn)
+
+    # -- routing -----------------------------------------------------------------------------
+    def _on_message(self, msg: Message, ep: Endpoint) -> None:
+        src = msg.get_srcSystem()
+        if self._route.get(src) is not ep:
+            self._route[src] = ep
+        for fn in self._listeners:
+            fn(msg)
+        if self._waiters:
+            mtype = msg.get_type()
+            with self._wlock:
+                waiters = list(self._waiters)
+            for w in waiters:
+                if (
+                    w.sysid == src
+                    and mtype in w.types
+                    and (w.compid is None or w.compid == msg.get_srcComponent())
+                ):
+                    w.q.put(msg)
+
+    def systems(self) -> list[int]:
+        return sorted(self._route)
+
+    def send(self, msg: Message, sysid: int | None = None) -> bool:
+        """Send to one system (where it was last heard), or to every endpoint."""
+        if sysid is not None and sysid in self._route:
+            return self._route[sysid].send(msg, sysid)
+        sent = False
+        for ep in self.endpoints:
+            sent = ep.send(msg, sysid) or sent
+        return sent
+
+    def _heartbeats(self) -> None:
+        while not self._stop.wait(self._hb_period):
+            hb = self.mav.heartbeat_encode(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+            )
+            for ep in self.endpoints:
+                ep.send(hb, None)
+
+    # -- waiting -----------------------------------------------------------------------------
+    def waiter(self, sysid: int, compid: int | None, *types: str) -> _Waiter:
+        w = _Waiter(sysid, compid, frozenset(types))
+        with self._wlock:
+            self._waiters.append(w)
+        return w
+
+    def drop(self, w: _Waiter) -> None:
+        with self._wlock:
+            if w in self._waiters:
+                self._waiters.remove(w)
+
+    @staticmethod
+    def next(
+        w: _Waiter, timeout: float, accept: Callable[[Message], bool] | None = None
+    ) -> Message | None:
+        """The next message of a waiter that ``accept`` takes, within ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            try:
+                msg = w.q.get(timeout=left)
+            except queue.Empty:
+                return None
+            if accept is None or accept(msg):
+                return msg
+
+    def encode(self, name: str, *args: Any) -> Message:
+        """Build a message with this hub's packer, e.g. ``encode("mission_count", ...)``."""
+        return getattr(self.mav, f"{name}_encode")(*args)

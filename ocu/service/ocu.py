@@ -1,0 +1,149 @@
+"""The OCU service object: owns the database, plan book, links, fleet and Algorithm 1.
+
+Routes call its methods; its background thread watches the fleet (lost airframes) and runs
+the launch schedule. Everything it decides is written to the event log.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+from ocu.config import MissionConfig
+from ocu.fleet.coverage import Coverage
+from ocu.fleet.fleet import Fleet
+from ocu.link.hub import LinkHub
+from ocu.safety.edit import EditVerdict
+from ocu.service.events import EventLog
+from ocu.service.planbook import PlanBook, PlanConflict
+from ocu.settings import ServiceSettings
+from ocu.store import Database
+
+log = logging.getLogger("ocu.service")
+
+
+class OcuService:
+    def __init__(
+        self, settings: ServiceSettings, mission: MissionConfig, *, links: bool = True
+    ) -> None:
+        self.settings = settings
+        self.started_at = time.time()
+        self.db = Database(settings.db_path)
+        self.events = EventLog(self.db)
+        self.planbook = PlanBook(self.db, self.events, mission)
+        self.fleet = Fleet(lost_after_s=settings.lost_after_s)
+        self.coverage = Coverage(self.db, self._vertex_keys())
+        self.hub: LinkHub | None = None
+        if links:
+            self.hub = LinkHub(
+                settings.mavlink,
+                sysid=settings.gcs_sysid,
+                tlog=settings.tlog,
+                heartbeat_hz=settings.heartbeat_hz,
+            )
+            self.hub.add_listener(self.fleet.handle)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _vertex_keys(self) -> list[tuple[int, int]]:
+        return [(c.index, j) for c in self.planbook.mission.plan.cells for j in range(c.n)]
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def start(self) -> OcuService:
+        if self.hub is not None:
+            self.hub.start()
+        self._thread = threading.Thread(target=self._watch, name="ocu watch", daemon=True)
+        self._thread.start()
+        self.events.emit("info", "start", "OCU started")
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=3.0)
+        if self.hub is not None:
+            self.hub.close()
+        self.db.close()
+
+    def _watch(self) -> None:
+        while not self._stop.wait(0.25):
+            try:
+                for af in self.fleet.sweep():
+                    self.events.emit(
+                        "alarm",
+                        "lost",
+                        f"airframe {af.sysid} silent for {self.settings.lost_after_s:g}"
+                        " s: marked lost",
+                        sysid=af.sysid,
+                    )
+            except Exception:  # the watcher must survive anything
+                log.exception("watch loop")
+
+    # -- queries -----------------------------------------------------------------------------
+    def health(self) -> dict[str, Any]:
+        report = self.planbook.mission.report
+        return {
+            "status": "ok",
+            "uptime_s": time.time() - self.started_at,
+            "plan_id": self.planbook.plan_id,
+            "plan_ok": report.ok,
+            "min_clearance_m": report.min_m,
+            "airframes": len(self.fleet.airframes),
+            "links": [ep.url for ep in self.hub.endpoints] if self.hub else [],
+            "messages": self.fleet.messages,
+        }
+
+    def bindings(self) -> dict[int, int]:
+        """drone (global index) -> sysid: stored bindings, else the configured or default."""
+        stored = {b.drone: b.sysid for b in self.db.bindings()}
+        drones = self.planbook.mission.plan.drones
+        out = {}
+        for g in range(drones):
+            out[g] = stored.get(g, self.settings.airframes.get(g, g + 1))
+        return out
+
+    def drones_json(self) -> dict[str, Any]:
+        plan = self.planbook.mission.plan
+        binds = self.bindings()
+        by_id = []
+        for g in range(plan.drones):
+            cell, swarm_id = plan.cell_of(g)
+            sysid = binds[g]
+            af = self.fleet.get(sysid)
+            by_id.append(
+                {
+                    "drone": g,
+                    "cell": cell.index,
+                    "swarm_id": swarm_id,
+                    "sysid": sysid,
+                    "airframe": af.json() if af else None,
+                }
+            )
+        bound = set(binds.values())
+        spares = [af.sysid for af in self.fleet.airframes.values() if af.sysid not in bound]
+        return {
+            "at": time.time(),
+            "drones": by_id,
+            "airframes": self.fleet.snapshot(),
+            "spares": sorted(spares),
+        }
+
+    def flying(self) -> list[int]:
+        """System ids of airframes that are armed (in the air or about to be)."""
+        return [af.sysid for af in self.fleet.airframes.values() if af.armed and not af.lost]
+
+    # -- plan changes ------------------------------------------------------------------------
+    def move_vertex(self, *, cell: int, vertex: int, lat: float, lon: float) -> EditVerdict:
+        return self.planbook.move_vertex(cell=cell, vertex=vertex, lat=lat, lon=lon)
+
+    def new_plan(self, config: MissionConfig) -> None:
+        flying = self.flying()
+        if flying:
+            raise PlanConflict(
+                f"airframes {flying} are armed: a new plan can only be made while "
+                "nothing flies (land them with STOP first)"
+            )
+        self.planbook.replace_plan(config)
+        self.coverage = Coverage(self.db, self._vertex_keys())

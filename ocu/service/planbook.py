@@ -1,0 +1,110 @@
+"""The plan book: the current plan, its certificate and its edit history (Algorithm 1, 1-4).
+
+Persisted as the mission configuration plus the accepted edits, replayed on start, so a
+restarted OCU has exactly the plan it had.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from ocu.config import MissionConfig
+from ocu.errors import OcuError, PlanError
+from ocu.planning.plan import build_plan
+from ocu.safety.clearance import Clearance
+from ocu.safety.edit import EditVerdict, check_move
+from ocu.service.events import EventLog
+from ocu.store import Database
+from ocu.summary import PlannedMission
+
+
+class PlanConflict(OcuError):
+    """A plan change that cannot be made now (e.g. a new plan while drones fly)."""
+
+
+class PlanBook:
+    """Owns the current :class:`PlannedMission`; all changes go through here."""
+
+    def __init__(self, db: Database, events: EventLog, default: MissionConfig) -> None:
+        self._db = db
+        self._events = events
+        self._lock = threading.RLock()
+        record = db.current_plan()
+        if record is None:
+            record = db.add_plan(default.model_dump(mode="json"))
+            events.emit("info", "plan", f"plan {record.id} created from the mission file")
+        self.plan_id = record.id
+        cfg = MissionConfig.model_validate(record.config)
+        cert = Clearance.build(build_plan(cfg))
+        for edit in db.edits(record.id, accepted_only=True):
+            cert = check_move(
+                cert, cell=edit.cell, vertex=edit.vertex, lat=edit.lat, lon=edit.lon
+            ).clearance
+        self._mission = PlannedMission.of(cert.plan, cert)
+
+    @property
+    def mission(self) -> PlannedMission:
+        with self._lock:
+            return self._mission
+
+    def move_vertex(self, *, cell: int, vertex: int, lat: float, lon: float) -> EditVerdict:
+        """Run the edit check; an accepted edit becomes the current plan. Both are recorded."""
+        with self._lock:
+            verdict = check_move(
+                self._mission.clearance, cell=cell, vertex=vertex, lat=lat, lon=lon
+            )
+            self._db.add_edit(
+                self.plan_id,
+                cell=cell,
+                vertex=vertex,
+                lat=lat,
+                lon=lon,
+                accepted=verdict.accepted,
+                reason=verdict.reason,
+                min_m=verdict.report.min_m,
+            )
+            if verdict.accepted:
+                self._mission = PlannedMission.of(verdict.plan, verdict.clearance)
+                self._events.emit(
+                    "info",
+                    "edit",
+                    f"vertex {vertex} moved: {verdict.reason}",
+                    data={
+                        "cell": cell,
+                        "vertex": vertex,
+                        "lat": lat,
+                        "lon": lon,
+                        "min_m": verdict.report.min_m,
+                    },
+                )
+            else:
+                self._events.emit(
+                    "warning",
+                    "edit_rejected",
+                    f"vertex {vertex} not moved: {verdict.reason}",
+                    data={
+                        "cell": cell,
+                        "vertex": vertex,
+                        "lat": lat,
+                        "lon": lon,
+                        "min_m": verdict.report.min_m,
+                    },
+                )
+            return verdict
+
+    def replace_plan(self, config: MissionConfig) -> PlannedMission:
+        """Make a new plan (the caller has checked that nothing flies). Refuses failing plans."""
+        mission = PlannedMission.of(build_plan(config))
+        if not mission.report.ok:
+            raise PlanError(f"the new plan fails its certificate: {mission.report.verdict()}")
+        with self._lock:
+            record = self._db.add_plan(config.model_dump(mode="json"))
+            self._db.clear_flight_state()
+            self.plan_id = record.id
+            self._mission = mission
+        self._events.emit("info", "plan", f"plan {record.id} created: {mission.report.verdict()}")
+        return mission
+
+    def config_json(self) -> dict[str, Any]:
+        return self.mission.plan.config.model_dump(mode="json")

@@ -1,0 +1,120 @@
+"""Service configuration: the ``[service]`` table of the mission file, overridable by ``OCU_*``
+environment variables (pydantic-settings), e.g. ``OCU_PORT=9000``.
+
+One file configures a deployment: ``[mission]`` (plan inputs, separation) and ``[service]``
+(MAVLink connections, signing key file, API token, database path, bind address).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import secrets
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from pydantic import Field, SecretStr, ValidationError, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from ocu.config import _first_error
+from ocu.errors import ConfigError
+
+
+class ServiceSettings(BaseSettings):
+    """How the OCU service runs."""
+
+    model_config = SettingsConfigDict(env_prefix="OCU_", extra="forbid", frozen=True)
+
+    host: str = Field(default="127.0.0.1", description="bind address; loopback unless told")
+    port: int = Field(default=8080, ge=0, le=65535)
+    db_path: Path = Field(default=Path("ocu-state.sqlite"), description="SQLite state file")
+    api_token: SecretStr | None = Field(default=None, description="token for changing requests")
+    api_token_file: Path | None = Field(default=None, description="file holding the token")
+    mavlink: list[str] = Field(
+        default_factory=lambda: ["udpin:127.0.0.1:14550"],
+        description="pymavlink connection strings (udpin:, udpout:, tcp:, serial device)",
+    )
+    gcs_sysid: int = Field(default=255, ge=1, le=255)
+    signing_key_file: Path | None = Field(default=None, description="32-byte MAVLink 2 key")
+    heartbeat_hz: float = Field(default=1.0, gt=0.0, le=50.0)
+    lost_after_s: float = Field(default=5.0, gt=0.0, description="silence before 'lost'")
+    persistent: bool = Field(default=True, description="relaunch drones after recharge")
+    airframes: dict[int, int] = Field(
+        default_factory=dict,
+        description="initial drone -> sysid bindings; default drone g flies sysid g + 1",
+    )
+    tlog: Path | None = Field(default=None, description="MAVProxy-format telemetry log")
+
+    @field_validator("mavlink")
+    @classmethod
+    def _known_schemes(cls, conns: list[str]) -> list[str]:
+        for c in conns:
+            if not (
+                c.split(":", 1)[0] in {"udpin", "udpout", "udp", "tcp", "tcpin"}
+                or c.startswith("/dev/")
+            ):
+                raise ValueError(
+                    f"{c!r} is not a pymavlink connection string "
+                    "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial device)"
+                )
+        return conns
+
+    def token(self) -> str:
+        """The API token: configured, read from its file, or made once and kept beside the db."""
+        if self.api_token is not None:
+            return self.api_token.get_secret_value()
+        path = self.api_token_file or self.db_path.with_name(self.db_path.name + ".token")
+        if path.exists():
+            text = path.read_text(encoding="utf-8").strip()
+            if not text:
+                raise ConfigError(f"the API token file {path} is empty")
+            return text
+        if self.api_token_file is not None:
+            raise ConfigError(f"the API token file {path} does not exist")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        token = secrets.token_urlsafe(24)
+        path.write_text(token + "\n", encoding="utf-8")
+        path.chmod(0o600)
+        return token
+
+    def signing_key(self) -> bytes | None:
+        """The MAVLink 2 signing key (32 bytes; a longer passphrase is hashed as MAVProxy does)."""
+        if self.signing_key_file is None:
+            return None
+        try:
+            raw = self.signing_key_file.read_bytes().strip()
+        except OSError as exc:
+            raise ConfigError(
+                f"cannot read the signing key {self.signing_key_file}: {exc}"
+            ) from None
+        if len(raw) == 64:
+            try:
+                return bytes.fromhex(raw.decode())
+            except ValueError:
+                pass
+        if len(raw) == 32:
+            return raw
+        return hashlib.sha256(raw).digest()
+
+
+def load_service(path: Path | None, overrides: dict[str, Any] | None = None) -> ServiceSettings:
+    """The ``[service]`` table of a mission file, then ``OCU_*`` variables, then overrides."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        try:
+            data = dict(tomllib.loads(path.read_text(encoding="utf-8")).get("service", {}))
+        except FileNotFoundError:
+            raise ConfigError(f"configuration file {path} does not exist") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"configuration file {path} is not valid TOML: {exc}") from None
+        for key in ("db_path", "api_token_file", "signing_key_file", "tlog"):
+            if isinstance(data.get(key), str):
+                data[key] = str((path.parent / data[key]).resolve())
+    # precedence: file < OCU_* environment < explicit overrides (CLI flags)
+    data = {k: v for k, v in data.items() if f"OCU_{k.upper()}" not in os.environ}
+    data.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    try:
+        return ServiceSettings(**data)
+    except ValidationError as exc:
+        raise ConfigError(f"invalid [service] settings: {_first_error(exc)}") from None
