@@ -1,0 +1,88 @@
+"""REST API over a real ``ocu serve`` process: plan, edits, token, validation, restart."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.service.ocu_process import OcuProcess
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+
+
+@pytest.fixture
+def ocu(tmp_path: Path) -> Iterator[OcuProcess]:
+    proc = OcuProcess(EXAMPLE, tmp_path / "state.sqlite").start()
+    yield proc
+    proc.stop()
+
+
+def _vertex(doc: dict, j: int) -> tuple[float, float]:  # type: ignore[type-arg]
+    v = doc["cells"][0]["vertices"][j]
+    return float(v["lat"]), float(v["lon"])
+
+
+def test_plan_is_served_with_its_certificate(ocu: OcuProcess) -> None:
+    doc = httpx.get(ocu.url + "/api/plan").json()
+    assert doc["k"] == 4 and doc["n"] == 8
+    assert doc["clearance"]["ok"] is True
+    assert doc["clearance"]["min_m"] == pytest.approx(13.49, abs=0.01)
+    assert [c["waypoints"] for c in doc["cycles"]][0] == ["0^1", "1^2", "4^1", "5^2"]
+    table = httpx.get(ocu.url + "/api/plan/waypoints").json()
+    assert [t["name"] for t in table[:3]] == ["home", "c0 0^1", "c0 0^2"]
+    assert len(table) == 1 + 2 * 8 + 4
+    gj = httpx.get(ocu.url + "/api/plan/geojson").json()
+    assert gj["type"] == "FeatureCollection"
+    assert httpx.get(ocu.url + "/openapi.json").json()["info"]["title"] == "circulant-swarm OCU"
+
+
+def test_changing_requests_need_the_token(ocu: OcuProcess) -> None:
+    lat, lon = _vertex(httpx.get(ocu.url + "/api/plan").json(), 1)
+    url = ocu.url + "/api/plan/cells/0/vertices/1"
+    r = httpx.post(url, json={"lat": lat, "lon": lon})
+    assert r.status_code == 401 and "token" in r.json()["detail"]
+    r = httpx.post(url, json={"lat": lat, "lon": lon}, headers={"Authorization": "Bearer nope"})
+    assert r.status_code == 401 and "wrong" in r.json()["detail"]
+    assert httpx.get(ocu.url + "/api/plan").json()["edits"] == []
+
+
+def test_malformed_bodies_are_422_with_reasons(ocu: OcuProcess) -> None:
+    url = ocu.url + "/api/plan/cells/0/vertices/1"
+    for body in ({"lat": "north"}, {"lat": 95.0, "lon": 0.0}, {"lat": 1.0, "lon": 2.0, "x": 1}):
+        r = httpx.post(url, json=body, headers=ocu.auth())
+        assert r.status_code == 422
+        assert r.json()["detail"][0]["msg"]
+    r = httpx.post(ocu.url + "/api/plan/cells/0/vertices/99", json={"lat": 40.0, "lon": -74.0},
+                   headers=ocu.auth())
+    assert r.status_code == 400 and "vertex 99 does not exist" in r.json()["detail"]
+
+
+def test_edit_accepted_and_rejected_then_survive_a_restart(ocu: OcuProcess) -> None:
+    doc = httpx.get(ocu.url + "/api/plan").json()
+    lat, lon = _vertex(doc, 2)
+    url = ocu.url + "/api/plan/cells/0/vertices/2"
+    ok = httpx.post(url, json={"lat": lat + 2e-5, "lon": lon}, headers=ocu.auth())
+    assert ok.status_code == 200, ok.text
+    assert ok.json()["accepted"] is True
+    new_min = ok.json()["clearance"]["min_m"]
+    # pull vertex 2 to the centre of the circle: convexity breaks, 409 with the reason
+    c = doc["cells"][0]["center"]
+    bad = httpx.post(url, json={"lat": c["lat"], "lon": c["lon"]}, headers=ocu.auth())
+    assert bad.status_code == 409
+    assert "convex" in bad.json()["reason"]
+    assert bad.json()["clearance"]["min_m"] is not None  # what it would have had
+    after = httpx.get(ocu.url + "/api/plan").json()
+    assert _vertex(after, 2) == pytest.approx((lat + 2e-5, lon), abs=1e-9)
+    assert after["clearance"]["min_m"] == pytest.approx(new_min)
+    kinds = [e["kind"] for e in httpx.get(ocu.url + "/api/events").json()]
+    assert "edit" in kinds and "edit_rejected" in kinds
+    # a crash loses nothing: SIGKILL, restart on the same database file
+    ocu.kill()
+    ocu.start()
+    again = httpx.get(ocu.url + "/api/plan").json()
+    assert _vertex(again, 2) == pytest.approx((lat + 2e-5, lon), abs=1e-9)
+    assert again["clearance"]["min_m"] == pytest.approx(new_min)
+    assert len(again["edits"]) == 1
