@@ -128,6 +128,11 @@ class Kinematics:
             tau = np.clip(np.einsum("ij,ij->i", rel, leg) / np.maximum(leg_len2, _EPS), 0.0, 1.0)
             closest = self.leg_start + leg * tau[:, None]
             v_nav += CROSS_TRACK_GAIN * (closest - pos) * (leg_len2 > 1.0)[:, None]
+            nav_h = np.hypot(v_nav[:, 0], v_nav[:, 1])
+            shrink = np.minimum(1.0, vh / np.maximum(nav_h, _EPS))
+            v_nav[:, 0] *= shrink
+            v_nav[:, 1] *= shrink
+            v_nav[:, 2] = np.clip(v_nav[:, 2], -self.vdn, self.vup)
             v_des[nav] = v_nav[nav]
         if landing.any():
             v_land = np.zeros_like(vel)
@@ -136,14 +141,11 @@ class Kinematics:
             v_land[:, 2] = -np.where(pos[:, 2] > LAND_SLOW_BELOW_M, high, self.land_speed)
             v_des[landing] = v_land[landing]
 
-        # acceleration limit (horizontal and vertical separately)
+        # acceleration limit on the 3-D velocity change (keeps the direction: straight legs)
         dv = v_des - vel
         step_max = self.acc * dt
-        dvh = np.hypot(dv[:, 0], dv[:, 1])
-        scale = np.minimum(1.0, step_max / np.maximum(dvh, _EPS))
-        dv[:, 0] *= scale
-        dv[:, 1] *= scale
-        dv[:, 2] = np.clip(dv[:, 2], -step_max, step_max)
+        dv_norm = np.sqrt(np.einsum("ij,ij->i", dv, dv))
+        dv *= np.minimum(1.0, step_max / np.maximum(dv_norm, _EPS))[:, None]
         new_vel = np.where(active[:, None], vel + dv, 0.0)
         if falling.any():
             fall = vel.copy()

@@ -35,8 +35,12 @@ def _fly(gcs: Gcs, sysid: int, alt: float) -> None:
     assert gcs.set_mode(sysid, GUIDED) == M.MAV_RESULT_ACCEPTED
     assert gcs.command(sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
     assert gcs.command(sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt) == 0
-    p = gcs.recv("GLOBAL_POSITION_INT", src=sysid, timeout=10,
-                 cond=lambda p: p.relative_alt > alt * 1000 - 300)  # fmt: skip
+    p = gcs.recv(
+        "GLOBAL_POSITION_INT",
+        src=sysid,
+        timeout=10,
+        cond=lambda p: p.relative_alt > alt * 1000 - 300,
+    )
     assert p is not None
 
 
