@@ -195,7 +195,9 @@ def build_vehicle_configs(
     """Combine the CLI/API options with an optional config mapping into per-vehicle configs.
 
     ``vehicles`` defaults to the number of ``vehicle`` entries in the config; ``home`` to the
-    config's top-level ``home``. Vehicle ``i`` gets sysid ``i+1`` unless its entry says otherwise.
+    config's top-level ``home``. Vehicle ``i`` gets sysid ``i % 254 + 1`` unless its entry says
+    otherwise: MAVLink system ids are 8-bit, so beyond 254 vehicles they repeat (each vehicle
+    still has its own ports; only the shared GCS port needs them distinct).
     """
     cfg = dict(config or {})
     unknown = sorted(set(cfg) - _TOP_KEYS)
@@ -229,7 +231,7 @@ def build_vehicle_configs(
     pads: list[Home] | None = default_pads(n, home, float(spacing)) if home else None
     result: list[VehicleConfig] = []
     for i in range(n):
-        values: dict[str, Any] = {"sysid": i + 1, "seed": seed * 100_003 + i + 1}
+        values: dict[str, Any] = {"sysid": i % 254 + 1, "seed": seed * 100_003 + i + 1}
         values.update(defaults)
         values.update(entries.get(i, {}))
         if "home" not in values:
@@ -240,7 +242,4 @@ def build_vehicle_configs(
             result.append(VehicleConfig(**values))
         except TypeError as exc:  # pragma: no cover - keys are pre-checked
             raise ConfigError(str(exc)) from None
-    sysids = [c.sysid for c in result]
-    if len(set(sysids)) != len(sysids):
-        raise ConfigError("two vehicles share a sysid")
     return result

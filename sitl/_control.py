@@ -7,8 +7,9 @@ Control channel (``--control-port``): send one JSON object per UDP datagram to
     <- {"id": 1, "ok": true, "result": null}
     <- {"id": 1, "ok": false, "error": "no vehicle with sysid 3"}
 
-Commands and their arguments (``sysid`` picks the vehicle; ``link`` is "gcs", "companion"
-or "shared"; percentages are 0..100):
+Commands and their arguments (``sysid`` picks the vehicle, or ``index`` (0-based) when
+sysids repeat beyond 254 vehicles; ``link`` is "gcs", "companion" or "shared"; percentages
+are 0..100):
 
 - ``ping`` → ``{"sim_time", "vehicles", "speedup", "real_time_factor"}``
 - ``state`` {sysid} → the vehicle's true state (position, mode, battery, faults ...)
@@ -35,6 +36,7 @@ from sitl._flight import Mode
 if TYPE_CHECKING:
     from sitl._core import SwarmCore
     from sitl._link import Addr, Endpoint
+    from sitl._vehicle import Vehicle
 
 log = logging.getLogger("sitl.control")
 LINKS = ("gcs", "companion", "shared")
@@ -46,40 +48,38 @@ class Controls:
     def __init__(self, core: SwarmCore) -> None:
         self.core = core
 
-    def _link(self, sysid: int, link: str) -> Any:
+    def _link(self, v: Vehicle, link: str) -> Any:
         if link not in LINKS:
             raise ControlError(f"link must be one of {', '.join(LINKS)}, got {link!r}")
-        ch = self.core.links.get((self.core.vehicle(sysid).sysid, link))
+        ch = self.core.links.get((v.i, link))
         if ch is None:
-            raise ControlError(f"vehicle {sysid} has no {link} link")
+            raise ControlError(f"vehicle {v.sysid} has no {link} link")
         return ch
 
-    def kill(self, sysid: int) -> None:
-        self.core.vehicle(sysid).kill()
+    def kill(self, v: Vehicle) -> None:
+        v.kill()
 
-    def revive(self, sysid: int) -> None:
-        v = self.core.vehicle(sysid)
+    def revive(self, v: Vehicle) -> None:
         if not v.alive:
             v.reboot()
 
-    def set_link_fault(self, sysid: int, link: str, **fields: Any) -> dict[str, Any]:
+    def set_link_fault(self, v: Vehicle, link: str, **fields: Any) -> dict[str, Any]:
         allowed = {"cut", "drop", "duplicate", "reorder", "corrupt"}
         unknown = sorted(set(fields) - allowed)
         if unknown:
             raise ControlError(f"unknown link fault(s): {', '.join(unknown)}")
-        faults: LinkFaults = self._link(sysid, link).faults
+        faults: LinkFaults = self._link(v, link).faults
         faults.update(**fields)
         return faults.as_dict()
 
-    def clear_link_faults(self, sysid: int, link: str | None = None) -> None:
+    def clear_link_faults(self, v: Vehicle, link: str | None = None) -> None:
         for name in [link] if link else LINKS:
-            if (sysid, name) in self.core.links or link:
-                self._link(sysid, name).faults.clear()
+            if (v.i, name) in self.core.links or link:
+                self._link(v, name).faults.clear()
 
     def drain_battery(
-        self, sysid: int, *, factor: float | None = None, to_percent: float | None = None
+        self, v: Vehicle, *, factor: float | None = None, to_percent: float | None = None
     ) -> None:
-        v = self.core.vehicle(sysid)
         b = v.fleet.batt
         if factor is not None:
             if not (isinstance(factor, int | float) and math.isfinite(factor) and factor >= 0):
@@ -94,21 +94,19 @@ class Controls:
             if frac <= 0 and v.flight.armed and not v.flight.airborne:
                 v.flight.on_battery_empty()
 
-    def fail_battery(self, sysid: int) -> None:
-        v = self.core.vehicle(sysid)
+    def fail_battery(self, v: Vehicle) -> None:
         v.fleet.batt.failed[v.i] = True
         v.flight.on_battery_empty()
 
-    def recharge(self, sysid: int) -> None:
-        v = self.core.vehicle(sysid)
+    def recharge(self, v: Vehicle) -> None:
         if v.flight.armed or v.flight.airborne:
-            raise ControlError(f"vehicle {sysid} must be disarmed on the ground to recharge")
+            raise ControlError(f"vehicle {v.sysid} must be disarmed on the ground to recharge")
         v.fleet.batt.recharge(v.i)
 
-    def clear_faults(self, sysid: int | None = None) -> None:
-        targets = [self.core.vehicle(sysid)] if sysid is not None else self.core.vehicles
+    def clear_faults(self, v: Vehicle | None = None) -> None:
+        targets = [v] if v is not None else self.core.vehicles
         for v in targets:
-            self.clear_link_faults(v.sysid)
+            self.clear_link_faults(v)
             v.fleet.batt.drain_factor[v.i] = 1.0
             v.fleet.batt.failed[v.i] = False
             if not v.alive:
@@ -123,14 +121,13 @@ class Controls:
             "real_time_factor": c.clock.real_time_factor(),
         }
 
-    def state(self, sysid: int) -> dict[str, Any]:
-        v = self.core.vehicle(sysid)
+    def state(self, v: Vehicle) -> dict[str, Any]:
         f, i = v.fleet, v.i
         lat, lon, alt = v.flight.position()
         b = f.batt
         links = {}
         for name in LINKS:
-            ch = self.core.links.get((v.sysid, name))
+            ch = self.core.links.get((v.i, name))
             if ch is not None:
                 links[name] = {
                     "faults": ch.faults.as_dict(),
@@ -142,6 +139,7 @@ class Controls:
         mode = v.flight.mode
         return {
             "sysid": v.sysid,
+            "index": v.i,
             "alive": v.alive,
             "armed": v.flight.armed,
             "airborne": v.flight.airborne,
@@ -207,13 +205,14 @@ class ControlServer:
         c = self.controls
         cmd = request.pop("cmd", None)
         sysid = request.pop("sysid", None)
+        index = request.pop("index", None)
         if sysid is not None and (isinstance(sysid, bool) or not isinstance(sysid, int)):
             raise ControlError("sysid must be an integer")
 
-        def need() -> int:
-            if sysid is None:
-                raise ControlError(f"{cmd} needs a sysid")
-            return int(sysid)
+        def need() -> Vehicle:
+            if sysid is None and index is None:
+                raise ControlError(f"{cmd} needs a sysid or an index")
+            return self.controls.core.vehicle(sysid, index)
 
         if cmd == "ping":
             return c.ping()
@@ -227,15 +226,15 @@ class ControlServer:
             link = request.pop("link", None)
             return c.set_link_fault(need(), str(link), **request)
         if cmd == "battery":
-            s = need()
+            v = need()
             fail = request.pop("fail", False)
             factor = request.pop("drain_factor", None)
             to_percent = request.pop("to_percent", None)
             if request:
                 raise ControlError(f"unknown battery argument(s): {', '.join(sorted(request))}")
-            c.drain_battery(s, factor=factor, to_percent=to_percent)
+            c.drain_battery(v, factor=factor, to_percent=to_percent)
             if fail:
-                c.fail_battery(s)
+                c.fail_battery(v)
             return None
         if cmd == "recharge":
             return c.recharge(need())
@@ -243,5 +242,5 @@ class ControlServer:
             link = request.pop("link", None)
             if link is not None:
                 return c.clear_link_faults(need(), str(link))
-            return c.clear_faults(sysid)
+            return c.clear_faults(need() if sysid is not None or index is not None else None)
         raise ControlError(f"unknown command {cmd!r}")

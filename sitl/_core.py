@@ -83,7 +83,7 @@ class SwarmCore:
         self.fleet = Fleet(opts.configs, seed=opts.seed)
         self.streams = Streams(n, seed=opts.seed)
         self.vehicles: list[Vehicle] = []
-        self.by_sysid: dict[int, Vehicle] = {}
+        self.by_sysid: dict[int, list[Vehicle]] = {}
         self.endpoints: list[Endpoint] = []
         self.links: dict[tuple[int, str], Channel] = {}
         self._timers: list[tuple[float, int, Callable[[], None]]] = []
@@ -113,7 +113,7 @@ class SwarmCore:
                 i, cfg, fleet=self.fleet, streams=self.streams, clock=self.clock, speedup=o.speedup
             )
             self.vehicles.append(v)
-            self.by_sysid[v.sysid] = v
+            self.by_sysid.setdefault(v.sysid, []).append(v)
             for j, name in enumerate(("gcs", "companion")):
                 port = o.base_port + 10 * i + j if o.base_port else 0
                 ep = self._endpoint(port, f"vehicle {v.sysid} {name} link")
@@ -122,6 +122,11 @@ class SwarmCore:
                 ch = self._channel(v, name, ep, link_id=j)
                 ep.on_datagram = self._direct_handler(ep, ch)
         if o.shared_gcs_port is not None:
+            shared_ids = [v.sysid for v in self.vehicles]
+            if len(set(shared_ids)) != len(shared_ids):
+                raise ConfigError(
+                    "the shared GCS port needs a distinct sysid per vehicle (at most 254 vehicles)"
+                )
             self.shared = self._endpoint(o.shared_gcs_port, "shared GCS port")
             for v in self.vehicles:
                 self._channel(v, "shared", self.shared, link_id=2)
@@ -147,7 +152,7 @@ class SwarmCore:
         )  # fmt: skip
         ch.deliver = v.on_message
         v.channels.append(ch)
-        self.links[(v.sysid, name)] = ch
+        self.links[(v.i, name)] = ch
         return ch
 
     @staticmethod
@@ -168,12 +173,11 @@ class SwarmCore:
                 continue
             target = getattr(msg, "target_system", 0)
             if target > 0:
-                v = self.by_sysid.get(target)
-                if v is not None:
-                    self.links[(v.sysid, "shared")].receive(frame)
+                for v in self.by_sysid.get(target, ()):
+                    self.links[(v.i, "shared")].receive(frame)
             else:
                 for v in self.vehicles:
-                    self.links[(v.sysid, "shared")].receive(frame)
+                    self.links[(v.i, "shared")].receive(frame)
 
     # ------------------------------------------------------------------------ services
     def schedule(self, delay: float, fn: Callable[[], None]) -> None:
@@ -298,13 +302,24 @@ class SwarmCore:
         self._sel.close()
 
     # --------------------------------------------------------------------------- info
-    def vehicle(self, sysid: int) -> Vehicle:
+    def vehicle(self, sysid: int | None = None, index: int | None = None) -> Vehicle:
+        """The vehicle with this ``index`` (0-based), or else this ``sysid``."""
         from sitl._errors import ControlError
 
-        v = self.by_sysid.get(sysid)
-        if v is None:
+        if index is not None:
+            if isinstance(index, bool) or not isinstance(index, int):
+                raise ControlError("index must be an integer")
+            if not 0 <= index < len(self.vehicles):
+                raise ControlError(f"no vehicle with index {index}")
+            return self.vehicles[index]
+        if sysid is None:
+            raise ControlError("give a sysid or an index")
+        found = self.by_sysid.get(sysid, [])
+        if not found:
             raise ControlError(f"no vehicle with sysid {sysid}")
-        return v
+        if len(found) > 1:
+            raise ControlError(f"sysid {sysid} is shared by several vehicles: give an index")
+        return found[0]
 
     def describe(self) -> list[dict[str, Any]]:
         """One JSON-ready record per vehicle (what the CLI prints)."""
@@ -315,8 +330,8 @@ class SwarmCore:
                     "sysid": v.sysid,
                     "index": v.i,
                     "host": self.opts.host,
-                    "gcs_port": self.links[(v.sysid, "gcs")].endpoint.port,
-                    "companion_port": self.links[(v.sysid, "companion")].endpoint.port,
+                    "gcs_port": self.links[(v.i, "gcs")].endpoint.port,
+                    "companion_port": self.links[(v.i, "companion")].endpoint.port,
                     "shared_gcs_port": self.shared.port if self.shared else None,
                     "control_port": self.control.port if self.control else None,
                     "home": {

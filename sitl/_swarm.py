@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import asyncio
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, TypeVar
 
 from sitl._config import (
     Home,
@@ -26,6 +26,9 @@ from sitl._control import Controls
 from sitl._core import CoreOptions, SwarmCore
 from sitl._errors import ConfigError, SitlError
 from sitl._link import Addr
+from sitl._vehicle import Vehicle
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True, slots=True)
@@ -215,59 +218,78 @@ class Swarm:
         core, c = self._need()
         return core.call(c.ping)
 
-    def state(self, sysid: int) -> dict[str, Any]:
+    def _on(self, sysid: int | None, index: int | None, fn: Callable[[Vehicle], T]) -> T:
+        core, _ = self._need()
+        return core.call(lambda: fn(core.vehicle(sysid, index)))
+
+    def state(self, sysid: int | None = None, *, index: int | None = None) -> dict[str, Any]:
         """True state of a vehicle (not what it reports): position, mode, battery, faults."""
-        core, c = self._need()
-        return core.call(lambda: c.state(sysid))
+        _, c = self._need()
+        return self._on(sysid, index, c.state)
 
     # -------------------------------------------------------------------------- faults
-    def kill(self, sysid: int) -> None:
-        core, c = self._need()
-        core.call(lambda: c.kill(sysid))
+    # Every method picks the vehicle by ``sysid`` or by ``index`` (0-based).
+    def kill(self, sysid: int | None = None, *, index: int | None = None) -> None:
+        """The vehicle goes silent and loses thrust (a flying one falls)."""
+        _, c = self._need()
+        self._on(sysid, index, c.kill)
 
-    def revive(self, sysid: int) -> None:
-        core, c = self._need()
-        core.call(lambda: c.revive(sysid))
+    def revive(self, sysid: int | None = None, *, index: int | None = None) -> None:
+        """Reboot a killed vehicle where it lies (disarmed, STABILIZE, waiting for GPS)."""
+        _, c = self._need()
+        self._on(sysid, index, c.revive)
 
     def set_link_fault(
         self,
-        sysid: int,
+        sysid: int | None = None,
         link: str = "gcs",
         *,
+        index: int | None = None,
         cut: bool | None = None,
         drop: float | None = None,
         duplicate: float | None = None,
         reorder: float | None = None,
         corrupt: float | None = None,
     ) -> dict[str, Any]:
-        core, c = self._need()
-        fields = {
-            k: v
-            for k, v in dict(
-                cut=cut, drop=drop, duplicate=duplicate, reorder=reorder, corrupt=corrupt
-            ).items()
-            if v is not None
-        }
-        return core.call(lambda: c.set_link_fault(sysid, link, **fields))
+        """Set faults of one link ("gcs", "companion", "shared"); unspecified ones are kept.
+        Percentages 0..100 apply to each direction. Returns the link's fault settings."""
+        _, c = self._need()
+        given = dict(cut=cut, drop=drop, duplicate=duplicate, reorder=reorder, corrupt=corrupt)
+        fields = {k: v for k, v in given.items() if v is not None}
+        return self._on(sysid, index, lambda v: c.set_link_fault(v, link, **fields))
 
-    def clear_link_faults(self, sysid: int, link: str | None = None) -> None:
-        core, c = self._need()
-        core.call(lambda: c.clear_link_faults(sysid, link))
+    def clear_link_faults(
+        self, sysid: int | None = None, link: str | None = None, *, index: int | None = None
+    ) -> None:
+        _, c = self._need()
+        self._on(sysid, index, lambda v: c.clear_link_faults(v, link))
 
     def drain_battery(
-        self, sysid: int, *, factor: float | None = None, to_percent: float | None = None
+        self,
+        sysid: int | None = None,
+        *,
+        index: int | None = None,
+        factor: float | None = None,
+        to_percent: float | None = None,
     ) -> None:
-        core, c = self._need()
-        core.call(lambda: c.drain_battery(sysid, factor=factor, to_percent=to_percent))
+        """Multiply the power draw by ``factor`` and/or set the charge to ``to_percent``."""
+        _, c = self._need()
+        self._on(sysid, index, lambda v: c.drain_battery(v, factor=factor, to_percent=to_percent))
 
-    def fail_battery(self, sysid: int) -> None:
-        core, c = self._need()
-        core.call(lambda: c.fail_battery(sysid))
+    def fail_battery(self, sysid: int | None = None, *, index: int | None = None) -> None:
+        """The battery fails: power lost (a flying vehicle falls), reported as FAILED."""
+        _, c = self._need()
+        self._on(sysid, index, c.fail_battery)
 
-    def recharge(self, sysid: int) -> None:
-        core, c = self._need()
-        core.call(lambda: c.recharge(sysid))
+    def recharge(self, sysid: int | None = None, *, index: int | None = None) -> None:
+        """Full battery; only while disarmed on the ground (else :class:`ControlError`)."""
+        _, c = self._need()
+        self._on(sysid, index, c.recharge)
 
-    def clear_faults(self, sysid: int | None = None) -> None:
+    def clear_faults(self, sysid: int | None = None, *, index: int | None = None) -> None:
+        """Clear every fault of one vehicle, or of all vehicles when none is given."""
         core, c = self._need()
-        core.call(lambda: c.clear_faults(sysid))
+        if sysid is None and index is None:
+            core.call(c.clear_faults)
+        else:
+            self._on(sysid, index, c.clear_faults)

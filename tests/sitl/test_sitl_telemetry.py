@@ -10,7 +10,7 @@ from collections.abc import Iterator
 import pytest
 from sitl_helpers import HOME, Gcs, M
 
-from sitl import Swarm, VehicleConfig
+from sitl import ConfigError, ControlError, Swarm, VehicleConfig
 
 SPEEDUP = 5.0
 
@@ -182,3 +182,17 @@ def test_async_context_manager_and_api_faults() -> None:
                 gcs.close()
 
     asyncio.run(main())
+
+
+def test_more_than_254_vehicles_repeat_sysids_and_are_picked_by_index() -> None:
+    with Swarm(vehicles=300, home=HOME, base_port=0, speedup=1.0) as s:
+        info = s.vehicles
+        assert [v.sysid for v in info[:2]] == [1, 2] and info[254].sysid == 1
+        assert len({v.gcs_port for v in info}) == 300
+        with pytest.raises(ControlError, match="index"):
+            s.state(1)
+        assert s.state(index=254)["index"] == 254
+        s.kill(index=254)
+        assert s.state(index=254)["alive"] is False and s.state(index=0)["alive"] is True
+    with pytest.raises(ConfigError, match="distinct sysid"):
+        Swarm(vehicles=300, home=HOME, base_port=0, shared_gcs_port=0).start()

@@ -227,7 +227,6 @@ def test_config_builds_heterogeneous_vehicles(tmp_path: object) -> None:
     ("cfg", "match"),
     [
         ({"vehicle": [{"speed": 3}]}, "unknown key"),
-        ({"vehicle": [{"sysid": 1}, {"sysid": 1}]}, "share a sysid"),
         ({"defaults": {"speed_h": -1}}, "positive"),
         ({"vehicle": [{}, {}, {}, {}]}, "only 3 vehicles"),
         ({"vehicle": [{"home": [91, 0]}]}, "latitude"),
