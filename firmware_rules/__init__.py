@@ -1,9 +1,29 @@
-"""Onboard software: the flying rules 1-5 (pure) and, later, the agent that flies them.
+"""Onboard software: the flying rules 1-5 (pure), the energy decision, and the agent that flies
+one drone's cycle through its autopilot (``python -m firmware_rules``, or :class:`Agent`).
 
-Identical on every drone except the swarm ID. Depends on nothing else of this project.
+Identical on every drone except the swarm ID. Depends on nothing else of this project. The
+agent's wire contract (parameters, table layout, commands, state report) is documented in
+:mod:`firmware_rules._params`, :mod:`firmware_rules._table`, :mod:`firmware_rules._commands`,
+:mod:`firmware_rules._mission_server` and :mod:`firmware_rules._report`.
 """
 
-from firmware_rules._errors import FirmwareError, RuleError
+from firmware_rules._agent import Agent, state_name
+from firmware_rules._config import load_config
+from firmware_rules._energy import (
+    BatteryReading,
+    EnergyLog,
+    EnergyPolicy,
+    Estimate,
+    LegShape,
+    another_round,
+    estimate,
+    preflight_ok,
+    used_fraction,
+)
+from firmware_rules._errors import AgentConfigError, FirmwareError, LinkError, RuleError
+from firmware_rules._params import SPECS as PARAMETERS
+from firmware_rules._params import ParamSpec
+from firmware_rules._report import Status
 from firmware_rules._rules import (
     Rule,
     Step,
@@ -14,20 +34,43 @@ from firmware_rules._rules import (
     next_step,
     next_waypoint,
 )
+from firmware_rules._state import AgentState
+from firmware_rules._table import Layout, Table, table_crc
 from firmware_rules._waypoint import Level, Waypoint, maintenance
 
 __all__ = [
+    "PARAMETERS",
+    "Agent",
+    "AgentConfigError",
+    "AgentState",
+    "BatteryReading",
+    "EnergyLog",
+    "EnergyPolicy",
+    "Estimate",
     "FirmwareError",
+    "Layout",
+    "LegShape",
     "Level",
+    "LinkError",
+    "ParamSpec",
     "Rule",
     "RuleError",
+    "Status",
     "Step",
+    "Table",
     "Waypoint",
+    "another_round",
     "check_swarm",
     "cycle",
+    "estimate",
     "high_owner",
+    "load_config",
     "low_owner",
     "maintenance",
     "next_step",
     "next_waypoint",
+    "preflight_ok",
+    "state_name",
+    "table_crc",
+    "used_fraction",
 ]

@@ -9,3 +9,11 @@ class FirmwareError(Exception):
 
 class RuleError(FirmwareError, ValueError):
     """The flying rules were asked something outside the method (bad k, n, ID or waypoint)."""
+
+
+class AgentConfigError(FirmwareError, ValueError):
+    """The agent was given bad settings (CLI flags, config file, parameter values)."""
+
+
+class LinkError(FirmwareError, OSError):
+    """The connection to the autopilot could not be opened or used."""

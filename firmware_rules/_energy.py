@@ -1,0 +1,170 @@
+"""The energy decision of rules 3 and 5, as pure functions of what the battery really used.
+
+Everything is a fraction of the battery's capacity (0 = empty, 1 = full), so drones with
+different batteries, motors and speeds share one policy and each decides from its own numbers.
+
+**Used fraction.** :func:`used_fraction` reads one battery sample and returns the most
+pessimistic of the estimates it allows: charge drawn over capacity (``current_consumed`` mAh),
+energy drawn over capacity (``energy_consumed`` hJ, when the capacity in Wh is known) and
+``100 - battery_remaining`` per cent. Unknown fields (-1 on the wire) are ``None`` here.
+
+**What a drone measures** (:class:`EnergyLog`, fed by the agent at leg boundaries):
+
+- the takeoff: cost per metre of climb (``climb_rate``),
+- the level transit from above its pad to its home waypoint i^1: cost per horizontal metre
+  (``level_rate``; the climb rate stands in when the transit is too short to measure),
+- every round i^1 -> ... -> i^1 it completes: its cost.
+
+**Decision at i^1** (:func:`estimate`, :func:`another_round`): another round is flown only if
+
+    have >= round_margin * round + back + reserve
+
+where ``round`` is the most expensive round measured so far in this flight or, before the
+first round, a prior from the measured rates applied to the round's legs (each leg costs the
+largest of horizontal x level_rate, climb x climb_rate, descent x climb_rate, because the
+binding axis sets how long a straight leg takes), and ``back`` is the flight to its pad and the
+landing, costed with the same rates times ``return_factor`` (descending and the slow final
+landing take longer than the climb did).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+MIN_CLIMB_M = 1.0  #: shorter takeoffs give no climb rate
+MIN_LEVEL_M = 5.0  #: shorter transits give no level rate (the climb rate stands in)
+
+
+@dataclass(frozen=True, slots=True)
+class BatteryReading:
+    """One battery sample; ``None`` where the autopilot does not report a field."""
+
+    remaining_pct: float | None = None
+    consumed_mah: float | None = None
+    consumed_hj: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class LegShape:
+    """Geometry of one straight leg: metres flown horizontally, up and down."""
+
+    horizontal: float
+    up: float = 0.0
+    down: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class EnergyPolicy:
+    """Safety factors of the decision (fractions of capacity and multipliers)."""
+
+    reserve: float = 0.20  #: left in the battery after landing
+    round_margin: float = 1.15  #: multiplier on the round estimate
+    return_factor: float = 2.0  #: multiplier on the cost of the flight back and landing
+
+
+@dataclass(frozen=True, slots=True)
+class Estimate:
+    """What the next round and the way back would cost, and what continuing needs."""
+
+    round: float
+    back: float
+    need: float
+    measured: bool  #: ``round`` comes from a flown round (not the prior)
+
+
+def used_fraction(
+    reading: BatteryReading, *, capacity_mah: float | None = None, capacity_wh: float | None = None
+) -> float | None:
+    """The most pessimistic used fraction the sample supports, clamped to 0..1; None if none."""
+    candidates: list[float] = []
+    if reading.consumed_mah is not None and capacity_mah and capacity_mah > 0:
+        candidates.append(reading.consumed_mah / capacity_mah)
+    if reading.consumed_hj is not None and capacity_wh and capacity_wh > 0:
+        candidates.append(reading.consumed_hj / 36.0 / capacity_wh)
+    if reading.remaining_pct is not None:
+        candidates.append(1.0 - reading.remaining_pct / 100.0)
+    finite = [c for c in candidates if math.isfinite(c)]
+    if not finite:
+        return None
+    return min(max(max(finite), 0.0), 1.0)
+
+
+@dataclass(frozen=True, slots=True)
+class EnergyLog:
+    """What one flight has used so far (fractions), built up by the agent at leg boundaries."""
+
+    start: float | None = None  #: used fraction when the takeoff began
+    climbed: float | None = None  #: used fraction when the takeoff ended
+    climb_rate: float | None = None  #: per metre of climb
+    level_rate: float | None = None  #: per horizontal metre
+    home: float | None = None  #: used fraction at the last arrival at i^1
+    rounds: tuple[float, ...] = ()
+
+    def took_off(self, used: float) -> EnergyLog:
+        return replace(self, start=used)
+
+    def climb_done(self, used: float, climb_m: float) -> EnergyLog:
+        rate = None
+        if self.start is not None and climb_m >= MIN_CLIMB_M:
+            rate = max(used - self.start, 0.0) / climb_m
+        return replace(self, climbed=used, climb_rate=rate)
+
+    def at_home(self, used: float, transit_m: float = 0.0) -> EnergyLog:
+        """An arrival at i^1: the first one closes the transit, later ones close a round."""
+        if self.home is None:
+            rate = self.level_rate
+            if self.climbed is not None and transit_m >= MIN_LEVEL_M:
+                rate = max(used - self.climbed, 0.0) / transit_m
+            return replace(self, home=used, level_rate=rate)
+        return replace(self, home=used, rounds=(*self.rounds, max(used - self.home, 0.0)))
+
+
+def leg_cost(shape: LegShape, *, level_rate: float, climb_rate: float) -> float:
+    """Cost of one straight leg from per-metre rates: its binding axis sets its duration."""
+    return max(shape.horizontal * level_rate, shape.up * climb_rate, shape.down * climb_rate)
+
+
+def estimate(
+    log: EnergyLog,
+    policy: EnergyPolicy,
+    *,
+    round_legs: Sequence[LegShape],
+    back_legs: Sequence[LegShape],
+) -> Estimate | None:
+    """The estimate at i^1, or None if this flight has measured nothing to base it on."""
+    climb = log.climb_rate if log.climb_rate is not None else log.level_rate
+    level = log.level_rate if log.level_rate is not None else climb
+    if climb is None or level is None:
+        if not log.rounds:
+            return None
+        # no per-metre rates (e.g. no takeoff seen): the way back costs at most a round
+        rnd = max(log.rounds)
+        back = rnd
+    else:
+        prior = sum(leg_cost(s, level_rate=level, climb_rate=climb) for s in round_legs)
+        rnd = max(log.rounds) if log.rounds else prior
+        back = policy.return_factor * sum(
+            leg_cost(s, level_rate=level, climb_rate=climb) for s in back_legs
+        )
+    need = policy.round_margin * rnd + back + policy.reserve
+    return Estimate(round=rnd, back=back, need=need, measured=bool(log.rounds))
+
+
+def another_round(have: float | None, est: Estimate | None) -> bool:
+    """Rule 3 (True) or rule 5 (False). Unknown energy never buys another round."""
+    if have is None or est is None:
+        return False
+    return have >= est.need
+
+
+def preflight_ok(have: float | None, policy: EnergyPolicy, last: Estimate | None = None) -> bool:
+    """Whether a launch makes sense. Without history: more than the reserve. With the estimate
+    of a previous flight: enough to fly out (about ``back / return_factor``) and then still
+    meet that estimate's need at i^1, so a drone that could not fly one round stays down."""
+    if have is None:
+        return False
+    if last is None:
+        return have > policy.reserve
+    return have >= last.need + last.back / max(policy.return_factor, 1.0)

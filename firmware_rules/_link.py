@@ -1,0 +1,90 @@
+"""The agent's one MAVLink connection: to its autopilot, through which it also meets the OCU.
+
+pymavlink opens the transport from any connection string it knows (``udpout:HOST:PORT``,
+``udpin:HOST:PORT``, ``tcp:HOST:PORT``, a serial device with ``baud``); this module keeps its
+own MAVLink 2 codec (source component 191) so the process-wide MAVLink 1/2 switch of
+``mavutil`` never matters, and parses whole reads with ``parse_buffer``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import select
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from firmware_rules._errors import LinkError
+
+COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+log = logging.getLogger("firmware_rules.link")
+
+
+class Link:
+    """A MAVLink 2 endpoint as system ``sysid`` (0 until the autopilot's is known), compid 191."""
+
+    def __init__(self, url: str, *, baud: int = 57600, sysid: int = 0) -> None:
+        try:
+            self._conn = mavutil.mavlink_connection(
+                url, baud=baud, source_system=sysid, source_component=COMPID,
+                autoreconnect=url.startswith("tcp:"),
+            )  # fmt: skip
+        except Exception as exc:  # pymavlink raises OSError, SerialException, ValueError...
+            raise LinkError(f"cannot open autopilot connection {url!r}: {exc}") from None
+        self.url = url
+        self.mav = mavlink.MAVLink(self._conn, srcSystem=sysid, srcComponent=COMPID)
+        self.mav.robust_parsing = True
+        self.sent = 0
+        self.received = 0
+        self.send_errors = 0
+
+    @property
+    def sysid(self) -> int:
+        return int(self.mav.srcSystem)
+
+    @sysid.setter
+    def sysid(self, value: int) -> None:
+        self.mav.srcSystem = value
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        try:
+            self.mav.send(msg)
+            self.sent += 1
+        except (OSError, ValueError) as exc:
+            self.send_errors += 1
+            log.debug("send failed: %s", exc)
+
+    def poll(self, timeout: float) -> list[mavlink.MAVLink_message]:
+        """Every message that arrives within ``timeout`` seconds (returns early on data)."""
+        fd = getattr(self._conn, "fd", None)
+        if fd is not None:
+            try:
+                ready, _, _ = select.select([fd], [], [], timeout)
+            except (OSError, ValueError):
+                ready = []
+            if not ready:
+                return []
+        out: list[mavlink.MAVLink_message] = []
+        for _ in range(64):
+            try:
+                data = self._conn.recv(65536)
+            except OSError as exc:
+                log.debug("receive failed: %s", exc)
+                break
+            if not data:
+                break
+            try:
+                msgs = self.mav.parse_buffer(bytes(data) if not isinstance(data, bytes) else data)
+            except mavlink.MAVError as exc:
+                log.debug("bad frame: %s", exc)
+                continue
+            for m in msgs or ():
+                if m.get_type() != "BAD_DATA":
+                    out.append(m)
+        self.received += len(out)
+        return out
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):  # a dead transport must not fail a shutdown
+            self._conn.close()
