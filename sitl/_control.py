@@ -162,6 +162,7 @@ class Controls:
             },
             "mission": {
                 "count": len(v.mission.plans[0]),
+                "plan_id": v.mission.plan_id(0),
                 "current": v.runner.current,
                 "running": v.runner.running,
                 "fence_count": len(v.mission.plans[1]),

@@ -75,6 +75,8 @@ class Endpoint:
         if addr in peers:
             peers.move_to_end(addr)
             return
+        if addr in self.outs:
+            return  # a fixed output answering us: already served
         peers[addr] = None
         if len(peers) > MAX_PEERS:
             peers.popitem(last=False)

@@ -8,6 +8,7 @@ calling thread until :meth:`stop` (the CLI does this).
 from __future__ import annotations
 
 import asyncio
+import socket
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -62,7 +63,10 @@ def parse_addr(text: str) -> Addr:
         raise ConfigError(f"port must be a number in {text!r}") from None
     if not 0 < number < 65536:
         raise ConfigError(f"port out of range in {text!r}")
-    return host, number
+    try:
+        return socket.gethostbyname(host), number
+    except OSError:
+        raise ConfigError(f"cannot resolve host in {text!r}") from None
 
 
 class Swarm:
