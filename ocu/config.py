@@ -110,7 +110,7 @@ class MissionConfig(_Model):
             raise ValueError(f"low_m = {self.low_m} must be above the ground (> 0 m)")
         if self.pads.altitude_m > self.low_m:
             raise ValueError(
-                f"pad altitude Z = {self.pads.altitude_m} must not exceed low_m = {self.low_m}"
+                f"pads.altitude_m (Z) = {self.pads.altitude_m} must not exceed low_m = {self.low_m}"
             )
         if self.high_m > self.ceiling_m:
             raise ValueError(f"high_m = {self.high_m} is above ceiling_m = {self.ceiling_m}")
@@ -134,9 +134,16 @@ def _first_error(exc: ValidationError) -> str:
 def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
     keys = dotted.split(".")
     node = data
-    for key in keys[:-1]:
+    for depth, key in enumerate(keys[:-1]):
         node = node.setdefault(key, {})
+        if not isinstance(node, dict):
+            where = ".".join(keys[: depth + 1])
+            raise ConfigError(f"{where} must be a table (e.g. [mission.{where}]), not {node!r}")
     node[keys[-1]] = value
+
+
+#: an area is one shape: setting a key of one drops the other shape's keys from the file
+_AREA_SHAPES = {"center": "circle", "radius_m": "circle", "polygon_geojson": "polygon"}
 
 
 def load_mission(
@@ -155,14 +162,27 @@ def load_mission(
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"mission file {path} is not valid TOML: {exc}") from None
         data = data.get("mission", data)
-        poly = data.get("area", {}).get("polygon_geojson")
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: 'mission' must be a table ([mission]), not {data!r}")
+        area = data.get("area", {})
+        if not isinstance(area, dict):
+            raise ConfigError(f"{path}: 'area' must be a table ([mission.area]), not {area!r}")
+        poly = area.get("polygon_geojson")
         if isinstance(poly, str):
-            data["area"]["polygon_geojson"] = str((path.parent / poly).resolve())
-    for key, value in (overrides or {}).items():
-        if value is not None:
-            if isinstance(value, float) and not math.isfinite(value):
-                raise ConfigError(f"{key} = {value} is not a finite number")
-            _set_path(data, key, value)
+            area["polygon_geojson"] = str((path.parent / poly).resolve())
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    shapes = {
+        _AREA_SHAPES[k.removeprefix("area.")]
+        for k in given
+        if k.removeprefix("area.") in _AREA_SHAPES and k.startswith("area.")
+    }
+    if len(shapes) == 1 and isinstance(data.get("area"), dict):
+        keep = shapes.pop()
+        data["area"] = {k: v for k, v in data["area"].items() if _AREA_SHAPES.get(k, keep) == keep}
+    for key, value in given.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{key} = {value} is not a finite number")
+        _set_path(data, key, value)
     try:
         return MissionConfig.model_validate(data)
     except ValidationError as exc:

@@ -96,7 +96,9 @@ def plan_command(
                     {"n": o.n, "clearance_m": o.clearance_m, "ok": o.ok} for o in advice.options
                 ],
                 "high_needed_m": advice.high_needed_m,
+                "high_needed_n": advice.high_needed_n,
                 "radius_needed_m": advice.radius_needed_m,
+                "radius_needed_n": advice.radius_needed_n,
             }
         json.dump(doc, sys.stdout, indent=2)
         sys.stdout.write("\n")
@@ -106,7 +108,10 @@ def plan_command(
             render_advice(advice)
     if export is not None:
         if report.ok:
-            written = export_all(mission, export)
+            try:
+                written = export_all(mission, export)
+            except OSError as exc:
+                raise OcuError(f"cannot write the plan's files to {export}: {exc}") from None
             if not as_json:
                 typer.echo(f"wrote {len(written)} files to {export}")
         else:

@@ -71,12 +71,15 @@ class Advice:
             if self.high_needed_m is not None:
                 lines.append(
                     f"raise H to {self.high_needed_m:.1f} m (H - L = "
-                    f"{self.high_needed_m - self.low_m:.1f} m) at n = {b.n}"
+                    f"{self.high_needed_m - self.low_m:.1f} m) at n = {self.high_needed_n}"
                 )
             else:
-                lines.append(f"no H under the ceiling {self.ceiling_m:g} m reaches it at n = {b.n}")
+                lines.append(f"no H under the ceiling {self.ceiling_m:g} m reaches it at any n")
             if self.radius_needed_m is not None:
-                lines.append(f"or enlarge the radius to {self.radius_needed_m:.0f} m")
+                lines.append(
+                    f"or enlarge the radius to {self.radius_needed_m:.0f} m at n = "
+                    f"{self.radius_needed_n}"
+                )
             else:
                 lines.append("no radius reaches it at this H - L (the altitude gap is the limit)")
             if self.high_needed_m is None and self.radius_needed_m is None:

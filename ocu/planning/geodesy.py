@@ -1,7 +1,11 @@
 """Geodetic <-> local East-North-Up metres, through pymap3d (WGS-84).
 
-All planning and clearance math runs in one local ENU frame whose origin is the maintenance
-site at ground level; altitudes are relative to it (as ArduPilot's relative-altitude frame).
+All planning and clearance math runs in one local frame whose origin is the maintenance site.
+Horizontal positions are the site's tangent-plane East/North metres (pymap3d, WGS-84); the
+third axis is the altitude relative to home, as ArduPilot's relative-altitude frame flies it.
+So a waypoint at (x, y, z) is flown at the lat/lon of the plane point (x, y) — the ground point
+on its ellipsoid normal — and z metres above home, whatever the curvature drop of the tangent
+plane there (about 8 m at 10 km).
 """
 
 from __future__ import annotations
@@ -17,28 +21,33 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True, slots=True)
 class LocalFrame:
-    """A local tangent plane at (lat0, lon0), ground altitude ``alt0`` (m above the ellipsoid)."""
+    """A local frame at (lat0, lon0); ``alt0`` is the site's height above the ellipsoid."""
 
     lat0: float
     lon0: float
     alt0: float = 0.0
 
     def to_enu(self, lat: ArrayLike, lon: ArrayLike, alt: ArrayLike = 0.0) -> FloatArray:
-        """Geodetic degrees + relative altitude -> array (..., 3) of east, north, up metres."""
-        e, n, u = pymap3d.geodetic2enu(
-            np.asarray(lat, dtype=float),
-            np.asarray(lon, dtype=float),
-            np.asarray(alt, dtype=float) + self.alt0,
-            self.lat0,
-            self.lon0,
-            self.alt0,
-        )
-        return np.stack(np.broadcast_arrays(e, n, u), axis=-1).astype(np.float64)
+        """Lat, lon (degrees) + altitude relative to home -> array (..., 3) of east, north, up.
+
+        East/north are those of the tangent-plane point whose lat/lon is (lat, lon): found by
+        asking pymap3d for the height that puts (lat, lon) on the plane (two Newton steps,
+        exact to well below a micrometre at tens of kilometres).
+        """
+        lat_a = np.asarray(lat, dtype=float)
+        lon_a = np.asarray(lon, dtype=float)
+        h = np.full(np.broadcast(lat_a, lon_a).shape, self.alt0)
+        for _ in range(3):
+            e, n, u = pymap3d.geodetic2enu(lat_a, lon_a, h, self.lat0, self.lon0, self.alt0)
+            h = h - u
+        up = np.asarray(alt, dtype=float)
+        return np.stack(np.broadcast_arrays(e, n, up), axis=-1).astype(np.float64)
 
     def to_geodetic(self, enu: ArrayLike) -> FloatArray:
-        """Array (..., 3) of ENU metres -> array (..., 3) of lat, lon (deg), relative altitude."""
+        """Array (..., 3) of east, north, up -> (..., 3) of the lat, lon (degrees) of the
+        tangent-plane point (east, north) and the altitude relative to home."""
         arr = np.asarray(enu, dtype=float)
-        lat, lon, alt = pymap3d.enu2geodetic(
-            arr[..., 0], arr[..., 1], arr[..., 2], self.lat0, self.lon0, self.alt0
+        lat, lon, _ = pymap3d.enu2geodetic(
+            arr[..., 0], arr[..., 1], np.zeros(arr.shape[:-1]), self.lat0, self.lon0, self.alt0
         )
-        return np.stack(np.broadcast_arrays(lat, lon, alt - self.alt0), axis=-1).astype(np.float64)
+        return np.stack(np.broadcast_arrays(lat, lon, arr[..., 2]), axis=-1).astype(np.float64)

@@ -264,14 +264,14 @@ class Clearance:
         for pc, ns in self.near.items():
             for pos in ns.smallest(count):
                 cands.append((float(ns.d[pos]), pc, int(ns.i[pos]), int(ns.j[pos])))
-        cands.sort(key=lambda x: x[0])
+        cands.sort(key=_pair_order)
         # the overall closest, and each class's closest so every figure can name its pair
         firsts = [
             next(c for c in cands if c[1] is pc)
             for pc in PairClass
             if any(c[1] is pc for c in cands)
         ]
-        cands = sorted(set(cands[:count]) | set(firsts), key=lambda x: x[0])
+        cands = sorted(dict.fromkeys([*cands[:count], *firsts]), key=_pair_order)
         if not cands:
             return []
         a = np.array([c[2] for c in cands], dtype=np.int64)
@@ -331,6 +331,15 @@ class Clearance:
             method=self.method,
             ok=bool(ok),
         )
+
+
+_CLASS_RANK = {pc: r for r, pc in enumerate(PairClass)}
+
+
+def _pair_order(c: tuple[float, PairClass, int, int]) -> tuple[float, int, int, int]:
+    """Closest first; exact ties (every rotation of a symmetric pair) by class and legs, so the
+    same plan names the same pair in every run."""
+    return (c[0], _CLASS_RANK[c[1]], c[2], c[3])
 
 
 def _t3(v: FloatArray) -> tuple[float, float, float]:

@@ -708,12 +708,6 @@ REMEDIES = [  # (flags, the remedy the advice words give)
 ]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: ocu/planning/advisor.py Advice.words() says 'raise H to X at n = {best.n}' and "
-    "'enlarge the radius to Y' (implicitly at best n) but X and Y are searched over every n "
-    "(high_needed_n / radius_needed_n); the JSON advice omits those n too",
-)
 @pytest.mark.parametrize(("extra", "remedy"), REMEDIES, ids=[r[1] for r in REMEDIES])
 def test_following_the_advice_words_reaches_the_requirement(extra: Args, remedy: str) -> None:
     doc = _advised(extra)
@@ -750,13 +744,6 @@ def test_advise_on_a_passing_plan_keeps_exit_0(tmp_path: Path) -> None:
 
 
 # -- determinism -----------------------------------------------------------------------------------
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: ocu/safety/clearance.py Clearance.worst() orders candidates with "
-    "sorted(set(...), key=distance): ties (every rotation of the symmetric pair) come out in "
-    "hash order, and PairClass hashes by its str name, so the tightest pair, its 'where' and "
-    "plan.json/plan.geojson change from run to run",
-)
 def test_same_input_gives_the_same_report_in_every_process(tmp_path: Path) -> None:
     docs = [
         json.loads(run_ocu(["plan", "-c", str(EXAMPLE), "--json"], tmp_path, seed).stdout)

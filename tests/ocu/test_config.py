@@ -268,12 +268,6 @@ ODD_SHAPES = [  # valid TOML whose tables have the wrong type
 ]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: ocu/config.py load_mission(): `data.get('mission', data)` and "
-    "`data.get('area', {}).get(...)` (lines 157-158) and _set_path's `node.setdefault` (line "
-    "138) assume tables; a non-table value raises AttributeError/TypeError, not ConfigError",
-)
 @pytest.mark.parametrize(("case", "text", "overrides"), ODD_SHAPES, ids=[c[0] for c in ODD_SHAPES])
 def test_a_table_of_the_wrong_type_is_a_config_error(
     tmp_path: Path, case: str, text: str, overrides: dict[str, Any]
@@ -283,10 +277,6 @@ def test_a_table_of_the_wrong_type_is_a_config_error(
     assert "mission" in str(info.value) or "area" in str(info.value) or "pads" in str(info.value)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: same as above, seen from the console script: Python traceback and exit 1",
-)
 def test_a_table_of_the_wrong_type_exits_2_without_a_traceback(tmp_path: Path) -> None:
     path = _write(tmp_path, ODD_SHAPES[1][1])
     exe = Path(sys.executable).parent / "ocu"
@@ -387,12 +377,6 @@ def test_cli_without_a_mission_says_what_to_give() -> None:
         assert f"{field}: Field required" in str(partial), str(partial)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: ocu/cli/plan.py plan_command() adds 'area.polygon_geojson' to a file's area "
-    "without dropping its center/radius_m, so `--polygon` can never replace a config's circle "
-    "(always 'give either center + radius_m or polygon_geojson, not both')",
-)
 def test_polygon_flag_replaces_the_files_circle(tmp_path: Path) -> None:
     ring = [[-74.003, 40.002], [-73.997, 40.002], [-73.997, 40.008], [-74.003, 40.008]]
     poly = tmp_path / "area.geojson"

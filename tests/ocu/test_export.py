@@ -161,11 +161,6 @@ def test_failing_plan_writes_no_mission_files_and_says_so(tmp_path: Path) -> Non
     assert not out.exists() or not any(out.iterdir())
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: ocu/export/files.py export_all() directory.mkdir() raises FileExistsError "
-    "(an OSError, not OcuError) when DIR is a file; ocu/cli/plan.py does not catch it: traceback",
-)
 def test_export_onto_a_file_is_a_clean_error(tmp_path: Path) -> None:
     target = tmp_path / "taken"
     target.write_text("not a folder")
@@ -277,12 +272,6 @@ def test_geojson_area_is_the_circle_the_plan_sits_on(exported: Export) -> None:
         assert math.dist((e, n), c) == pytest.approx(exported.doc["radius_m"], abs=0.05)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: ocu/export/geojson.py _pt() (and ocu/summary.py pads alt_m) write the geodetic "
-    "height of the flat ENU point as 'alt relative to home': 10 km from the site legs show "
-    "L+8 m / H+8 m and pads 8 m while the QGC/WPL missions fly L, H and Z",
-)
 def test_geojson_altitudes_are_relative_to_home_far_from_the_site(tmp_path: Path) -> None:
     out = tmp_path / "far"
     args = ["plan", "-c", str(EXAMPLE), "--center", "40.09,-74.0", "--export", str(out)]
