@@ -172,7 +172,7 @@ def test_pad_above_the_low_altitude_is_refused(tmp_path: Path) -> None:
     path = example_with(tmp_path, "altitude_m = 0.0", "altitude_m = 30.5")
     msg = refused(path)
     assert str(path) in msg and "30.5" in msg and "low_m = 30.0" in msg, msg
-    assert "pad altitude" in msg
+    assert "pads.altitude_m" in msg  # names the field to fix
     # Z = L is allowed: the takeoff leg then has zero length
     assert load_mission(example_with(tmp_path, "altitude_m = 0.0", "altitude_m = 30.0"))
 
