@@ -25,6 +25,11 @@ largest of horizontal x level_rate, climb x climb_rate, descent x climb_rate, be
 binding axis sets how long a straight leg takes), and ``back`` is the flight to its pad and the
 landing, costed with the same rates times ``return_factor`` (descending and the slow final
 landing take longer than the climb did).
+
+The decision keeps the reserve as long as the next round costs no more than its estimate: the
+most expensive round flown, or for the first round the prior, which is safe when a round costs
+no more than the measured rates predict. The short transit, all acceleration and braking,
+overstates the level rate, so the prior runs high (about 1.4x a flown round in the stub).
 """
 
 from __future__ import annotations

@@ -1,0 +1,8 @@
+"""Fixtures of the agent suite (helpers live in ``agent_helpers`` and ``agent_ocu``)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
