@@ -203,3 +203,43 @@ def test_auto_refused_without_mission_and_armed_without_takeoff(sitl: SitlProces
         assert gcs.command(3, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
     finally:
         gcs.close()
+
+
+def test_do_jump_forever_loops_until_the_mode_changes() -> None:
+    from sitl import Swarm
+
+    with Swarm(vehicles=1, home=HOME, base_port=0, speedup=40.0) as s:
+        gcs = Gcs(s.vehicles[0].gcs_port)
+        try:
+            assert gcs.wait_gps(1) is not None
+            plan = [
+                item(0, 16, LAT, LON, 0.0, frame=0),
+                item(1, 22, alt=5.0),
+                item(2, 16, LAT + 5e-5, LON, 5.0),
+                item(3, 16, LAT, LON, 5.0),
+                item(4, 177, p1=2, p2=-1),  # DO_JUMP to 2 forever
+                item(5, 21),  # never reached
+            ]
+            assert upload(gcs, 1, plan) == M.MAV_MISSION_ACCEPTED
+            assert gcs.set_mode(1, GUIDED) == M.MAV_RESULT_ACCEPTED
+            assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+            assert gcs.set_mode(1, AUTO) == M.MAV_RESULT_ACCEPTED  # starts with NAV_TAKEOFF
+            laps = 0
+            for _ in range(40):
+                msg = gcs.recv("MISSION_ITEM_REACHED", src=1, timeout=5)
+                assert msg is not None and msg.seq != 5
+                laps += msg.seq == 3
+                if laps == 4:
+                    break
+            assert laps == 4
+            assert gcs.command(1, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+            hb = gcs.recv(
+                "HEARTBEAT",
+                src=1,
+                src_comp=1,
+                timeout=10,
+                cond=lambda h: not h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED,
+            )
+            assert hb is not None and hb.custom_mode == 9
+        finally:
+            gcs.close()
