@@ -3,10 +3,16 @@
 Everything is a fraction of the battery's capacity (0 = empty, 1 = full), so drones with
 different batteries, motors and speeds share one policy and each decides from its own numbers.
 
-**Used fraction.** :func:`used_fraction` reads one battery sample and returns the most
+**Battery left.** :func:`used_fraction` reads one battery sample and returns the most
 pessimistic of the estimates it allows: charge drawn over capacity (``current_consumed`` mAh),
 energy drawn over capacity (``energy_consumed`` hJ, when the capacity in Wh is known) and
 ``100 - battery_remaining`` per cent. Unknown fields (-1 on the wire) are ``None`` here.
+
+**Costs.** What legs and rounds cost is measured on one source for a whole flight, the finest
+the autopilot offers (:func:`best_source`: energy, else charge, else per cent; read with
+:func:`meter`), and every measured cost is the difference of two readings *plus the source's
+resolution* (1 % for a per-cent gauge): an upper bound on the true cost, so a coarse gauge
+cannot measure a free climb.
 
 **What a drone measures** (:class:`EnergyLog`, fed by the agent at leg boundaries):
 
@@ -34,6 +40,7 @@ overstates the level rate, so the prior runs high (about 1.4x a flown round in t
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -96,9 +103,48 @@ def used_fraction(
     return min(max(max(finite), 0.0), 1.0)
 
 
+class Source(enum.Enum):
+    """Which battery field costs are measured on."""
+
+    ENERGY = "energy"  #: energy_consumed (hJ) over a known capacity in Wh
+    CHARGE = "charge"  #: current_consumed (mAh) over a known capacity in mAh
+    PERCENT = "percent"  #: battery_remaining (%)
+
+
+def best_source(
+    reading: BatteryReading, *, capacity_mah: float | None = None, capacity_wh: float | None = None
+) -> Source | None:
+    """The finest source this sample (and the known capacities) supports."""
+    if reading.consumed_hj is not None and capacity_wh and capacity_wh > 0:
+        return Source.ENERGY
+    if reading.consumed_mah is not None and capacity_mah and capacity_mah > 0:
+        return Source.CHARGE
+    if reading.remaining_pct is not None:
+        return Source.PERCENT
+    return None
+
+
+def meter(
+    reading: BatteryReading,
+    source: Source,
+    *,
+    capacity_mah: float | None = None,
+    capacity_wh: float | None = None,
+) -> tuple[float, float] | None:
+    """(used fraction, resolution) on ``source``; None if the sample does not carry it."""
+    if source is Source.ENERGY and reading.consumed_hj is not None and capacity_wh:
+        return reading.consumed_hj / 36.0 / capacity_wh, 1.0 / (36.0 * capacity_wh)
+    if source is Source.CHARGE and reading.consumed_mah is not None and capacity_mah:
+        return reading.consumed_mah / capacity_mah, 1.0 / capacity_mah
+    if source is Source.PERCENT and reading.remaining_pct is not None:
+        return 1.0 - reading.remaining_pct / 100.0, 0.01
+    return None
+
+
 @dataclass(frozen=True, slots=True)
 class EnergyLog:
-    """What one flight has used so far (fractions), built up by the agent at leg boundaries."""
+    """What one flight has used so far (fractions, on one source), built up by the agent at
+    leg boundaries. ``resolution`` is the source's step, added to every measured cost."""
 
     start: float | None = None  #: used fraction when the takeoff began
     climbed: float | None = None  #: used fraction when the takeoff ended
@@ -106,14 +152,18 @@ class EnergyLog:
     level_rate: float | None = None  #: per horizontal metre
     home: float | None = None  #: used fraction at the last arrival at i^1
     rounds: tuple[float, ...] = ()
+    resolution: float = 0.0
 
-    def took_off(self, used: float) -> EnergyLog:
-        return replace(self, start=used)
+    def took_off(self, used: float, resolution: float = 0.0) -> EnergyLog:
+        return replace(self, start=used, resolution=resolution)
+
+    def _cost(self, used: float, before: float) -> float:
+        return max(used - before, 0.0) + self.resolution
 
     def climb_done(self, used: float, climb_m: float) -> EnergyLog:
         rate = None
         if self.start is not None and climb_m >= MIN_CLIMB_M:
-            rate = max(used - self.start, 0.0) / climb_m
+            rate = self._cost(used, self.start) / climb_m
         return replace(self, climbed=used, climb_rate=rate)
 
     def at_home(self, used: float, transit_m: float = 0.0) -> EnergyLog:
@@ -121,9 +171,9 @@ class EnergyLog:
         if self.home is None:
             rate = self.level_rate
             if self.climbed is not None and transit_m >= MIN_LEVEL_M:
-                rate = max(used - self.climbed, 0.0) / transit_m
+                rate = self._cost(used, self.climbed) / transit_m
             return replace(self, home=used, level_rate=rate)
-        return replace(self, home=used, rounds=(*self.rounds, max(used - self.home, 0.0)))
+        return replace(self, home=used, rounds=(*self.rounds, self._cost(used, self.home)))
 
 
 def leg_cost(shape: LegShape, *, level_rate: float, climb_rate: float) -> float:

@@ -57,6 +57,7 @@ class Flight(Procedures):
         self.layout = layout
         self.energy, self.estimate, self.rounds = EnergyLog(), None, 0
         self.stop_pending, self.reason, self.leg = False, "", None
+        self._source, self._launched_at = None, now
         self._set(S.WAITING_GPS, now)
         return ACCEPTED, "launching"
 
@@ -191,7 +192,7 @@ class Flight(Procedures):
         assert self.layout is not None and self._takeoff_from is not None
         if leg.kind == "cycle":
             self.rounds += 1
-        used = self.used()
+        used = self.metered()
         if used is not None:
             transit = horizontal_m(self._takeoff_from, leg.target)
             self.energy = self.energy.at_home(used, transit)

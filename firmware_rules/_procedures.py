@@ -21,7 +21,16 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_rules._autopilot import Autopilot
-from firmware_rules._energy import EnergyLog, EnergyPolicy, Estimate, preflight_ok, used_fraction
+from firmware_rules._energy import (
+    EnergyLog,
+    EnergyPolicy,
+    Estimate,
+    Source,
+    best_source,
+    meter,
+    preflight_ok,
+    used_fraction,
+)
 from firmware_rules._geo import Position
 from firmware_rules._params import Params
 from firmware_rules._state import AgentState
@@ -80,6 +89,8 @@ class Procedures:
         self._sent_at = -math.inf
         self._mark = (math.inf, 0.0)
         self._takeoff_from: Position | None = None
+        self._source: Source | None = None
+        self._launched_at = -math.inf
 
     # ------------------------------------------------------------------------ derived
     @property
@@ -95,10 +106,22 @@ class Procedures:
             dbase=p.whole("SWARM_DBASE"),
         )  # fmt: skip
 
+    def _capacities(self) -> tuple[float | None, float | None]:
+        p = self.params
+        return p["SWARM_BATT_MAH"] or self.ap.t.capacity_mah, p["SWARM_BATT_WH"] or None
+
     def used(self) -> float | None:
-        p, t = self.params, self.ap.t
-        mah = p["SWARM_BATT_MAH"] or t.capacity_mah
-        return used_fraction(t.battery, capacity_mah=mah, capacity_wh=p["SWARM_BATT_WH"] or None)
+        """The pessimistic used fraction (what the decision takes as battery left)."""
+        mah, wh = self._capacities()
+        return used_fraction(self.ap.t.battery, capacity_mah=mah, capacity_wh=wh)
+
+    def metered(self) -> float | None:
+        """The used fraction on this flight's cost source (see :mod:`firmware_rules._energy`)."""
+        if self._source is None:
+            return None
+        mah, wh = self._capacities()
+        got = meter(self.ap.t.battery, self._source, capacity_mah=mah, capacity_wh=wh)
+        return None if got is None else got[0]
 
     def have(self) -> float | None:
         used = self.used()
@@ -130,8 +153,9 @@ class Procedures:
     # ------------------------------------------------------------------------- launch
     def _waiting(self, now: float) -> None:
         ap = self.ap
-        if not (ap.gps_ready and ap.t.battery_at is not None):
-            return
+        fresh = ap.t.battery_at is not None and ap.t.battery_at > self._launched_at
+        if not (ap.gps_ready and fresh):
+            return  # a battery sample from before the launch may predate a battery swap
         if not self._preflight():
             self._abort(now, "battery too low to launch")
             return
@@ -152,9 +176,13 @@ class Procedures:
             assert ap.t.position is not None
             self._takeoff_from = ap.t.position
             ap.reset(M.MAV_CMD_NAV_TAKEOFF)
-            used = self.used()
-            if used is not None:
-                self.energy = self.energy.took_off(used)
+            mah, wh = self._capacities()
+            self._source = best_source(ap.t.battery, capacity_mah=mah, capacity_wh=wh)
+            got = None
+            if self._source is not None:
+                got = meter(ap.t.battery, self._source, capacity_mah=mah, capacity_wh=wh)
+            if got is not None:
+                self.energy = self.energy.took_off(*got)
             self.leg = Leg(
                 "takeoff", self.layout_seq_pad, self.layout_seq_pad, None,
                 ap.t.position.at(self._cruise_alt()), 0,
@@ -191,10 +219,10 @@ class Procedures:
         radius = self.params["SWARM_ACC_RAD"]
         if pos is None or pos.alt < leg.target.alt - min(1.0, radius):
             return
-        used = self.used()
+        used = self.metered()
         if used is not None:
             self.energy = self.energy.climb_done(used, pos.alt - self._takeoff_from.alt)
-        self._emit("took_off", alt=pos.alt)
+        self._emit("took_off", alt=pos.alt, source=self._source.value if self._source else None)
         self._want_guided = not ap.in_guided
         self._next(maintenance(self._n), now)
 

@@ -15,8 +15,11 @@ from firmware_rules import (
     EnergyLog,
     EnergyPolicy,
     LegShape,
+    Source,
     another_round,
+    best_source,
     estimate,
+    meter,
     preflight_ok,
     used_fraction,
 )
@@ -67,6 +70,30 @@ def test_unknown_fields_and_missing_capacity_give_no_estimate() -> None:
     assert used_fraction(BatteryReading(consumed_mah=500.0)) is None  # capacity unknown
     assert used_fraction(BatteryReading(consumed_hj=900.0), capacity_wh=0.0) is None
     assert used_fraction(BatteryReading(remaining_pct=40.0)) == pytest.approx(0.6)
+
+
+def test_costs_are_metered_on_the_finest_source_with_its_resolution() -> None:
+    full = BatteryReading(remaining_pct=80.0, consumed_mah=1000.0, consumed_hj=180.0)
+    assert best_source(full, capacity_mah=5000.0, capacity_wh=60.0) is Source.ENERGY
+    assert best_source(full, capacity_mah=5000.0) is Source.CHARGE
+    assert best_source(full) is Source.PERCENT
+    assert best_source(BatteryReading()) is None
+    assert meter(full, Source.ENERGY, capacity_wh=60.0) == pytest.approx((1 / 12, 1 / 2160))
+    assert meter(full, Source.CHARGE, capacity_mah=5000.0) == pytest.approx((0.2, 0.0002))
+    assert meter(full, Source.PERCENT) == pytest.approx((0.2, 0.01))
+    assert meter(BatteryReading(remaining_pct=50.0), Source.CHARGE, capacity_mah=5000.0) is None
+
+
+def test_a_coarse_gauge_never_measures_a_free_climb() -> None:
+    # a big battery on a per-cent gauge: the takeoff and transit show no change at all
+    log = EnergyLog().took_off(0.10, resolution=0.01).climb_done(0.10, 20.0)
+    log = log.at_home(0.10, transit_m=20.0)
+    assert log.climb_rate == pytest.approx(0.01 / 20.0)
+    assert log.level_rate == pytest.approx(0.01 / 20.0)
+    log = log.at_home(0.16, 0.0)
+    assert log.rounds == pytest.approx((0.07,))
+    est = estimate(log, EnergyPolicy(), round_legs=ROUND, back_legs=BACK)
+    assert est is not None and est.round == pytest.approx(0.07)
 
 
 # --------------------------------------------------------------------------- the ledger

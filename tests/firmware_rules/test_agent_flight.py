@@ -205,3 +205,20 @@ def test_an_ocu_link_cut_changes_nothing_in_the_flight(flown: Flown) -> None:
     assert any(h.t > end for h in flown.heard[CUT_DRONE] if h.msg.get_srcComponent() == 191)
     assert agent.arrivals() == expected_arrivals(flown.old, CUT_DRONE, K, N, rounds=2)
     assert [d["another_round"] for d in agent.events("decision")] == [True, True, False]
+
+
+def test_the_ocu_hears_every_waypoint_reached_and_the_state_changes(flown: Flown) -> None:
+    for i in (0, 2):  # the drones whose OCU link stayed up
+        heard = flown.heard[i]
+        reached = [h.msg.seq for h in heard if h.msg.get_type() == "MISSION_ITEM_REACHED"]
+        assert reached == flown.agents[i].arrivals()
+        states = [
+            h.msg.custom_mode for h in heard
+            if h.msg.get_type() == "HEARTBEAT" and h.msg.get_srcComponent() == 191
+        ]  # fmt: skip
+        changes = [s for k, s in enumerate(states) if k == 0 or states[k - 1] != s]
+        assert changes[-4:] == [AgentState.FLYING, AgentState.RETURNING, AgentState.LANDING,
+                                AgentState.LANDED]  # fmt: skip
+        current = {h.msg.seq for h in heard if h.msg.get_type() == "MISSION_CURRENT"
+                   and h.msg.get_srcComponent() == 191}  # fmt: skip
+        assert current <= set(flown.agents[i].arrivals()) | {0}
