@@ -45,6 +45,17 @@ class ServiceSettings(BaseSettings):
         description="initial drone -> sysid bindings; default drone g flies sysid g + 1",
     )
     tlog: Path | None = Field(default=None, description="MAVProxy-format telemetry log")
+    time_scale: float = Field(
+        default=1.0,
+        gt=0.0,
+        description="mission seconds per wall second: 1 for real drones; the sitl speed-up "
+        "when flying the stand-in faster than real time (schedules, phases, gaps scale by it)",
+    )
+    recharger: str | None = Field(
+        default=None,
+        description="'sitl:HOST:PORT' recharges landed stand-in drones through the sitl "
+        "control channel; unset: people recharge, the OCU relaunches at full battery",
+    )
 
     @field_validator("mavlink")
     @classmethod

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 
-from ocu.api.routes import fleet, plan, stream, system
+from ocu.api.routes import commands, fleet, plan, stream, system
 from ocu.errors import ConfigError, EditRejected, OcuError, PlanError
 from ocu.service.ocu import OcuService
 from ocu.service.planbook import PlanConflict
@@ -28,6 +28,6 @@ def create_app(ocu: OcuService, token: str) -> FastAPI:
             code = 422 if isinstance(exc, ConfigError) else 400
         return JSONResponse({"detail": str(exc)}, status_code=code)
 
-    for module in (system, plan, fleet, stream):
+    for module in (system, plan, fleet, commands, stream):
         app.include_router(module.router)
     return app

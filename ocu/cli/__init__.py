@@ -6,6 +6,7 @@ import sys
 
 import typer
 
+from ocu.cli.demo import demo_command
 from ocu.cli.plan import plan_command
 from ocu.cli.serve import serve_command
 from ocu.errors import OcuError
@@ -19,6 +20,7 @@ app = typer.Typer(
 )
 app.command("plan")(plan_command)
 app.command("serve")(serve_command)
+app.command("demo")(demo_command)
 
 
 @app.callback()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -15,14 +16,19 @@ COPTER_MODES: dict[int, str] = dict(mavutil.mode_mapping_acm)
 class AgentStatus:
     """What the onboard agent (compid 191) reports about itself."""
 
-    state: str = "unknown"
+    state: str = "unknown"  #: AgentState label (idle, flying, returning, landed, ...)
     swarm_id: int | None = None
     leg_from: int | None = None  #: waypoint-table seq the current leg started at
     leg_to: int | None = None  #: waypoint-table seq it flies to
-    energy_left_wh: float | None = None
-    energy_per_round_wh: float | None = None
-    rounds_left: float | None = None
-    table_ok: bool | None = None
+    leg_rule: int | None = None  #: the flying rule (1-5) that chose the leg
+    rounds: int | None = None  #: rounds completed this flight
+    table_crc: int | None = None  #: CRC-32 of the table in force
+    table_pending: bool = False  #: a newer table waits for the next leg boundary
+    stop_pending: bool = False
+    energy_left: float | None = None  #: battery left, fraction of capacity
+    energy_round: float | None = None  #: cost of one round, fraction
+    energy_back: float | None = None  #: cost of the way back and landing, fraction
+    energy_need: float | None = None  #: what continuing at i^1 needs, fraction
     last_seen: float = 0.0
 
 
@@ -68,14 +74,5 @@ class Airframe:
             "voltage_v": self.voltage_v,
             "energy_used_j": self.energy_used_j,
             "landed_state": self.landed_state,
-            "agent": {
-                "state": self.agent.state,
-                "swarm_id": self.agent.swarm_id,
-                "leg_from": self.agent.leg_from,
-                "leg_to": self.agent.leg_to,
-                "energy_left_wh": self.agent.energy_left_wh,
-                "energy_per_round_wh": self.agent.energy_per_round_wh,
-                "rounds_left": self.agent.rounds_left,
-                "last_seen": self.agent.last_seen,
-            },
+            "agent": dataclasses.asdict(self.agent),
         }

@@ -53,6 +53,8 @@ class Fleet:
         """Update from one received message (any system, any component)."""
         self.messages += 1
         sysid = msg.get_srcSystem()
+        if sysid == 0:
+            return  # not a vehicle (an agent that has not yet learnt its system id)
         af = self.airframes.get(sysid)
         now = self._clock()
         if af is None:

@@ -12,11 +12,15 @@ import time
 from typing import Any
 
 from ocu.config import MissionConfig
+from ocu.fleet.agent_link import AgentDecoder
+from ocu.fleet.airframe import Airframe
 from ocu.fleet.coverage import Coverage
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 from ocu.safety.edit import EditVerdict
+from ocu.service.controller import Controller
 from ocu.service.events import EventLog
+from ocu.service.maintenance import Recharger, SitlRecharger
 from ocu.service.planbook import PlanBook, PlanConflict
 from ocu.settings import ServiceSettings
 from ocu.store import Database
@@ -25,25 +29,36 @@ log = logging.getLogger("ocu.service")
 
 
 class OcuService:
-    def __init__(
-        self, settings: ServiceSettings, mission: MissionConfig, *, links: bool = True
-    ) -> None:
+    def __init__(self, settings: ServiceSettings, mission: MissionConfig) -> None:
         self.settings = settings
         self.started_at = time.time()
         self.db = Database(settings.db_path)
         self.events = EventLog(self.db)
         self.planbook = PlanBook(self.db, self.events, mission)
-        self.fleet = Fleet(lost_after_s=settings.lost_after_s)
+        decoder = AgentDecoder(reached=self._reached, said=self._said)
+        self.fleet = Fleet(lost_after_s=settings.lost_after_s, agent_handler=decoder)
         self.coverage = Coverage(self.db, self._vertex_keys())
-        self.hub: LinkHub | None = None
-        if links:
-            self.hub = LinkHub(
-                settings.mavlink,
-                sysid=settings.gcs_sysid,
-                tlog=settings.tlog,
-                heartbeat_hz=settings.heartbeat_hz,
-            )
-            self.hub.add_listener(self.fleet.handle)
+        self.hub = LinkHub(
+            settings.mavlink,
+            sysid=settings.gcs_sysid,
+            tlog=settings.tlog,
+            heartbeat_hz=settings.heartbeat_hz,
+        )
+        self.hub.add_listener(self.fleet.handle)
+        recharger: Recharger = Recharger()
+        if settings.recharger and settings.recharger.startswith("sitl:"):
+            recharger = SitlRecharger(settings.recharger.removeprefix("sitl:"))
+        self.controller = Controller(
+            hub=self.hub,
+            fleet=self.fleet,
+            planbook=self.planbook,
+            db=self.db,
+            events=self.events,
+            recharger=recharger,
+            persistent=settings.persistent,
+            bindings=self._initial_bindings(),
+            time_scale=settings.time_scale,
+        )
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -52,8 +67,7 @@ class OcuService:
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> OcuService:
-        if self.hub is not None:
-            self.hub.start()
+        self.hub.start()
         self._thread = threading.Thread(target=self._watch, name="ocu watch", daemon=True)
         self._thread.start()
         self.events.emit("info", "start", "OCU started")
@@ -63,21 +77,26 @@ class OcuService:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=3.0)
-        if self.hub is not None:
-            self.hub.close()
+        self.controller.close()
+        self.hub.close()
         self.db.close()
 
     def _watch(self) -> None:
         while not self._stop.wait(0.25):
             try:
                 for af in self.fleet.sweep():
+                    drone = self.controller.drone_of(af.sysid)
+                    who = f"airframe {af.sysid}" + (
+                        f" (drone {drone})" if drone is not None else ""
+                    )
                     self.events.emit(
                         "alarm",
                         "lost",
-                        f"airframe {af.sysid} silent for {self.settings.lost_after_s:g}"
-                        " s: marked lost",
+                        f"{who} silent for {self.settings.lost_after_s:g} s: marked lost",
+                        drone=drone,
                         sysid=af.sysid,
                     )
+                self.controller.tick()
             except Exception:  # the watcher must survive anything
                 log.exception("watch loop")
 
@@ -91,18 +110,41 @@ class OcuService:
             "plan_ok": report.ok,
             "min_clearance_m": report.min_m,
             "airframes": len(self.fleet.airframes),
-            "links": [ep.url for ep in self.hub.endpoints] if self.hub else [],
+            "links": [ep.url for ep in self.hub.endpoints],
             "messages": self.fleet.messages,
         }
 
-    def bindings(self) -> dict[int, int]:
+    def _initial_bindings(self) -> dict[int, int]:
         """drone (global index) -> sysid: stored bindings, else the configured or default."""
         stored = {b.drone: b.sysid for b in self.db.bindings()}
         drones = self.planbook.mission.plan.drones
-        out = {}
-        for g in range(drones):
-            out[g] = stored.get(g, self.settings.airframes.get(g, g + 1))
-        return out
+        return {g: stored.get(g, self.settings.airframes.get(g, g + 1)) for g in range(drones)}
+
+    def bindings(self) -> dict[int, int]:
+        return self.controller.bindings()
+
+    # -- agent callbacks ---------------------------------------------------------------------
+    def _reached(self, af: Airframe, seq: int, now: float) -> None:
+        drone = self.controller.drone_of(af.sysid)
+        plan = self.planbook.mission.plan
+        if drone is None or seq < 1:
+            return
+        k0 = seq - 1
+        total = sum(c.n for c in plan.cells)
+        if k0 >= 2 * total:
+            return  # a pad
+        v, level = k0 // 2, 1 + k0 % 2
+        for c in plan.cells:
+            if v < c.n:
+                self.coverage.visit(cell=c.index, vertex=v, level=level, drone=drone, at=now)
+                return
+            v -= c.n
+
+    def _said(self, af: Airframe, severity: int, text: str) -> None:
+        level = "info" if severity >= 5 else ("warning" if severity >= 3 else "alarm")
+        self.events.emit(
+            level, "agent", text, drone=self.controller.drone_of(af.sysid), sysid=af.sysid
+        )
 
     def drones_json(self) -> dict[str, Any]:
         plan = self.planbook.mission.plan
@@ -131,18 +173,29 @@ class OcuService:
         }
 
     def flying(self) -> list[int]:
-        """System ids of airframes that are armed (in the air or about to be)."""
-        return [af.sysid for af in self.fleet.airframes.values() if af.armed and not af.lost]
+        """Drones armed or whose agent is launching or airborne."""
+        out = []
+        for d, sysid in self.bindings().items():
+            af = self.fleet.get(sysid)
+            if af is not None and not af.lost and (af.armed or self.controller.airborne(d)):
+                out.append(d)
+        return out
 
     # -- plan changes ------------------------------------------------------------------------
     def move_vertex(self, *, cell: int, vertex: int, lat: float, lon: float) -> EditVerdict:
-        return self.planbook.move_vertex(cell=cell, vertex=vertex, lat=lat, lon=lon)
+        """The edit check; an accepted edit is pushed to every drone (adopted at a leg end)."""
+        verdict = self.planbook.move_vertex(cell=cell, vertex=vertex, lat=lat, lon=lon)
+        if verdict.accepted:
+            threading.Thread(
+                target=self.controller.push_table_to_all, name="ocu push", daemon=True
+            ).start()
+        return verdict
 
     def new_plan(self, config: MissionConfig) -> None:
         flying = self.flying()
         if flying:
             raise PlanConflict(
-                f"airframes {flying} are armed: a new plan can only be made while "
+                f"drones {flying} are flying: a new plan can only be made while "
                 "nothing flies (land them with STOP first)"
             )
         self.planbook.replace_plan(config)

@@ -1,0 +1,68 @@
+"""Operator commands (token required): launch, stop, land now, return now, replace."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException
+from pydantic import BaseModel, ConfigDict, Field
+
+from ocu.api.deps import Ocu, Token
+
+router = APIRouter(prefix="/api/commands", tags=["commands"], dependencies=[Token])
+
+
+class Target(BaseModel):
+    """Which drones: ``drones`` omitted or null means all of them."""
+
+    model_config = ConfigDict(extra="forbid")
+    drones: list[int] | None = Field(default=None, description="global drone indices")
+
+
+class Replacement(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    drone: int = Field(ge=0, description="the lost drone's global index (its swarm ID)")
+    sysid: int = Field(ge=1, le=255, description="the spare airframe's MAVLink system id")
+
+
+def _check(ocu: Ocu, drones: list[int] | None) -> list[int] | None:
+    if drones is None:
+        return None
+    known = ocu.planbook.mission.plan.drones
+    bad = [d for d in drones if not 0 <= d < known]
+    if bad:
+        raise HTTPException(422, f"drones {bad} are not in the plan (0..{known - 1})")
+    return drones
+
+
+@router.post("/launch")
+def launch(ocu: Ocu, target: Target) -> dict[str, Any]:
+    """Step 5: all drones on the plan's launch schedule, or the given ones now."""
+    scheduled = ocu.controller.launch(_check(ocu, target.drones))
+    return {"scheduled": [{"drone": s.drone, "at": s.due} for s in scheduled]}
+
+
+@router.post("/stop")
+def stop(ocu: Ocu, target: Target) -> dict[str, Any]:
+    """Step 9: land at the pad on the next pass home (the paper's STOP); no relaunch."""
+    return {"results": ocu.controller.stop(_check(ocu, target.drones))}
+
+
+@router.post("/land-now")
+def land_now(ocu: Ocu, target: Target) -> dict[str, Any]:
+    """Emergency: land where it is."""
+    return {"results": ocu.controller.land_now(_check(ocu, target.drones))}
+
+
+@router.post("/return-now")
+def return_now(ocu: Ocu, target: Target) -> dict[str, Any]:
+    """Emergency: fly straight back to the pad and land (not deconflicted)."""
+    return {"results": ocu.controller.return_now(_check(ocu, target.drones))}
+
+
+@router.post("/replace")
+def replace(ocu: Ocu, body: Replacement) -> dict[str, Any]:
+    """Step 7: bind a spare airframe to a lost drone's ID and launch it."""
+    _check(ocu, [body.drone])
+    ocu.controller.replace(body.drone, body.sysid)
+    return {"drone": body.drone, "sysid": body.sysid, "launch": "scheduled now"}

@@ -1,0 +1,74 @@
+"""``ocu demo``: the whole system on 127.0.0.1 with simulated drones, then the OCU's URL."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+import uvicorn
+
+from ocu.api import create_app
+from ocu.config import load_mission
+from ocu.demo import DemoStack
+from ocu.service.ocu import OcuService
+from ocu.settings import load_service
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+
+
+def demo_command(
+    config: Annotated[Path, typer.Option("--config", "-c", help="mission TOML")] = DEFAULT_CONFIG,
+    workdir: Annotated[Path, typer.Option(help="state, logs, configs")] = Path("out/demo"),
+    port: Annotated[int, typer.Option(help="HTTP port of the OCU")] = 8080,
+    speedup: Annotated[float, typer.Option(help="simulated seconds per second")] = 5.0,
+    spares: Annotated[int, typer.Option(help="spare airframes at the site")] = 1,
+    launch: Annotated[bool, typer.Option(help="launch every drone on the schedule")] = True,
+    duration: Annotated[float, typer.Option(help="stop after this many seconds (0: never)")] = 0,
+) -> None:
+    """Start simulated drones (sitl), their onboard agents and the OCU, all on 127.0.0.1."""
+    mission = load_mission(config)
+    logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(message)s")
+    stack = DemoStack(mission=mission, workdir=workdir, spares=spares, speedup=speedup).start()
+    try:
+        settings = load_service(
+            None,
+            {"db_path": workdir / "ocu-state.sqlite", "port": port, **stack.service_overrides()},
+        )
+        ocu = OcuService(settings, mission).start()
+        app = create_app(ocu, settings.token())
+        server = uvicorn.Server(
+            uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
+        )
+        thread = threading.Thread(target=server.run, daemon=True)
+        thread.start()
+        typer.echo(f"OCU: http://127.0.0.1:{port}/  API docs: http://127.0.0.1:{port}/docs")
+        typer.echo(f"API token: {settings.token()}  (also in {workdir / 'ocu-state.sqlite.token'})")
+        typer.echo(f"{stack.vehicles} simulated vehicles at x{speedup:g}; logs in {workdir}")
+        if launch:
+            deadline = time.monotonic() + 30.0
+            while len(ocu.fleet.airframes) < stack.vehicles and time.monotonic() < deadline:
+                time.sleep(0.2)
+            scheduled = ocu.controller.launch()
+            typer.echo(f"launching {len(scheduled)} drones on the plan's schedule")
+        started = time.monotonic()
+        try:
+            while thread.is_alive() and (not duration or time.monotonic() - started < duration):
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
+        server.should_exit = True
+        thread.join(timeout=5)
+        report = ocu.drones_json()
+        for d in report["drones"]:
+            af = d["airframe"] or {}
+            typer.echo(
+                f"drone {d['drone']} (airframe {d['sysid']}): "
+                f"{(af.get('agent') or {}).get('state', 'unknown')}"
+            )
+        ocu.stop()
+    finally:
+        stack.stop()

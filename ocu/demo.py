@@ -1,0 +1,163 @@
+"""``ocu demo``: a whole stand-in deployment on 127.0.0.1 — the ``sitl`` swarm (k drones plus
+spares, each on its plan pad), one onboard agent process per vehicle, and the OCU service.
+
+Processes are started here and ended here, by PID. Used by ``ocu demo`` and by the end-to-end
+tests, so both run the same wiring.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ocu.config import MissionConfig
+from ocu.planning.plan import build_plan
+
+
+def free_udp_ports(count: int) -> list[int]:
+    socks, ports = [], []
+    for _ in range(count):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+        ports.append(int(s.getsockname()[1]))
+    for s in socks:
+        s.close()
+    return ports
+
+
+def free_block(width: int) -> int:
+    """A base port whose next ``width`` UDP ports are free (for sitl's P + 10 i layout)."""
+    for base in range(20000, 60000, 97):
+        ok = True
+        for p in range(base, base + width):
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                try:
+                    s.bind(("127.0.0.1", p))
+                except OSError:
+                    ok = False
+                    break
+        if ok:
+            return base
+    raise RuntimeError("no free block of UDP ports on 127.0.0.1")
+
+
+@dataclass
+class DemoStack:
+    """The processes of a demo. ``start`` writes configs to ``workdir`` and launches them."""
+
+    mission: MissionConfig
+    workdir: Path
+    spares: int = 1
+    speedup: float = 5.0
+    battery_wh: list[float] | None = None  #: per drone (spares get the first value)
+    vehicle_overrides: dict[str, float] = field(default_factory=dict)
+    procs: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
+    mavlink_port: int = 0
+    control_port: int = 0
+    base_port: int = 0
+
+    @property
+    def vehicles(self) -> int:
+        return build_plan(self.mission).drones + self.spares
+
+    def sitl_config(self) -> dict[str, object]:
+        plan = build_plan(self.mission)
+        pads = plan.pads_geodetic()
+        site = self.mission.site
+        vehicles: list[dict[str, object]] = []
+        for g in range(plan.drones + self.spares):
+            if g < plan.drones:
+                home = [float(pads[g, 0]), float(pads[g, 1]), 0.0]
+            else:  # spares wait at the maintenance site, a few metres apart
+                home = [site.lat + 4e-5 * (g - plan.drones + 1), site.lon, 0.0]
+            v: dict[str, object] = {
+                "sysid": g + 1,
+                "home": home,
+                "speed_h": self.mission.cruise_speed_mps,
+                "speed_up": self.mission.climb_speed_mps,
+                "speed_dn": self.mission.descent_speed_mps,
+            }
+            if self.battery_wh:
+                v["battery_wh"] = self.battery_wh[min(g, len(self.battery_wh) - 1)]
+            v.update(self.vehicle_overrides)
+            vehicles.append(v)
+        return {"vehicle": vehicles}
+
+    def start(self) -> DemoStack:
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        cfg = self.workdir / "sitl.json"
+        cfg.write_text(json.dumps(self.sitl_config(), indent=1))
+        self.mavlink_port, self.control_port = free_udp_ports(2)
+        self.base_port = free_block(10 * self.vehicles)
+        log = (self.workdir / "sitl.log").open("ab")
+        self.procs["sitl"] = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "sitl",
+                "--config",
+                str(cfg),
+                "--base-port",
+                str(self.base_port),
+                "--speedup",
+                str(self.speedup),
+                "--out",
+                f"127.0.0.1:{self.mavlink_port}",
+                "--control-port",
+                str(self.control_port),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=log,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        stdout = self.procs["sitl"].stdout
+        assert stdout is not None
+        for _ in range(self.vehicles):  # one JSON line per vehicle once its sockets are bound
+            line = stdout.readline()
+            if not line:
+                raise RuntimeError(f"sitl did not start: see {self.workdir / 'sitl.log'}")
+        for i in range(self.vehicles):
+            alog = (self.workdir / f"agent_{i + 1}.log").open("ab")
+            self.procs[f"agent{i + 1}"] = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "firmware_rules",
+                    "--autopilot",
+                    f"udpout:127.0.0.1:{self.base_port + 10 * i + 1}",
+                    "--log",
+                    str(self.workdir / f"agent_{i + 1}.flight.jsonl"),
+                ],
+                stdout=alog,
+                stderr=subprocess.STDOUT,
+            )
+        return self
+
+    def service_overrides(self) -> dict[str, object]:
+        """Settings for the OCU that flies this stack."""
+        return {
+            "mavlink": [f"udpin:127.0.0.1:{self.mavlink_port}"],
+            "recharger": f"sitl:127.0.0.1:{self.control_port}",
+            "time_scale": self.speedup,
+        }
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + 5.0
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        self.procs.clear()
