@@ -62,17 +62,19 @@ class Coverage:
         self._db.record_visit(cell, vertex, level, drone, at, gap, v.largest_gap_s)
 
     def json(self, now: float) -> list[dict[str, Any]]:
+        """Per vertex; times are wall-clock epochs, durations mission seconds."""
+        k = self.time_scale
         return [
             {
                 "cell": v.cell,
                 "vertex": v.vertex,
                 "last_visit": v.last_at,
-                "since_s": None if v.last_at is None else now - v.last_at,
+                "since_s": None if v.last_at is None else (now - v.last_at) * k,
                 "by_drone": v.last_drone,
                 "level": v.last_level,
                 "low_at": v.low_at,
                 "high_at": v.high_at,
-                "largest_gap_s": v.largest_gap_s,
+                "largest_gap_s": v.largest_gap_s * k,
             }
             for v in self.vertices.values()
         ]

@@ -37,7 +37,7 @@ class OcuService:
         self.planbook = PlanBook(self.db, self.events, mission)
         decoder = AgentDecoder(reached=self._reached, said=self._said)
         self.fleet = Fleet(lost_after_s=settings.lost_after_s, agent_handler=decoder)
-        self.coverage = Coverage(self.db, self._vertex_keys())
+        self.coverage = Coverage(self.db, self._vertex_keys(), time_scale=self.settings.time_scale)
         self.hub = LinkHub(
             settings.mavlink,
             sysid=settings.gcs_sysid,
@@ -199,4 +199,4 @@ class OcuService:
                 "nothing flies (land them with STOP first)"
             )
         self.planbook.replace_plan(config)
-        self.coverage = Coverage(self.db, self._vertex_keys())
+        self.coverage = Coverage(self.db, self._vertex_keys(), time_scale=self.settings.time_scale)
