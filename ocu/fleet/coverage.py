@@ -27,8 +27,11 @@ class VertexCoverage:
 
 
 class Coverage:
-    def __init__(self, db: Database, vertices: list[tuple[int, int]]) -> None:
+    def __init__(
+        self, db: Database, vertices: list[tuple[int, int]], *, time_scale: float = 1.0
+    ) -> None:
         self._db = db
+        self.time_scale = time_scale  #: mission seconds per wall second (gaps are reported so)
         self._lock = threading.Lock()
         self.vertices = {key: VertexCoverage(*key) for key in vertices}
         gaps = db.largest_gaps()
