@@ -24,6 +24,16 @@ class VertexCoverage:
     largest_gap_s: float = 0.0
     low_at: float | None = None
     high_at: float | None = None
+    low_drone: int | None = None
+    high_drone: int | None = None
+
+    def record(self, level: int, drone: int, at: float) -> None:
+        if self.last_at is None or at >= self.last_at:
+            self.last_at, self.last_drone, self.last_level = at, drone, level
+        if level == 1:
+            self.low_at, self.low_drone = at, drone
+        else:
+            self.high_at, self.high_drone = at, drone
 
 
 class Coverage:
@@ -34,18 +44,11 @@ class Coverage:
         self.time_scale = time_scale  #: mission seconds per wall second (gaps are reported so)
         self._lock = threading.Lock()
         self.vertices = {key: VertexCoverage(*key) for key in vertices}
-        gaps = db.largest_gaps()
-        for cell, vertex, level, drone, at in db.visits():
+        for cell, vertex, level, drone, at in sorted(db.visits(), key=lambda r: r[4]):
             v = self.vertices.get((cell, vertex))
-            if v is None:
-                continue
-            if level == 1:
-                v.low_at = at
-            else:
-                v.high_at = at
-            if v.last_at is None or at > v.last_at:
-                v.last_at, v.last_drone, v.last_level = at, drone, level
-        for key, gap in gaps.items():
+            if v is not None:
+                v.record(level, drone, at)
+        for key, gap in db.largest_gaps().items():
             if key in self.vertices:
                 self.vertices[key].largest_gap_s = gap
 
@@ -57,11 +60,7 @@ class Coverage:
             gap = None if v.last_at is None else at - v.last_at
             if gap is not None and gap > v.largest_gap_s:
                 v.largest_gap_s = gap
-            v.last_at, v.last_drone, v.last_level = at, drone, level
-            if level == 1:
-                v.low_at = at
-            else:
-                v.high_at = at
+            v.record(level, drone, at)
         self._db.record_visit(cell, vertex, level, drone, at, gap, v.largest_gap_s)
 
     def json(self, now: float) -> list[dict[str, Any]]:
@@ -76,7 +75,9 @@ class Coverage:
                 "by_drone": v.last_drone,
                 "level": v.last_level,
                 "low_at": v.low_at,
+                "low_drone": v.low_drone,
                 "high_at": v.high_at,
+                "high_drone": v.high_drone,
                 "largest_gap_s": v.largest_gap_s * k,
             }
             for v in self.vertices.values()
