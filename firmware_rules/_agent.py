@@ -7,6 +7,25 @@ state at 1 Hz. It needs no ground link to fly: once launched, every decision is 
 
 Use :meth:`Agent.run` (blocking, as the CLI does) or :meth:`Agent.start` (a thread), and
 :meth:`Agent.close`. :meth:`Agent.status` and :meth:`Agent.events` are safe from any thread.
+
+Wire contract with the OCU (MAVLink 2; the OCU reaches (sysid, 191) through the vehicle):
+
+- **Identity.** System id = the airframe's (from the autopilot's HEARTBEAT, or ``--sysid``),
+  component 191. Until the sysid is known the agent sends only its HEARTBEAT, as system 0.
+- **Parameters** (PARAM protocol, REAL32; :mod:`firmware_rules._params`): SWARM_ID, SWARM_K,
+  SWARM_N, SWARM_VBASE, SWARM_VTOTAL, SWARM_DBASE (layout: locked while launched),
+  SWARM_RESERVE, SWARM_RND_MARG, SWARM_RTN_FAC, SWARM_ACC_RAD, SWARM_BATT_MAH, SWARM_BATT_WH.
+- **Waypoint table** (mission protocol, MAV_MISSION_TYPE_MISSION to component 191;
+  :mod:`firmware_rules._mission_server`, layout in :mod:`firmware_rules._table`): seq 0 home,
+  ``1 + 2(b + j)`` j^1, ``2 + 2(b + j)`` j^2, ``1 + 2V + g`` pad of drone g; read back with
+  MISSION_REQUEST_LIST, checksum ``TABLE_CRC`` in the report.
+- **Commands** (COMMAND_LONG / COMMAND_INT to component 191, one COMMAND_ACK each;
+  :mod:`firmware_rules._commands`): MISSION_START launch, DO_LAND_START stop,
+  NAV_RETURN_TO_LAUNCH return now, NAV_LAND land now, REQUEST_MESSAGE(0 or 42) report now.
+- **State report** (:mod:`firmware_rules._report`): HEARTBEAT (custom_mode = AgentState),
+  MISSION_CURRENT (seq = target), NAMED_VALUE_INT SWARM_ID / LEG_FROM / LEG_TO / LEG_RULE /
+  ROUNDS / TABLE_CRC / TABLE_NEW / STOP_PEND, NAMED_VALUE_FLOAT E_LEFT / E_ROUND / E_BACK /
+  E_NEED, at 1 Hz and on every state change; MISSION_ITEM_REACHED and STATUSTEXT as they happen.
 """
 
 from __future__ import annotations

@@ -99,9 +99,10 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flown]:
             lambda: (_last_leg(agents[0]) or {}).get("to_seq") == target_seq, 30, 0.005
         )
         push_leg = _last_leg(agents[0])
-        for o in links:
-            assert o.upload(table_items(new, o.target)) == M.MAV_MISSION_ACCEPTED
+        assert links[0].upload(table_items(new, links[0].target)) == M.MAV_MISSION_ACCEPTED
         assert _last_leg(agents[0]) == push_leg, "drone 0 finished the leg before the push"
+        for o in links[1:]:
+            assert o.upload(table_items(new, o.target)) == M.MAV_MISSION_ACCEPTED
         # cut one drone's OCU link for more than a round
         cut_from = time.time()
         sitl.control(cmd="link", sysid=sitl.sysid(CUT_DRONE), link="gcs", cut=True)
