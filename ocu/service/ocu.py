@@ -27,6 +27,13 @@ from ocu.store import Database
 
 log = logging.getLogger("ocu.service")
 
+_SIGNING_EPOCH = 1420070400.0  # 2015-01-01T00:00:00Z, the MAVLink signing epoch
+
+
+def signing_now() -> int:
+    """The MAVLink 2 signing timestamp of now: 10 microsecond units since 2015-01-01."""
+    return int((time.time() - _SIGNING_EPOCH) * 1e5)
+
 
 class OcuService:
     def __init__(self, settings: ServiceSettings, mission: MissionConfig) -> None:
@@ -45,6 +52,13 @@ class OcuService:
             heartbeat_hz=settings.heartbeat_hz,
         )
         self.hub.add_listener(self.fleet.handle)
+        self._signing = settings.signing_key()
+        self._signing_saved = 0.0
+        if self._signing is not None:
+            stored = int(self.db.get_meta("signing_timestamp") or 0)
+            stamp = max(stored + 100_000, signing_now())  # +1 s: never reuse a timestamp
+            for link_id, ep in enumerate(self.hub.endpoints):
+                ep.setup_signing(self._signing, link_id=link_id, timestamp=stamp)
         recharger: Recharger = Recharger()
         if settings.recharger and settings.recharger.startswith("sitl:"):
             recharger = SitlRecharger(settings.recharger.removeprefix("sitl:"))
@@ -79,6 +93,7 @@ class OcuService:
             self._thread.join(timeout=3.0)
         self.controller.close()
         self.hub.close()
+        self._save_signing_timestamp(force=True)
         self.db.close()
 
     def _watch(self) -> None:
@@ -97,8 +112,20 @@ class OcuService:
                         sysid=af.sysid,
                     )
                 self.controller.tick()
+                self._save_signing_timestamp()
             except Exception:  # the watcher must survive anything
                 log.exception("watch loop")
+
+    def _save_signing_timestamp(self, *, force: bool = False) -> None:
+        """Persist the outgoing signing timestamp (every 5 s, and at stop) so a restart never
+        signs with a timestamp the vehicles have already seen."""
+        if self._signing is None:
+            return
+        now = time.monotonic()
+        if force or now - self._signing_saved > 5.0:
+            self._signing_saved = now
+            stamp = max(ep.signing_timestamp for ep in self.hub.endpoints)
+            self.db.set_meta("signing_timestamp", str(stamp))
 
     # -- queries -----------------------------------------------------------------------------
     def health(self) -> dict[str, Any]:

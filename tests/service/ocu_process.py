@@ -30,8 +30,9 @@ def free_udp_port() -> int:
 class OcuProcess:
     """``ocu serve`` in a child process; ``stop`` (SIGTERM) or ``kill`` (SIGKILL) it by PID."""
 
-    def __init__(self, config: Path, db: Path, *, mavlink: list[str] | None = None,
-                 port: int | None = None) -> None:
+    def __init__(
+        self, config: Path, db: Path, *, mavlink: list[str] | None = None, port: int | None = None
+    ) -> None:
         self.config, self.db = config, db
         self.port = port or free_port()
         self.mavlink = mavlink or [f"udpin:127.0.0.1:{free_udp_port()}"]
@@ -50,13 +51,27 @@ class OcuProcess:
         return {"Authorization": f"Bearer {self.token}"}
 
     def start(self, timeout: float = 20.0) -> OcuProcess:
-        args = [OCU, "serve", "-c", str(self.config), "--db", str(self.db),
-                "--port", str(self.port), "--log-level", "warning"]
+        args = [
+            OCU,
+            "serve",
+            "-c",
+            str(self.config),
+            "--db",
+            str(self.db),
+            "--port",
+            str(self.port),
+            "--log-level",
+            "warning",
+        ]
         for m in self.mavlink:
             args += ["--mavlink", m]
         with self.log.open("ab") as out:
-            self.proc = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT,
-                                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+            self.proc = subprocess.Popen(
+                args,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            )
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:

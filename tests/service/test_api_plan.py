@@ -55,8 +55,11 @@ def test_malformed_bodies_are_422_with_reasons(ocu: OcuProcess) -> None:
         r = httpx.post(url, json=body, headers=ocu.auth())
         assert r.status_code == 422
         assert r.json()["detail"][0]["msg"]
-    r = httpx.post(ocu.url + "/api/plan/cells/0/vertices/99", json={"lat": 40.0, "lon": -74.0},
-                   headers=ocu.auth())
+    r = httpx.post(
+        ocu.url + "/api/plan/cells/0/vertices/99",
+        json={"lat": 40.0, "lon": -74.0},
+        headers=ocu.auth(),
+    )
     assert r.status_code == 400 and "vertex 99 does not exist" in r.json()["detail"]
 
 

@@ -39,15 +39,22 @@ class Stack:
     def get(self, path: str) -> Any:
         return httpx.get(self.ocu.url + path, timeout=5).json()
 
-    def post(self, path: str, body: dict[str, Any] | None = None, *, auth: bool = True
-             ) -> httpx.Response:
-        return httpx.post(self.ocu.url + path, json=body or {}, timeout=20,
-                          headers=self.ocu.auth() if auth else {})
+    def post(
+        self, path: str, body: dict[str, Any] | None = None, *, auth: bool = True
+    ) -> httpx.Response:
+        return httpx.post(
+            self.ocu.url + path,
+            json=body or {},
+            timeout=20,
+            headers=self.ocu.auth() if auth else {},
+        )
 
     def states(self) -> dict[int, str]:
         drones = self.get("/api/drones")["drones"]
-        return {d["drone"]: ((d["airframe"] or {}).get("agent") or {}).get("state", "none")
-                for d in drones}
+        return {
+            d["drone"]: ((d["airframe"] or {}).get("agent") or {}).get("state", "none")
+            for d in drones
+        }
 
     def control(self, **cmd: Any) -> dict[str, Any]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -61,14 +68,17 @@ class Stack:
 def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     work = tmp_path_factory.mktemp("e2e")
     mission = load_mission(EXAMPLE)
-    demo = DemoStack(mission=mission, workdir=work, spares=1, speedup=SPEEDUP,
-                     battery_wh=[400.0]).start()
+    demo = DemoStack(
+        mission=mission, workdir=work, spares=1, speedup=SPEEDUP, battery_wh=[400.0]
+    ).start()
     svc = demo.service_overrides()
     config = work / "mission.toml"
-    config.write_text(EXAMPLE.read_text() + "\n[service]\n"
-                      f"mavlink = {json.dumps(svc['mavlink'])}\n"
-                      f"recharger = \"{svc['recharger']}\"\n"
-                      f"time_scale = {SPEEDUP}\nlost_after_s = 3.0\n")
+    config.write_text(
+        EXAMPLE.read_text() + "\n[service]\n"
+        f"mavlink = {json.dumps(svc['mavlink'])}\n"
+        f'recharger = "{svc["recharger"]}"\n'
+        f"time_scale = {SPEEDUP}\nlost_after_s = 3.0\n"
+    )
     ocu = OcuProcess(config, work / "ocu.sqlite", mavlink=svc["mavlink"])  # type: ignore[arg-type]
     try:
         ocu.start()
@@ -86,14 +96,16 @@ def test_fly_edit_restart_lose_replace_stop(stack: Stack) -> None:
     r = stack.post("/api/commands/launch")
     assert r.status_code == 200, r.text
     assert sorted(s["drone"] for s in r.json()["scheduled"]) == [0, 1, 2, 3]
-    wait_for("all flying", lambda: set(stack.states().values()) == {"flying"}
-             or None, 40)
+    wait_for("all flying", lambda: set(stack.states().values()) == {"flying"} or None, 40)
 
     # every vertex visited by its two drones: low by j mod k, high by (j-1) mod k
     def covered() -> bool:
         cov = stack.get("/api/coverage")
-        return all(v["low_drone"] == v["vertex"] % k and v["high_drone"] == (v["vertex"] - 1) % k
-                   for v in cov)
+        return all(
+            v["low_drone"] == v["vertex"] % k and v["high_drone"] == (v["vertex"] - 1) % k
+            for v in cov
+        )
+
     wait_for("coverage by the right drones", covered, 60)
     cov = stack.get("/api/coverage")
     assert len(cov) == n and all(v["largest_gap_s"] > 0 for v in cov)
@@ -110,24 +122,36 @@ def test_fly_edit_restart_lose_replace_stop(stack: Stack) -> None:
     def pushed() -> bool:
         ev = [e for e in stack.get("/api/events?limit=500") if e["kind"] == "table_pushed"]
         return bool(ev) and "4/4" in ev[-1]["message"]
+
     wait_for("the edited table pushed to all 4 drones", pushed, 20)
 
     # the OCU dies mid-flight: the drones fly on; the restarted OCU knows everything again
     stack.ocu.kill()
     time.sleep(1.0)
     stack.ocu.start()
-    wait_for("state rebuilt from telemetry",
-             lambda: set(stack.states().values()) == {"flying"} or None, 5)
+    wait_for(
+        "state rebuilt from telemetry",
+        lambda: set(stack.states().values()) == {"flying"} or None,
+        5,
+    )
     again = stack.get("/api/plan")
     assert again["cells"][0]["vertices"][2]["lat"] == pytest.approx(v2["lat"] + 1e-5, abs=1e-9)
-    launches = [e for e in stack.get("/api/events?limit=1000")
-                if e["kind"] == "launch" and e["drone"] is not None]
+    launches = [
+        e
+        for e in stack.get("/api/events?limit=1000")
+        if e["kind"] == "launch" and e["drone"] is not None
+    ]
     assert sorted(e["drone"] for e in launches) == [0, 1, 2, 3]  # nothing launched twice
 
     # drone 1's airframe dies: marked lost, replaced by the spare, which flies drone 1's cycle
     assert stack.control(cmd="kill", sysid=2)["ok"]
-    wait_for("drone 1 lost", lambda: next(
-        d for d in stack.get("/api/drones")["drones"] if d["drone"] == 1)["airframe"]["lost"], 10)
+    wait_for(
+        "drone 1 lost",
+        lambda: next(d for d in stack.get("/api/drones")["drones"] if d["drone"] == 1)["airframe"][
+            "lost"
+        ],
+        10,
+    )
     assert 5 in stack.get("/api/drones")["spares"]
     r = stack.post("/api/commands/replace", {"drone": 1, "sysid": 5})
     assert r.status_code == 200, r.text
@@ -138,6 +162,9 @@ def test_fly_edit_restart_lose_replace_stop(stack: Stack) -> None:
     # STOP: each drone lands at its pad on its next pass home
     r = stack.post("/api/commands/stop")
     assert r.status_code == 200, r.text
-    wait_for("everyone landed", lambda: all(
-        s in ("landed", "none") for d, s in stack.states().items()) or None, 60)
+    wait_for(
+        "everyone landed",
+        lambda: all(s in ("landed", "none") for d, s in stack.states().items()) or None,
+        60,
+    )
     assert stack.states()[1] == "landed"

@@ -1,0 +1,123 @@
+"""The OCU's MAVLink link against the sitl stand-in: one udpin endpoint for many vehicles,
+table push and verification, commands, signing, and the .tlog."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from ocu.demo import free_block, free_udp_ports
+from ocu.link.command import CommandError, command_long, result_name
+from ocu.link.hub import LinkHub
+from ocu.link.mission import Item, MissionPushError, download, push_and_verify
+from sitl import Swarm
+
+KEY = bytes(range(32))
+
+
+def _wait_systems(hub: LinkHub, count: int, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while len(hub.systems()) < count and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert len(hub.systems()) >= count, hub.systems()
+
+
+@pytest.fixture
+def swarm_and_hub(tmp_path: Path) -> Iterator[tuple[Swarm, LinkHub, Path]]:
+    (out,) = free_udp_ports(1)
+    base = free_block(30)
+    swarm = Swarm(
+        vehicles=3, home="40.0,-74.0", base_port=base, speedup=10.0, out=[f"127.0.0.1:{out}"]
+    ).start()
+    tlog = tmp_path / "ocu.tlog"
+    hub = LinkHub([f"udpin:127.0.0.1:{out}"], tlog=tlog).start()
+    try:
+        _wait_systems(hub, 3)
+        yield swarm, hub, tlog
+    finally:
+        hub.close()
+        swarm.stop()
+
+
+def test_one_endpoint_serves_every_vehicle(swarm_and_hub: tuple[Swarm, LinkHub, Path]) -> None:
+    _, hub, tlog = swarm_and_hub
+    items = [
+        Item(seq=i, lat=40.0 + i * 1e-5, lon=-74.0 + i * 2e-5, alt=30.0 + i) for i in range(25)
+    ]
+    for sysid in (1, 2, 3):  # replies go to each vehicle, not to the last sender
+        push_and_verify(hub, sysid, 1, items, home_replaced=True)
+        back = download(hub, sysid, 1)
+        assert [b.key() for b in back[1:]] == [i.key() for i in items[1:]]
+    hub.close()
+    # the tlog replays with pymavlink: both directions, as MAVProxy writes them
+    log = mavutil.mavlink_connection(str(tlog))
+    types: set[str] = set()
+    while (m := log.recv_match()) is not None:
+        types.add(m.get_type())
+    assert {"HEARTBEAT", "MISSION_COUNT", "MISSION_ITEM_INT", "GLOBAL_POSITION_INT"} <= types
+
+
+def test_refused_table_names_the_drone(swarm_and_hub: tuple[Swarm, LinkHub, Path]) -> None:
+    _, hub, _ = swarm_and_hub
+    with pytest.raises(MissionPushError, match="system 7 component 1"):
+        push_and_verify(hub, 7, 1, [Item(seq=0, lat=40.0, lon=-74.0, alt=0.0)])
+
+
+def test_signed_link_commands_a_signing_vehicle(tmp_path: Path) -> None:
+    (out,) = free_udp_ports(1)
+    base = free_block(10)
+    cfg = {"vehicle": [{"home": [40.0, -74.0, 0.0], "signing_key": KEY.hex()}]}
+    with Swarm(config=cfg, base_port=base, speedup=10.0, out=[f"127.0.0.1:{out}"]):
+        plain = LinkHub([f"udpin:127.0.0.1:{out}"]).start()
+        try:  # unsigned: we hear the vehicle, but it ignores our commands
+            _wait_systems(plain, 1)
+            with pytest.raises(CommandError, match="did not acknowledge"):
+                command_long(plain, 1, 1, 511, (33, 100_000), timeout=0.3, retries=1)
+        finally:
+            plain.close()
+        signed = LinkHub([f"udpin:127.0.0.1:{out}"])
+        signed.endpoints[0].setup_signing(KEY, link_id=0, timestamp=1)
+        signed.start()
+        try:
+            _wait_systems(signed, 1)
+            assert result_name(command_long(signed, 1, 1, 511, (33, 100_000))) == (
+                "MAV_RESULT_ACCEPTED"
+            )
+            assert signed.endpoints[0].signing_timestamp > 1  # moves on with every packet
+        finally:
+            signed.close()
+
+
+def test_signing_timestamps_persist_across_restarts(tmp_path: Path) -> None:
+    from ocu.config import load_mission
+    from ocu.service.ocu import OcuService, signing_now
+    from ocu.settings import load_service
+
+    key_file = tmp_path / "key"
+    key_file.write_text(KEY.hex())
+    (port,) = free_udp_ports(1)
+    example = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+    settings = load_service(
+        None,
+        {
+            "db_path": tmp_path / "s.sqlite",
+            "signing_key_file": key_file,
+            "mavlink": [f"udpin:127.0.0.1:{port}"],
+        },
+    )
+    first = OcuService(settings, load_mission(example)).start()
+    time.sleep(1.5)  # a heartbeat or two are signed and sent
+    stamp = first.hub.endpoints[0].signing_timestamp
+    first.stop()
+    second = OcuService(settings, load_mission(example))
+    try:
+        again = second.hub.endpoints[0].signing_timestamp
+        assert again > stamp  # never reuses a timestamp, even if the clock went back
+        assert again >= signing_now() - 100_000
+        assert second.hub.endpoints[0].mav.signing.secret_key == KEY
+    finally:
+        second.stop()
