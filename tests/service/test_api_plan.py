@@ -30,7 +30,7 @@ def test_plan_is_served_with_its_certificate(ocu: OcuProcess) -> None:
     assert doc["k"] == 4 and doc["n"] == 8
     assert doc["clearance"]["ok"] is True
     assert doc["clearance"]["min_m"] == pytest.approx(13.49, abs=0.01)
-    assert [c["waypoints"] for c in doc["cycles"]][0] == ["0^1", "1^2", "4^1", "5^2"]
+    assert doc["cycles"][0]["waypoints"] == ["0^1", "1^2", "4^1", "5^2"]
     table = httpx.get(ocu.url + "/api/plan/waypoints").json()
     assert [t["name"] for t in table[:3]] == ["home", "c0 0^1", "c0 0^2"]
     assert len(table) == 1 + 2 * 8 + 4
