@@ -235,3 +235,65 @@ def wait_until(pred: Any, timeout: float, step: float = 0.05) -> bool:
             return True
         time.sleep(step)
     return bool(pred())
+
+
+# ------------------------------------------------------------------------------ bridges
+@contextmanager
+def bridge(kind: str, companion_port: int) -> Iterator[str]:
+    """Put a ``tcp:`` server or a ``udpin:`` peer in front of a vehicle's companion UDP port;
+    yields the connection string the agent should use. Bytes are relayed unchanged."""
+    import selectors
+    import threading
+
+    up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    up.bind(("127.0.0.1", 0))
+    stub = ("127.0.0.1", companion_port)
+    up.sendto(b"\x00", stub)  # any datagram makes the vehicle's endpoint talk to us
+    stop = threading.Event()
+    if kind == "tcp":
+        server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        server.bind(("127.0.0.1", 0))
+        server.listen(1)
+        url = f"tcp:127.0.0.1:{server.getsockname()[1]}"
+    else:
+        server = None
+        agent_port = free_base(1)
+        url = f"udpin:127.0.0.1:{agent_port}"
+
+    def relay() -> None:
+        sel = selectors.DefaultSelector()
+        sel.register(up, selectors.EVENT_READ)
+        conn: socket.socket | None = None
+        if server is not None:
+            sel.register(server, selectors.EVENT_READ)
+        while not stop.is_set():
+            for key, _ in sel.select(0.05):
+                if key.fileobj is server:
+                    conn, _addr = server.accept()
+                    sel.register(conn, selectors.EVENT_READ)
+                elif key.fileobj is up:
+                    data, addr = up.recvfrom(65536)
+                    if addr == stub and server is None:
+                        up.sendto(data, ("127.0.0.1", agent_port))
+                    elif addr == stub and conn is not None:
+                        conn.sendall(data)
+                    elif addr != stub:
+                        up.sendto(data, stub)  # from the udpin agent
+                else:
+                    data = conn.recv(65536) if conn is not None else b""
+                    if data:
+                        up.sendto(data, stub)
+        if conn is not None:
+            conn.close()
+
+    thread = threading.Thread(target=relay, daemon=True)
+    thread.start()
+    try:
+        yield url
+    finally:
+        stop.set()
+        thread.join(2.0)
+        up.close()
+        if server is not None:
+            server.close()

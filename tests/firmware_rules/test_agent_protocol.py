@@ -12,7 +12,15 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from agent_helpers import REPO, Sitl, plan_and_table, sitl_process, table_items, vehicle_entries
+from agent_helpers import (
+    REPO,
+    Sitl,
+    bridge,
+    plan_and_table,
+    sitl_process,
+    table_items,
+    vehicle_entries,
+)
 from agent_ocu import AGENT, TinyOcu
 from pymavlink.dialects.v20 import ardupilotmega as M
 
@@ -282,3 +290,21 @@ def test_cli_bad_config_names_the_parameter(tmp_path: Path) -> None:
          "--config", str(cfg)], cwd=REPO, capture_output=True, text=True, timeout=30,
     )  # fmt: skip
     assert run.returncode == 2 and "SWARM_RESERV" in run.stderr and "Traceback" not in run.stderr
+
+
+@pytest.mark.parametrize("kind", ["tcp", "udpin"])
+def test_the_agent_runs_over_tcp_and_udpin_too(kind: str, tmp_path: Path) -> None:
+    with (
+        sitl_process(vehicle_entries(TABLE, [0]), tmp_path, speedup=5.0) as sitl,
+        bridge(kind, sitl.port(0, "companion")) as url,
+        Agent(autopilot=url, swarm_id=2) as agent,
+    ):
+        ocu = TinyOcu(sitl.port(0), sitl.sysid(0))
+        try:
+            assert ocu.agent_state(timeout=5.0) == AgentState.IDLE
+            assert ocu.named("SWARM_ID") == 2
+            assert ocu.set_param("SWARM_K", 3) == 3.0
+            assert ocu.upload(_items(ocu)) == M.MAV_MISSION_ACCEPTED
+            assert agent.status().sysid == sitl.sysid(0) and agent.status().table_items == 16
+        finally:
+            ocu.close()
