@@ -112,7 +112,7 @@ class Flight(Procedures):
         ap, st = self.ap, self.state
         if st in (S.TAKING_OFF, S.FLYING, S.RETURNING) and ap.alive(now):
             px4_takeoff = st is S.TAKING_OFF and not ap.profile.guided_before_arm
-            if not ap.t.armed:
+            if not ap.t.armed and st is not S.TAKING_OFF:  # (on the pad: the launch aborts)
                 self._override(now, "disarmed in flight")
                 return
             if not ap.in_guided and not px4_takeoff and not self._want_guided:

@@ -42,6 +42,7 @@ S = AgentState
 ACCEPTED = M.MAV_RESULT_ACCEPTED
 RETRY_S = 1.0
 MODE_TRIES, ARM_TRIES, TAKEOFF_TRIES, LAND_TRIES = 10, 15, 5, 10
+ARMED_WAIT_S = 3.0  #: an accepted arm must show in HEARTBEAT within this, or is re-sent
 
 Emit = Callable[..., None]
 Notify = Callable[[int, str], None]
@@ -193,7 +194,8 @@ class Procedures:
         if ap.profile.guided_before_arm and not ap.in_guided:
             self._sub = "mode"
             return
-        if ap.ack(M.MAV_CMD_COMPONENT_ARM_DISARM) == ACCEPTED:
+        arm = M.MAV_CMD_COMPONENT_ARM_DISARM
+        if ap.ack(arm) == ACCEPTED and ap.since_sent(arm, now) < ARMED_WAIT_S:
             return  # wait for the HEARTBEAT to show it armed
         if self._retry(
             M.MAV_CMD_COMPONENT_ARM_DISARM, ARM_TRIES, now, "the autopilot refused to arm"
