@@ -25,11 +25,15 @@ Listener = Callable[[Message], None]
 MAV_COMP_ID_MISSIONPLANNER = mavlink.MAV_COMP_ID_MISSIONPLANNER
 
 
-@dataclass
+@dataclass(eq=False)
 class _Waiter:
+    """Messages of one system (and component) and types: queued, or handed to ``callback`` on
+    the receiving thread at once (protocol steps that must not wait for a thread switch)."""
+
     sysid: int
     compid: int | None
     types: frozenset[str]
+    callback: Callable[[Message], None] | None = None
     q: queue.Queue[Message] = field(default_factory=queue.Queue)
 
 
@@ -49,7 +53,7 @@ class LinkHub:
         self.compid = compid
         self._tlog = TlogWriter(tlog) if tlog else None
         self._listeners: list[Listener] = []
-        self._waiters: list[_Waiter] = []
+        self._waiters: dict[int, list[_Waiter]] = {}
         self._wlock = threading.Lock()
         self._route: dict[int, Endpoint] = {}
         self.endpoints = [
@@ -95,17 +99,16 @@ class LinkHub:
             self._route[src] = ep
         for fn in self._listeners:
             fn(msg)
-        if self._waiters:
+        waiters = self._waiters.get(src)
+        if waiters:
             mtype = msg.get_type()
-            with self._wlock:
-                waiters = list(self._waiters)
-            for w in waiters:
-                if (
-                    w.sysid == src
-                    and mtype in w.types
-                    and (w.compid is None or w.compid == msg.get_srcComponent())
-                ):
-                    w.q.put(msg)
+            comp = msg.get_srcComponent()
+            for w in list(waiters):
+                if mtype in w.types and (w.compid is None or w.compid == comp):
+                    if w.callback is not None:
+                        w.callback(msg)
+                    else:
+                        w.q.put(msg)
 
     def systems(self) -> list[int]:
         return sorted(self._route)
@@ -128,16 +131,25 @@ class LinkHub:
                 ep.send(hb, None)
 
     # -- waiting -----------------------------------------------------------------------------
-    def waiter(self, sysid: int, compid: int | None, *types: str) -> _Waiter:
-        w = _Waiter(sysid, compid, frozenset(types))
+    def waiter(
+        self,
+        sysid: int,
+        compid: int | None,
+        *types: str,
+        callback: Callable[[Message], None] | None = None,
+    ) -> _Waiter:
+        w = _Waiter(sysid, compid, frozenset(types), callback)
         with self._wlock:
-            self._waiters.append(w)
+            self._waiters[sysid] = [*self._waiters.get(sysid, []), w]
         return w
 
     def drop(self, w: _Waiter) -> None:
         with self._wlock:
-            if w in self._waiters:
-                self._waiters.remove(w)
+            rest = [x for x in self._waiters.get(w.sysid, []) if x is not w]
+            if rest:
+                self._waiters[w.sysid] = rest
+            else:
+                self._waiters.pop(w.sysid, None)
 
     @staticmethod
     def next(

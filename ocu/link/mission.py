@@ -9,8 +9,8 @@ item, so a wrong table is never taken for a right one.
 
 from __future__ import annotations
 
+import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -79,102 +79,162 @@ def _item_msg(hub: LinkHub, sysid: int, compid: int, it: Item) -> object:
     )
 
 
+class _Upload:
+    """The upload state machine. Requests are answered on the receiving thread the moment they
+    arrive (no thread switch per item); the caller only watches the clock for retries."""
+
+    def __init__(self, hub: LinkHub, sysid: int, compid: int, items: list[Item]) -> None:
+        self.hub, self.sysid, self.compid, self.items = hub, sysid, compid, items
+        self.msgs = [_item_msg(hub, sysid, compid, it) for it in items]
+        self.done = threading.Event()
+        self.error: MissionPushError | None = None
+        self.highest = -1
+        self.activity = threading.Event()
+
+    def on_message(self, msg: Message) -> None:
+        if getattr(msg, "mission_type", 0) != mavlink.MAV_MISSION_TYPE_MISSION:
+            return
+        if msg.get_type() == "MISSION_ACK":
+            if msg.type == mavlink.MAV_MISSION_ACCEPTED:
+                if self.highest < len(self.items) - 1:
+                    return  # a stale ack of an earlier transfer
+            else:
+                if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE:
+                    return  # an out-of-order item: the transfer goes on
+                name = mavlink.enums["MAV_MISSION_RESULT"][msg.type].name
+                self.error = MissionPushError(self.sysid, self.compid, None, f"refused with {name}")
+            self.done.set()
+            return
+        seq = int(msg.seq)
+        if not 0 <= seq < len(self.items):
+            self.error = MissionPushError(
+                self.sysid, self.compid, seq, "requested an item that does not exist"
+            )
+            self.done.set()
+            return
+        self.hub.send(self.msgs[seq], self.sysid)
+        self.highest = max(self.highest, seq)
+        self.activity.set()
+
+
 def upload(hub: LinkHub, sysid: int, compid: int, items: list[Item]) -> None:
     """Upload ``items`` (seq 0..N-1) to (sysid, compid); raises :class:`MissionPushError`."""
-    w = hub.waiter(sysid, compid, "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+    up = _Upload(hub, sysid, compid, items)
+    w = hub.waiter(
+        sysid,
+        compid,
+        "MISSION_REQUEST_INT",
+        "MISSION_REQUEST",
+        "MISSION_ACK",
+        callback=up.on_message,
+    )
     try:
         count = hub.encode(
             "mission_count", sysid, compid, len(items), mavlink.MAV_MISSION_TYPE_MISSION
         )
-        tries = 0
         hub.send(count, sysid)
-        sent: set[int] = set()
-        timeout = TIMEOUT_S
-        while True:
-            msg = hub.next(w, timeout)
-            if msg is None:
-                tries += 1
-                if tries > RETRIES:
-                    raise MissionPushError(
-                        sysid,
-                        compid,
-                        None if not sent else max(sent) + 1,
-                        "no answer (timed out after retries)",
-                    )
-                if not sent:
-                    hub.send(count, sysid)
+        silent = 0
+        while not up.done.wait(TIMEOUT_S if up.highest < 0 else ITEM_TIMEOUT_S * 4):
+            if up.activity.is_set():
+                up.activity.clear()
+                silent = 0
                 continue
-            mtype = msg.get_type()
-            if mtype == "MISSION_ACK":
-                if msg.mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
-                    continue
-                if msg.type == mavlink.MAV_MISSION_ACCEPTED:
-                    if len(sent) < len(items) and items:
-                        continue  # a stale ack from an earlier transfer
-                    return
-                name = mavlink.enums["MAV_MISSION_RESULT"][msg.type].name
-                raise MissionPushError(sysid, compid, None, f"refused with {name}")
-            if getattr(msg, "mission_type", 0) != mavlink.MAV_MISSION_TYPE_MISSION:
-                continue
-            seq = int(msg.seq)
-            if not 0 <= seq < len(items):
-                raise MissionPushError(sysid, compid, seq, "requested an item that does not exist")
-            hub.send(_item_msg(hub, sysid, compid, items[seq]), sysid)
-            sent.add(seq)
-            tries = 0
-            timeout = ITEM_TIMEOUT_S * 4 if len(sent) < len(items) else TIMEOUT_S
+            silent += 1
+            if silent > RETRIES:
+                item = None if up.highest < 0 else up.highest + 1
+                raise MissionPushError(sysid, compid, item, "no answer (timed out after retries)")
+            if up.highest < 0:
+                hub.send(count, sysid)
+        if up.error is not None:
+            raise up.error
     finally:
         hub.drop(w)
 
 
-def _item_no(seq: int) -> Callable[[Message], bool]:
-    return lambda m: bool(m.get_type() == "MISSION_ITEM_INT" and m.seq == seq)
+class _Download:
+    """Read-back: each item received asks for the next one on the receiving thread."""
+
+    def __init__(self, hub: LinkHub, sysid: int, compid: int) -> None:
+        self.hub, self.sysid, self.compid = hub, sysid, compid
+        self.count: int | None = None
+        self.items: dict[int, Item] = {}
+        self.done = threading.Event()
+        self.activity = threading.Event()
+
+    def request(self, seq: int) -> None:
+        self.hub.send(
+            self.hub.encode(
+                "mission_request_int",
+                self.sysid,
+                self.compid,
+                seq,
+                mavlink.MAV_MISSION_TYPE_MISSION,
+            ),
+            self.sysid,
+        )
+
+    def next_missing(self) -> int | None:
+        assert self.count is not None
+        return next((s for s in range(self.count) if s not in self.items), None)
+
+    def on_message(self, msg: Message) -> None:
+        if getattr(msg, "mission_type", 0) != mavlink.MAV_MISSION_TYPE_MISSION:
+            return
+        if msg.get_type() == "MISSION_COUNT":
+            if self.count is None:
+                self.count = int(msg.count)
+                self.activity.set()
+                if self.count == 0:
+                    self.done.set()
+                else:
+                    self.request(0)
+            return
+        seq = int(msg.seq)
+        if self.count is None or seq in self.items or not 0 <= seq < self.count:
+            return
+        self.items[seq] = Item(
+            seq=seq,
+            lat=msg.x / 1e7,
+            lon=msg.y / 1e7,
+            alt=float(msg.z),
+            command=int(msg.command),
+            frame=int(msg.frame),
+        )
+        self.activity.set()
+        nxt = (
+            seq + 1 if seq + 1 < self.count and seq + 1 not in self.items else (self.next_missing())
+        )
+        if nxt is None:
+            self.done.set()
+        else:
+            self.request(nxt)
 
 
 def download(hub: LinkHub, sysid: int, compid: int) -> list[Item]:
     """Read the mission of (sysid, compid) back."""
-    w = hub.waiter(sysid, compid, "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK")
+    dl = _Download(hub, sysid, compid)
+    w = hub.waiter(sysid, compid, "MISSION_COUNT", "MISSION_ITEM_INT", callback=dl.on_message)
     try:
         req_list = hub.encode(
             "mission_request_list", sysid, compid, mavlink.MAV_MISSION_TYPE_MISSION
         )
-        count_msg = None
-        for _ in range(RETRIES + 1):
-            hub.send(req_list, sysid)
-            count_msg = hub.next(w, TIMEOUT_S, lambda m: m.get_type() == "MISSION_COUNT")
-            if count_msg is not None:
-                break
-        if count_msg is None:
-            raise MissionPushError(sysid, compid, None, "no MISSION_COUNT on read-back")
-        items: list[Item] = []
-        for seq in range(int(count_msg.count)):
-            got = None
-            for _ in range(RETRIES + 1):
-                hub.send(
-                    hub.encode(
-                        "mission_request_int", sysid, compid, seq, mavlink.MAV_MISSION_TYPE_MISSION
-                    ),
-                    sysid,
-                )
-                got = hub.next(
-                    w,
-                    ITEM_TIMEOUT_S * 4,
-                    _item_no(seq),
-                )
-                if got is not None:
-                    break
-            if got is None:
-                raise MissionPushError(sysid, compid, seq, "not returned on read-back")
-            items.append(
-                Item(
-                    seq=seq,
-                    lat=got.x / 1e7,
-                    lon=got.y / 1e7,
-                    alt=float(got.z),
-                    command=int(got.command),
-                    frame=int(got.frame),
-                )
-            )
+        hub.send(req_list, sysid)
+        silent = 0
+        while not dl.done.wait(TIMEOUT_S if dl.count is None else ITEM_TIMEOUT_S * 4):
+            if dl.activity.is_set():
+                dl.activity.clear()
+                silent = 0
+                continue
+            silent += 1
+            if silent > RETRIES:
+                item = None if dl.count is None else dl.next_missing()
+                raise MissionPushError(sysid, compid, item, "not returned on read-back")
+            if dl.count is None:
+                hub.send(req_list, sysid)
+            else:
+                missing = dl.next_missing()
+                if missing is not None:
+                    dl.request(missing)
         hub.send(
             hub.encode(
                 "mission_ack",
@@ -185,7 +245,7 @@ def download(hub: LinkHub, sysid: int, compid: int) -> list[Item]:
             ),
             sysid,
         )
-        return items
+        return [dl.items[s] for s in sorted(dl.items)]
     finally:
         hub.drop(w)
 
