@@ -11,11 +11,11 @@ For reference, the same run measures pymavlink's bare ``parse_buffer`` on the sa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing as mp
 import socket
 import time
-
 
 from ocu.fleet.fleet import Fleet
 from ocu.link.endpoint import Endpoint, new_mavlink
@@ -52,10 +52,8 @@ def _sender(port: int, data: list[bytes], seconds: float, batch: int) -> None:
     i = 0
     while time.monotonic() < deadline:
         for _ in range(batch):
-            try:
+            with contextlib.suppress(OSError):
                 s.sendto(data[i % len(data)], addr)
-            except OSError:
-                pass
             i += 1
         time.sleep(0)
 
