@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -74,5 +73,5 @@ class Airframe:
             "voltage_v": self.voltage_v,
             "energy_used_j": self.energy_used_j,
             "landed_state": self.landed_state,
-            "agent": dataclasses.asdict(self.agent),
+            "agent": dict(self.agent.__dict__),
         }

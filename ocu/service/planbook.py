@@ -7,6 +7,7 @@ restarted OCU has exactly the plan it had.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from ocu.config import MissionConfig
@@ -42,6 +43,18 @@ class PlanBook:
                 cert, cell=edit.cell, vertex=edit.vertex, lat=edit.lat, lon=edit.lon
             ).clearance
         self._mission = PlannedMission.of(cert.plan, cert)
+        self._cache: dict[str, bytes] = {}
+        self._cache_for: PlannedMission | None = None
+
+    def cached(self, name: str, make: Callable[[], bytes]) -> bytes:
+        """A rendering of the current plan (JSON bytes), made once per plan version."""
+        with self._lock:
+            if self._cache_for is not self._mission:
+                self._cache_for, self._cache = self._mission, {}
+            hit = self._cache.get(name)
+            if hit is None:
+                hit = self._cache[name] = make()
+            return hit
 
     @property
     def mission(self) -> PlannedMission:

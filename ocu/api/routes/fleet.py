@@ -3,22 +3,22 @@
 from __future__ import annotations
 
 import time
-from typing import Any
 
 from fastapi import APIRouter
+from fastapi.responses import JSONResponse
 
 from ocu.api.deps import Ocu
 
 router = APIRouter(prefix="/api", tags=["fleet"])
 
 
-@router.get("/drones")
-def drones(ocu: Ocu) -> dict[str, Any]:
+@router.get("/drones", response_class=JSONResponse)
+def drones(ocu: Ocu) -> JSONResponse:
     """Every airframe heard, and every swarm ID of the plan with the airframe flying it."""
-    return ocu.drones_json()
+    return JSONResponse(ocu.drones_json())
 
 
-@router.get("/coverage")
-def coverage(ocu: Ocu) -> list[dict[str, Any]]:
+@router.get("/coverage", response_class=JSONResponse)
+def coverage(ocu: Ocu) -> JSONResponse:
     """Per vertex: last visit, by which drone, time since, largest gap."""
-    return ocu.coverage.json(time.time())
+    return JSONResponse(ocu.coverage.json(time.time()))

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 from fastapi import APIRouter, Path
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from ocu.api.deps import Ocu, Token
@@ -23,9 +24,19 @@ class VertexMove(BaseModel):
     lon: float = Field(ge=-180.0, le=180.0)
 
 
-@router.get("")
-def read_plan(ocu: Ocu) -> dict[str, Any]:
+@router.get("", response_class=JSONResponse)
+def read_plan_route(ocu: Ocu) -> Response:
     """Vertices, cycles, schedule, revisit figures and the clearance certificate."""
+    return Response(
+        ocu.planbook.cached("plan", lambda: _json(read_plan(ocu))), media_type="application/json"
+    )
+
+
+def _json(doc: Any) -> bytes:
+    return json.dumps(doc, separators=(",", ":")).encode()
+
+
+def read_plan(ocu: Ocu) -> dict[str, Any]:
     m = ocu.planbook.mission
     doc = mission_json(m)
     doc["plan_id"] = ocu.planbook.plan_id
@@ -43,10 +54,13 @@ def read_plan(ocu: Ocu) -> dict[str, Any]:
     return doc
 
 
-@router.get("/geojson")
-def read_geojson(ocu: Ocu) -> dict[str, Any]:
+@router.get("/geojson", response_class=JSONResponse)
+def read_geojson(ocu: Ocu) -> Response:
     m = ocu.planbook.mission
-    return plan_geojson(m.plan, m.report)
+    return Response(
+        ocu.planbook.cached("geojson", lambda: _json(plan_geojson(m.plan, m.report))),
+        media_type="application/geo+json",
+    )
 
 
 @router.get("/waypoints")
