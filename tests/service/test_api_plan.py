@@ -89,3 +89,48 @@ def test_edit_accepted_and_rejected_then_survive_a_restart(ocu: OcuProcess) -> N
     assert _vertex(again, 2) == pytest.approx((lat + 2e-5, lon), abs=1e-9)
     assert again["clearance"]["min_m"] == pytest.approx(new_min)
     assert len(again["edits"]) == 1
+
+
+def test_live_stream_sends_drones_and_events(ocu: OcuProcess) -> None:
+    seen: dict[str, int] = {}
+    lat, lon = _vertex(httpx.get(ocu.url + "/api/plan").json(), 3)
+    with httpx.stream("GET", ocu.url + "/api/stream?period=0.2", timeout=10) as r:
+        assert r.headers["content-type"].startswith("text/event-stream")
+        moved = False
+        for line in r.iter_lines():
+            if line.startswith("event: "):
+                kind = line.removeprefix("event: ")
+                seen[kind] = seen.get(kind, 0) + 1
+                if kind == "drones" and not moved:  # cause an event while we listen
+                    httpx.post(
+                        ocu.url + "/api/plan/cells/0/vertices/3",
+                        json={"lat": lat + 1e-5, "lon": lon},
+                        headers=ocu.auth(),
+                    )
+                    moved = True
+            if line.startswith("data: ") and '"kind": "edit"' in line:
+                break
+    assert seen.get("drones", 0) >= 1 and seen.get("event", 0) >= 1
+
+
+def test_new_plan_only_when_it_passes(ocu: OcuProcess) -> None:
+    doc = httpx.get(ocu.url + "/api/plan").json()
+    cfg = {
+        "k": 3,
+        "n": 6,
+        "site": {"lat": 40.0, "lon": -74.0},
+        "area": {"center": {"lat": 40.004, "lon": -74.0}, "radius_m": 250.0},
+        "low_m": 30.0,
+        "high_m": 110.0,
+    }
+    assert httpx.post(ocu.url + "/api/plan", json=cfg).status_code == 401
+    r = httpx.post(ocu.url + "/api/plan", json=cfg, headers=ocu.auth())
+    assert r.status_code == 200, r.text
+    assert r.json()["k"] == 3 and r.json()["plan_id"] == doc["plan_id"] + 1
+    failing = {**cfg, "k": 10, "n": 20}
+    r = httpx.post(ocu.url + "/api/plan", json=failing, headers=ocu.auth())
+    assert r.status_code == 400 and "fails its certificate" in r.json()["detail"]
+    assert httpx.get(ocu.url + "/api/plan").json()["k"] == 3
+    bad = {**cfg, "n": 7}
+    r = httpx.post(ocu.url + "/api/plan", json=bad, headers=ocu.auth())
+    assert r.status_code == 422 and "divide" in r.text
