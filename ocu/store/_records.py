@@ -57,3 +57,15 @@ class Event:
     drone: int | None = None
     sysid: int | None = None
     data: dict[str, Any] | None = None
+
+    def json(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "at": self.at,
+            "level": self.level,
+            "kind": self.kind,
+            "message": self.message,
+            "drone": self.drone,
+            "sysid": self.sysid,
+            "data": self.data,
+        }

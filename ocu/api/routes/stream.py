@@ -37,16 +37,7 @@ async def stream(
                     except queue.Empty:
                         await asyncio.sleep(0.05)
                         continue
-                    data = {
-                        "id": e.id,
-                        "at": e.at,
-                        "level": e.level,
-                        "kind": e.kind,
-                        "message": e.message,
-                        "drone": e.drone,
-                        "sysid": e.sysid,
-                    }
-                    yield f"id: {e.id}\nevent: event\ndata: {json.dumps(data)}\n\n".encode()
+                    yield f"id: {e.id}\nevent: event\ndata: {json.dumps(e.json())}\n\n".encode()
         finally:
             ocu.events.unsubscribe(sub)
 

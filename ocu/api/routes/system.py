@@ -24,16 +24,4 @@ def events(
     limit: int = Query(200, ge=1, le=5000),
 ) -> list[dict[str, Any]]:
     """The event log, oldest first."""
-    return [
-        {
-            "id": e.id,
-            "at": e.at,
-            "level": e.level,
-            "kind": e.kind,
-            "message": e.message,
-            "drone": e.drone,
-            "sysid": e.sysid,
-            "data": e.data,
-        }
-        for e in ocu.events.recent(after=after, limit=limit)
-    ]
+    return [e.json() for e in ocu.events.recent(after=after, limit=limit)]
