@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 
-from ocu.api.routes import commands, fleet, plan, stream, system
+from ocu.api.routes import commands, fleet, page, plan, stream, system
 from ocu.errors import ConfigError, EditRejected, OcuError, PlanError
 from ocu.service.ocu import OcuService
 from ocu.service.planbook import PlanConflict
@@ -30,4 +30,5 @@ def create_app(ocu: OcuService, token: str) -> FastAPI:
 
     for module in (system, plan, fleet, commands, stream):
         app.include_router(module.router)
+    page.install(app)
     return app

@@ -1,0 +1,356 @@
+/* The operator's map. Plain JS + vendored Leaflet; talks only to this OCU (no CDN).
+ *
+ * Query parameters: ?tiles=<url template with {z}/{x}/{y}> adds a background tile layer (off by
+ * default: the field laptop usually has no internet); ?period=<s> sets the stream period.
+ *
+ * window.ocuMap is a small read-only hook for tests and debugging: the Leaflet map, the last plan
+ * and drones, and moveVertex(cell, vertex, lat, lon) — the very function a vertex drag calls. */
+"use strict";
+(function () {
+  const params = new URLSearchParams(location.search);
+  const COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2",
+                  "#7f7f00", "#393b79", "#637939", "#843c39"];
+  const color = (d) => COLORS[((d % COLORS.length) + COLORS.length) % COLORS.length];
+  const $ = (id) => document.getElementById(id);
+  const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
+
+  const state = { plan: null, geo: null, drones: null, coverage: [], vertexMarkers: {}, droneMarkers: {},
+                  lastEventId: 0, connected: false, fitted: false };
+
+  // ---- map, scale bar, graticule, optional tiles ----------------------------------------------
+  const map = L.map("map", { zoomSnap: 0.25, preferCanvas: false }).setView([0, 0], 2);
+  L.control.scale({ metric: true, imperial: false, maxWidth: 160 }).addTo(map);
+  if (params.get("tiles")) {
+    L.tileLayer(params.get("tiles"), { maxZoom: 21, attribution: params.get("attribution") || "" }).addTo(map);
+  }
+  map.createPane("grid").style.zIndex = 250;
+  map.getPane("grid").style.pointerEvents = "none";
+  const gridLayer = L.layerGroup().addTo(map);
+  const planLayer = L.layerGroup().addTo(map);
+  const droneLayer = L.layerGroup().addTo(map);
+
+  function drawGrid() {
+    gridLayer.clearLayers();
+    const b = map.getBounds();
+    const span = Math.max(b.getNorth() - b.getSouth(), 1e-9);
+    const steps = [1e-5, 2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 45];
+    const step = steps.find((s) => span / s <= 8) || 45;
+    const digits = Math.max(0, Math.ceil(-Math.log10(step)));
+    const line = { pane: "grid", color: "#8a94a6", weight: 1, opacity: 0.6, interactive: false };
+    const label = (latlng, text) => L.marker(latlng, { pane: "grid", interactive: false, keyboard: false,
+      icon: L.divIcon({ className: "grid-label", html: text, iconSize: null, iconAnchor: [-2, -2] }) });
+    for (let lat = Math.ceil(b.getSouth() / step) * step; lat <= b.getNorth(); lat += step) {
+      gridLayer.addLayer(L.polyline([[lat, b.getWest()], [lat, b.getEast()]], line));
+      gridLayer.addLayer(label([lat, b.getWest()], lat.toFixed(digits) + "°"));
+    }
+    for (let lon = Math.ceil(b.getWest() / step) * step; lon <= b.getEast(); lon += step) {
+      gridLayer.addLayer(L.polyline([[b.getSouth(), lon], [b.getNorth(), lon]], line));
+      gridLayer.addLayer(label([b.getNorth(), lon], lon.toFixed(digits) + "°"));
+    }
+  }
+  map.on("moveend zoomend resize", drawGrid);
+
+  // ---- token and authenticated requests ------------------------------------------------------
+  const TOKEN_KEY = "ocu.token";
+  const token = () => localStorage.getItem(TOKEN_KEY) || "";
+  function showTokenState() { $("token-state").textContent = token() ? "token set" : "no token"; }
+  $("token-form").addEventListener("submit", (e) => {
+    e.preventDefault();
+    const t = $("token").value.trim();
+    if (t) localStorage.setItem(TOKEN_KEY, t); else localStorage.removeItem(TOKEN_KEY);
+    $("token").value = "";
+    showTokenState();
+  });
+  showTokenState();
+
+  async function post(path, body) {
+    const r = await fetch(path, { method: "POST", body: JSON.stringify(body || {}),
+      headers: { "Content-Type": "application/json", Authorization: "Bearer " + token() } });
+    let doc = null;
+    try { doc = await r.json(); } catch (_) { doc = null; }
+    return { status: r.status, ok: r.ok, doc };
+  }
+  async function getJson(path) {
+    const r = await fetch(path, { cache: "no-store" });
+    if (!r.ok) throw new Error(path + ": HTTP " + r.status);
+    return r.json();
+  }
+  function message(el, text, bad) {
+    el.hidden = false; el.textContent = text; el.classList.toggle("bad", !!bad);
+    el.dataset.kind = bad ? "bad" : "ok";
+  }
+  const detail = (doc) => (doc && (doc.detail ? (typeof doc.detail === "string" ? doc.detail : JSON.stringify(doc.detail)) : doc.reason)) || "";
+
+  // ---- the plan --------------------------------------------------------------------------------
+  function showCertificate(c) {
+    const pass = !!c.ok;
+    const badge = $("cert");
+    badge.className = "cert " + (pass ? "pass" : "fail");
+    badge.dataset.ok = String(pass);
+    badge.textContent = `certificate ${pass ? "PASS" : "FAIL"} · min clearance ${c.min_m.toFixed(2)} m`;
+    const where = c.closest && c.closest.where;
+    $("cert-detail").innerHTML =
+      `<b>${pass ? "PASS" : "FAIL"}</b>: minimum clearance <b id="cert-min">${c.min_m.toFixed(2)}</b> m ` +
+      `(required ${c.requirement_m.toFixed(1)} m)` +
+      (c.closest ? `<br>closest: ${esc(c.closest.legs.join(" ✕ "))}` +
+        (where ? ` at ${where.alt_m.toFixed(0)} m` : "") : "");
+  }
+
+  async function loadPlan() {
+    const [plan, geo] = await Promise.all([getJson("/api/plan"), getJson("/api/plan/geojson")]);
+    state.plan = plan; state.geo = geo;
+    drawPlan();
+    showCertificate(plan.clearance);
+    fillSelects();
+    if (!state.fitted) {
+      const area = L.geoJSON(geo.features.filter((f) => f.properties.role !== "maintenance_site" || true));
+      map.fitBounds(area.getBounds().pad(0.05));
+      state.fitted = true;
+    }
+  }
+
+  function drawPlan() {
+    planLayer.clearLayers();
+    state.vertexMarkers = {};
+    const feats = state.geo.features;
+    const ll = (c) => [c[1], c[0]];
+    for (const f of feats) {
+      const p = f.properties;
+      if (p.role === "area") {
+        planLayer.addLayer(L.geoJSON(f, { interactive: false, style: { color: "#445", weight: 1.5, dashArray: "6 4", fillColor: "#7fa7d9", fillOpacity: 0.08 } }));
+      } else if (p.role === "leg") {
+        const flying = p.kind === "a1" || p.kind === "a2";
+        const line = L.polyline(f.geometry.coordinates.map(ll), { color: color(p.drone), weight: flying ? 3 : 2,
+          opacity: flying ? 0.85 : 0.6, dashArray: flying ? (p.kind === "a2" ? "10 5" : null) : "2 5" });
+        line.bindTooltip(`drone ${p.drone}: ${esc(p.kind)} ${esc(p.label || "")}`, { sticky: true });
+        planLayer.addLayer(line);
+      }
+    }
+    for (const f of feats) {
+      const p = f.properties;
+      if (p.role === "pad") {
+        planLayer.addLayer(L.circleMarker(ll(f.geometry.coordinates), { radius: 5, color: color(p.drone), weight: 2, fillColor: "#fff", fillOpacity: 1 })
+          .bindTooltip(`pad of drone ${p.drone}`));
+        planLayer.addLayer(L.marker(ll(f.geometry.coordinates), { interactive: false,
+          icon: L.divIcon({ className: "pad", html: "P" + p.drone, iconSize: null, iconAnchor: [-6, 14] }) }));
+      } else if (p.role === "maintenance_site") {
+        planLayer.addLayer(L.marker(ll(f.geometry.coordinates), { title: "maintenance site",
+          icon: L.divIcon({ className: "", html: '<span class="site">▣ maintenance site</span>', iconSize: null, iconAnchor: [8, 8] }) }));
+      } else if (p.role === "min_clearance") {
+        planLayer.addLayer(L.polyline(f.geometry.coordinates.map(ll), { color: p.ok ? "#1f8f4e" : "#b3261e", weight: 4 }));
+      }
+    }
+    const c = state.plan.clearance;
+    if (c.closest && c.closest.where) {
+      const w = c.closest.where, good = !!c.ok;
+      const m = L.circleMarker([w.lat, w.lon], { radius: 9, color: good ? "#1f8f4e" : "#b3261e", weight: 3, fillOpacity: 0.15 })
+        .bindTooltip(`minimum clearance ${c.min_m.toFixed(2)} m (${good ? "PASS" : "FAIL"})<br>${esc(c.closest.legs.join("<br>"))}`);
+      planLayer.addLayer(m);
+      planLayer.addLayer(L.marker([w.lat, w.lon], { interactive: false,
+        icon: L.divIcon({ className: "cert-mark", html: `<span id="cert-marker" style="color:${good ? "#1f8f4e" : "#b3261e"}">min ${c.min_m.toFixed(1)} m</span>`, iconSize: null, iconAnchor: [-10, 6] }) }));
+    }
+    for (const cell of state.plan.cells) {
+      for (const v of cell.vertices) addVertex(cell, v);
+    }
+    applyCoverage();
+  }
+
+  function addVertex(cell, v) {
+    const key = cell.index + ":" + v.vertex;
+    const home = L.latLng(v.lat, v.lon);
+    const m = L.marker(home, { draggable: true, autoPan: false, title: `vertex ${v.vertex}`,
+      icon: L.divIcon({ className: "", iconSize: [24, 24], iconAnchor: [12, 12],
+        html: `<div class="vtx" data-cell="${cell.index}" data-vertex="${v.vertex}">${v.vertex}</div>` }) });
+    m.bindTooltip(`vertex ${v.vertex}: waypoints ${v.vertex}^1 at ${cell.low_m} m, ${v.vertex}^2 at ${cell.high_m} m`, { direction: "top", offset: [0, -12] });
+    m.on("dragend", async () => {
+      const to = m.getLatLng();
+      const res = await moveVertex(cell.index, v.vertex, to.lat, to.lng);
+      if (!res.accepted) m.setLatLng(home);
+    });
+    planLayer.addLayer(m);
+    state.vertexMarkers[key] = m;
+  }
+
+  async function moveVertex(cell, vertex, lat, lon) {
+    const msg = $("edit-msg");
+    if (!token()) { message(msg, "enter the API token first", true); return { accepted: false, reason: "no token" }; }
+    let r;
+    try { r = await post(`/api/plan/cells/${cell}/vertices/${vertex}`, { lat, lon }); } catch (e) {
+      message(msg, "edit not sent: " + e, true); return { accepted: false, reason: String(e) };
+    }
+    if (r.status === 200 && r.doc && r.doc.accepted) {
+      message(msg, `vertex ${vertex} moved: accepted — min clearance ${r.doc.clearance.min_m.toFixed(2)} m`, false);
+      msg.dataset.result = "accepted";
+      await loadPlan();
+      return r.doc;
+    }
+    const reason = detail(r.doc) || "HTTP " + r.status;
+    message(msg, `vertex ${vertex} edit rejected: ${reason}`, true);
+    msg.dataset.result = "rejected";
+    return { accepted: false, reason };
+  }
+
+  function fillSelects() {
+    const n = state.plan.cells.reduce((a, c) => a + c.k, 0);
+    for (const id of ["launch-one-drone", "replace-drone"]) {
+      const sel = $(id), keep = sel.value;
+      sel.innerHTML = Array.from({ length: n }, (_, d) => `<option value="${d}">drone ${d}</option>`).join("");
+      if (keep !== "") sel.value = keep;
+    }
+  }
+  function fillSpares(spares) {
+    const sel = $("replace-sysid"), keep = sel.value;
+    const html = spares.map((s) => `<option value="${s}">sysid ${s}</option>`).join("") || '<option value="">none</option>';
+    if (sel.innerHTML !== html) { sel.innerHTML = html; if (spares.map(String).includes(keep)) sel.value = keep; }
+  }
+
+  // ---- live drones -----------------------------------------------------------------------------
+  function droneIcon(d) {
+    const a = d.airframe || {};
+    const lost = !!a.lost;
+    const hdg = Number(a.heading_deg || 0);
+    const st = (a.agent && a.agent.state) || "–";
+    return `<div class="drone${lost ? " lost" : ""}" data-drone="${d.drone}">` +
+      `<svg width="30" height="30" viewBox="-15 -15 30 30"><g transform="rotate(${hdg})">` +
+      `<path d="M0,-13 L8,9 L0,4 L-8,9 Z" fill="${lost ? "#777" : color(d.drone)}" stroke="#111" stroke-width="1.5"/></g></svg>` +
+      `<span class="tag">#${d.swarm_id} · ${d.sysid ?? "–"}${lost ? " LOST" : " " + esc(st)}</span></div>`;
+  }
+  function updateDrones(doc) {
+    state.drones = doc;
+    const seen = new Set();
+    const rows = [];
+    for (const d of doc.drones) {
+      const a = d.airframe;
+      const key = String(d.drone);
+      seen.add(key);
+      const ag = (a && a.agent) || {};
+      const leg = ag.leg_from != null ? `${ag.leg_from}→${ag.leg_to}` : "–";
+      rows.push(`<tr class="${a && a.lost ? "lost" : ""}" data-drone="${d.drone}" data-lat="${a ? a.lat : ""}" data-lon="${a ? a.lon : ""}">` +
+        `<td><span class="swatch" style="background:${color(d.drone)}"></span>${d.swarm_id}</td><td>${d.sysid ?? "–"}</td>` +
+        `<td class="st">${a ? (a.lost ? "LOST" : esc(ag.state || a.mode || "–")) : "no airframe"}</td>` +
+        `<td>${a && a.battery_pct != null ? a.battery_pct + "%" : "–"}</td><td>${esc(leg)}</td>` +
+        `<td>${a && a.alt_rel_m != null ? a.alt_rel_m.toFixed(0) + " m" : "–"}</td>` +
+        `<td>${a && a.heading_deg != null ? a.heading_deg.toFixed(0) + "°" : "–"}</td></tr>`);
+      if (!a || a.lat == null) continue;
+      let m = state.droneMarkers[key];
+      const html = droneIcon(d);
+      if (!m) {
+        m = L.marker([a.lat, a.lon], { interactive: true, zIndexOffset: 1000,
+          icon: L.divIcon({ className: "", html, iconSize: [30, 30], iconAnchor: [15, 15] }) });
+        m.bindTooltip("");
+        droneLayer.addLayer(m);
+        state.droneMarkers[key] = m;
+      } else {
+        m.setLatLng([a.lat, a.lon]);
+        const el = m.getElement();
+        if (el && el.innerHTML !== html) el.innerHTML = html;
+      }
+      m.setTooltipContent(`drone ${d.drone} (swarm ID ${d.swarm_id}, sysid ${d.sysid})<br>` +
+        `${a.lost ? "LOST" : esc(ag.state || "–")} · ${esc(a.mode || "")}${a.armed ? " armed" : ""}<br>` +
+        `battery ${a.battery_pct}% · alt ${Number(a.alt_rel_m).toFixed(1)} m · leg ${esc(leg)}`);
+    }
+    for (const key of Object.keys(state.droneMarkers)) {
+      if (!seen.has(key)) { droneLayer.removeLayer(state.droneMarkers[key]); delete state.droneMarkers[key]; }
+    }
+    $("drones").tBodies[0].innerHTML = rows.join("");
+    fillSpares(doc.spares || []);
+  }
+
+  // ---- coverage freshness ----------------------------------------------------------------------
+  function freshness(v) {
+    if (v.since_s == null) return "never";
+    const worst = (state.plan && state.plan.revisit && state.plan.revisit.worst_s) || 60;
+    return v.since_s <= worst ? "fresh" : v.since_s <= 1.5 * worst ? "due" : "late";
+  }
+  function applyCoverage() {
+    for (const v of state.coverage) {
+      const m = state.vertexMarkers[v.cell + ":" + v.vertex];
+      const el = m && m.getElement() && m.getElement().querySelector(".vtx");
+      if (!el) continue;
+      const f = freshness(v);
+      el.classList.remove("fresh", "due", "late", "never");
+      el.classList.add(f);
+      el.dataset.freshness = f;
+      el.title = v.since_s == null ? `vertex ${v.vertex}: not visited yet` : `vertex ${v.vertex}: visited ${v.since_s.toFixed(0)} s ago`;
+    }
+  }
+  async function pollCoverage() {
+    try { state.coverage = await getJson("/api/coverage"); applyCoverage(); } catch (_) { /* OCU away: keep the last */ }
+  }
+
+  // ---- events and alarms -----------------------------------------------------------------------
+  function addEvent(e) {
+    if (e.id <= state.lastEventId) return;
+    state.lastEventId = e.id;
+    const li = document.createElement("li");
+    li.className = e.level;
+    li.dataset.kind = e.kind;
+    const t = new Date(e.at * 1000).toLocaleTimeString();
+    li.innerHTML = `<time>${t}</time>${e.level === "alarm" ? "⚠ ALARM " : ""}${esc(e.kind)}: ${esc(e.message)}`;
+    const list = $("events");
+    list.insertBefore(li, list.firstChild);
+    while (list.children.length > 300) list.removeChild(list.lastChild);
+    if (e.level === "alarm") {
+      const a = $("alarm");
+      a.hidden = false;
+      a.textContent = `⚠ ALARM ${t}: ${e.message}`;
+    }
+    if (e.kind === "plan" || e.kind.startsWith("edit")) loadPlan().catch(() => {});
+  }
+  async function catchUpEvents() {
+    try {
+      const evs = await getJson(`/api/events?after=${state.lastEventId}&limit=500`);
+      evs.forEach(addEvent);
+    } catch (_) { /* retried on the next reconnect */ }
+  }
+
+  // ---- the live stream (EventSource reconnects by itself; we recreate it if it gives up) --------
+  let es = null;
+  function setConn(up) {
+    state.connected = up;
+    const c = $("conn");
+    c.className = "conn " + (up ? "up" : "down");
+    c.dataset.state = up ? "live" : "reconnecting";
+    c.textContent = up ? "live" : "reconnecting…";
+  }
+  function connect() {
+    const period = params.get("period") || "0.5";
+    es = new EventSource(`/api/stream?period=${encodeURIComponent(period)}`);
+    es.onopen = () => { setConn(true); catchUpEvents(); if (!state.plan) loadPlan().catch(() => {}); };
+    es.addEventListener("drones", (m) => { if (!state.connected) setConn(true); updateDrones(JSON.parse(m.data)); });
+    es.addEventListener("event", (m) => addEvent(JSON.parse(m.data)));
+    es.onerror = () => {
+      setConn(false);
+      if (es.readyState === EventSource.CLOSED) { es.close(); setTimeout(connect, 1500); }
+    };
+  }
+
+  // ---- commands --------------------------------------------------------------------------------
+  async function command(label, path, body) {
+    const msg = $("cmd-msg");
+    if (!token()) { message(msg, "enter the API token first", true); return; }
+    try {
+      const r = await post(path, body);
+      message(msg, r.ok ? `${label}: ok` : `${label} refused: ${detail(r.doc) || "HTTP " + r.status}`, !r.ok);
+      msg.dataset.result = r.ok ? "ok" : "refused";
+    } catch (e) { message(msg, `${label}: not sent (${e})`, true); }
+  }
+  $("btn-launch-all").onclick = () => command("launch all", "/api/commands/launch", { drones: null });
+  $("btn-launch-one").onclick = () => {
+    const d = Number($("launch-one-drone").value);
+    command(`launch drone ${d}`, "/api/commands/launch", { drones: [d] });
+  };
+  $("btn-replace").onclick = () => {
+    const drone = Number($("replace-drone").value), sysid = Number($("replace-sysid").value);
+    if (!sysid) { message($("cmd-msg"), "no spare airframe to replace with", true); return; }
+    command(`replace drone ${drone} with sysid ${sysid}`, "/api/commands/replace", { drone, sysid });
+  };
+  $("btn-stop").onclick = () => command("STOP", "/api/commands/stop", { drones: null });
+  $("btn-land-now").onclick = () => command("LAND NOW", "/api/commands/land-now", { drones: null });
+
+  window.ocuMap = { map, state, moveVertex, loadPlan };
+  loadPlan().catch((e) => message($("edit-msg"), "plan not loaded: " + e, true));
+  connect();
+  setInterval(pollCoverage, 2000);
+  pollCoverage();
+})();
