@@ -1,0 +1,257 @@
+"""The operator's map (issue 7) in a real headless Chromium against a real demo-style stack:
+sitl vehicles + one agent process each + a real ``ocu serve`` process, all on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from ocu.config import load_mission
+from ocu.demo import DemoStack
+from tests.service.ocu_process import OcuProcess
+
+webdriver = pytest.importorskip("selenium.webdriver")
+from selenium.webdriver.chrome.service import Service  # noqa: E402
+from selenium.webdriver.common.action_chains import ActionChains  # noqa: E402
+from selenium.webdriver.common.by import By  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+EXAMPLE = ROOT / "configs" / "example.toml"
+ARTIFACTS = ROOT / "artifacts"
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+DRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+SPEEDUP = 20.0
+K, N = 4, 8
+
+pytestmark = pytest.mark.skipif(
+    not (Path(CHROMIUM).exists() and Path(DRIVER).exists()),
+    reason="needs Debian chromium + chromium-driver (.ci/run installs them)",
+)
+
+
+def wait_for(what: str, check: Callable[[], Any], timeout: float) -> Any:
+    deadline = time.monotonic() + timeout
+    last: Any = None
+    while time.monotonic() < deadline:
+        last = check()
+        if last:
+            return last
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}; last seen: {last!r}")
+
+
+class Page:
+    def __init__(self, driver: Any, ocu: OcuProcess, demo: DemoStack) -> None:
+        self.d, self.ocu, self.demo = driver, ocu, demo
+        self.logs: list[dict[str, Any]] = []
+
+    def api(self, path: str) -> Any:
+        return httpx.get(self.ocu.url + path, timeout=5).json()
+
+    def js(self, script: str, *args: Any) -> Any:
+        return self.d.execute_script(script, *args)
+
+    def el(self, css: str) -> Any:
+        return self.d.find_element(By.CSS_SELECTOR, css)
+
+    def browser_log(self) -> list[dict[str, Any]]:
+        new: list[dict[str, Any]] = self.d.get_log("browser")
+        self.logs += new
+        return new
+
+    def positions(self) -> dict[int, tuple[float, float]]:
+        """Drone positions as the page shows them (its drone table, fed by the stream)."""
+        rows = self.js(
+            "return [...document.querySelectorAll('#drones tbody tr')]"
+            ".map(r => [r.dataset.drone, r.dataset.lat, r.dataset.lon])"
+        )
+        return {int(d): (float(lat), float(lon)) for d, lat, lon in rows if lat and lon}
+
+    def all_moved(self, timeout: float) -> bool:
+        """Every one of the k drones changes position between two reads of the page."""
+        first = self.positions()
+        assert len(first) == K, first
+
+        def moved() -> set[int]:
+            now = self.positions()
+            return {d for d in first if now.get(d) != first[d]}
+
+        return bool(
+            wait_for("all k drones moving on the page", lambda: moved() == set(first), timeout)
+        )
+
+    def vertex(self, j: int) -> Any:
+        return self.el(f'.vtx[data-cell="0"][data-vertex="{j}"]')
+
+    def to_pixel(self, lat: float, lon: float) -> tuple[float, float]:
+        p = self.js(
+            "const p = ocuMap.map.latLngToContainerPoint([arguments[0], arguments[1]]);"
+            "return [p.x, p.y];",
+            lat,
+            lon,
+        )
+        return float(p[0]), float(p[1])
+
+    def drag(self, el: Any, dx: float, dy: float) -> None:
+        steps = 5
+        chain = ActionChains(self.d).click_and_hold(el)
+        for _ in range(steps):
+            chain = chain.move_by_offset(round(dx / steps), round(dy / steps)).pause(0.05)
+        chain.release().perform()
+
+    def edit_result(self) -> tuple[str, str]:
+        msg = self.el("#edit-msg")
+        return msg.get_attribute("data-result") or "", msg.text
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Page]:
+    work = tmp_path_factory.mktemp("web")
+    mission = load_mission(EXAMPLE)
+    demo = DemoStack(mission=mission, workdir=work, spares=1, speedup=SPEEDUP).start()
+    svc = demo.service_overrides()
+    config = work / "mission.toml"
+    config.write_text(
+        EXAMPLE.read_text() + "\n[service]\n"
+        f"mavlink = {json.dumps(svc['mavlink'])}\n"
+        f'recharger = "{svc["recharger"]}"\n'
+        f"time_scale = {SPEEDUP}\nlost_after_s = 3.0\n"
+    )
+    ocu = OcuProcess(config, work / "ocu.sqlite", mavlink=svc["mavlink"])  # type: ignore[arg-type]
+    driver = None
+    try:
+        ocu.start()
+        opts = webdriver.ChromeOptions()
+        opts.binary_location = CHROMIUM
+        for arg in (
+            "--headless=new",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-background-networking",
+            "--disable-dev-shm-usage",
+            f"--user-data-dir={work / 'chromium-profile'}",
+            "--window-size=1400,900",
+        ):
+            opts.add_argument(arg)
+        opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+        driver = webdriver.Chrome(options=opts, service=Service(DRIVER))
+        driver.set_page_load_timeout(20)
+        driver.set_script_timeout(10)
+        wait_for(
+            "5 airframes",
+            lambda: len(httpx.get(ocu.url + "/api/drones").json()["airframes"]) == 5,
+            20,
+        )
+        driver.get(ocu.url + "/")
+        yield Page(driver, ocu, demo)
+    finally:
+        if driver is not None:
+            driver.quit()
+        ocu.stop()
+        demo.stop()
+
+
+def test_page_loads_with_the_plan_and_no_console_errors(page: Page) -> None:
+    wait_for("stream live", lambda: page.el("#conn").get_attribute("data-state") == "live", 10)
+    wait_for(
+        "k drones on the map", lambda: len(page.d.find_elements(By.CSS_SELECTOR, ".drone")) == K, 10
+    )
+    assert page.js("return typeof L !== 'undefined' && L.version") == "1.9.4"  # the vendored copy
+    assert len(page.d.find_elements(By.CSS_SELECTOR, ".vtx")) == N
+    assert sorted(int(e.text) for e in page.d.find_elements(By.CSS_SELECTOR, ".vtx")) == list(
+        range(N)
+    )
+    plan = page.api("/api/plan")
+    cert = page.el("#cert")
+    assert cert.get_attribute("data-ok") == "true" and "PASS" in cert.text
+    assert f"{plan['clearance']['min_m']:.2f}" in cert.text
+    assert page.d.find_elements(By.ID, "cert-marker"), "no marker where the minimum clearance is"
+    assert page.d.find_elements(By.CSS_SELECTOR, ".site"), "no maintenance site"
+    assert page.d.find_elements(By.CSS_SELECTOR, ".leaflet-control-scale"), "no scale bar"
+    assert page.d.find_elements(By.CSS_SELECTOR, ".grid-label"), "no lat/lon grid"
+    # arcs: one colour per drone, 2 per drone per vertex pair => 2n flown legs
+    strokes = page.js(
+        "return [...document.querySelectorAll('path.leaflet-interactive')].map(p => p.getAttribute('stroke'))"
+    )
+    assert len(set(strokes)) >= K
+    wait_for("events listed", lambda: page.d.find_elements(By.CSS_SELECTOR, "#events li"), 5)
+    errors = [e for e in page.browser_log() if e["level"] in ("SEVERE", "WARNING")]
+    assert errors == [], errors
+
+
+def test_launch_button_launches_and_k_drones_move(page: Page) -> None:
+    page.el("#token").send_keys(page.ocu.token)
+    page.el("#token-save").click()
+    assert page.el("#token-state").text == "token set"
+    assert page.js("return localStorage.getItem('ocu.token')") == page.ocu.token
+    page.el("#btn-launch-all").click()
+    wait_for("launch ok", lambda: page.el("#cmd-msg").get_attribute("data-result") == "ok", 10)
+    assert page.all_moved(timeout=30)
+    states = {
+        d["drone"]: (d["airframe"]["agent"] or {}).get("state")
+        for d in page.api("/api/drones")["drones"]
+    }
+    assert all(s not in (None, "idle") for s in states.values()), states
+    ARTIFACTS.mkdir(exist_ok=True)
+    time.sleep(1.0)
+    page.d.save_screenshot(str(ARTIFACTS / "web-map.png"))
+
+
+def test_drag_keeping_the_certificate_is_accepted(page: Page) -> None:
+    before = page.api("/api/plan")["cells"][0]["vertices"][2]
+    x, y = page.to_pixel(before["lat"], before["lon"])
+    page.drag(page.vertex(2), -10, 0)  # vertex 2 is the westmost: a little further out
+    wait_for("edit answered", lambda: page.edit_result()[0], 10)
+    result, text = page.edit_result()
+    assert result == "accepted", text
+    after = page.api("/api/plan")
+    v2 = after["cells"][0]["vertices"][2]
+    assert v2["lon"] < before["lon"] - 1e-6  # the server has the moved vertex
+    assert after["clearance"]["ok"]
+    shown = f"{after['clearance']['min_m']:.2f}"
+    assert shown in text and shown in page.el("#cert").text  # the new clearance is shown
+    nx, ny = page.to_pixel(v2["lat"], v2["lon"])
+    assert nx == pytest.approx(x - 10, abs=3) and ny == pytest.approx(y, abs=3)
+
+
+def test_drag_breaking_convexity_is_rejected_and_snaps_back(page: Page) -> None:
+    plan = page.api("/api/plan")
+    v2, centre = plan["cells"][0]["vertices"][2], plan["cells"][0]["center"]
+    x, y = page.to_pixel(v2["lat"], v2["lon"])
+    cx, cy = page.to_pixel(centre["lat"], centre["lon"])
+    page.js("document.getElementById('edit-msg').dataset.result = ''")
+    page.drag(page.vertex(2), cx - x, cy - y)
+    wait_for("edit answered", lambda: page.edit_result()[0], 10)
+    result, text = page.edit_result()
+    assert result == "rejected" and "convex" in text, text
+    assert page.api("/api/plan")["cells"][0]["vertices"][2] == v2  # the server kept the plan
+    box = page.vertex(2).rect
+    mx, my = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    map_box = page.el("#map").rect
+    assert mx - map_box["x"] == pytest.approx(x, abs=3) and my - map_box["y"] == pytest.approx(
+        y, abs=3
+    )
+
+
+def test_page_survives_an_ocu_restart(page: Page) -> None:
+    page.browser_log()  # drain
+    page.ocu.kill()
+    wait_for(
+        "stream down", lambda: page.el("#conn").get_attribute("data-state") == "reconnecting", 10
+    )
+    time.sleep(1.0)
+    page.ocu.start()
+    wait_for(
+        "stream live again", lambda: page.el("#conn").get_attribute("data-state") == "live", 15
+    )
+    assert page.all_moved(timeout=15)
+    # only the refused connections while the OCU was down; no script errors
+    script_errors = [e for e in page.browser_log() + page.logs if e.get("source") == "javascript"]
+    assert script_errors == [], script_errors
