@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import socket
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -176,11 +177,17 @@ def test_page_loads_with_the_plan_and_no_console_errors(page: Page) -> None:
     assert page.d.find_elements(By.CSS_SELECTOR, ".site"), "no maintenance site"
     assert page.d.find_elements(By.CSS_SELECTOR, ".leaflet-control-scale"), "no scale bar"
     assert page.d.find_elements(By.CSS_SELECTOR, ".grid-label"), "no lat/lon grid"
-    # arcs: one colour per drone, 2 per drone per vertex pair => 2n flown legs
-    strokes = page.js(
-        "return [...document.querySelectorAll('path.leaflet-interactive')].map(p => p.getAttribute('stroke'))"
+    # arcs coloured by the drone that flies them: each drone's a1/a2 legs in its own colour
+    colours = page.js(
+        "return [...Array(arguments[0]).keys()].map(d => [...new Set("
+        "[...document.querySelectorAll('path.leg-d' + d + '.leg-a1, path.leg-d' + d + '.leg-a2')]"
+        ".map(p => p.getAttribute('stroke')))])",
+        K,
     )
-    assert len(set(strokes)) >= K
+    assert all(len(c) == 1 for c in colours), colours
+    assert len({c[0] for c in colours}) == K, colours
+    flown = page.d.find_elements(By.CSS_SELECTOR, "path.leg-a1, path.leg-a2")
+    assert len(flown) == 2 * N
     wait_for("events listed", lambda: page.d.find_elements(By.CSS_SELECTOR, "#events li"), 5)
     errors = [e for e in page.browser_log() if e["level"] in ("SEVERE", "WARNING")]
     assert errors == [], errors
@@ -237,6 +244,43 @@ def test_drag_breaking_convexity_is_rejected_and_snaps_back(page: Page) -> None:
     map_box = page.el("#map").rect
     assert mx - map_box["x"] == pytest.approx(x, abs=3) and my - map_box["y"] == pytest.approx(
         y, abs=3
+    )
+
+
+def test_lost_drone_is_shown_and_replaced_with_the_spare(page: Page) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(2)
+        s.sendto(
+            json.dumps({"id": 1, "cmd": "kill", "sysid": 2}).encode(),
+            ("127.0.0.1", page.demo.control_port),
+        )
+        assert json.loads(s.recv(65535))["ok"]
+    lost_row = '#drones tbody tr.lost[data-drone="1"]'
+    wait_for(
+        "drone 1 shown lost", lambda: page.js(f"return !!document.querySelector('{lost_row}')"), 15
+    )
+    assert page.d.find_elements(By.CSS_SELECTOR, '.drone.lost[data-drone="1"]')
+    wait_for(
+        "spare offered",
+        lambda: (
+            page.js(
+                "return [...document.querySelectorAll('#replace-sysid option')].map(o => o.value)"
+            )
+            == ["5"]
+        ),
+        5,
+    )
+    page.js("document.getElementById('replace-drone').value = '1'")
+    page.js("document.getElementById('cmd-msg').dataset.result = ''")
+    page.el("#btn-replace").click()
+    wait_for("replace ok", lambda: page.el("#cmd-msg").get_attribute("data-result") == "ok", 10)
+    wait_for(
+        "drone 1 on airframe 5, not lost",
+        lambda: page.js(
+            "const r = document.querySelector('#drones tbody tr[data-drone=\"1\"]');"
+            "return r && !r.classList.contains('lost') && r.cells[1].textContent === '5'"
+        ),
+        20,
     )
 
 

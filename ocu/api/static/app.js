@@ -121,7 +121,7 @@
       } else if (p.role === "leg") {
         const flying = p.kind === "a1" || p.kind === "a2";
         const line = L.polyline(f.geometry.coordinates.map(ll), { color: color(p.drone), weight: flying ? 3 : 2,
-          opacity: flying ? 0.85 : 0.6, dashArray: flying ? (p.kind === "a2" ? "10 5" : null) : "2 5" });
+          opacity: flying ? 0.85 : 0.6, className: `leg leg-${p.kind} leg-d${p.drone}`, dashArray: flying ? (p.kind === "a2" ? "10 5" : null) : "2 5" });
         line.bindTooltip(`drone ${p.drone}: ${esc(p.kind)} ${esc(p.label || "")}`, { sticky: true });
         planLayer.addLayer(line);
       }
