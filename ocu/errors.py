@@ -25,3 +25,7 @@ class CertificateError(PlanError):
 
 class EditRejected(OcuError):
     """A vertex edit would break convexity or the clearance certificate."""
+
+
+class Conflict(OcuError):
+    """A request that cannot be carried out in the current state (HTTP 409)."""

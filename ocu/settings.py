@@ -85,28 +85,31 @@ class ServiceSettings(BaseSettings):
             raise ConfigError(f"the API token file {path} does not exist")
         path.parent.mkdir(parents=True, exist_ok=True)
         token = secrets.token_urlsafe(24)
-        path.write_text(token + "\n", encoding="utf-8")
-        path.chmod(0o600)
+        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o600)  # never world-readable
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(token + "\n")
         return token
 
     def signing_key(self) -> bytes | None:
-        """The MAVLink 2 signing key (32 bytes; a longer passphrase is hashed as MAVProxy does)."""
+        """The MAVLink 2 signing key, by the rule sitl and MAVProxy use: 64 hex digits are the
+        32-byte key itself, anything else is a passphrase whose SHA-256 is the key."""
         if self.signing_key_file is None:
             return None
         try:
-            raw = self.signing_key_file.read_bytes().strip()
+            raw = self.signing_key_file.read_bytes()
         except OSError as exc:
             raise ConfigError(
                 f"cannot read the signing key {self.signing_key_file}: {exc}"
             ) from None
-        if len(raw) == 64:
+        text = raw.strip()
+        if len(text) == 64:
             try:
-                return bytes.fromhex(raw.decode())
-            except ValueError:
+                return bytes.fromhex(text.decode("ascii"))
+            except (UnicodeDecodeError, ValueError):
                 pass
-        if len(raw) == 32:
-            return raw
-        return hashlib.sha256(raw).digest()
+        if not text:
+            raise ConfigError(f"the signing key file {self.signing_key_file} is empty")
+        return hashlib.sha256(text).digest()
 
 
 def load_service(path: Path | None, overrides: dict[str, Any] | None = None) -> ServiceSettings:

@@ -32,8 +32,9 @@ def demo_command(
     """Start simulated drones (sitl), their onboard agents and the OCU, all on 127.0.0.1."""
     mission = load_mission(config)
     logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(message)s")
-    stack = DemoStack(mission=mission, workdir=workdir, spares=spares, speedup=speedup).start()
+    stack = DemoStack(mission=mission, workdir=workdir, spares=spares, speedup=speedup)
     try:
+        stack.start()
         settings = load_service(
             None,
             {"db_path": workdir / "ocu-state.sqlite", "port": port, **stack.service_overrides()},

@@ -91,7 +91,7 @@ class Fleet:
         return self.airframes.get(sysid)
 
     def snapshot(self) -> list[dict[str, Any]]:
-        return [af.json() for af in sorted(self.airframes.values(), key=lambda a: a.sysid)]
+        return [af.json() for af in sorted(list(self.airframes.values()), key=lambda a: a.sysid)]
 
 
 def _heartbeat(af: Airframe, m: Message, now: float) -> None:

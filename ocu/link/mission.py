@@ -134,7 +134,7 @@ def upload(hub: LinkHub, sysid: int, compid: int, items: list[Item]) -> None:
         )
         hub.send(count, sysid)
         silent = 0
-        while not up.done.wait(TIMEOUT_S if up.highest < 0 else ITEM_TIMEOUT_S * 4):
+        while not up.done.wait(TIMEOUT_S if up.highest < 0 else ITEM_TIMEOUT_S):
             if up.activity.is_set():
                 up.activity.clear()
                 silent = 0
@@ -145,6 +145,8 @@ def upload(hub: LinkHub, sysid: int, compid: int, items: list[Item]) -> None:
                 raise MissionPushError(sysid, compid, item, "no answer (timed out after retries)")
             if up.highest < 0:
                 hub.send(count, sysid)
+            else:  # our item or its answer was lost: resend it (a lost final ACK comes again)
+                hub.send(up.msgs[up.highest], sysid)
         if up.error is not None:
             raise up.error
     finally:

@@ -4,13 +4,17 @@ Step 5 launches drones at the plan's launch instants (time division at the maint
 drones whose launch/landing legs conflict are never on them at once); step 6 the agents fly;
 step 7 ``replace`` binds a spare airframe to a lost drone's ID and launches it; step 8 landed
 drones are recharged and relaunched at their phase when persistent flying is on; step 9 STOP
-lets every drone land at its next pass home. Scheduled launches are persisted with their due
-time, so a restarted OCU finishes a schedule without launching anything twice.
+lets every drone land at its next pass home.
+
+Scheduled launches are persisted with their due time, so a restarted OCU finishes a schedule
+(shifted by its downtime, keeping the spacing) without launching anything twice; STOP cancels
+them for good. A drone the operator stopped or recalled is on hold: persistent flying does not
+relaunch it until the operator launches it again. One table push at a time per airframe.
 """
 
 from __future__ import annotations
 
-import contextlib
+import json
 import logging
 import threading
 import time
@@ -20,7 +24,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_rules import AgentState
-from ocu.errors import OcuError
+from ocu.errors import Conflict, OcuError
 from ocu.fleet.fleet import AGENT, Fleet
 from ocu.link.command import CommandError, command_long, result_name, set_param
 from ocu.link.hub import LinkHub
@@ -41,6 +45,7 @@ AIRBORNE = {s.label for s in AgentState if s.airborne} | {
     AgentState.WAITING_GPS.label,
     AgentState.ARMING.label,
 }
+RECHARGE_RETRY_S = 30.0  #: ask the maintenance site again if the battery has not filled
 
 
 class CommandRefused(OcuError):
@@ -51,6 +56,7 @@ class CommandRefused(OcuError):
 class Scheduled:
     drone: int
     due: float  #: wall-clock time of the launch
+    row: int  #: its command row in the database
 
 
 class Controller:
@@ -73,10 +79,16 @@ class Controller:
         self.persistent = persistent
         self._bindings = dict(bindings)
         self._lock = threading.RLock()
-        self._pool = ThreadPoolExecutor(max_workers=16, thread_name_prefix="ocu-cmd")
+        # preparations can take seconds; emergency commands must never wait behind them
+        self._prep_pool = ThreadPoolExecutor(max_workers=16, thread_name_prefix="ocu-prep")
+        self._cmd_pool = ThreadPoolExecutor(max_workers=16, thread_name_prefix="ocu-cmd")
+        self._push_locks: dict[int, threading.Lock] = {}
         self._pending: dict[int, Scheduled] = {}
+        self._launching: set[int] = set()
+        self._generation: dict[int, int] = {}  #: bumped by stop: cancels launches in flight
         self._recharging: dict[int, float] = {}
         self.stopping = db.get_meta("stopping") == "1"
+        self._hold: set[int] = set(json.loads(db.get_meta("hold") or "[]"))
         self._resume()
 
     # -- bindings ----------------------------------------------------------------------------
@@ -99,10 +111,32 @@ class Controller:
     def airborne(self, drone: int) -> bool:
         return self.state_of(drone) in AIRBORNE
 
+    def reset(self, bindings: dict[int, int]) -> None:
+        """A new plan: new bindings; every scheduled launch, hold and phase is forgotten."""
+        with self._lock:
+            self._cancel_pending("a new plan was made")
+            self._bindings = dict(bindings)
+            self._hold.clear()
+            self._save_hold()
+            self._recharging.clear()
+            self.stopping = False
+            self.db.set_meta("stopping", "0")
+            self.db.set_meta("epoch", "")
+
     # -- step 1-4 -> the drones: identity and table -----------------------------------------
     def _table_items(self) -> list[Item]:
         table = waypoint_table(self.planbook.mission.plan)
         return [Item(seq=t.seq, lat=t.lat, lon=t.lon, alt=t.alt) for t in table.items]
+
+    def _push_lock(self, sysid: int) -> threading.Lock:
+        with self._lock:
+            return self._push_locks.setdefault(sysid, threading.Lock())
+
+    def push_table(self, sysid: int) -> float:
+        """Push the current table to one airframe, verified; one push at a time per airframe,
+        and the table is read after the lock is taken, so the last push carries the last edit."""
+        with self._push_lock(sysid):
+            return push_and_verify(self.hub, sysid, AGENT, self._table_items())
 
     def prepare(self, drone: int) -> float:
         """Give the agent of ``drone`` its identity (parameters) and the table, verified."""
@@ -122,7 +156,7 @@ class Controller:
         try:
             for name, value in params.items():
                 set_param(self.hub, sysid, AGENT, name, float(value))
-            push_and_verify(self.hub, sysid, AGENT, self._table_items())
+            self.push_table(sysid)
         except (CommandError, MissionPushError) as exc:
             self.events.emit(
                 "alarm",
@@ -136,19 +170,17 @@ class Controller:
 
     def push_table_to_all(self) -> dict[int, str]:
         """Push the current table to every bound airframe heard from (after an edit)."""
-        items = self._table_items()
         targets = [(d, s) for d, s in self._bindings.items() if self.fleet.get(s) is not None]
 
         def push(ds: tuple[int, int]) -> tuple[int, str]:
             d, s = ds
             try:
-                secs = push_and_verify(self.hub, s, AGENT, items)
-                return d, f"ok in {secs * 1e3:.0f} ms"
+                return d, f"ok in {self.push_table(s) * 1e3:.0f} ms"
             except MissionPushError as exc:
                 self.events.emit("alarm", "push_failed", str(exc), drone=d, sysid=s)
                 return d, f"failed: {exc.reason}"
 
-        results = dict(self._pool.map(push, targets))
+        results = dict(self._prep_pool.map(push, targets))
         ok = sum(1 for r in results.values() if r.startswith("ok"))
         self.events.emit(
             "info" if ok == len(results) else "warning",
@@ -181,39 +213,44 @@ class Controller:
         )
         return name
 
+    def _schedule(self, drone: int, due: float, why: str) -> Scheduled | None:
+        """Queue a launch (persisted); never twice for one drone."""
+        with self._lock:
+            if drone in self._pending or drone in self._launching or self.airborne(drone):
+                return None
+            row = self.db.add_command(
+                "launch_scheduled",
+                drone=drone,
+                sysid=self.sysid_of(drone),
+                status="pending",
+                detail=f"{due:.3f}",
+            )
+            sch = Scheduled(drone, due, row.id)
+            self._pending[drone] = sch
+        log.info("drone %d launch scheduled (%s)", drone, why)
+        return sch
+
     def launch(self, drones: list[int] | None = None) -> list[Scheduled]:
-        """Step 5: launch drones on the plan's schedule (all, or the given ones at once)."""
+        """Step 5: launch every drone on the plan's schedule, or the given ones at once."""
         mission = self.planbook.mission
         if not mission.report.ok:
-            raise OcuError("the plan fails its certificate: nothing is launched")
+            raise Conflict("the plan fails its certificate: nothing is launched")
         now = time.time()
         with self._lock:
-            self.stopping = False
-            self.db.set_meta("stopping", "0")
             if drones is None:
+                self.stopping = False  # only launch-all ends a STOP-all
+                self.db.set_meta("stopping", "0")
+                self._hold.clear()
+                if not any(self.airborne(d) for d in self._bindings):
+                    self.db.set_meta("epoch", str(now))
                 todo = [
                     (s.drone, now + s.launch_s / self.time_scale) for s in mission.schedule.slots
                 ]
-                if self.db.get_meta("epoch") is None or not any(
-                    self.airborne(d) for d in self._bindings
-                ):
-                    self.db.set_meta("epoch", str(now))
             else:
+                self._hold.difference_update(drones)
                 todo = [(d, now) for d in drones]
-            out = []
-            for d, due in todo:
-                if d in self._pending or self.airborne(d):
-                    continue  # never twice
-                sch = Scheduled(d, due)
-                self._pending[d] = sch
-                self.db.add_command(
-                    "launch_scheduled",
-                    drone=d,
-                    sysid=self.sysid_of(d),
-                    status="pending",
-                    detail=f"{due:.3f}",
-                )
-                out.append(sch)
+            self._save_hold()
+            out = [s for d, due in todo if (s := self._schedule(d, due, "operator")) is not None]
         self.events.emit(
             "info",
             "launch",
@@ -221,86 +258,117 @@ class Controller:
             data={"drones": [s.drone for s in out]},
         )
         for s in out:
-            self._pool.submit(self._prepare_quietly, s.drone)
+            if s.due - now > 2.0:  # prepare early so a problem shows before the launch instant
+                self._prep_pool.submit(self._prepare_quietly, s.drone)
         return out
 
     def _prepare_quietly(self, drone: int) -> None:
-        # a failure is reported; the launch at its due time retries the preparation
-        with contextlib.suppress(CommandError, MissionPushError):
+        try:
             self.prepare(drone)
+        except (CommandError, MissionPushError):
+            log.info("early preparation of drone %d failed; retried at launch", drone)
 
     def _resume(self) -> None:
-        """After a restart: scheduled launches not yet sent are kept (never sent twice)."""
-        done = {c.drone for c in self.db.commands(kind="launch") if c.status == "accepted"}
-        for c in self.db.commands(kind="launch_scheduled"):
-            if c.status == "pending" and c.drone is not None and c.drone not in self._pending:
-                if c.drone in done and any(
-                    x.at > c.at for x in self.db.commands(kind="launch") if x.drone == c.drone
-                ):
-                    continue
-                self._pending[c.drone] = Scheduled(c.drone, float(c.detail))
+        """After a restart: scheduled launches not yet sent are kept, shifted by the downtime
+        so their spacing stays; none are kept after a STOP."""
+        rows = [c for c in self.db.commands(kind="launch_scheduled") if c.status == "pending"]
+        if self.stopping:
+            for c in rows:
+                self.db.finish_command(c.id, "cancelled", "STOP was in force at restart")
+            return
+        now = time.time()
+        dues = [float(c.detail) for c in rows]
+        shift = max(0.0, now - min(dues)) if dues else 0.0
+        for c in rows:
+            if c.drone is None or c.drone not in self._bindings or c.drone in self._pending:
+                self.db.finish_command(c.id, "cancelled", "not in the plan")
+                continue
+            self._pending[c.drone] = Scheduled(c.drone, float(c.detail) + shift, c.id)
+
+    def _cancel_pending(self, why: str, drones: list[int] | None = None) -> None:
+        """Cancel scheduled launches, and launches being prepared right now (generation)."""
+        with self._lock:
+            for d in set(self._pending) | set(self._bindings) if drones is None else drones:
+                s = self._pending.pop(d, None)
+                if s is not None:
+                    self.db.finish_command(s.row, "cancelled", why)
+                self._generation[d] = self._generation.get(d, 0) + 1
 
     def tick(self) -> None:
         """Run due launches; recharge and relaunch landed drones (persistent flying)."""
         now = time.time()
         with self._lock:
-            due = [s for s in self._pending.values() if s.due <= now]
+            due = [] if self.stopping else [s for s in self._pending.values() if s.due <= now]
+            for s in due:
+                del self._pending[s.drone]
+                self._launching.add(s.drone)
         for s in due:
-            with self._lock:
-                self._pending.pop(s.drone, None)
-            self._pool.submit(self._launch_now, s.drone)
+            self._prep_pool.submit(self._launch_now, s, self._generation.get(s.drone, 0))
+        self._settle_launching()
         if self.persistent and not self.stopping:
             self._relaunch_landed(now)
 
-    def _launch_now(self, drone: int) -> None:
+    def _launch_now(self, s: Scheduled, generation: int) -> None:
+        drone = s.drone
         try:
             if self.airborne(drone):
+                self.db.finish_command(s.row, "cancelled", "already airborne")
                 return
             self.prepare(drone)
+            with self._lock:  # a STOP during the preparation wins
+                if self.stopping or self._generation.get(drone, 0) != generation:
+                    self.db.finish_command(s.row, "cancelled", "stopped before launch")
+                    self._launching.discard(drone)
+                    return
             self._command(drone, "launch", LAUNCH)
-            self._mark_scheduled_done(drone)
+            self.db.finish_command(s.row, "accepted", "launched")
         except OcuError as exc:
+            self.db.finish_command(s.row, "failed", str(exc))
             self.events.emit("alarm", "launch_failed", str(exc), drone=drone)
+            with self._lock:
+                self._launching.discard(drone)
 
-    def _mark_scheduled_done(self, drone: int) -> None:
-        for c in self.db.commands(kind="launch_scheduled"):
-            if c.drone == drone and c.status == "pending":
-                self.db.finish_command(c.id, "accepted", "launched")
+    def _settle_launching(self) -> None:
+        """A launch is in progress until the agent leaves the ground."""
+        with self._lock:
+            for d in list(self._launching):
+                if self.airborne(d):
+                    self._launching.discard(d)
 
     def _relaunch_landed(self, now: float) -> None:
         for d, sysid in self._bindings.items():
             af = self.fleet.get(sysid)
             if af is None or af.lost or af.agent.state != AgentState.LANDED.label:
                 continue
-            if d in self._pending:
-                continue
-            started = self._recharging.get(d)
-            if started is None:
+            with self._lock:
+                if d in self._pending or d in self._launching or d in self._hold:
+                    continue
+            asked = self._recharging.get(d)
+            if asked is None or now - asked > RECHARGE_RETRY_S / self.time_scale:
                 self._recharging[d] = now
-                if self.recharger.recharge(sysid):
-                    self.events.emit(
-                        "info",
-                        "recharge",
-                        f"drone {d} (airframe {sysid}) recharged at the maintenance site",
-                        drone=d,
-                        sysid=sysid,
-                    )
+                self._cmd_pool.submit(self._recharge, d, sysid)
                 continue
             if (af.battery_pct or 0) >= 95:
                 self._recharging.pop(d, None)
                 due = self._next_phase(d, now)
-                with self._lock:
-                    self._pending[d] = Scheduled(d, due)
-                self.db.add_command(
-                    "launch_scheduled", drone=d, sysid=sysid, status="pending", detail=f"{due:.3f}"
-                )
-                self.events.emit(
-                    "info",
-                    "relaunch",
-                    f"drone {d} relaunches in {due - now:.0f} s, at its phase",
-                    drone=d,
-                    sysid=sysid,
-                )
+                if self._schedule(d, due, "relaunch after recharge") is not None:
+                    self.events.emit(
+                        "info",
+                        "relaunch",
+                        f"drone {d} relaunches in {due - now:.0f} s, at its phase",
+                        drone=d,
+                        sysid=sysid,
+                    )
+
+    def _recharge(self, drone: int, sysid: int) -> None:
+        if self.recharger.recharge(sysid):
+            self.events.emit(
+                "info",
+                "recharge",
+                f"drone {drone} (airframe {sysid}) recharged at the maintenance site",
+                drone=drone,
+                sysid=sysid,
+            )
 
     def _next_phase(self, drone: int, now: float) -> float:
         """The next launch instant that puts the drone back at its scheduled phase."""
@@ -312,30 +380,40 @@ class Controller:
         k = max(0.0, (now - epoch - slot.launch_s / scale) / (period / scale))
         return epoch + (slot.launch_s + period * float(int(k) + 1)) / scale
 
+    def _save_hold(self) -> None:
+        self.db.set_meta("hold", json.dumps(sorted(self._hold)))
+
     def stop(self, drones: list[int] | None = None) -> dict[int, str]:
         """Step 9: every drone lands at its pad on its next pass home; nothing relaunches."""
         with self._lock:
             if drones is None:
                 self.stopping = True
                 self.db.set_meta("stopping", "1")
-                self._pending.clear()
-            else:
-                for d in drones:
-                    self._pending.pop(d, None)
-        return self._each(drones, "stop", STOP, only_airborne=True)
+            self._cancel_pending("STOP", drones)
+            self._hold.update(self._bindings if drones is None else drones)
+            self._save_hold()
+            targets = None if drones is None else drones
+        return self._each(targets, "stop", STOP)
 
     def land_now(self, drones: list[int] | None = None) -> dict[int, str]:
-        return self._each(drones, "land_now", LAND_NOW, only_airborne=True)
+        with self._lock:
+            self._cancel_pending("land now", drones)
+            self._hold.update(self._bindings if drones is None else drones)
+            self._save_hold()
+        return self._each(drones, "land_now", LAND_NOW)
 
     def return_now(self, drones: list[int] | None = None) -> dict[int, str]:
-        return self._each(drones, "return_now", RETURN_NOW, only_airborne=True)
+        with self._lock:
+            self._cancel_pending("return now", drones)
+            self._hold.update(self._bindings if drones is None else drones)
+            self._save_hold()
+        return self._each(drones, "return_now", RETURN_NOW)
 
-    def _each(
-        self, drones: list[int] | None, kind: str, command: int, *, only_airborne: bool
-    ) -> dict[int, str]:
-        targets = list(self._bindings) if drones is None else drones
-        if only_airborne and drones is None:
-            targets = [d for d in targets if self.airborne(d)]
+    def _each(self, drones: list[int] | None, kind: str, command: int) -> dict[int, str]:
+        if drones is None:  # all: the ones in the air (or launching)
+            targets = [d for d in self._bindings if self.airborne(d) or d in self._launching]
+        else:
+            targets = drones
 
         def one(d: int) -> tuple[int, str]:
             try:
@@ -344,19 +422,27 @@ class Controller:
                 self.events.emit("alarm", f"{kind}_failed", str(exc), drone=d)
                 return d, f"failed: {exc}"
 
-        return dict(self._pool.map(one, targets))
+        return dict(self._cmd_pool.map(one, targets))
 
     def replace(self, drone: int, sysid: int) -> None:
         """Step 7: bind airframe ``sysid`` to drone ``drone`` (a lost drone's ID) and launch."""
         if sysid in self._bindings.values() and self.drone_of(sysid) != drone:
-            raise OcuError(f"airframe {sysid} already flies drone {self.drone_of(sysid)}")
+            raise Conflict(f"airframe {sysid} already flies drone {self.drone_of(sysid)}")
         af = self.fleet.get(sysid)
         if af is None or af.lost:
-            raise OcuError(f"airframe {sysid} is not heard from: it cannot replace drone {drone}")
+            raise Conflict(f"airframe {sysid} is not heard from: it cannot replace drone {drone}")
         old = self._bindings.get(drone)
+        old_af = self.fleet.get(old) if old is not None else None
+        if old_af is not None and not old_af.lost and self.airborne(drone):
+            raise Conflict(
+                f"drone {drone} (airframe {old}) is still flying and heard: land it "
+                "(return-now or land-now) before replacing it"
+            )
         with self._lock:
+            self._cancel_pending("replaced", [drone])
             self._bindings[drone] = sysid
-            self._pending.pop(drone, None)
+            self._hold.discard(drone)
+            self._save_hold()
         self.db.bind(drone, sysid)
         self.events.emit(
             "warning",
@@ -365,15 +451,8 @@ class Controller:
             drone=drone,
             sysid=sysid,
         )
-        with self._lock:
-            self._pending[drone] = Scheduled(drone, time.time())
-        self.db.add_command(
-            "launch_scheduled",
-            drone=drone,
-            sysid=sysid,
-            status="pending",
-            detail=f"{time.time():.3f}",
-        )
+        self._schedule(drone, time.time(), "replacement")
 
     def close(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._prep_pool.shutdown(wait=False, cancel_futures=True)
+        self._cmd_pool.shutdown(wait=False, cancel_futures=True)

@@ -191,7 +191,7 @@ class OcuService:
                 }
             )
         bound = set(binds.values())
-        spares = [af.sysid for af in self.fleet.airframes.values() if af.sysid not in bound]
+        spares = [af.sysid for af in list(self.fleet.airframes.values()) if af.sysid not in bound]
         return {
             "at": time.time(),
             "drones": by_id,
@@ -200,11 +200,11 @@ class OcuService:
         }
 
     def flying(self) -> list[int]:
-        """Drones armed or whose agent is launching or airborne."""
+        """Drones armed, launching or airborne — lost ones count by their last known state."""
         out = []
         for d, sysid in self.bindings().items():
             af = self.fleet.get(sysid)
-            if af is not None and not af.lost and (af.armed or self.controller.airborne(d)):
+            if af is not None and (af.armed or self.controller.airborne(d)):
                 out.append(d)
         return out
 
@@ -222,8 +222,10 @@ class OcuService:
         flying = self.flying()
         if flying:
             raise PlanConflict(
-                f"drones {flying} are flying: a new plan can only be made while "
-                "nothing flies (land them with STOP first)"
+                f"drones {flying} are flying (or were when last heard): a new "
+                "plan can only be made while nothing flies (STOP them first)"
             )
         self.planbook.replace_plan(config)
+        self.db.clear_bindings()
+        self.controller.reset(self._initial_bindings())
         self.coverage = Coverage(self.db, self._vertex_keys(), time_scale=self.settings.time_scale)

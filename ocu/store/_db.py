@@ -258,12 +258,21 @@ class Database:
         return Event(eid, now, level, kind, message, drone, sysid, data)
 
     def events(self, *, after: int = 0, limit: int = 200) -> list[Event]:
+        """The ``limit`` events after id ``after``, oldest first; with ``after`` 0 the newest
+        ``limit`` (the page a log view opens on)."""
         with self._lock:
-            rows = self._conn.execute(
-                "SELECT id, at, level, kind, message, drone, sysid, data FROM events "
-                "WHERE id>? ORDER BY id DESC LIMIT ?",
-                (after, limit),
-            ).fetchall()
+            if after > 0:
+                rows = self._conn.execute(
+                    "SELECT id, at, level, kind, message, drone, sysid, data FROM events "
+                    "WHERE id>? ORDER BY id ASC LIMIT ?",
+                    (after, limit),
+                ).fetchall()
+            else:
+                rows = self._conn.execute(
+                    "SELECT id, at, level, kind, message, drone, sysid, data FROM events "
+                    "ORDER BY id DESC LIMIT ?",
+                    (limit,),
+                ).fetchall()[::-1]
         return [
             Event(
                 int(r[0]),
@@ -275,7 +284,7 @@ class Database:
                 None if r[6] is None else int(r[6]),
                 None if r[7] is None else json.loads(r[7]),
             )
-            for r in reversed(rows)
+            for r in rows
         ]
 
     # -- coverage ----------------------------------------------------------------------------

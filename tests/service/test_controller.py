@@ -1,0 +1,157 @@
+"""Algorithm 1 bookkeeping in a real OcuService (real SQLite file, real sockets, no drones):
+schedules survive restarts but never a STOP, holds, new plans, replacement rules, event paging."""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from ocu.config import MissionConfig, load_mission
+from ocu.errors import Conflict
+from ocu.fleet.airframe import Airframe
+from ocu.service.ocu import OcuService
+from ocu.settings import load_service
+from ocu.store import Database
+from tests.service.ocu_process import free_udp_port
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+
+
+def _service(db: Path) -> OcuService:
+    settings = load_service(
+        None, {"db_path": db, "mavlink": [f"udpin:127.0.0.1:{free_udp_port()}"]}
+    )
+    return OcuService(settings, load_mission(EXAMPLE))  # not started: no ticks, no threads
+
+
+@pytest.fixture
+def db_path(tmp_path: Path) -> Iterator[Path]:
+    yield tmp_path / "state.sqlite"
+
+
+def _pending(db: Path) -> list[int]:
+    d = Database(db)
+    try:
+        return sorted(
+            c.drone
+            for c in d.commands(kind="launch_scheduled")
+            if c.status == "pending" and c.drone is not None
+        )
+    finally:
+        d.close()
+
+
+def test_schedule_survives_a_restart_with_its_spacing(db_path: Path) -> None:
+    ocu = _service(db_path)
+    scheduled = {s.drone: s.due for s in ocu.controller.launch()}
+    assert sorted(scheduled) == [0, 1, 2, 3]
+    ocu.stop()
+    time.sleep(0.3)
+    again = _service(db_path)
+    try:
+        resumed = {d: s.due for d, s in again.controller._pending.items()}
+        assert sorted(resumed) == [0, 1, 2, 3]
+        gaps = sorted(resumed.values())
+        want = sorted(scheduled.values())
+        assert [b - a for a, b in itertools.pairwise(gaps)] == pytest.approx(
+            [b - a for a, b in itertools.pairwise(want)], abs=2e-3
+        )  # spacing kept
+        assert min(gaps) >= min(want) - 1e-3  # shifted by the downtime, never earlier
+        # asking again launches nothing twice
+        assert again.controller.launch() == []
+    finally:
+        again.stop()
+
+
+def test_stop_cancels_the_schedule_for_good(db_path: Path) -> None:
+    ocu = _service(db_path)
+    ocu.controller.launch()
+    ocu.controller.stop()
+    assert _pending(db_path) == []
+    ocu.stop()
+    again = _service(db_path)
+    try:
+        assert again.controller.stopping
+        assert again.controller._pending == {}
+        again.controller.tick()  # nothing due while stopping
+        assert again.controller._launching == set()
+        # launching one drone does not end the STOP of the others
+        again.controller.launch([2])
+        assert again.controller.stopping and sorted(again.controller._pending) == [2]
+    finally:
+        again.stop()
+
+
+def test_new_plan_rebinds_every_drone(db_path: Path) -> None:
+    ocu = _service(db_path)
+    try:
+        ocu.controller.launch()
+        cfg = MissionConfig.model_validate({**ocu.planbook.config_json(), "k": 5, "n": 15})
+        ocu.new_plan(cfg)
+        assert _pending(db_path) == []
+        drones = ocu.drones_json()["drones"]
+        assert [d["drone"] for d in drones] == [0, 1, 2, 3, 4]
+        assert [d["sysid"] for d in drones] == [1, 2, 3, 4, 5]
+        assert sorted(s.drone for s in ocu.controller.launch([4])) == [4]
+    finally:
+        ocu.stop()
+
+
+def test_new_plan_refused_while_a_lost_drone_was_flying(db_path: Path) -> None:
+    ocu = _service(db_path)
+    try:
+        af = Airframe(sysid=3, first_seen=time.time(), last_seen=time.time() - 60, lost=True)
+        af.agent.state = "flying"
+        ocu.fleet.airframes[3] = af
+        cfg = MissionConfig.model_validate({**ocu.planbook.config_json(), "k": 3, "n": 6})
+        with pytest.raises(Exception, match="were when last heard"):
+            ocu.new_plan(cfg)
+    finally:
+        ocu.stop()
+
+
+def test_replace_refuses_while_the_old_airframe_flies(db_path: Path) -> None:
+    ocu = _service(db_path)
+    try:
+        now = time.time()
+        old = Airframe(sysid=2, first_seen=now, last_seen=now)
+        old.agent.state = "flying"
+        spare = Airframe(sysid=5, first_seen=now, last_seen=now)
+        spare.agent.state = "idle"
+        ocu.fleet.airframes.update({2: old, 5: spare})
+        with pytest.raises(Conflict, match="still flying"):
+            ocu.controller.replace(1, 5)
+        with pytest.raises(Conflict, match="already flies drone 0"):
+            ocu.controller.replace(1, 1)
+        old.lost = True  # now it is gone: the spare takes drone 1's ID
+        ocu.controller.replace(1, 5)
+        assert ocu.controller.bindings()[1] == 5
+        assert sorted(ocu.controller._pending) == [1]
+    finally:
+        ocu.stop()
+
+
+def test_event_paging_returns_the_next_events(db_path: Path) -> None:
+    d = Database(db_path)
+    try:
+        ids = [d.add_event("info", "x", f"e{i}").id for i in range(12)]
+        assert [e.id for e in d.events(after=ids[2], limit=3)] == ids[3:6]
+        assert [e.id for e in d.events(limit=3)] == ids[-3:]
+    finally:
+        d.close()
+
+
+def test_signing_key_rules_match_sitl(tmp_path: Path) -> None:
+    key = tmp_path / "key"
+    for content, want in (
+        (bytes(range(32)).hex().encode() + b"\n", bytes(range(32))),
+        (b"x" * 32, hashlib.sha256(b"x" * 32).digest()),
+        (b"correct horse\n", hashlib.sha256(b"correct horse").digest()),
+    ):
+        key.write_bytes(content)
+        assert load_service(None, {"signing_key_file": key}).signing_key() == want
