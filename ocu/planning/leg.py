@@ -9,7 +9,7 @@ and a level TRANSIT leg at altitude L. A :class:`LegSet` holds all legs of a pla
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,6 +44,11 @@ class LegSet:
     cell: IntArray
     vertex: IntArray  #: tail vertex (access legs: the drone's first vertex)
     head: IntArray  #: head vertex
+    n_circulation: int = field(init=False, repr=False)  #: a1/a2 legs (they come first)
+
+    def __post_init__(self) -> None:
+        first = int(np.searchsorted(self.kind, int(LegKind.TAKEOFF), side="left"))
+        object.__setattr__(self, "n_circulation", first)
 
     def __len__(self) -> int:
         return int(self.p0.shape[0])
@@ -61,8 +66,7 @@ class LegSet:
     @property
     def circulation_count(self) -> int:
         """a1/a2 legs come first: the index of the first access leg."""
-        first = np.searchsorted(self.kind, int(LegKind.TAKEOFF), side="left")
-        return int(first) if self.kind.size and self.kind[-1] >= LegKind.TAKEOFF else len(self)
+        return self.n_circulation
 
     def indices(self, part: slice) -> IntArray:
         return np.arange(part.start, part.stop, dtype=np.int64)

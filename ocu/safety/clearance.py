@@ -247,7 +247,7 @@ class Clearance:
     ) -> tuple[IntArray, IntArray]:
         if idx.size == 0:
             return idx, idx
-        ri, ci = base.box_hits(rows, cols, limit)
+        ri, ci = base.box_hits(rows, cols, limit, axes=2)  # heights rarely separate these
         return idx[ri], (ci + cols.start).astype(np.int64)
 
     # -- figures -----------------------------------------------------------------------------

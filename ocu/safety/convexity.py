@@ -7,6 +7,8 @@ star polygon turns left everywhere too, but winds twice or more).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ocu.planning.geodesy import FloatArray
@@ -45,6 +47,15 @@ def convexity_problem(xy: FloatArray) -> str | None:
     return None
 
 
+def _turn(a: FloatArray, b: FloatArray, c: FloatArray) -> tuple[float, float]:
+    """(sine, exterior angle) of the turn at b on the way a -> b -> c, in plain floats."""
+    ux, uy = float(b[0] - a[0]), float(b[1] - a[1])
+    vx, vy = float(c[0] - b[0]), float(c[1] - b[1])
+    cross, dot = ux * vy - uy * vx, ux * vx + uy * vy
+    norms = math.hypot(ux, uy) * math.hypot(vx, vy)
+    return (cross / norms if norms > 0 else 0.0), math.atan2(cross, dot)
+
+
 def moved_convexity_problem(
     old_xy: FloatArray, new_xy: FloatArray, j: int, old_problem: str | None
 ) -> str | None:
@@ -56,16 +67,15 @@ def moved_convexity_problem(
     n = len(new_xy)
     if old_problem is not None or n < 5:
         return convexity_problem(new_xy)
-    near = np.array([(j - 2) % n, (j - 1) % n, j, (j + 1) % n, (j + 2) % n])
-    old_a = _turns(old_xy[near])[1]
-    new_s, new_a = _turns(new_xy[near])
-    for pos in (1, 2, 3):
-        if new_s[pos] <= MIN_TURN_SINE:
-            v = int(near[pos])
-            if abs(new_s[pos]) <= MIN_TURN_SINE:
-                return f"vertices {(v - 1) % n}, {v}, {(v + 1) % n} are collinear"
+    turning = 2 * math.pi
+    for v in ((j - 1) % n, j, (j + 1) % n):
+        a, b, c = (v - 1) % n, v, (v + 1) % n
+        sine, angle = _turn(new_xy[a], new_xy[b], new_xy[c])
+        if sine <= MIN_TURN_SINE:
+            if abs(sine) <= MIN_TURN_SINE:
+                return f"vertices {a}, {v}, {c} are collinear"
             return f"the polygon turns the wrong way at vertex {v} (it is no longer convex)"
-    turning = 2 * np.pi - float(old_a[1:4].sum()) + float(new_a[1:4].sum())
-    if abs(turning - 2 * np.pi) > 1e-6:
+        turning += angle - _turn(old_xy[a], old_xy[b], old_xy[c])[1]
+    if abs(turning - 2 * math.pi) > 1e-6:
         return "the polygon winds around more than once (it crosses itself)"
     return None

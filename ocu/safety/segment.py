@@ -150,12 +150,14 @@ class PairKernel:
             owner=self._owner[idx],
         )
 
-    def box_hits(self, rows: Rows, cols: slice, limit: float) -> tuple[NDArray[np.intp], ...]:
+    def box_hits(
+        self, rows: Rows, cols: slice, limit: float, *, axes: int = 3
+    ) -> tuple[NDArray[np.intp], ...]:
         """Positions (row, column - cols.start) of pairs of different owners whose bounding
         boxes are within ``limit``: a cheap, conservative filter (box distance never exceeds
-        the segment distance)."""
+        the segment distance). ``axes=2`` compares plan-view boxes only (cheaper, as safe)."""
         d2: FloatArray | None = None
-        for ax in range(3):
+        for ax in range(axes):
             lo_c, hi_c = self._loT[ax, cols], self._hiT[ax, cols]
             gap = lo_c[None, :] - rows.hi[:, ax, None]
             np.maximum(gap, rows.lo[:, ax, None] - hi_c[None, :], out=gap)
