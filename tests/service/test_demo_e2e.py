@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import socket
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -15,21 +15,10 @@ import pytest
 
 from ocu.config import load_mission
 from ocu.demo import DemoStack
-from tests.service.ocu_process import OcuProcess
+from tests.service.ocu_process import OcuProcess, wait_for
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
 SPEEDUP = 20.0
-
-
-def wait_for(what: str, check: Callable[[], Any], timeout: float) -> Any:
-    deadline = time.monotonic() + timeout
-    last: Any = None
-    while time.monotonic() < deadline:
-        last = check()
-        if last:
-            return last
-        time.sleep(0.25)
-    raise AssertionError(f"timed out waiting for {what}; last seen: {last!r}")
 
 
 class Stack:
