@@ -130,12 +130,18 @@ class Plan:
         base = self._cell_leg_base[cell_index]
         n, m = c.n, c.m
         idx = [base + j, base + (j - 1) % n, base + n + j, base + n + (j - m) % n]
-        legs = self.legs
         if j < c.k:
-            own = c.first_drone + j
-            acc = np.flatnonzero((legs.owner == own) & (legs.kind == int(LegKind.TRANSIT)))
-            idx.extend(int(x) for x in acc)
+            transit = self._transit_leg.get(c.first_drone + j)
+            if transit is not None:
+                idx.append(transit)
         return np.array(sorted(set(idx)), dtype=np.int64)
+
+    @cached_property
+    def _transit_leg(self) -> dict[int, int]:
+        """Drone -> index of its transit leg (the access leg that ends at its first vertex)."""
+        legs = self.legs
+        where = np.flatnonzero(legs.kind == int(LegKind.TRANSIT))
+        return {int(legs.owner[i]): int(i) for i in where}
 
     # -- edits --------------------------------------------------------------------------------
     def with_vertex(self, cell_index: int, j: int, lat: float, lon: float) -> Plan:
@@ -161,6 +167,7 @@ class Plan:
         p0, p1 = new._endpoints(idx, self.legs)
         new.__dict__["legs"] = self.legs.with_points(idx, p0, p1)
         new.__dict__["_cell_leg_base"] = self._cell_leg_base
+        new.__dict__["_transit_leg"] = self._transit_leg
         return new, idx
 
     def _endpoints(self, idx: IntArray, legs: LegSet) -> tuple[FloatArray, FloatArray]:

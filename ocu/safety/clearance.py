@@ -30,21 +30,44 @@ from ocu.safety.symmetry import is_symmetric, symmetric_near
 
 @dataclass(frozen=True)
 class ClosestPair:
-    """A pair of legs of different drones and their closest points."""
+    """A pair of legs of different drones: its exact distance, and (computed when first asked
+    for) the legs in words, the closest points and where they are."""
 
     leg_a: int
     leg_b: int
-    leg_a_text: str
-    leg_b_text: str
     distance_m: float
-    point_a: tuple[float, float, float]  #: ENU metres
-    point_b: tuple[float, float, float]
     pair_class: PairClass
+    legs: LegSet = field(repr=False, compare=False)
     frame: LocalFrame = field(repr=False, compare=False)
 
     @cached_property
+    def leg_a_text(self) -> str:
+        return self.legs.describe(self.leg_a)
+
+    @cached_property
+    def leg_b_text(self) -> str:
+        return self.legs.describe(self.leg_b)
+
+    @cached_property
+    def _points(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        lg, a, b = self.legs, self.leg_a, self.leg_b
+        _, s, t = segment_distance(lg.p0[a], lg.p1[a], lg.p0[b], lg.p1[b])
+        pa = lg.p0[a] + float(s) * (lg.p1[a] - lg.p0[a])
+        pb = lg.p0[b] + float(t) * (lg.p1[b] - lg.p0[b])
+        return _t3(pa), _t3(pb)
+
+    @property
+    def point_a(self) -> tuple[float, float, float]:
+        """Closest point on leg a (ENU metres)."""
+        return self._points[0]
+
+    @property
+    def point_b(self) -> tuple[float, float, float]:
+        return self._points[1]
+
+    @cached_property
     def where(self) -> tuple[float, float, float]:
-        """Lat, lon, relative altitude of the midpoint (converted when first asked for)."""
+        """Lat, lon, relative altitude of the midpoint."""
         mid = (np.asarray(self.point_a) + np.asarray(self.point_b)) / 2.0
         return _t3(self.frame.to_geodetic(mid))
 
@@ -193,10 +216,16 @@ class Clearance:
         circ, acc = legs.circulation, legs.access
         lim = {pc: ns.limit for pc, ns in self.near.items()}
         new_c = base.rows_of(legs.p0[rows_c], legs.p1[rows_c], legs.owner[rows_c])
-        new_a = base.rows_of(legs.p0[rows_a], legs.p1[rows_a], legs.owner[rows_a])
+        new_a = (
+            base.rows_of(legs.p0[rows_a], legs.p1[rows_a], legs.owner[rows_a])
+            if rows_a.size
+            else new_c
+        )
         # circulation: moved a1/a2 legs against every a1/a2 leg (moved columns patched below)
-        d2 = base.squared(new_c, circ)
+        d2 = base.squared(new_c, circ, mask_owner=False)
         ri, ci = np.nonzero(d2 <= lim[PairClass.CIRCULATION] ** 2 + base.tol_sq)
+        other = legs.owner[rows_c[ri]] != legs.owner[ci + circ.start]
+        ri, ci = ri[other], ci[other]
         cand = {PairClass.CIRCULATION: [(rows_c[ri], ci + circ.start)]}
         # access and pads: bounding boxes first
         cand[PairClass.ACCESS] = [
@@ -233,6 +262,9 @@ class Clearance:
             sl = slice(at, at + i.size)
             at += i.size
             old = self.near[pc]
+            if pc is PairClass.PADS and rows_a.size == 0:
+                near[pc] = old  # no launch/landing leg moved: not one pad pair changed
+                continue
             updated = old.replaced(mask, all_i[sl], all_j[sl], all_d[sl])
             if len(updated) == 0 and len(old) > 0:
                 kernel = base.with_legs(changed, legs.p0[changed], legs.p1[changed])
@@ -272,27 +304,16 @@ class Clearance:
             if any(c[1] is pc for c in cands)
         ]
         cands = sorted(dict.fromkeys([*cands[:count], *firsts]), key=_pair_order)
-        if not cands:
-            return []
-        a = np.array([c[2] for c in cands], dtype=np.int64)
-        b = np.array([c[3] for c in cands], dtype=np.int64)
-        legs = self._legs
-        d, s, t = segment_distance(legs.p0[a], legs.p1[a], legs.p0[b], legs.p1[b])
-        pa = legs.p0[a] + s[:, None] * (legs.p1[a] - legs.p0[a])
-        pb = legs.p0[b] + t[:, None] * (legs.p1[b] - legs.p0[b])
         return [
             ClosestPair(
-                leg_a=int(a[m]),
-                leg_b=int(b[m]),
-                leg_a_text=legs.describe(int(a[m])),
-                leg_b_text=legs.describe(int(b[m])),
-                distance_m=float(d[m]),
-                point_a=_t3(pa[m]),
-                point_b=_t3(pb[m]),
-                pair_class=cands[m][1],
+                leg_a=a,
+                leg_b=b,
+                distance_m=d,
+                pair_class=pc,
+                legs=self._legs,
                 frame=self.plan.frame,
             )
-            for m in range(len(cands))
+            for d, pc, a, b in cands
         ]
 
     def access_conflicts(self) -> tuple[tuple[int, int], ...]:

@@ -173,7 +173,11 @@ class PairKernel:
         return tuple(np.nonzero(hit))
 
     def squared(
-        self, rows: NDArray[np.int64] | Rows, cols: NDArray[np.int64] | slice = _ALL
+        self,
+        rows: NDArray[np.int64] | Rows,
+        cols: NDArray[np.int64] | slice = _ALL,
+        *,
+        mask_owner: bool = True,
     ) -> FloatArray:
         """Squared distances, shape (len(rows), len(cols)); pairs of one owner are +inf.
 
@@ -200,7 +204,8 @@ class PairKernel:
         d2 = _projected_min(r.a[:, None], b, c, a_c[None, :], f)
         d2 += rr
         np.maximum(d2, 0.0, out=d2)
-        d2[r.owner[:, None] == own_c[None, :]] = np.inf
+        if mask_owner:  # else the caller drops same-owner pairs from the few it keeps
+            d2[r.owner[:, None] == own_c[None, :]] = np.inf
         return d2
 
     def with_legs(self, idx: NDArray[np.int64], p0: FloatArray, p1: FloatArray) -> PairKernel:
