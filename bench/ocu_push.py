@@ -12,9 +12,13 @@ Tables: the example plan (k=4, n=8: 21 items) and a k=100, n=200 plan (501 items
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import statistics
+import subprocess
+import sys
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -24,7 +28,6 @@ from ocu.link.hub import LinkHub
 from ocu.link.mission import Item, push_and_verify, upload
 from ocu.planning.plan import build_plan
 from ocu.planning.waypoint_table import waypoint_table
-from sitl import Swarm
 
 
 def table(k: int, n: int, radius: float) -> list[Item]:
@@ -42,6 +45,22 @@ def table(k: int, n: int, radius: float) -> list[Item]:
     )
     t = waypoint_table(build_plan(cfg))
     return [Item(seq=i.seq, lat=i.lat, lon=i.lon, alt=i.alt) for i in t.items]
+
+
+@contextlib.contextmanager
+def sitl_process(args: list[str], vehicles: int) -> Iterator[None]:
+    """The stand-in as its own process, as a real vehicle is (no GIL shared with the OCU)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sitl", *args], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL
+    )
+    try:
+        assert proc.stdout is not None
+        for _ in range(vehicles):
+            proc.stdout.readline()
+        yield
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
 
 
 def median_time(fn: Any, repeat: int) -> float:
@@ -103,7 +122,7 @@ def main() -> None:
     small, large = table(4, 8, 250.0), table(100, 200, 2000.0)
     result: dict[str, Any] = {"items_small": len(small), "items_large": len(large)}
     base = free_block(20)
-    with Swarm(vehicles=2, home="40.0,-74.0", base_port=base, speedup=1.0):
+    with sitl_process(["--vehicles", "2", "--home", "40.0,-74.0", "--base-port", str(base)], 2):
         hub = LinkHub([f"udpout:127.0.0.1:{base}"]).start()
         try:
             time.sleep(1.0)
@@ -121,12 +140,18 @@ def main() -> None:
             hub.close()
     (out,) = free_udp_ports(1)
     base = free_block(10 * args.drones)
-    with Swarm(
-        vehicles=args.drones,
-        home="40.0,-74.0",
-        base_port=base,
-        speedup=1.0,
-        out=[f"127.0.0.1:{out}"],
+    with sitl_process(
+        [
+            "--vehicles",
+            str(args.drones),
+            "--home",
+            "40.0,-74.0",
+            "--base-port",
+            str(base),
+            "--out",
+            f"127.0.0.1:{out}",
+        ],
+        args.drones,
     ):
         hub = LinkHub([f"udpin:127.0.0.1:{out}"]).start()
         try:
