@@ -87,6 +87,7 @@ class Controller:
         self._launching: set[int] = set()
         self._generation: dict[int, int] = {}  #: bumped by stop: cancels launches in flight
         self._recharging: dict[int, float] = {}
+        self._launched_at: dict[int, float] = {}
         self.stopping = db.get_meta("stopping") == "1"
         self._hold: set[int] = set(json.loads(db.get_meta("hold") or "[]"))
         self._resume()
@@ -299,14 +300,55 @@ class Controller:
         now = time.time()
         with self._lock:
             due = [] if self.stopping else [s for s in self._pending.values() if s.due <= now]
+            due.sort(key=lambda x: x.due)
+            started: list[Scheduled] = []
             for s in due:
+                if self._access_busy(s.drone, started):
+                    # a drone whose launch/landing legs conflict is on them: wait (time division)
+                    self._pending[s.drone] = Scheduled(s.drone, now + 1.0, s.row)
+                    continue
                 del self._pending[s.drone]
                 self._launching.add(s.drone)
+                started.append(s)
+            due = started
         for s in due:
             self._prep_pool.submit(self._launch_now, s, self._generation.get(s.drone, 0))
         self._settle_launching()
         if self.persistent and not self.stopping:
             self._relaunch_landed(now)
+
+    def _conflicts(self) -> dict[int, set[int]]:
+        """Drone -> drones whose launch/landing legs conflict with its own (this plan)."""
+        mission = self.planbook.mission
+        if getattr(self, "_conflicts_for", None) is not mission:
+            table: dict[int, set[int]] = {}
+            for a, b in mission.clearance.access_conflicts():
+                table.setdefault(a, set()).add(b)
+                table.setdefault(b, set()).add(a)
+            self._conflicts_for, self._conflict_table = mission, table
+        return self._conflict_table
+
+    def _access_busy(self, drone: int, starting: list[Scheduled]) -> bool:
+        """Is a drone that conflicts with ``drone`` taking off, landing or about to launch?"""
+        others = self._conflicts().get(drone, set())
+        if not others:
+            return False
+        busy = {
+            AgentState.WAITING_GPS.label,
+            AgentState.ARMING.label,
+            AgentState.TAKING_OFF.label,
+            AgentState.RETURNING.label,
+            AgentState.LANDING.label,
+        }
+        now = time.time()
+        access = {x.drone: x.access_s for x in self.planbook.mission.schedule.slots}
+        return any(
+            o in self._launching
+            or self.state_of(o) in busy
+            or any(x.drone == o for x in starting)
+            or now - self._launched_at.get(o, -1e18) < access.get(o, 0.0) / self.time_scale + 1.0
+            for o in others
+        )
 
     def _launch_now(self, s: Scheduled, generation: int) -> None:
         drone = s.drone
@@ -321,6 +363,7 @@ class Controller:
                     self._launching.discard(drone)
                     return
             self._command(drone, "launch", LAUNCH)
+            self._launched_at[drone] = time.time()  # on its launch legs for its access time
             self.db.finish_command(s.row, "accepted", "launched")
         except OcuError as exc:
             self.db.finish_command(s.row, "failed", str(exc))

@@ -155,3 +155,28 @@ def test_signing_key_rules_match_sitl(tmp_path: Path) -> None:
     ):
         key.write_bytes(content)
         assert load_service(None, {"signing_key_file": key}).signing_key() == want
+
+
+def test_conflicting_launches_never_overlap(tmp_path: Path) -> None:
+    """Site pads 2 m apart: launch legs conflict, so two drones launched 'now' go one by one."""
+    settings = load_service(
+        None, {"db_path": tmp_path / "s.sqlite", "mavlink": [f"udpin:127.0.0.1:{free_udp_port()}"]}
+    )
+    mission = load_mission(
+        EXAMPLE, {"pads.layout": "site", "pads.spacing_m": 2.0, "pads.altitude_m": 0.0}
+    )
+    ocu = OcuService(settings, mission)
+    try:
+        conflicts = ocu.planbook.mission.clearance.access_conflicts()
+        a, b = conflicts[0]
+        ocu.controller._schedule(a, time.time(), "test")
+        ocu.controller._schedule(b, time.time(), "test")
+        ocu.controller.tick()
+        launching = ocu.controller._launching | {
+            d for d in (a, b) if d not in ocu.controller._pending
+        }
+        assert len(launching & {a, b}) == 1  # one goes, the other waits its turn
+        waiting = ({a, b} - launching).pop()
+        assert ocu.controller._pending[waiting].due > time.time()
+    finally:
+        ocu.stop()
