@@ -25,11 +25,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_rules import AgentState
 from ocu.errors import Conflict, OcuError
-from ocu.fleet.fleet import AGENT, Fleet
-from ocu.link.command import CommandError, command_long, result_name, set_param
+from ocu.fleet.fleet import Fleet
+from ocu.link.command import CommandError
 from ocu.link.hub import LinkHub
-from ocu.link.mission import Item, MissionPushError, push_and_verify
-from ocu.planning.waypoint_table import waypoint_table
+from ocu.link.mission import MissionPushError
+from ocu.service.agents import AgentLink, CommandRefused
 from ocu.service.events import EventLog
 from ocu.service.maintenance import Recharger
 from ocu.service.planbook import PlanBook
@@ -46,10 +46,6 @@ AIRBORNE = {s.label for s in AgentState if s.airborne} | {
     AgentState.ARMING.label,
 }
 RECHARGE_RETRY_S = 30.0  #: ask the maintenance site again if the battery has not filled
-
-
-class CommandRefused(OcuError):
-    """A drone refused or did not answer a command (the reason says which and why)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,7 +78,16 @@ class Controller:
         # preparations can take seconds; emergency commands must never wait behind them
         self._prep_pool = ThreadPoolExecutor(max_workers=16, thread_name_prefix="ocu-prep")
         self._cmd_pool = ThreadPoolExecutor(max_workers=16, thread_name_prefix="ocu-cmd")
-        self._push_locks: dict[int, threading.Lock] = {}
+        self.agents = AgentLink(
+            hub=hub,
+            fleet=fleet,
+            planbook=planbook,
+            db=db,
+            events=events,
+            sysid_of=self.sysid_of,
+            bindings=self.bindings,
+            pool=self._prep_pool,
+        )
         self._pending: dict[int, Scheduled] = {}
         self._launching: set[int] = set()
         self._generation: dict[int, int] = {}  #: bumped by stop: cancels launches in flight
@@ -123,96 +128,6 @@ class Controller:
             self.stopping = False
             self.db.set_meta("stopping", "0")
             self.db.set_meta("epoch", "")
-
-    # -- step 1-4 -> the drones: identity and table -----------------------------------------
-    def _table_items(self) -> list[Item]:
-        table = waypoint_table(self.planbook.mission.plan)
-        return [Item(seq=t.seq, lat=t.lat, lon=t.lon, alt=t.alt) for t in table.items]
-
-    def _push_lock(self, sysid: int) -> threading.Lock:
-        with self._lock:
-            return self._push_locks.setdefault(sysid, threading.Lock())
-
-    def push_table(self, sysid: int) -> float:
-        """Push the current table to one airframe, verified; one push at a time per airframe,
-        and the table is read after the lock is taken, so the last push carries the last edit."""
-        with self._push_lock(sysid):
-            return push_and_verify(self.hub, sysid, AGENT, self._table_items())
-
-    def prepare(self, drone: int) -> float:
-        """Give the agent of ``drone`` its identity (parameters) and the table, verified."""
-        plan = self.planbook.mission.plan
-        cell, swarm_id = plan.cell_of(drone)
-        sysid = self.sysid_of(drone)
-        base = sum(c.n for c in plan.cells[: cell.index])
-        params = {
-            "SWARM_ID": swarm_id,
-            "SWARM_K": cell.k,
-            "SWARM_N": cell.n,
-            "SWARM_VBASE": base,
-            "SWARM_VTOTAL": sum(c.n for c in plan.cells),
-            "SWARM_DBASE": cell.first_drone,
-        }
-        t0 = time.monotonic()
-        try:
-            for name, value in params.items():
-                set_param(self.hub, sysid, AGENT, name, float(value))
-            self.push_table(sysid)
-        except (CommandError, MissionPushError) as exc:
-            self.events.emit(
-                "alarm",
-                "prepare_failed",
-                f"drone {drone} (airframe {sysid}): {exc}",
-                drone=drone,
-                sysid=sysid,
-            )
-            raise
-        return time.monotonic() - t0
-
-    def push_table_to_all(self) -> dict[int, str]:
-        """Push the current table to every bound airframe heard from (after an edit)."""
-        targets = [(d, s) for d, s in self._bindings.items() if self.fleet.get(s) is not None]
-
-        def push(ds: tuple[int, int]) -> tuple[int, str]:
-            d, s = ds
-            try:
-                return d, f"ok in {self.push_table(s) * 1e3:.0f} ms"
-            except MissionPushError as exc:
-                self.events.emit("alarm", "push_failed", str(exc), drone=d, sysid=s)
-                return d, f"failed: {exc.reason}"
-
-        results = dict(self._prep_pool.map(push, targets))
-        ok = sum(1 for r in results.values() if r.startswith("ok"))
-        self.events.emit(
-            "info" if ok == len(results) else "warning",
-            "table_pushed",
-            f"waypoint table pushed to {ok}/{len(results)} drones",
-            data={"results": {str(k): v for k, v in results.items()}},
-        )
-        return results
-
-    # -- commands ----------------------------------------------------------------------------
-    def _command(self, drone: int, kind: str, command: int) -> str:
-        sysid = self.sysid_of(drone)
-        rec = self.db.add_command(kind, drone=drone, sysid=sysid)
-        try:
-            result = command_long(self.hub, sysid, AGENT, command)
-        except CommandError as exc:
-            self.db.finish_command(rec.id, "failed", str(exc))
-            raise CommandRefused(f"drone {drone} (airframe {sysid}): {exc}") from None
-        name = result_name(result)
-        if result != mavlink.MAV_RESULT_ACCEPTED:
-            self.db.finish_command(rec.id, "failed", name)
-            raise CommandRefused(f"drone {drone} (airframe {sysid}) answered {kind} with {name}")
-        self.db.finish_command(rec.id, "accepted", name)
-        self.events.emit(
-            "info",
-            kind,
-            f"drone {drone} (airframe {sysid}): {kind} accepted",
-            drone=drone,
-            sysid=sysid,
-        )
-        return name
 
     def _schedule(self, drone: int, due: float, why: str) -> Scheduled | None:
         """Queue a launch (persisted); never twice for one drone."""
@@ -265,7 +180,7 @@ class Controller:
 
     def _prepare_quietly(self, drone: int) -> None:
         try:
-            self.prepare(drone)
+            self.agents.prepare(drone)
         except (CommandError, MissionPushError):
             log.info("early preparation of drone %d failed; retried at launch", drone)
 
@@ -356,13 +271,13 @@ class Controller:
             if self.airborne(drone):
                 self.db.finish_command(s.row, "cancelled", "already airborne")
                 return
-            self.prepare(drone)
+            self.agents.prepare(drone)
             with self._lock:  # a STOP during the preparation wins
                 if self.stopping or self._generation.get(drone, 0) != generation:
                     self.db.finish_command(s.row, "cancelled", "stopped before launch")
                     self._launching.discard(drone)
                     return
-            self._command(drone, "launch", LAUNCH)
+            self.agents.command(drone, "launch", LAUNCH)
             self._launched_at[drone] = time.time()  # on its launch legs for its access time
             self.db.finish_command(s.row, "accepted", "launched")
         except OcuError as exc:
@@ -460,7 +375,7 @@ class Controller:
 
         def one(d: int) -> tuple[int, str]:
             try:
-                return d, self._command(d, kind, command)
+                return d, self.agents.command(d, kind, command)
             except CommandRefused as exc:
                 self.events.emit("alarm", f"{kind}_failed", str(exc), drone=d)
                 return d, f"failed: {exc}"

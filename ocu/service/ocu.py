@@ -214,7 +214,7 @@ class OcuService:
         verdict = self.planbook.move_vertex(cell=cell, vertex=vertex, lat=lat, lon=lon)
         if verdict.accepted:
             threading.Thread(
-                target=self.controller.push_table_to_all, name="ocu push", daemon=True
+                target=self.controller.agents.push_table_to_all, name="ocu push", daemon=True
             ).start()
         return verdict
 
