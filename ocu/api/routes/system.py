@@ -10,6 +10,8 @@ from ocu.api.deps import Ocu
 
 router = APIRouter(prefix="/api", tags=["system"])
 
+SQLITE_INT_MAX = 2**63 - 1  #: event ids are SQLite integers; larger bounds overflow the driver
+
 
 @router.get("/health")
 def health(ocu: Ocu) -> dict[str, Any]:
@@ -20,7 +22,7 @@ def health(ocu: Ocu) -> dict[str, Any]:
 @router.get("/events")
 def events(
     ocu: Ocu,
-    after: int = Query(0, ge=0, description="only events with a larger id"),
+    after: int = Query(0, ge=0, le=SQLITE_INT_MAX, description="only events with a larger id"),
     limit: int = Query(200, ge=1, le=5000),
 ) -> list[dict[str, Any]]:
     """The event log, oldest first."""
