@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 
-from ocu.api.routes import commands, fleet, page, plan, stream, system
+from ocu.api.routes import commands, fleet, page, plan, safety, stream, system
 from ocu.errors import ConfigError, Conflict, EditRejected, OcuError, PlanError
 from ocu.service.ocu import OcuService
 from ocu.service.planbook import PlanConflict
@@ -28,7 +28,7 @@ def create_app(ocu: OcuService, token: str) -> FastAPI:
             code = 422 if isinstance(exc, ConfigError) else 400
         return JSONResponse({"detail": str(exc)}, status_code=code)
 
-    for module in (system, plan, fleet, commands, stream):
+    for module in (system, plan, fleet, safety, commands, stream):
         app.include_router(module.router)
     page.install(app)
     return app

@@ -1,7 +1,8 @@
 """The fleet: airframes by system id, updated from every MAVLink message the OCU receives.
 
 The per-message work is one dict lookup and a few attribute stores: the telemetry ingest
-benchmark runs through :meth:`Fleet.handle`. Agent messages (compid 191) are decoded by
+benchmark runs through :meth:`Fleet.handle`. Each GLOBAL_POSITION_INT is also handed to
+``on_position`` (the service's live safety monitor). Agent messages (compid 191) are decoded by
 :mod:`ocu.fleet.agent_link`.
 """
 
@@ -22,6 +23,7 @@ GCS_TYPES = {mavlink.MAV_TYPE_GCS}
 
 Message = Any
 AgentHandler = Callable[[Airframe, Message, float], None]
+PositionListener = Callable[[Airframe, float], None]  #: (airframe, time) after each position
 
 
 class Fleet:
@@ -32,11 +34,13 @@ class Fleet:
         *,
         lost_after_s: float,
         agent_handler: AgentHandler | None = None,
+        on_position: PositionListener | None = None,
         clock: Callable[[], float] = time.time,
     ) -> None:
         self.lost_after_s = lost_after_s
         self._clock = clock
         self._agent_handler = agent_handler
+        self.on_position = on_position
         self.airframes: dict[int, Airframe] = {}
         self.lock = threading.Lock()
         self.messages = 0
@@ -73,6 +77,8 @@ class Fleet:
         if fn is not None:
             af.last_seen = now
             fn(af, msg, now)
+            if fn is _position and self.on_position is not None:
+                self.on_position(af, now)
 
     def sweep(self) -> list[Airframe]:
         """Mark airframes silent for longer than the timeout as lost; return the newly lost."""

@@ -22,6 +22,7 @@ from ocu.service.controller import Controller
 from ocu.service.events import EventLog
 from ocu.service.maintenance import Recharger, SitlRecharger
 from ocu.service.planbook import PlanBook, PlanConflict
+from ocu.service.safety import SafetyWatch
 from ocu.settings import ServiceSettings
 from ocu.store import Database
 
@@ -73,6 +74,8 @@ class OcuService:
             bindings=self._initial_bindings(),
             time_scale=settings.time_scale,
         )
+        self.safety = SafetyWatch(self.planbook.mission.plan, self.events, self.controller.drone_of)
+        self.fleet.on_position = self.safety.on_position
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -111,6 +114,7 @@ class OcuService:
                         drone=drone,
                         sysid=af.sysid,
                     )
+                    self.safety.gone(af.sysid, time.time())
                 self.controller.tick()
                 self._save_signing_timestamp()
             except Exception:  # the watcher must survive anything
@@ -197,6 +201,7 @@ class OcuService:
             "drones": by_id,
             "airframes": self.fleet.snapshot(),
             "spares": sorted(spares),
+            "safety": self.safety.json(),
         }
 
     def flying(self) -> list[int]:
@@ -213,6 +218,7 @@ class OcuService:
         """The edit check; an accepted edit is pushed to every drone (adopted at a leg end)."""
         verdict = self.planbook.move_vertex(cell=cell, vertex=vertex, lat=lat, lon=lon)
         if verdict.accepted:
+            self.safety.replan(self.planbook.mission.plan)
             threading.Thread(
                 target=self.controller.agents.push_table_to_all, name="ocu push", daemon=True
             ).start()
@@ -226,6 +232,7 @@ class OcuService:
                 "plan can only be made while nothing flies (STOP them first)"
             )
         self.planbook.replace_plan(config)
+        self.safety.replan(self.planbook.mission.plan)
         self.db.clear_bindings()
         self.controller.reset(self._initial_bindings())
         self.coverage = Coverage(self.db, self._vertex_keys(), time_scale=self.settings.time_scale)

@@ -1,0 +1,129 @@
+"""The service's live safety watch: feeds the :class:`~ocu.safety.monitor.Monitor` from the
+fleet's positions, turns its alarm transitions into events, and reports its figures.
+
+The monitor is keyed by MAVLink system id (what the fleet hears); reports and events also name
+the drone (global swarm index) each airframe is bound to.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ocu.fleet.airframe import Airframe
+from ocu.planning.plan import Plan
+from ocu.safety.monitor import Alarm, Monitor
+from ocu.service.events import EventLog
+
+_IN_AIR = {
+    mavlink.MAV_LANDED_STATE_IN_AIR,
+    mavlink.MAV_LANDED_STATE_TAKEOFF,
+    mavlink.MAV_LANDED_STATE_LANDING,
+}
+_MIN_ALT_M = 0.5  #: without EXTENDED_SYS_STATE: airborne if armed and above this
+
+
+def airborne(af: Airframe) -> bool:
+    """Armed and in the air (EXTENDED_SYS_STATE, else relative altitude), with a position."""
+    if not af.armed or af.lost or af.lat is None or af.lon is None or af.alt_rel_m is None:
+        return False
+    if af.landed_state != mavlink.MAV_LANDED_STATE_UNDEFINED:
+        return af.landed_state in _IN_AIR
+    return af.alt_rel_m > _MIN_ALT_M
+
+
+class SafetyWatch:
+    """One monitor per plan version, fed from the fleet (any link thread)."""
+
+    def __init__(self, plan: Plan, events: EventLog, drone_of: Callable[[int], int | None]) -> None:
+        self._events = events
+        self._drone_of = drone_of
+        self._lock = threading.Lock()
+        self.monitor = Monitor(plan)
+
+    def replan(self, plan: Plan) -> None:
+        with self._lock:
+            self.monitor.replan(plan)
+
+    def on_position(self, af: Airframe, now: float) -> None:
+        """The fleet's position listener: small work per message, events only on change."""
+        if airborne(af):
+            a = af.agent
+            assert af.lat is not None and af.lon is not None and af.alt_rel_m is not None
+            with self._lock:
+                alarms = self.monitor.update(
+                    af.sysid, af.lat, af.lon, af.alt_rel_m,
+                    leg_from=a.leg_from, leg_to=a.leg_to, leg_rule=a.leg_rule, now=now,
+                )  # fmt: skip
+            self._emit(alarms)
+        elif self.monitor.position(af.sysid) is not None:
+            self.gone(af.sysid, now)
+
+    def gone(self, sysid: int, now: float) -> list[Alarm]:
+        """An airframe landed or was lost: forget it; its alarms clear (and are logged)."""
+        with self._lock:
+            alarms = self.monitor.remove(sysid, now=now)
+        self._emit(alarms)
+        return alarms
+
+    def _who(self, sysid: int) -> str:
+        drone = self._drone_of(sysid)
+        return f"drone {drone} (airframe {sysid})" if drone is not None else f"airframe {sysid}"
+
+    def _emit(self, alarms: list[Alarm]) -> None:
+        for al in alarms:
+            data: dict[str, Any] = {
+                "raised": al.raised,
+                "value_m": al.value_m,
+                "limit_m": al.limit_m,
+                "at": al.at,
+            }
+            if al.pair is not None:
+                a, b = al.pair
+                data |= {"sysids": [a, b], "drones": [self._drone_of(a), self._drone_of(b)]}
+                what = f"{self._who(a)} and {self._who(b)} {al.value_m:.2f} m apart"
+                drone, sysid = self._drone_of(a), a
+            else:
+                assert al.key is not None
+                data |= {"sysid": al.key, "drone": self._drone_of(al.key)}
+                what = f"{self._who(al.key)} {al.value_m:.2f} m off its leg"
+                drone, sysid = self._drone_of(al.key), al.key
+            limit = "separation" if al.kind == "separation" else "corridor"
+            if al.raised:
+                where = "below" if al.kind == "separation" else "outside"
+                text = f"{what}: {where} the {al.limit_m:g} m {limit}"
+            else:
+                text = f"{what}: back within the {al.limit_m:g} m {limit} (cleared)"
+            self._events.emit(
+                "alarm" if al.raised else "info", al.kind, text,
+                drone=drone, sysid=sysid, data=data,
+            )  # fmt: skip
+
+    def json(self) -> dict[str, Any]:
+        """Current figures, naming drones beside system ids."""
+        with self._lock:
+            s = self.monitor.summary()
+            legs = dict(self.monitor.legs())
+        d = self._drone_of
+
+        def pair(p: list[int]) -> dict[str, Any]:
+            return {"sysids": p, "drones": [d(p[0]), d(p[1])]}
+
+        for key in ("current_min", "all_time_min"):
+            if s[key] is not None:
+                s[key] |= pair(s[key].pop("pair"))
+        s["closest_pairs"] = [p | pair(p.pop("pair")) for p in s["closest_pairs"]]
+        s["cross_track"] = [
+            {"sysid": int(k), "drone": d(int(k)), "cross_track_m": v, "leg": list(legs[int(k)])}
+            for k, v in s.pop("cross_track_m").items()
+        ]
+        for al in s["alarms"]:
+            if "pair" in al:
+                al |= pair(al.pop("pair"))
+            else:
+                key = al.pop("key")
+                al |= {"sysid": key, "drone": d(key)}
+        return s
