@@ -1,0 +1,208 @@
+"""The live safety monitor in the OCU, fed real MAVLink: pymavlink-encoded packets through the
+fleet in-process, and over UDP to a real ``ocu serve`` read back through ``GET /api/safety``."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ocu.config import load_mission
+from ocu.fleet.agent_link import AgentDecoder
+from ocu.fleet.fleet import Fleet
+from ocu.planning.plan import Plan, build_plan
+from ocu.planning.waypoint_table import waypoint_table
+from ocu.service.events import EventLog
+from ocu.service.safety import SafetyWatch
+from ocu.store import Database
+from tests.service.ocu_process import OcuProcess, free_udp_port, wait_for
+
+EXAMPLE = Path(__file__).parents[2] / "configs" / "example.toml"
+AGENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+def _packets(sysid: int, comp: int, msgs: list[Any]) -> list[bytes]:
+    enc = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=comp)
+    return [m.pack(enc) for m in msgs]
+
+
+def _vehicle(sysid: int, lat: float, lon: float, alt: float) -> list[bytes]:
+    """HEARTBEAT (armed), EXTENDED_SYS_STATE (in air), GLOBAL_POSITION_INT of one autopilot."""
+    armed = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    return _packets(
+        sysid,
+        1,
+        [
+            mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, armed, 4, 4, 3
+            ),
+            mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_IN_AIR),
+            mavlink.MAVLink_global_position_int_message(
+                0, int(lat * 1e7), int(lon * 1e7), 0, int(alt * 1e3), 0, 0, 0, 0
+            ),
+        ],
+    )
+
+
+def _leg(sysid: int, leg_from: int, leg_to: int) -> list[bytes]:
+    return _packets(
+        sysid,
+        AGENT,
+        [
+            mavlink.MAVLink_named_value_int_message(0, b"LEG_FROM", leg_from),
+            mavlink.MAVLink_named_value_int_message(0, b"LEG_TO", leg_to),
+            mavlink.MAVLink_named_value_int_message(0, b"LEG_RULE", 2),
+        ],
+    )
+
+
+def _latlon(plan: Plan, east: float, north: float) -> tuple[float, float]:
+    ll = plan.frame.to_geodetic(np.array([east, north, 0.0]))
+    return float(ll[0]), float(ll[1])
+
+
+class _Feed:
+    """A fleet + safety watch decoding real MAVLink bytes, as the OCU's links do."""
+
+    def __init__(self, plan: Plan, db: Path) -> None:
+        self.db = Database(db)
+        self.events = EventLog(self.db)
+        self.fleet = Fleet(lost_after_s=5.0, agent_handler=AgentDecoder())
+        self.watch = SafetyWatch(plan, self.events, lambda s: s - 1)
+        self.fleet.on_position = self.watch.on_position
+        self.parser = mavlink.MAVLink(None)
+
+    def send(self, packets: list[bytes]) -> None:
+        for raw in packets:
+            for m in self.parser.parse_buffer(raw) or []:
+                self.fleet.handle(m)
+
+    def kinds(self) -> list[tuple[str, str]]:
+        return [(e.level, e.kind) for e in self.events.recent() if e.kind != "start"]
+
+
+@pytest.fixture
+def plan() -> Plan:
+    return build_plan(load_mission(EXAMPLE))
+
+
+def test_two_drones_put_close_raise_and_clear_a_separation_alarm(
+    plan: Plan, tmp_path: Path
+) -> None:
+    feed = _Feed(plan, tmp_path / "ocu.sqlite")
+    sep = plan.config.separation_m
+    feed.send(_vehicle(1, *_latlon(plan, 100.0, 50.0), 30.0))
+    feed.send(_vehicle(2, *_latlon(plan, 100.0 + 1.8 * sep, 50.0), 30.0))  # within reach (2x)
+    assert feed.kinds() == []
+    s = feed.watch.json()
+    assert s["airborne"] == 2 and s["current_min"]["sysids"] == [1, 2]
+    assert s["current_min"]["distance_m"] == pytest.approx(1.8 * sep, abs=0.05)
+    feed.send(_vehicle(2, *_latlon(plan, 100.0 + 0.5 * sep, 50.0), 31.0))
+    assert feed.kinds() == [("alarm", "separation")]
+    (ev,) = [e for e in feed.events.recent() if e.kind == "separation"]
+    assert ev.data is not None and ev.data["drones"] == [0, 1] and ev.data["raised"]
+    assert ev.data["value_m"] == pytest.approx(np.hypot(0.5 * sep, 1.0), abs=0.05)
+    s = feed.watch.json()
+    assert [a["sysids"] for a in s["alarms"]] == [[1, 2]]
+    feed.send(_vehicle(2, *_latlon(plan, 100.0 + 1.05 * sep, 50.0), 30.0))  # hysteresis band
+    assert len(feed.kinds()) == 1
+    feed.send(_vehicle(2, *_latlon(plan, 100.0 + 2 * sep, 50.0), 30.0))
+    assert feed.kinds() == [("alarm", "separation"), ("info", "separation")]
+    s = feed.watch.json()
+    assert s["alarms"] == [] and s["all_time_min"]["distance_m"] < sep
+
+
+def test_a_drone_off_its_leg_raises_a_corridor_alarm(plan: Plan, tmp_path: Path) -> None:
+    feed = _Feed(plan, tmp_path / "ocu.sqlite")
+    table = waypoint_table(plan)
+    c = plan.cells[0]
+    a, b = c.low_point(0), c.high_point(1)
+    mid = (a + b) / 2
+    side = np.cross(b - a, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    on = mid + 0.5 * side
+    feed.send(_vehicle(1, *_latlon(plan, float(on[0]), float(on[1])), float(on[2])))
+    feed.send(_leg(1, table.low_seq(0, 0), table.high_seq(0, 1)))
+    feed.send(_vehicle(1, *_latlon(plan, float(on[0]), float(on[1])), float(on[2])))
+    (row,) = feed.watch.json()["cross_track"]
+    assert row["drone"] == 0 and row["cross_track_m"] == pytest.approx(0.5, abs=0.02)
+    assert feed.kinds() == []
+    off = mid + (plan.config.corridor_m + 1.0) * side
+    feed.send(_vehicle(1, *_latlon(plan, float(off[0]), float(off[1])), float(off[2])))
+    assert feed.kinds() == [("alarm", "corridor")]
+    # landing (disarmed, on the ground) forgets the drone and clears its alarm
+    disarmed = _packets(
+        1,
+        1,
+        [
+            mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 3, 3
+            ),
+            mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_ON_GROUND),
+            mavlink.MAVLink_global_position_int_message(0, 0, 0, 0, 0, 0, 0, 0, 0),
+        ],
+    )
+    feed.send(disarmed)
+    assert feed.kinds() == [("alarm", "corridor"), ("info", "corridor")]
+    assert feed.watch.json()["airborne"] == 0
+
+
+@pytest.fixture
+def served(tmp_path: Path) -> Iterator[tuple[OcuProcess, int]]:
+    port = free_udp_port()
+    proc = OcuProcess(
+        EXAMPLE, tmp_path / "state.sqlite", mavlink=[f"udpin:127.0.0.1:{port}"]
+    ).start()
+    try:
+        yield proc, port
+    finally:
+        proc.stop()
+
+
+def test_rest_reports_live_separation_over_udp(served: tuple[OcuProcess, int], plan: Plan) -> None:
+    """Two vehicles (pymavlink over real UDP) close together: /api/safety, the event log and
+    the drones payload show it."""
+    proc, port = served
+    links = {
+        s: mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=s, source_component=1
+        )
+        for s in (1, 2)
+    }
+    sep = plan.config.separation_m
+    where = {1: (200.0, 80.0), 2: (200.0 + 0.6 * sep, 80.0)}
+    try:
+
+        def tick() -> dict[str, Any]:
+            for s, link in links.items():
+                for raw in _vehicle(s, *_latlon(plan, *where[s]), 40.0):
+                    link.write(raw)
+            r = httpx.get(proc.url + "/api/safety", timeout=5.0)
+            assert r.status_code == 200
+            body: dict[str, Any] = r.json()
+            return body
+
+        s = wait_for("a separation alarm", lambda: (b := tick())["alarms"] and b, 15.0)
+        (alarm,) = s["alarms"]
+        assert alarm["kind"] == "separation" and alarm["drones"] == [0, 1]
+        assert alarm["distance_m"] == pytest.approx(0.6 * sep, abs=0.05)
+        assert s["current_min"]["distance_m"] == pytest.approx(0.6 * sep, abs=0.05)
+        events = httpx.get(proc.url + "/api/events", timeout=5.0).json()
+        (ev,) = [e for e in events if e["kind"] == "separation"]
+        assert ev["level"] == "alarm" and ev["drone"] == 0
+        drones = httpx.get(proc.url + "/api/drones", timeout=5.0).json()
+        assert drones["safety"]["airborne"] == 2
+        where[2] = (200.0 + 3 * sep, 80.0)
+        s = wait_for("the alarm to clear", lambda: not (b := tick())["alarms"] and b, 15.0)
+        assert s["all_time_min"]["distance_m"] == pytest.approx(0.6 * sep, abs=0.05)
+        events = httpx.get(proc.url + "/api/events", timeout=5.0).json()
+        assert [e["level"] for e in events if e["kind"] == "separation"] == ["alarm", "info"]
+    finally:
+        for link in links.values():
+            link.close()
