@@ -9,6 +9,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ocu.planning.geodesy import FloatArray
 from ocu.planning.plan import Plan, build_plan
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.safety.monitor import Monitor
@@ -20,6 +21,10 @@ PLAN: Plan = build_plan(_config(separation_m=5.0, corridor_m=2.0))
 
 coord = st.floats(-60.0, 60.0, allow_nan=False)
 point = st.tuples(coord, coord, st.floats(0.0, 40.0, allow_nan=False))
+
+
+def _v(a: FloatArray) -> tuple[float, float, float]:
+    return (float(a[0]), float(a[1]), float(a[2]))
 
 
 def _brute(pos: dict[int, tuple[float, float, float]], below: float) -> set[tuple[int, int]]:
@@ -43,9 +48,9 @@ def test_spatial_hash_alarms_exactly_the_pairs_brute_force_finds(
     alarmed: set[tuple[int, int]] = set()
     for key, p in moves:
         pos[key] = p
-        for a in mon.update_enu(key, p):
-            assert a.pair is not None
-            (alarmed.add if a.raised else alarmed.discard)(a.pair)
+        for al in mon.update_enu(key, p):
+            assert al.pair is not None
+            (alarmed.add if al.raised else alarmed.discard)(al.pair)
         # the model: a pair enters below separation, leaves above the clear distance
         for pair in itertools.combinations(sorted(pos), 2):
             d = math.dist(pos[pair[0]], pos[pair[1]])
@@ -121,13 +126,12 @@ def test_cross_track_is_the_distance_to_the_reported_leg() -> None:
     normal = np.cross(b - a, [0.0, 0.0, 1.0])
     normal /= np.linalg.norm(normal)
     for off in (0.0, 1.0, 1.9):
-        p = mid + off * normal
-        mon.update_enu(1, (float(p[0]), float(p[1]), float(p[2])), leg_from=frm, leg_to=to)
+        mon.update_enu(1, _v(mid + off * normal), leg_from=frm, leg_to=to)
         assert math.isclose(mon.cross_track()[1] or 0.0, off, abs_tol=1e-9)
-    (al,) = mon.update_enu(1, tuple(map(float, mid + 2.5 * normal)), leg_from=frm, leg_to=to)  # type: ignore[arg-type]
+    (al,) = mon.update_enu(1, _v(mid + 2.5 * normal), leg_from=frm, leg_to=to)
     assert al.kind == "corridor" and al.raised and al.key == 1
-    assert mon.update_enu(1, tuple(map(float, mid + 1.9 * normal)), leg_from=frm, leg_to=to) == []  # type: ignore[arg-type]
-    (al,) = mon.update_enu(1, tuple(map(float, mid + 1.7 * normal)), leg_from=frm, leg_to=to)  # type: ignore[arg-type]
+    assert mon.update_enu(1, _v(mid + 1.9 * normal), leg_from=frm, leg_to=to) == []
+    (al,) = mon.update_enu(1, _v(mid + 1.7 * normal), leg_from=frm, leg_to=to)
     assert not al.raised
     # no leg reported: no figure, no alarm
     mon.update_enu(1, (0.0, 0.0, 30.0))
@@ -197,18 +201,18 @@ def test_edit_keeps_a_drone_on_its_old_leg_until_it_reports_a_new_one() -> None:
     c = PLAN.cells[0]
     a, b = c.low_point(0), c.high_point(1)
     frm, to = table.low_seq(0, 0), table.high_seq(0, 1)
-    mid = tuple(float(x) for x in (a + b) / 2)
-    mon.update_enu(1, mid, leg_from=frm, leg_to=to)  # type: ignore[arg-type]
+    mid = _v((a + b) / 2)
+    mon.update_enu(1, mid, leg_from=frm, leg_to=to)
     ll = PLAN.vertex_latlon(0)[1]
     moved = check_move(
         Clearance.build(PLAN), cell=0, vertex=1, lat=float(ll[0]) + 2e-5, lon=float(ll[1])
     )
     assert moved.accepted
     mon.replan(moved.plan)
-    mon.update_enu(1, mid, leg_from=frm, leg_to=to)  # type: ignore[arg-type]
+    mon.update_enu(1, mid, leg_from=frm, leg_to=to)
     assert math.isclose(mon.cross_track()[1] or 0.0, 0.0, abs_tol=1e-9)  # old table still
     nxt = table.low_seq(0, 4 % c.n)
     mon.update_enu(1, mid, leg_from=to, leg_to=nxt)  # new leg: the new table
     new_b = moved.plan.cells[0].high_point(1)
-    want = segment_distance(mid, tuple(map(float, new_b)), tuple(map(float, c.low_point(4 % c.n))))  # type: ignore[arg-type]
+    want = segment_distance(mid, _v(new_b), _v(c.low_point(4 % c.n)))
     assert math.isclose(mon.cross_track()[1] or 0.0, want, abs_tol=1e-9)
