@@ -72,7 +72,7 @@ class AgentDecoder:
             attr = _FLOATS.get(_name(msg.name))
             if attr is not None:
                 fvalue = float(msg.value)
-                setattr(a, attr, None if math.isnan(fvalue) else fvalue)
+                setattr(a, attr, fvalue if math.isfinite(fvalue) else None)  # JSON has no inf
         elif mtype == "MISSION_ITEM_REACHED":
             if self._reached is not None:
                 self._reached(af, int(msg.seq), now)

@@ -40,6 +40,13 @@ def _refuse_unsigned(mav: Any, msg_id: int) -> bool:
     return bool(msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS)
 
 
+def _reset_parser(mav: Any) -> None:
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
+
+
 class Endpoint:
     """One MAVLink transport. Call :meth:`start`; messages go to ``handler``."""
 
@@ -159,7 +166,14 @@ class Endpoint:
                 log.exception("error handling MAVLink input on %s", self.url)
 
     def feed(self, data: bytes, addr: tuple[str, int] | None) -> None:
-        """Parse one datagram and deliver its messages (also the ingest benchmark's entry)."""
+        """Parse one datagram and deliver its messages (also the ingest benchmark's entry).
+
+        A datagram holds whole frames: what a truncated earlier one left in the parser is
+        dropped (counted bad), or it would swallow the start of this one's first frame.
+        """
+        if self.mav.buf_len():
+            self.rx_bad += 1
+            _reset_parser(self.mav)
         try:
             msgs = self.mav.parse_buffer(data)
         except Exception:
