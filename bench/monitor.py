@@ -107,7 +107,8 @@ def run_fleet(plan: Plan, ll: Any, seqs: list[tuple[int, int]], orders: Any) -> 
         db = Database(Path(tmp) / "bench.sqlite")
         events = EventLog(db)
         fleet = Fleet(lost_after_s=5.0)
-        watch = SafetyWatch(plan, events, lambda s: s - 1)
+        binds = {g: g + 1 for g in range(plan.drones)}
+        watch = SafetyWatch(plan, events, lambda: binds)
         fleet.on_position = watch.on_position
         parser = mavlink.MAVLink(None)
 

@@ -74,7 +74,7 @@ class OcuService:
             bindings=self._initial_bindings(),
             time_scale=settings.time_scale,
         )
-        self.safety = SafetyWatch(self.planbook.mission.plan, self.events, self.controller.drone_of)
+        self.safety = SafetyWatch(self.planbook.mission.plan, self.events, self.controller.bindings)
         self.fleet.on_position = self.safety.on_position
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None

@@ -38,9 +38,12 @@ def airborne(af: Airframe) -> bool:
 class SafetyWatch:
     """One monitor per plan version, fed from the fleet (any link thread)."""
 
-    def __init__(self, plan: Plan, events: EventLog, drone_of: Callable[[int], int | None]) -> None:
+    def __init__(
+        self, plan: Plan, events: EventLog, bindings: Callable[[], dict[int, int]]
+    ) -> None:
+        """``bindings``: drone (global index) -> sysid, as the controller holds them now."""
         self._events = events
-        self._drone_of = drone_of
+        self._bindings = bindings
         self._lock = threading.Lock()
         self.monitor = Monitor(plan)
 
@@ -69,11 +72,20 @@ class SafetyWatch:
         self._emit(alarms)
         return alarms
 
-    def _who(self, sysid: int) -> str:
-        drone = self._drone_of(sysid)
-        return f"drone {drone} (airframe {sysid})" if drone is not None else f"airframe {sysid}"
+    def _drones(self) -> Callable[[int], int | None]:
+        """sysid -> drone of the current bindings (one inversion per report, not per lookup)."""
+        inverse = {s: d for d, s in self._bindings().items()}
+        return inverse.get
 
     def _emit(self, alarms: list[Alarm]) -> None:
+        if not alarms:
+            return
+        drone_of = self._drones()
+
+        def who(sysid: int) -> str:
+            drone = drone_of(sysid)
+            return f"drone {drone} (airframe {sysid})" if drone is not None else f"airframe {sysid}"
+
         for al in alarms:
             data: dict[str, Any] = {
                 "raised": al.raised,
@@ -83,14 +95,14 @@ class SafetyWatch:
             }
             if al.pair is not None:
                 a, b = al.pair
-                data |= {"sysids": [a, b], "drones": [self._drone_of(a), self._drone_of(b)]}
-                what = f"{self._who(a)} and {self._who(b)} {al.value_m:.2f} m apart"
-                drone, sysid = self._drone_of(a), a
+                data |= {"sysids": [a, b], "drones": [drone_of(a), drone_of(b)]}
+                what = f"{who(a)} and {who(b)} {al.value_m:.2f} m apart"
+                drone, sysid = drone_of(a), a
             else:
                 assert al.key is not None
-                data |= {"sysid": al.key, "drone": self._drone_of(al.key)}
-                what = f"{self._who(al.key)} {al.value_m:.2f} m off its leg"
-                drone, sysid = self._drone_of(al.key), al.key
+                data |= {"sysid": al.key, "drone": drone_of(al.key)}
+                what = f"{who(al.key)} {al.value_m:.2f} m off its leg"
+                drone, sysid = drone_of(al.key), al.key
             limit = "separation" if al.kind == "separation" else "corridor"
             if al.raised:
                 where = "below" if al.kind == "separation" else "outside"
@@ -107,7 +119,7 @@ class SafetyWatch:
         with self._lock:
             s = self.monitor.summary()
             legs = dict(self.monitor.legs())
-        d = self._drone_of
+        d = self._drones()
 
         def pair(p: list[int]) -> dict[str, Any]:
             return {"sysids": p, "drones": [d(p[0]), d(p[1])]}

@@ -74,7 +74,8 @@ class _Feed:
         self.db = Database(db)
         self.events = EventLog(self.db)
         self.fleet = Fleet(lost_after_s=5.0, agent_handler=AgentDecoder())
-        self.watch = SafetyWatch(plan, self.events, lambda s: s - 1)
+        binds = {g: g + 1 for g in range(plan.drones)}
+        self.watch = SafetyWatch(plan, self.events, lambda: binds)
         self.fleet.on_position = self.watch.on_position
         self.parser = mavlink.MAVLink(None)
 
