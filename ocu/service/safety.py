@@ -7,6 +7,7 @@ the drone (global swarm index) each airframe is bound to.
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -25,14 +26,24 @@ _IN_AIR = {
 }
 _MIN_ALT_M = 0.5  #: without EXTENDED_SYS_STATE: airborne if armed and above this
 
+log = logging.getLogger("ocu.service.safety")
+
+
+def usable(af: Airframe) -> bool:
+    """A real fix: lat/lon on the globe, and not the all-zero position sent before one."""
+    lat, lon = af.lat, af.lon
+    if lat is None or lon is None or af.alt_rel_m is None:
+        return False
+    return -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and (lat, lon) != (0.0, 0.0)
+
 
 def airborne(af: Airframe) -> bool:
-    """Armed and in the air (EXTENDED_SYS_STATE, else relative altitude), with a position."""
-    if not af.armed or af.lost or af.lat is None or af.lon is None or af.alt_rel_m is None:
+    """Armed, not lost, and in the air (EXTENDED_SYS_STATE, else relative altitude)."""
+    if not af.armed or af.lost:
         return False
     if af.landed_state != mavlink.MAV_LANDED_STATE_UNDEFINED:
         return af.landed_state in _IN_AIR
-    return af.alt_rel_m > _MIN_ALT_M
+    return af.alt_rel_m is not None and af.alt_rel_m > _MIN_ALT_M
 
 
 class SafetyWatch:
@@ -52,8 +63,19 @@ class SafetyWatch:
             self.monitor.replan(plan)
 
     def on_position(self, af: Airframe, now: float) -> None:
-        """The fleet's position listener: small work per message, events only on change."""
-        if airborne(af):
+        """The fleet's position listener: small work per message, events only on change.
+        A position that is no fix is skipped; nothing here may break telemetry ingest."""
+        try:
+            self._on_position(af, now)
+        except Exception:
+            log.exception("safety monitor update of airframe %s", af.sysid)
+
+    def _on_position(self, af: Airframe, now: float) -> None:
+        if not airborne(af):
+            if self.monitor.position(af.sysid) is not None:
+                self.gone(af.sysid, now)
+            return
+        if usable(af):
             a = af.agent
             assert af.lat is not None and af.lon is not None and af.alt_rel_m is not None
             with self._lock:
@@ -62,8 +84,6 @@ class SafetyWatch:
                     leg_from=a.leg_from, leg_to=a.leg_to, leg_rule=a.leg_rule, now=now,
                 )  # fmt: skip
             self._emit(alarms)
-        elif self.monitor.position(af.sysid) is not None:
-            self.gone(af.sysid, now)
 
     def gone(self, sysid: int, now: float) -> list[Alarm]:
         """An airframe landed or was lost: forget it; its alarms clear (and are logged)."""

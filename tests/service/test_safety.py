@@ -3,6 +3,7 @@ fleet in-process, and over UDP to a real ``ocu serve`` read back through ``GET /
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -10,6 +11,8 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -207,3 +210,53 @@ def test_rest_reports_live_separation_over_udp(served: tuple[OcuProcess, int], p
     finally:
         for link in links.values():
             link.close()
+
+
+class _Collect(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__()
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.records.append(record)
+
+
+@settings(
+    max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(1, 4),
+            st.one_of(st.just(0), st.integers(-(2**31), 2**31 - 1)),
+            st.one_of(st.just(0), st.integers(-(2**31), 2**31 - 1)),
+            st.integers(-(2**31), 2**31 - 1),
+        ),
+        max_size=30,
+    )
+)
+def test_any_position_message_leaves_the_monitor_consistent(
+    plan: Plan, tmp_path: Path, fixes: list[tuple[int, int, int, int]]
+) -> None:
+    """Random GLOBAL_POSITION_INT fields (impossible latitudes, no fix, anything): no error
+    reaches the link, and only real fixes are tracked."""
+    feed = _Feed(plan, tmp_path / f"fuzz-{len(fixes)}-{abs(hash(tuple(fixes)))}.sqlite")
+    handler = _Collect()
+    errors = handler.records
+    logging.getLogger("ocu.service.safety").addHandler(handler)
+    real: set[int] = set()  # airframes that sent at least one real fix
+    try:
+        for sysid, lat, lon, alt in fixes:
+            if abs(lat) <= 900_000_000 and abs(lon) <= 1_800_000_000 and (lat, lon) != (0, 0):
+                real.add(sysid)
+            msg = mavlink.MAVLink_global_position_int_message(0, lat, lon, 0, alt, 0, 0, 0, 0)
+            feed.send(_vehicle(sysid, 0.0, 0.0, 0.0)[:2] + _packets(sysid, 1, [msg]))
+    finally:
+        logging.getLogger("ocu.service.safety").removeHandler(handler)
+    assert errors == []  # the monitor never failed (failures are logged, not raised)
+    tracked = {k for k in range(1, 5) if feed.watch.monitor.position(k) is not None}
+    assert tracked == real
+    for k in tracked:
+        assert all(np.isfinite(feed.watch.monitor.position(k) or ()))
+    assert feed.watch.json()["airborne"] == len(real)
+    feed.db.close()
