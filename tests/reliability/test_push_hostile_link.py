@@ -1,0 +1,97 @@
+"""Waypoint-table push over a hostile link: the stand-in's GCS link drops 30 % of packets and
+duplicates, reorders and corrupts 10 % (each direction). Every push either returns with the
+table verified — and a clean read-back afterwards shows exactly that table on the vehicle —
+or raises :class:`MissionPushError`. Never a silently wrong table."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from ocu.demo import free_udp_ports
+from ocu.link.hub import LinkHub
+from ocu.link.mission import Item, MissionPushError, download, push_and_verify
+from sitl import Swarm
+
+PUSHES = 6
+ITEMS = 10
+HOSTILE = {"drop": 30.0, "duplicate": 10.0, "reorder": 10.0, "corrupt": 10.0}
+
+
+@pytest.fixture
+def vehicle_and_hub() -> Iterator[tuple[Swarm, LinkHub]]:
+    (out,) = free_udp_ports(1)
+    swarm = Swarm(
+        vehicles=1, home="40.0,-74.0", base_port=0, speedup=5.0, out=[f"127.0.0.1:{out}"], seed=6
+    ).start()
+    hub = LinkHub([f"udpin:127.0.0.1:{out}"]).start()
+    try:
+        deadline = time.monotonic() + 10.0
+        while 1 not in hub.systems():
+            assert time.monotonic() < deadline, "the vehicle was never heard"
+            time.sleep(0.05)
+        yield swarm, hub
+    finally:
+        hub.close()
+        swarm.stop()
+
+
+def _table(push: int) -> list[Item]:
+    """A different table each push, so a stale one on the vehicle cannot pass for the new."""
+    return [
+        Item(
+            seq=i,
+            lat=40.0 + i * 1e-5 + push * 1e-6,
+            lon=-74.0 + i * 2e-5,
+            alt=30.0 + i + push * 0.5,
+        )
+        for i in range(ITEMS)
+    ]
+
+
+def _clean_read_back(swarm: Swarm, hub: LinkHub) -> list[Item]:
+    swarm.clear_link_faults(1, "gcs")
+    try:
+        return download(hub, 1, 1)
+    finally:
+        swarm.set_link_fault(1, "gcs", **HOSTILE)
+
+
+def test_push_is_exact_or_reported_over_a_hostile_link(
+    vehicle_and_hub: tuple[Swarm, LinkHub],
+) -> None:
+    swarm, hub = vehicle_and_hub
+    faults = swarm.set_link_fault(1, "gcs", **HOSTILE)
+    assert faults["drop"] == 30.0 and faults["corrupt"] == 10.0
+    verified, reported, seconds = 0, 0, []
+    for push in range(PUSHES):
+        items = _table(push)
+        t0 = time.monotonic()
+        try:
+            push_and_verify(hub, 1, 1, items, home_replaced=True)
+        except MissionPushError as exc:
+            reported += 1
+            assert "system 1 component 1" in str(exc)
+            continue
+        seconds.append(time.monotonic() - t0)
+        verified += 1
+        back = _clean_read_back(swarm, hub)
+        assert [b.key() for b in back[1:]] == [i.key() for i in items[1:]], f"push {push}"
+        assert len(back) == len(items)
+    print(
+        f"hostile link {HOSTILE}: {verified}/{PUSHES} pushes verified exact, {reported} "
+        f"reported as failed; verified pushes took {min(seconds, default=0):.1f}-"
+        f"{max(seconds, default=0):.1f} s"
+    )
+    assert verified + reported == PUSHES
+    assert verified >= 1  # the retries do get tables through 30 % loss
+
+
+def test_a_push_over_a_cut_link_is_reported(vehicle_and_hub: tuple[Swarm, LinkHub]) -> None:
+    """The other side of the contract: nothing gets through, and the caller is told so."""
+    swarm, hub = vehicle_and_hub
+    swarm.set_link_fault(1, "gcs", cut=True)
+    with pytest.raises(MissionPushError, match="system 1 component 1"):
+        push_and_verify(hub, 1, 1, _table(99), home_replaced=True)
