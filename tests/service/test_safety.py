@@ -3,6 +3,7 @@ fleet in-process, and over UDP to a real ``ocu serve`` read back through ``GET /
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,13 +18,17 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.config import load_mission
+from ocu.demo import free_block, free_udp_ports
 from ocu.fleet.agent_link import AgentDecoder
 from ocu.fleet.fleet import Fleet
+from ocu.link.command import command_long
+from ocu.link.hub import LinkHub
 from ocu.planning.plan import Plan, build_plan
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.service.events import EventLog
 from ocu.service.safety import SafetyWatch
 from ocu.store import Database
+from sitl import Swarm
 from tests.service.ocu_process import OcuProcess, free_udp_port, wait_for
 
 EXAMPLE = Path(__file__).parents[2] / "configs" / "example.toml"
@@ -260,3 +265,47 @@ def test_any_position_message_leaves_the_monitor_consistent(
         assert all(np.isfinite(feed.watch.monitor.position(k) or ()))
     assert feed.watch.json()["airborne"] == len(real)
     feed.db.close()
+
+
+def test_two_sitl_vehicles_taking_off_side_by_side_raise_a_separation_alarm(
+    plan: Plan, tmp_path: Path
+) -> None:
+    """The flight stand-in, for real: two vehicles homed 3 m apart (separation 5 m) take off
+    in GUIDED; the OCU's fleet hears them over UDP and the monitor raises the alarm."""
+    (out,) = free_udp_ports(1)
+    base = free_block(10)
+    homes = [_latlon(plan, 0.0, 30.0), _latlon(plan, 3.0, 30.0)]
+    cfg = {"vehicle": [{"home": [lat, lon, 0.0]} for lat, lon in homes]}
+    feed = _Feed(plan, tmp_path / "ocu.sqlite")
+    with Swarm(config=cfg, base_port=base, speedup=5.0, out=[f"127.0.0.1:{out}"]):
+        hub = LinkHub([f"udpin:127.0.0.1:{out}"]).start()
+        hub.add_listener(feed.fleet.handle)
+        try:
+            wait_for("both vehicles", lambda: len(hub.systems()) >= 2, 10.0)
+            wait_for(
+                "a 3-D fix on both",
+                lambda: all((af.gps_fix >= 3) for af in feed.fleet.airframes.values()),
+                15.0,
+            )
+            for sysid in (1, 2):
+                guided = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
+                assert command_long(hub, sysid, 1, mavlink.MAV_CMD_DO_SET_MODE, guided) == 0
+                wait_for(f"{sysid} armed", functools.partial(_arm, hub, feed, sysid), 10.0)
+                takeoff = (0, 0, 0, 0, 0, 0, 10.0)
+                assert command_long(hub, sysid, 1, mavlink.MAV_CMD_NAV_TAKEOFF, takeoff) == 0
+            wait_for("the separation alarm", lambda: ("alarm", "separation") in feed.kinds(), 20.0)
+            s = feed.watch.json()
+            (alarm,) = s["alarms"]
+            assert alarm["drones"] == [0, 1]
+            assert alarm["distance_m"] == pytest.approx(3.0, abs=1.0)
+        finally:
+            hub.close()
+    feed.db.close()
+
+
+def _arm(hub: LinkHub, feed: _Feed, sysid: int) -> bool:
+    af = feed.fleet.get(sysid)
+    if af is not None and af.armed:
+        return True
+    command_long(hub, sysid, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1,), retries=1)
+    return False
