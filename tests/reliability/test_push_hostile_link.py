@@ -75,6 +75,7 @@ def _pushes(swarm: Swarm, hub: LinkHub, *, pushes: int, items: int, budget_s: fl
         except MissionPushError as exc:  # reported: the only other allowed outcome
             reported += 1
             assert "system 1 component 1" in str(exc)
+            print(f"push {push}: reported: {exc}")
             continue
         seconds.append(time.monotonic() - t0)
         verified += 1
@@ -99,10 +100,11 @@ def test_push_is_exact_or_reported_over_a_hostile_link(
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_many_pushes_over_a_hostile_link(vehicle_and_hub: tuple[Swarm, LinkHub]) -> None:
     """The long version (``-m slow``): 20 tables of 20 items; the success rate goes in the note."""
     swarm, hub = vehicle_and_hub
-    assert _pushes(swarm, hub, pushes=20, items=20, budget_s=1200.0) >= 1
+    assert _pushes(swarm, hub, pushes=20, items=20, budget_s=480.0) >= 1
 
 
 def test_a_push_over_a_cut_link_is_reported(vehicle_and_hub: tuple[Swarm, LinkHub]) -> None:
