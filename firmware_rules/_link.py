@@ -33,6 +33,8 @@ class Link:
         except Exception as exc:  # pymavlink raises OSError, SerialException, ValueError...
             raise LinkError(f"cannot open autopilot connection {url!r}: {exc}") from None
         self.url = url
+        #: UDP delivers whole frames per datagram: a truncated one must not eat the next
+        self._datagrams = url.split(":", 1)[0] in ("udp", "udpin", "udpout", "udpbcast")
         self.mav = mavlink.MAVLink(self._conn, srcSystem=sysid, srcComponent=COMPID)
         self.mav.robust_parsing = True
         self.sent = 0
@@ -74,6 +76,8 @@ class Link:
                 break
             if not data:
                 break
+            if self._datagrams and self.mav.buf_len():
+                self._reset_parser()  # the rest of a truncated datagram: drop it
             try:
                 msgs = self.mav.parse_buffer(bytes(data) if not isinstance(data, bytes) else data)
             except mavlink.MAVError as exc:
@@ -84,6 +88,12 @@ class Link:
                     out.append(m)
         self.received += len(out)
         return out
+
+    def _reset_parser(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        self.mav.have_prefix_error = False
 
     def close(self) -> None:
         with contextlib.suppress(Exception):  # a dead transport must not fail a shutdown

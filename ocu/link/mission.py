@@ -222,7 +222,7 @@ def download(hub: LinkHub, sysid: int, compid: int) -> list[Item]:
         )
         hub.send(req_list, sysid)
         silent = 0
-        while not dl.done.wait(TIMEOUT_S if dl.count is None else ITEM_TIMEOUT_S * 4):
+        while not dl.done.wait(TIMEOUT_S if dl.count is None else ITEM_TIMEOUT_S):
             if dl.activity.is_set():
                 dl.activity.clear()
                 silent = 0

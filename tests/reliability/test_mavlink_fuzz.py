@@ -276,9 +276,8 @@ def test_agent_link_survives_fuzz(
             sender.sendto(data[:65000], ("127.0.0.1", port))
     for msg in link.poll(0.05):  # must not raise
         assert msg.get_type() != "BAD_DATA"
-    # Its parser keeps a truncated frame's bytes across datagrams (pymavlink's stream parser
-    # on a UDP socket), so a few good frames after one may be swallowed: at most one maximal
-    # MAVLink 2 frame's worth (280 bytes = 14 heartbeats). After that it must hear again.
+    # On UDP the agent's parser drops what a truncated datagram left behind, so the very first
+    # good frame after the fuzz is heard (it used to swallow up to 14 heartbeats).
     hb = bytes(mavlink.MAVLink_heartbeat_message(2, 3, 0, 4, 4, 3).pack(_mav(7, 1)))
     for sent in range(1, 31):
         sender.sendto(hb, ("127.0.0.1", port))
@@ -287,7 +286,7 @@ def test_agent_link_survives_fuzz(
             break
     else:
         pytest.fail("the agent's link no longer understands a HEARTBEAT")
-    assert SWALLOWED[-1] <= 14, SWALLOWED[-1]
+    assert SWALLOWED[-1] == 0, SWALLOWED[-1]
 
 
 @pytest.fixture(scope="module")
