@@ -27,7 +27,8 @@ from ocu.safety.nearset import PairClass
 from ocu.safety.search import all_pairs_near
 
 
-def make_plan(k: int, n: int) -> Plan:
+def make_plan(k: int, n: int, **extra: float) -> Plan:
+    """The benchmarks' plan: k drones over G_n(1, k-1), radius 1 km, H - L = 50 m."""
     cfg = load_mission(
         None,
         {
@@ -39,6 +40,7 @@ def make_plan(k: int, n: int) -> Plan:
             "low_m": 20.0,
             "high_m": 70.0,
             "ceiling_m": 120.0,
+            **extra,
         },
     )
     return build_plan(cfg)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import logging
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -28,33 +29,17 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ocu.config import load_mission
 from ocu.fleet.fleet import Fleet
 from ocu.planning.leg import LegKind
-from ocu.planning.plan import Plan, build_plan
+from ocu.planning.plan import Plan
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.safety.monitor import Monitor
 from ocu.service.events import EventLog
 from ocu.service.safety import SafetyWatch
 from ocu.store import Database
 
-
-def make_plan(k: int, n: int, separation: float) -> Plan:
-    cfg = load_mission(
-        None,
-        {
-            "k": k,
-            "n": n,
-            "site": {"lat": 40.0, "lon": -74.0},
-            "area.center": {"lat": 40.012, "lon": -74.0},
-            "area.radius_m": 1000.0,
-            "low_m": 20.0,
-            "high_m": 70.0,
-            "ceiling_m": 120.0,
-            "separation_m": separation,
-        },
-    )
-    return build_plan(cfg)
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from clearance import make_plan
 
 
 def tracks(
@@ -163,7 +148,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
     logging.getLogger("ocu").setLevel(logging.ERROR)  # alarm events are logged as warnings
-    plan = make_plan(args.k, args.n, args.separation)
+    plan = make_plan(args.k, args.n, separation_m=args.separation)
     mon_rates, fleet_rates, info = [], [], []
     for rep in range(args.repeat):
         ll, seqs, orders = tracks(plan, args.rounds + 1, seed=rep)
