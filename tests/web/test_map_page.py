@@ -96,6 +96,21 @@ class Page:
             chain = chain.move_by_offset(round(dx / steps), round(dy / steps)).pause(0.05)
         chain.release().perform()
 
+    def drag_vertex(self, j: int, dx: float, dy: float) -> tuple[str, str]:
+        """Drag vertex j by (dx, dy) pixels and wait for the page's answer. Under load the map
+        may redraw a marker between finding it and pressing on it (the drag then pans the map
+        and nothing is sent), so an unanswered drag is tried again on a freshly found marker."""
+        for attempt in range(3):
+            self.js("document.getElementById('edit-msg').dataset.result = ''")
+            self.drag(self.vertex(j), dx, dy)
+            try:
+                wait_for("edit answered", lambda: self.edit_result()[0], 8)
+                return self.edit_result()
+            except AssertionError:
+                if attempt == 2:
+                    raise
+        raise AssertionError("unreachable")
+
     def edit_result(self) -> tuple[str, str]:
         msg = self.el("#edit-msg")
         return msg.get_attribute("data-result") or "", msg.text
@@ -203,9 +218,7 @@ def test_launch_button_launches_and_k_drones_move(page: Page) -> None:
 def test_drag_keeping_the_certificate_is_accepted(page: Page) -> None:
     before = page.api("/api/plan")["cells"][0]["vertices"][2]
     x, y = page.to_pixel(before["lat"], before["lon"])
-    page.drag(page.vertex(2), -10, 0)  # vertex 2 is the westmost: a little further out
-    wait_for("edit answered", lambda: page.edit_result()[0], 10)
-    result, text = page.edit_result()
+    result, text = page.drag_vertex(2, -10, 0)  # vertex 2 is the westmost: a little further out
     assert result == "accepted", text
     after = page.api("/api/plan")
     v2 = after["cells"][0]["vertices"][2]
@@ -222,10 +235,7 @@ def test_drag_breaking_convexity_is_rejected_and_snaps_back(page: Page) -> None:
     v2, centre = plan["cells"][0]["vertices"][2], plan["cells"][0]["center"]
     x, y = page.to_pixel(v2["lat"], v2["lon"])
     cx, cy = page.to_pixel(centre["lat"], centre["lon"])
-    page.js("document.getElementById('edit-msg').dataset.result = ''")
-    page.drag(page.vertex(2), cx - x, cy - y)
-    wait_for("edit answered", lambda: page.edit_result()[0], 10)
-    result, text = page.edit_result()
+    result, text = page.drag_vertex(2, cx - x, cy - y)
     assert result == "rejected" and "convex" in text, text
     assert page.api("/api/plan")["cells"][0]["vertices"][2] == v2  # the server kept the plan
     box = page.vertex(2).rect

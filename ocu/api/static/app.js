@@ -99,7 +99,7 @@
   async function loadPlan() {
     const [plan, geo] = await Promise.all([getJson("/api/plan"), getJson("/api/plan/geojson")]);
     state.plan = plan; state.geo = geo;
-    drawPlan();
+    if (state.dragging) { state.redrawPending = true; } else { drawPlan(); }
     showCertificate(plan.clearance);
     fillSelects();
     if (!state.fitted) {
@@ -162,10 +162,14 @@
       icon: L.divIcon({ className: "", iconSize: [24, 24], iconAnchor: [12, 12],
         html: `<div class="vtx" data-cell="${cell.index}" data-vertex="${v.vertex}">${v.vertex}</div>` }) });
     m.bindTooltip(`vertex ${v.vertex}: waypoints ${v.vertex}^1 at ${cell.low_m} m, ${v.vertex}^2 at ${cell.high_m} m`, { direction: "top", offset: [0, -12] });
+    // a redraw while the operator holds a vertex would drop the drag: hold it until release
+    m.on("dragstart", () => { state.dragging = true; });
     m.on("dragend", async () => {
+      state.dragging = false;
       const to = m.getLatLng();
       const res = await moveVertex(cell.index, v.vertex, to.lat, to.lng);
       if (!res.accepted) m.setLatLng(home);
+      if (state.redrawPending) { state.redrawPending = false; drawPlan(); }
     });
     planLayer.addLayer(m);
     state.vertexMarkers[key] = m;
