@@ -23,9 +23,5 @@ class CertificateError(PlanError):
     """The plan was built but fails the clearance certificate."""
 
 
-class EditRejected(OcuError):
-    """A vertex edit would break convexity or the clearance certificate."""
-
-
 class Conflict(OcuError):
     """A request that cannot be carried out in the current state (HTTP 409)."""

@@ -6,9 +6,8 @@ from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 
 from ocu.api.routes import commands, fleet, page, plan, safety, stream, system
-from ocu.errors import ConfigError, Conflict, EditRejected, OcuError, PlanError
+from ocu.errors import ConfigError, Conflict, OcuError, PlanError
 from ocu.service.ocu import OcuService
-from ocu.service.planbook import PlanConflict
 
 
 def create_app(ocu: OcuService, token: str) -> FastAPI:
@@ -23,7 +22,7 @@ def create_app(ocu: OcuService, token: str) -> FastAPI:
 
     @app.exception_handler(OcuError)
     async def _ocu_error(request: Request, exc: OcuError) -> JSONResponse:
-        code = 409 if isinstance(exc, PlanConflict | EditRejected | Conflict) else 400
+        code = 409 if isinstance(exc, Conflict) else 400
         if isinstance(exc, ConfigError | PlanError):
             code = 422 if isinstance(exc, ConfigError) else 400
         return JSONResponse({"detail": str(exc)}, status_code=code)

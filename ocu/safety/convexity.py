@@ -28,11 +28,6 @@ def _turns(xy: FloatArray) -> tuple[FloatArray, FloatArray]:
     return sines, np.arctan2(cross, dot)
 
 
-def turn_sines(xy: FloatArray) -> FloatArray:
-    """Sine of the turn at each vertex j; > 0 is a left turn, 0 for a repeated vertex."""
-    return _turns(xy)[0]
-
-
 def convexity_problem(xy: FloatArray) -> str | None:
     """None if v_0..v_{n-1} (CCW) is strictly convex, else what is wrong, in words."""
     sines, angles = _turns(xy)

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ocu.config import MissionConfig
-from ocu.errors import OcuError, PlanError
+from ocu.errors import Conflict, PlanError
 from ocu.planning.plan import build_plan
 from ocu.safety.clearance import Clearance
 from ocu.safety.edit import EditVerdict, check_move
@@ -20,7 +20,7 @@ from ocu.store import Database
 from ocu.summary import PlannedMission
 
 
-class PlanConflict(OcuError):
+class PlanConflict(Conflict):
     """A plan change that cannot be made now (e.g. a new plan while drones fly)."""
 
 
