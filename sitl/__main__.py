@@ -34,6 +34,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--control-port", type=int, help="JSON fault/control channel port")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--seed", type=int, default=0, help="seed for noise, wind and packet faults")
+    p.add_argument("--record", metavar="FILE",
+                   help="append true positions to FILE (format: sitl._record)")  # fmt: skip
+    p.add_argument("--record-every", type=float, default=0.2, metavar="S",
+                   help="simulated seconds between recorded samples (default 0.2)")  # fmt: skip
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return p
 
@@ -56,7 +60,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             vehicles=args.vehicles, home=args.home, base_port=args.base_port,
             speedup=args.speedup, config=args.config, out=args.out,
             shared_gcs_port=args.shared_gcs_port, control_port=args.control_port,
-            host=args.host, seed=args.seed,
+            host=args.host, seed=args.seed, record=args.record, record_every=args.record_every,
         )  # fmt: skip
         core = swarm.open()
     except SitlError as exc:

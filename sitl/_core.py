@@ -30,6 +30,7 @@ from sitl._config import VehicleConfig
 from sitl._errors import ConfigError, SitlError
 from sitl._fleet import Fleet
 from sitl._link import Addr, Channel, Endpoint, split_frames
+from sitl._record import Recorder
 from sitl._telemetry import Streams
 from sitl._vehicle import Vehicle
 
@@ -53,6 +54,8 @@ class CoreOptions:
     control_port: int | None = None
     seed: int = 0
     step_hz: float = 20.0
+    record: str | None = None  #: ground-truth recording file (see :mod:`sitl._record`)
+    record_every: float = 0.2  #: simulated seconds between samples
 
 
 def _raise_fd_limit(needed: int) -> None:
@@ -99,8 +102,13 @@ class SwarmCore:
         self.control: Endpoint | None = None
         self._probe = mavlink.MAVLink(None)
         self.steps_run = 0
+        self.recorder: Recorder | None = None
         try:
             self._build()
+            if opts.record is not None:
+                self.recorder = Recorder(
+                    opts.record, every=opts.record_every, sysids=[v.sysid for v in self.vehicles]
+                )
         except BaseException:
             self.close()
             raise
@@ -286,10 +294,15 @@ class SwarmCore:
                         v.send_stream(k)
                     except Exception:
                         log.exception("vehicle %d: telemetry %d failed", v.sysid, k)
+        if self.recorder is not None:
+            self.recorder.sample(t, self.fleet)
         self.steps_run += 1
 
     # --------------------------------------------------------------------------- close
     def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+            self.recorder = None
         for ep in self.endpoints:
             with contextlib.suppress(KeyError, ValueError):
                 self._sel.unregister(ep.sock)

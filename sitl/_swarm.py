@@ -86,6 +86,8 @@ class Swarm:
     - ``shared_gcs_port``: one extra port serving every vehicle (demultiplexed by sysid)
     - ``control_port``: JSON fault/control channel port (0 = any free port)
     - ``seed``: seeds wind, GPS noise, packet faults and stream phases
+    - ``record``: append every vehicle's true position to this file every ``record_every``
+      simulated seconds (ground truth for soak tests; format in :mod:`sitl._record`)
     """
 
     def __init__(
@@ -103,6 +105,8 @@ class Swarm:
         host: str = "127.0.0.1",
         seed: int = 0,
         step_hz: float = 20.0,
+        record: str | Path | None = None,
+        record_every: float = 0.2,
     ) -> None:
         if vehicle_configs is not None:
             configs = list(vehicle_configs)
@@ -120,6 +124,7 @@ class Swarm:
             configs=configs, host=host, base_port=base_port, speedup=float(speedup),
             outs=[parse_addr(o) for o in out], shared_gcs_port=shared_gcs_port,
             control_port=control_port, seed=seed, step_hz=step_hz,
+            record=None if record is None else str(record), record_every=record_every,
         )  # fmt: skip
         self._core: SwarmCore | None = None
         self._thread: threading.Thread | None = None
