@@ -1,0 +1,133 @@
+"""Cross-track error flown against the leg each agent said it was flying, from ground truth.
+
+Each agent's flight log (JSON lines, wall-clock ``t``) records every leg it starts as
+``{"event": "leg", "from_seq", "to_seq", "rule"}``; between two leg records the drone flies the
+first one. The planned path of a leg is :class:`ocu.safety.route.Routes`' (straight circulation
+legs; access legs up or down above the pad), so a true position's distance from it is the
+cross-track error the certificate's corridor must cover. Samples a drone flies without a
+planned path (before its first leg, or an emergency return from mid-leg) are counted apart.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ocu.planning.geodesy import FloatArray
+from ocu.safety.route import Routes
+from ocu.soak.truth import Truth
+
+
+@dataclass(frozen=True, slots=True)
+class LegRecord:
+    wall: float
+    from_seq: int
+    to_seq: int
+    rule: int | None
+
+
+def read_legs(path: Path) -> list[LegRecord]:
+    """The legs in an agent's flight log, in order; unreadable lines are skipped."""
+    out: list[LegRecord] = []
+    if not path.exists():
+        return out
+    for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            continue  # a line torn by a kill
+        if isinstance(rec, dict) and rec.get("event") == "leg":
+            rule = rec.get("rule")
+            out.append(
+                LegRecord(
+                    float(rec["t"]),
+                    int(rec["from_seq"]),
+                    int(rec["to_seq"]),
+                    int(rule) if isinstance(rule, int) else None,
+                )
+            )
+    return out
+
+
+def polyline_distance(p: FloatArray, points: tuple[tuple[float, float, float], ...]) -> FloatArray:
+    """Distance of each row of ``p`` (m, 3) from the polyline through ``points``."""
+    best = np.full(p.shape[0], np.inf)
+    for a, b in itertools.pairwise(points):
+        a_, ab = np.asarray(a), np.asarray(b) - np.asarray(a)
+        ll = float(ab @ ab)
+        u = np.zeros(p.shape[0]) if ll == 0.0 else np.clip((p - a_) @ ab / ll, 0.0, 1.0)
+        d = np.linalg.norm(p - a_ - u[:, None] * ab, axis=1)
+        best = np.minimum(best, d)
+    return best
+
+
+@dataclass
+class Corridor:
+    """Cross-track figures per airframe (sysid) and in total."""
+
+    corridor_m: float
+    max_m: dict[int, float] = field(default_factory=dict)
+    outside_s: dict[int, float] = field(default_factory=dict)
+    tracked_s: dict[int, float] = field(default_factory=dict)
+    unplanned_s: dict[int, float] = field(default_factory=dict)
+    p99_m: float = 0.0
+
+    def as_dict(self) -> dict[str, object]:
+        tracked = sum(self.tracked_s.values())
+        outside = sum(self.outside_s.values())
+        return {
+            "corridor_m": self.corridor_m,
+            "max_cross_track_m": round(max(self.max_m.values(), default=0.0), 3),
+            "p99_cross_track_m": round(self.p99_m, 3),
+            "seconds_outside_corridor": round(outside, 2),
+            "fraction_outside_corridor": round(outside / tracked, 6) if tracked else 0.0,
+            "seconds_tracked": round(tracked, 1),
+            "seconds_without_planned_path": round(sum(self.unplanned_s.values()), 1),
+            "per_sysid": {
+                str(s): {
+                    "max_m": round(self.max_m[s], 3),
+                    "outside_s": round(self.outside_s[s], 2),
+                    "tracked_s": round(self.tracked_s[s], 1),
+                }
+                for s in sorted(self.max_m)
+            },
+        }
+
+
+def cross_track(
+    truth: Truth, routes: Routes, legs: dict[int, list[LegRecord]], corridor_m: float
+) -> Corridor:
+    """Cross-track error of every airborne sample against the leg its agent was flying."""
+    out = Corridor(corridor_m=corridor_m)
+    dt = np.diff(truth.sim, append=truth.sim[-1])
+    errors: list[FloatArray] = []
+    for sysid in truth.sysids:
+        a = truth.column(sysid)
+        up = truth.airborne[:, a]
+        record = legs.get(sysid, [])
+        starts = truth.sim_at_wall(np.array([r.wall for r in record])) if record else np.zeros(0)
+        # index of the leg flown at each sample (-1: before the first leg)
+        which = np.searchsorted(starts, truth.sim, side="right") - 1
+        err = np.full(truth.samples, np.nan)
+        for li in np.unique(which[up]):
+            sel = up & (which == li)
+            route = (
+                None
+                if li < 0
+                else routes.route(record[li].from_seq, record[li].to_seq, record[li].rule)
+            )
+            if route is not None:
+                err[sel] = polyline_distance(truth.pos[sel, a], route.points)
+        planned = up & ~np.isnan(err)
+        out.unplanned_s[sysid] = float(dt[up & np.isnan(err)].sum())
+        out.tracked_s[sysid] = float(dt[planned].sum())
+        out.max_m[sysid] = float(np.nanmax(err)) if planned.any() else 0.0
+        out.outside_s[sysid] = float(dt[planned & (err > corridor_m)].sum())
+        errors.append(err[planned])
+    every = np.concatenate(errors) if errors else np.zeros(0)
+    out.p99_m = float(np.percentile(every, 99)) if every.size else 0.0
+    return out

@@ -1,0 +1,140 @@
+"""Per-vertex revisit gaps and coverage after each loss, from ground truth.
+
+A *visit* of vertex j is a pass of an airborne drone within ``radius_m`` (3-D) of one of its
+two waypoints j^1 (altitude L) or j^2 (altitude H); consecutive samples in range are one visit.
+In the paper every vertex is passed twice per round, once by each of its two drones, so while
+both fly their cycles a vertex waits at most one round (T), and about T/2 with the staggered
+launch; while one of them is down the other still passes once per round. Coverage after a loss
+asks exactly that: in the round after a drone was lost, was every vertex still visited?
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ocu.planning.geodesy import FloatArray
+from ocu.planning.plan import Plan
+from ocu.soak.truth import Truth
+
+_BLOCK = 4_000_000  # sample x airframe x waypoint distances per vectorised block
+
+
+def waypoints(plan: Plan) -> tuple[FloatArray, list[tuple[int, int]]]:
+    """ENU positions of every circulation waypoint, and its (cell, vertex)."""
+    pts, keys = [], []
+    for c in plan.cells:
+        for j in range(c.n):
+            pts += [c.low_point(j), c.high_point(j)]
+            keys += [(c.index, j), (c.index, j)]
+    return np.array(pts), keys
+
+
+def visit_times(
+    truth: Truth, plan: Plan, radius_m: float
+) -> dict[tuple[int, int], list[tuple[float, int]]]:
+    """Per (cell, vertex): the (simulated time, sysid) of every visit, in time order."""
+    wps, keys = waypoints(plan)
+    s_count, a_count = truth.pos.shape[:2]
+    step = max(1, _BLOCK // max(1, a_count * len(wps)))
+    hits: list[np.ndarray] = []
+    for s0 in range(0, s_count, step):
+        p = truth.pos[s0 : s0 + step]
+        d = np.linalg.norm(p[:, :, None, :] - wps[None, None, :, :], axis=-1)
+        near = (d < radius_m) & truth.airborne[s0 : s0 + step, :, None]
+        s, a, w = np.nonzero(near)
+        if s.size:
+            hits.append(np.column_stack([s + s0, a, w]))
+    out: dict[tuple[int, int], list[tuple[float, int]]] = {key: [] for key in keys}
+    if not hits:
+        return out
+    h = np.concatenate(hits)
+    h = h[np.lexsort((h[:, 0], h[:, 2], h[:, 1]))]  # by airframe, waypoint, then sample
+    new_run = np.ones(len(h), dtype=bool)
+    new_run[1:] = (h[1:, 1] != h[:-1, 1]) | (h[1:, 2] != h[:-1, 2]) | (h[1:, 0] - h[:-1, 0] > 1)
+    starts = np.flatnonzero(new_run)
+    ends = np.append(starts[1:], len(h)) - 1
+    for i0, i1 in zip(starts.tolist(), ends.tolist(), strict=True):
+        t = 0.5 * float(truth.sim[h[i0, 0]] + truth.sim[h[i1, 0]])
+        out[keys[int(h[i0, 2])]].append((t, truth.sysids[int(h[i0, 1])]))
+    for visits in out.values():
+        visits.sort()
+    return out
+
+
+@dataclass
+class Revisits:
+    """Gap figures per vertex, against the plan's theory."""
+
+    round_s: float  #: T: the plan's round (the slowest drone's)
+    staggered_s: float  #: the plan's worst revisit with its staggered launch (~T/2 + T/2k)
+    radius_m: float
+    per_vertex: dict[tuple[int, int], dict[str, float | int]] = field(default_factory=dict)
+    worst_full_fleet_s: float = 0.0  #: worst gap while every drone of the plan was airborne
+    worst_s: float = 0.0
+    never_visited: list[tuple[int, int]] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "theory_round_s": round(self.round_s, 1),
+            "theory_staggered_worst_s": round(self.staggered_s, 1),
+            "visit_radius_m": self.radius_m,
+            "worst_gap_s": round(self.worst_s, 1),
+            "worst_gap_full_fleet_s": round(self.worst_full_fleet_s, 1),
+            "worst_full_fleet_over_round": round(self.worst_full_fleet_s / self.round_s, 3)
+            if self.round_s
+            else None,
+            "never_visited": [f"{c}:{j}" for c, j in self.never_visited],
+            "per_vertex": {f"{c}:{j}": v for (c, j), v in sorted(self.per_vertex.items())},
+        }
+
+
+def revisit_gaps(
+    visits: dict[tuple[int, int], list[tuple[float, int]]],
+    truth: Truth,
+    *,
+    drones: int,
+    round_s: float,
+    staggered_s: float,
+    radius_m: float,
+) -> Revisits:
+    """Gaps between consecutive visits of each vertex; 'full fleet' gaps are those during which
+    at least ``drones`` airframes were airborne throughout (nobody lost or recharging)."""
+    out = Revisits(round_s=round_s, staggered_s=staggered_s, radius_m=radius_m)
+    flying = truth.airborne.sum(axis=1)
+    for key, vs in visits.items():
+        times = np.array([t for t, _ in vs])
+        if times.size == 0:
+            out.never_visited.append(key)
+            out.per_vertex[key] = {"visits": 0}
+            continue
+        gaps = np.diff(times)
+        full = []
+        for t0, g in zip(times[:-1].tolist(), gaps.tolist(), strict=True):
+            s0, s1 = np.searchsorted(truth.sim, [t0, t0 + g])
+            if s1 > s0 and int(flying[s0:s1].min()) >= drones:
+                full.append(g)
+        worst = float(gaps.max()) if gaps.size else 0.0
+        worst_full = max(full, default=0.0)
+        out.per_vertex[key] = {
+            "visits": int(times.size),
+            "median_gap_s": round(float(np.median(gaps)), 1) if gaps.size else 0.0,
+            "worst_gap_s": round(worst, 1),
+            "worst_gap_full_fleet_s": round(worst_full, 1),
+            "visitors": len({s for _, s in vs}),
+        }
+        out.worst_s = max(out.worst_s, worst)
+        out.worst_full_fleet_s = max(out.worst_full_fleet_s, worst_full)
+    return out
+
+
+def coverage_after(
+    visits: dict[tuple[int, int], list[tuple[float, int]]], at_s: float, window_s: float
+) -> list[tuple[int, int]]:
+    """Vertices nobody visited within ``window_s`` simulated seconds after ``at_s``."""
+    return [
+        key
+        for key, vs in sorted(visits.items())
+        if not any(at_s <= t <= at_s + window_s for t, _ in vs)
+    ]

@@ -1,0 +1,135 @@
+"""The soak report's figures, computed from synthetic ground truth whose answers are known."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ocu.config import load_mission
+from ocu.planning.plan import build_plan
+from ocu.safety.route import Routes
+from ocu.soak.corridor import LegRecord, cross_track, read_legs
+from ocu.soak.revisit import coverage_after, revisit_gaps, visit_times
+from ocu.soak.separation import closest_approach, min_separation, time_within
+from ocu.soak.truth import COLUMNS, Truth, load_truth
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+coord = st.floats(-500, 500, allow_nan=False)
+vec = st.tuples(coord, coord, coord)
+
+
+@settings(max_examples=300, deadline=None)
+@given(vec, vec)
+def test_closest_approach_is_the_minimum_over_the_interval(d0: tuple, d1: tuple) -> None:
+    a, b = np.array([d0]), np.array([d1])
+    got, u = closest_approach(a, b)
+    dense = np.linalg.norm(a + np.linspace(0, 1, 4001)[:, None] * (b - a), axis=1)
+    assert got[0] <= dense.min() + 1e-9  # never above any sampled distance
+    assert got[0] >= dense.min() - (np.linalg.norm(b - a) / 4000 + 1e-9)  # and the true minimum
+    assert 0.0 <= u[0] <= 1.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(vec, vec, st.floats(0.1, 400))
+def test_time_within_matches_dense_sampling(d0: tuple, d1: tuple, r: float) -> None:
+    a, b = np.array([d0]), np.array([d1])
+    dense = np.linalg.norm(a + np.linspace(0, 1, 20001)[:, None] * (b - a), axis=1) < r
+    assert abs(time_within(a, b, r)[0] - dense.mean()) < 2e-3
+
+
+def _truth(sim: np.ndarray, pos: np.ndarray, airborne: np.ndarray | None = None) -> Truth:
+    s, a = pos.shape[:2]
+    up = np.ones((s, a), bool) if airborne is None else airborne
+    return Truth(sim=sim, wall=sim + 1000.0, sysids=tuple(range(1, a + 1)), pos=pos,
+                 airborne=up, alive=np.ones((s, a), bool))  # fmt: skip
+
+
+def test_min_separation_finds_a_crossing_between_samples() -> None:
+    # two drones cross at right angles 3 m apart in height; samples straddle the crossing
+    sim = np.arange(0.0, 10.0, 1.3)
+    pos = np.zeros((sim.size, 2, 3))
+    pos[:, 0, 0] = -40 + 8 * sim  # east at 8 m/s, through x=0 at t=5
+    pos[:, 1, 1] = -40 + 8 * sim  # north at 8 m/s
+    pos[:, 1, 2] = 3.0
+    sep = min_separation(_truth(sim, pos), required_m=5.0)
+    assert abs(sep.min_m - 3.0) < 1e-9 and abs(sep.at_sim_s - 5.0) < 1e-9
+    assert sep.pair == (1, 2)
+    sampled = np.linalg.norm(pos[:, 0] - pos[:, 1], axis=1).min()
+    assert sampled > 3.5  # the samples alone would have missed it
+    assert abs(sep.pair_seconds_below - 2 * np.sqrt(16 / 128)) < 1e-9  # |d| < 5 m for 0.71 s
+    # a pair with one drone on the ground does not count
+    ground = np.ones((sim.size, 2), bool)
+    ground[:, 1] = False
+    assert min_separation(_truth(sim, pos, ground), 5.0).min_m == np.inf
+
+
+def test_recording_round_trip_in_the_plan_frame(tmp_path: Path) -> None:
+    plan = build_plan(load_mission(EXAMPLE))
+    lat0, lon0 = plan.frame.lat0, plan.frame.lon0
+    rows = []
+    for s in range(3):
+        for sysid, dlat in ((1, 0.0), (2, 0.001)):
+            rows.append([5000.0 + s, 0.2 * s, sysid, lat0 + dlat, lon0, 30.0 + s, 1.0, 1.0])
+    path = tmp_path / "truth.f8"
+    data = np.array(rows, dtype="<f8").tobytes()
+    path.write_bytes(data + data[:20])  # a torn last row (recorder killed mid-write)
+    truth = load_truth(path, plan.frame)
+    assert truth.samples == 3 and truth.sysids == (1, 2) and len(COLUMNS) == 8
+    assert np.allclose(truth.pos[:, 0, :2], 0.0, atol=1e-6)
+    assert abs(truth.pos[0, 1, 1] - 111.0) < 0.5  # 0.001 degree of latitude north
+    assert np.allclose(truth.pos[:, 1, 2], [30.0, 31.0, 32.0])
+    assert np.allclose(truth.sim_at_wall(np.array([5001.5])), [0.3])
+
+
+def test_cross_track_against_the_reported_leg(tmp_path: Path) -> None:
+    plan = build_plan(load_mission(EXAMPLE))
+    routes = Routes.of(plan)
+    a, b = np.array(routes.seq_points[1]), np.array(routes.seq_points[4])  # 0^1 -> 1^2 (a1 leg)
+    sim = np.linspace(0.0, 20.0, 101)
+    along = a + np.linspace(0, 1, sim.size)[:, None] * (b - a)
+    side = np.cross(b - a, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    off = np.where((sim > 8) & (sim < 12), 3.0, 0.5)  # 4 s at 3 m, else 0.5 m off the leg
+    pos = (along + off[:, None] * side)[:, None, :]
+    truth = _truth(sim, pos)
+    log = tmp_path / "agent_1.flight.jsonl"
+    log.write_text(
+        json.dumps({"t": 999.0, "event": "leg", "from_seq": 1, "to_seq": 4, "rule": 3}) + "\n"
+        + '{"t": 1000.5, "event": "arr'  # torn line
+    )  # fmt: skip
+    legs = read_legs(log)
+    assert legs == [LegRecord(999.0, 1, 4, 3)]
+    c = cross_track(truth, routes, {1: legs}, corridor_m=2.0)
+    assert abs(c.max_m[1] - 3.0) < 1e-6
+    assert 3.6 <= c.outside_s[1] <= 4.2
+    assert c.unplanned_s[1] == 0.0
+    # no leg reported yet: the whole flight is counted as unplanned, not as on track
+    none = cross_track(truth, routes, {}, corridor_m=2.0)
+    assert none.tracked_s[1] == 0.0 and none.unplanned_s[1] > 19.0
+
+
+def test_visits_gaps_and_coverage_after_a_loss() -> None:
+    plan = build_plan(load_mission(EXAMPLE))
+    cell = plan.cells[0]
+    sim = np.arange(0.0, 400.0, 0.5)
+    pos = np.zeros((sim.size, 1, 3))
+    pos[:, 0, 2] = 60.0  # mid-air between L and H: near no waypoint...
+    low0 = cell.low_point(0)
+    for t in (10.0, 110.0, 310.0):  # ... except three passes over vertex 0's low waypoint
+        s = np.flatnonzero(np.abs(sim - t) <= 1.0)
+        pos[s, 0] = low0
+    truth = _truth(sim, pos)
+    visits = visit_times(truth, plan, radius_m=5.0)
+    assert [round(t) for t, _ in visits[(0, 0)]] == [10, 110, 310]
+    r = revisit_gaps(visits, truth, drones=1, round_s=150.0, staggered_s=80.0, radius_m=5.0)
+    assert r.per_vertex[(0, 0)]["worst_gap_s"] == 200.0 and r.worst_s == 200.0
+    assert (0, 1) in r.never_visited and len(r.never_visited) == cell.n - 1
+    r4 = revisit_gaps(visits, truth, drones=4, round_s=150.0, staggered_s=80.0, radius_m=5.0)
+    assert r4.worst_full_fleet_s == 0.0  # one airframe is never the full fleet of four
+    missed = coverage_after(visits, at_s=100.0, window_s=50.0)
+    assert (0, 0) not in missed and (0, 1) in missed
+    assert (0, 0) in coverage_after(visits, at_s=120.0, window_s=150.0)
