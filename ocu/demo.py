@@ -59,6 +59,9 @@ class DemoStack:
     speedup: float = 5.0
     battery_wh: list[float] | None = None  #: per drone (spares get the first value)
     vehicle_overrides: dict[str, float] = field(default_factory=dict)
+    #: per airframe (index g), sitl settings on top of ``vehicle_overrides`` (speeds, wind...)
+    per_vehicle: list[dict[str, object]] = field(default_factory=list)
+    sitl_args: list[str] = field(default_factory=list)  #: more ``python -m sitl`` flags
     procs: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
     mavlink_port: int = 0
     control_port: int = 0
@@ -88,6 +91,8 @@ class DemoStack:
             if self.battery_wh:
                 v["battery_wh"] = self.battery_wh[min(g, len(self.battery_wh) - 1)]
             v.update(self.vehicle_overrides)
+            if g < len(self.per_vehicle):
+                v.update(self.per_vehicle[g])
             vehicles.append(v)
         return {"vehicle": vehicles}
 
@@ -113,6 +118,7 @@ class DemoStack:
                 f"127.0.0.1:{self.mavlink_port}",
                 "--control-port",
                 str(self.control_port),
+                *self.sitl_args,
             ],
             stdout=subprocess.PIPE,
             stderr=log,
