@@ -37,6 +37,7 @@ from firmware_rules._rules import (
     next_step,
     next_waypoint,
 )
+from firmware_rules._signing import load_signing_key
 from firmware_rules._state import AgentState
 from firmware_rules._table import Layout, Table, table_crc
 from firmware_rules._waypoint import Level, Waypoint, maintenance
@@ -70,6 +71,7 @@ __all__ = [
     "estimate",
     "high_owner",
     "load_config",
+    "load_signing_key",
     "low_owner",
     "maintenance",
     "meter",

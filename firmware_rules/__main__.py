@@ -1,7 +1,7 @@
 """``python -m firmware_rules``: run the onboard agent of one drone until SIGINT/SIGTERM.
 
     python -m firmware_rules --autopilot udpout:127.0.0.1:5761 [--id I] [--config FILE]
-                             [--sysid S] [--log FILE] [--baud B] [-v]
+                             [--sysid S] [--log FILE] [--baud B] [--signing-key FILE] [-v]
 
 Bad input ends with a one-line message on stderr and exit status 2.
 """
@@ -18,6 +18,7 @@ from types import FrameType
 from firmware_rules._agent import Agent
 from firmware_rules._config import load_config
 from firmware_rules._errors import FirmwareError
+from firmware_rules._signing import load_signing_key
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,6 +42,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="the vehicle's system id (default: from its HEARTBEAT)")  # fmt: skip
     p.add_argument("--log", metavar="FILE", help="append the flight log (JSON lines) here")
     p.add_argument("--baud", type=int, default=57600, help="serial baud rate (default 57600)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key file (64 hex digits, or a passphrase): sign all "
+                        "sent, accept only signed input")  # fmt: skip
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return p
 
@@ -61,9 +65,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--baud must be positive, got {args.baud}")
     try:
         params = load_config(args.config) if args.config else {}
+        key = load_signing_key(args.signing_key) if args.signing_key else None
         agent = Agent(
             autopilot=args.autopilot, swarm_id=args.id, params=params, sysid=args.sysid,
-            log_path=args.log, baud=args.baud,
+            log_path=args.log, baud=args.baud, signing_key=key,
         )  # fmt: skip
     except FirmwareError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
@@ -77,7 +82,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
-    logging.getLogger("firmware_rules").info("agent running on %s", args.autopilot)
+    logging.getLogger("firmware_rules").info(
+        "agent running on %s%s", args.autopilot, " (signed)" if key else ""
+    )
     agent.run()
     return 0
 

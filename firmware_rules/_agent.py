@@ -26,6 +26,15 @@ Wire contract with the OCU (MAVLink 2; the OCU reaches (sysid, 191) through the 
   MISSION_CURRENT (seq = target), NAMED_VALUE_INT SWARM_ID / LEG_FROM / LEG_TO / LEG_RULE /
   ROUNDS / TABLE_CRC / TABLE_NEW / STOP_PEND, NAMED_VALUE_FLOAT E_LEFT / E_ROUND / E_BACK /
   E_NEED, at 1 Hz and on every state change; MISSION_ITEM_REACHED and STATUSTEXT as they happen.
+- **Signing** (MAVLink 2, with ``signing_key`` / ``--signing-key FILE``;
+  :mod:`firmware_rules._signing`): the key the vehicles and the OCU share (a file of 64 hex
+  digits is the key, anything else a passphrase whose SHA-256 is the key). Everything the agent
+  sends is signed, link id 0, timestamp from the wall clock (10 µs units since 2015-01-01, never
+  going backwards). Only correctly signed input counts, from the autopilot as from the OCU:
+  unsigned, forged, replayed and unknown-id frames are dropped unanswered, so an unsigned
+  PARAM_SET, mission upload or command changes nothing. The number dropped is
+  :attr:`Link.refused <firmware_rules._link.Link.refused>`, logged as a ``refused`` event
+  (``count``) at most once a second while it grows. Without a key nothing is signed or checked.
 """
 
 from __future__ import annotations
@@ -67,6 +76,7 @@ class Agent:
     - ``sysid``: the vehicle's system id; ``None`` learns it from the autopilot's HEARTBEAT
     - ``log_path``: append every flight event as one JSON line (the onboard flight log)
     - ``report_hz``: state report rate (wall clock)
+    - ``signing_key``: 32-byte MAVLink 2 signing key (None: an unsigned link)
     """
 
     def __init__(
@@ -79,13 +89,14 @@ class Agent:
         log_path: str | Path | None = None,
         baud: int = 57600,
         report_hz: float = 1.0,
+        signing_key: bytes | None = None,
     ) -> None:
         initial = dict(params or {})
         if swarm_id is not None:
             initial["SWARM_ID"] = swarm_id
         self._boot = time.monotonic()
         self.params = Params(initial)
-        self.link = Link(autopilot, baud=baud, sysid=sysid or 0)
+        self.link = Link(autopilot, baud=baud, sysid=sysid or 0, signing_key=signing_key)
         self.sysid: int | None = sysid
         self.ap = Autopilot(self._send, sysid or 0, boot=self._boot)
         self._events: list[dict[str, Any]] = []
@@ -110,6 +121,7 @@ class Agent:
         self._period = 1.0 / report_hz
         self._next_report = 0.0
         self._report_now = False
+        self._refused, self._refused_noted = 0, 0.0
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -240,6 +252,16 @@ class Agent:
             self._report_now = False
             self._next_report = now + self._period
             self._send_report()
+        if now >= self._refused_noted + 1.0:
+            self._note_refused(now)
+
+    def _note_refused(self, now: float) -> None:
+        refused = self.link.refused
+        if refused > self._refused:
+            if not self._refused:
+                log.warning("dropping MAVLink frames that are not correctly signed")
+            self._refused, self._refused_noted = refused, now
+            self._emit("refused", count=refused)
 
     def _send_report(self) -> None:
         status = self._status()

@@ -3,7 +3,9 @@
 pymavlink opens the transport from any connection string it knows (``udpout:HOST:PORT``,
 ``udpin:HOST:PORT``, ``tcp:HOST:PORT``, a serial device with ``baud``); this module keeps its
 own MAVLink 2 codec (source component 191) so the process-wide MAVLink 1/2 switch of
-``mavutil`` never matters, and parses whole reads with ``parse_buffer``.
+``mavutil`` never matters, and parses whole reads with ``parse_buffer``. With a signing key
+(:mod:`firmware_rules._signing`) it signs all it sends and drops all it cannot verify, counting
+those in :attr:`Link.refused`.
 """
 
 from __future__ import annotations
@@ -11,10 +13,12 @@ from __future__ import annotations
 import contextlib
 import logging
 import select
+from collections.abc import Iterable
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from firmware_rules import _signing as signing
 from firmware_rules._errors import LinkError
 
 COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -22,9 +26,15 @@ log = logging.getLogger("firmware_rules.link")
 
 
 class Link:
-    """A MAVLink 2 endpoint as system ``sysid`` (0 until the autopilot's is known), compid 191."""
+    """A MAVLink 2 endpoint as system ``sysid`` (0 until the autopilot's is known), compid 191;
+    signed with ``signing_key`` (32 bytes) if one is given."""
 
-    def __init__(self, url: str, *, baud: int = 57600, sysid: int = 0) -> None:
+    def __init__(
+        self, url: str, *, baud: int = 57600, sysid: int = 0, signing_key: bytes | None = None
+    ) -> None:
+        codec = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=COMPID)
+        if signing_key is not None:
+            signing.enable_signing(codec, signing_key)  # a bad key fails before any socket opens
         try:
             self._conn = mavutil.mavlink_connection(
                 url, baud=baud, source_system=sysid, source_component=COMPID,
@@ -35,11 +45,21 @@ class Link:
         self.url = url
         #: UDP delivers whole frames per datagram: a truncated one must not eat the next
         self._datagrams = url.split(":", 1)[0] in ("udp", "udpin", "udpout", "udpbcast")
-        self.mav = mavlink.MAVLink(self._conn, srcSystem=sysid, srcComponent=COMPID)
-        self.mav.robust_parsing = True
+        codec.file = self._conn
+        codec.robust_parsing = True
+        self.mav = codec
+        self.signed = signing_key is not None
         self.sent = 0
         self.received = 0
         self.send_errors = 0
+        self._unknown_refused = 0
+
+    @property
+    def refused(self) -> int:
+        """Frames dropped for their signature: unsigned, forged, replayed, or of unknown id."""
+        if not self.signed:
+            return 0
+        return int(self.mav.signing.reject_count) + self._unknown_refused
 
     @property
     def sysid(self) -> int:
@@ -50,6 +70,8 @@ class Link:
         self.mav.srcSystem = value
 
     def send(self, msg: mavlink.MAVLink_message) -> None:
+        if self.signed:
+            signing.advance(self.mav)
         try:
             self.mav.send(msg)
             self.sent += 1
@@ -83,10 +105,19 @@ class Link:
             except mavlink.MAVError as exc:
                 log.debug("bad frame: %s", exc)
                 continue
-            for m in msgs or ():
-                if m.get_type() != "BAD_DATA":
-                    out.append(m)
+            out += self._accepted(msgs or ())
         self.received += len(out)
+        return out
+
+    def _accepted(self, msgs: Iterable[mavlink.MAVLink_message]) -> list[mavlink.MAVLink_message]:
+        out = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                continue  # (a refused signature is one too: counted by pymavlink)
+            if self.signed and isinstance(m, mavlink.MAVLink_unknown):
+                self._unknown_refused += 1  # pymavlink skips the signature check for these
+                continue
+            out.append(m)
         return out
 
     def _reset_parser(self) -> None:

@@ -195,25 +195,42 @@ class AgentProc:
 
 
 @contextmanager
+def agent_process(url: str, tmp: Path, name: str, *args: str) -> Iterator[AgentProc]:
+    """``python -m firmware_rules --autopilot URL --log TMP/NAME.jsonl ARGS...``, stderr in
+    ``TMP/NAME.err``; ended (SIGTERM, then SIGKILL) on exit."""
+    log = tmp / f"{name}.jsonl"
+    with (tmp / f"{name}.err").open("wb") as err:
+        cmd = [sys.executable, "-m", "firmware_rules", "--autopilot", url, "--log", str(log)]
+        proc = subprocess.Popen([*cmd, *args], cwd=REPO, stdout=subprocess.DEVNULL, stderr=err)
+        try:
+            yield AgentProc(proc, log)
+        finally:
+            _stop(proc)
+
+
+@contextmanager
 def agent_processes(
-    sitl: Sitl, ids: Sequence[int], tmp: Path, *, params: dict[str, float] | None = None
+    sitl: Sitl,
+    ids: Sequence[int | None],
+    tmp: Path,
+    *,
+    params: dict[str, float] | None = None,
+    signing_key: Path | None = None,
 ) -> Iterator[list[AgentProc]]:
-    """One ``python -m firmware_rules`` per vehicle, on its companion link."""
+    """One ``python -m firmware_rules`` per vehicle, on its companion link (ID None: no
+    ``--id``, the OCU sets SWARM_ID; ``signing_key``: a key file for ``--signing-key``)."""
     cfg = tmp / "agent.json"
     cfg.write_text(json.dumps(params or {}))
     with ExitStack() as stack:
         agents = []
         for v, swarm_id in enumerate(ids):
-            log = tmp / f"agent{v}.jsonl"
-            err = stack.enter_context((tmp / f"agent{v}.err").open("wb"))
-            args = [
-                sys.executable, "-m", "firmware_rules", "--autopilot",
-                f"udpout:127.0.0.1:{sitl.port(v, 'companion')}", "--id", str(swarm_id),
-                "--config", str(cfg), "--log", str(log),
-            ]  # fmt: skip
-            proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.DEVNULL, stderr=err)
-            stack.callback(_stop, proc)
-            agents.append(AgentProc(proc, log))
+            args = ["--config", str(cfg)]
+            if swarm_id is not None:
+                args += ["--id", str(swarm_id)]
+            if signing_key is not None:
+                args += ["--signing-key", str(signing_key)]
+            url = f"udpout:127.0.0.1:{sitl.port(v, 'companion')}"
+            agents.append(stack.enter_context(agent_process(url, tmp, f"agent{v}", *args)))
         yield agents
 
 

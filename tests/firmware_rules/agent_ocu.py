@@ -32,15 +32,30 @@ class Heard:
     msg: Any
 
 
-class TinyOcu:
-    """GCS (sysid 255, compid 190) on ``udpout:127.0.0.1:port``; reads on a thread."""
+def sign(mav: Any, key: bytes, *, link_id: int = 0) -> None:
+    """Make a pymavlink codec sign what it sends and accept only what is signed with ``key``."""
+    mav.signing.secret_key = key
+    mav.signing.link_id = link_id
+    mav.signing.sign_outgoing = True
+    mav.signing.timestamp = int((time.time() - 1_420_070_400) * 100_000)
+    mav.signing.allow_unsigned_callback = lambda _mav, _msgid: False
+    mav.robust_parsing = True  # a refused frame is BAD_DATA, not the end of its datagram
 
-    def __init__(self, port: int, target: int, *, sysid: int = 255) -> None:
+
+class TinyOcu:
+    """GCS (sysid 255, compid 190) on ``udpout:127.0.0.1:port``; reads on a thread. With
+    ``key`` it signs everything and hears only what is signed with that key."""
+
+    def __init__(
+        self, port: int, target: int, *, sysid: int = 255, key: bytes | None = None
+    ) -> None:
         self.target = target
         self.m = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=190
         )
         self.mav = M.MAVLink(self.m, srcSystem=sysid, srcComponent=190)
+        if key is not None:
+            sign(self.mav, key)
         self.heard: list[Heard] = []
         self._cv = threading.Condition()
         self._stop = threading.Event()
