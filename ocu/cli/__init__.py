@@ -9,6 +9,7 @@ import typer
 from ocu.cli.demo import demo_command
 from ocu.cli.plan import plan_command
 from ocu.cli.serve import serve_command
+from ocu.cli.soak import soak_command
 from ocu.errors import OcuError
 
 app = typer.Typer(
@@ -21,6 +22,7 @@ app = typer.Typer(
 app.command("plan")(plan_command)
 app.command("serve")(serve_command)
 app.command("demo")(demo_command)
+app.command("soak")(soak_command)
 
 
 @app.callback()

@@ -5,7 +5,9 @@ Each agent's flight log (JSON lines, wall-clock ``t``) records every leg it star
 first one. The planned path of a leg is :class:`ocu.safety.route.Routes`' (straight circulation
 legs; access legs up or down above the pad), so a true position's distance from it is the
 cross-track error the certificate's corridor must cover. Samples a drone flies without a
-planned path (before its first leg, or an emergency return from mid-leg) are counted apart.
+planned path (before its first leg, or an emergency return from mid-leg) are counted apart, as
+are legs begun far from their planned path: a spare replacing a lost drone takes off where it
+stands, not at the lost drone's pad, so its launch leg is a path no certificate covered.
 """
 
 from __future__ import annotations
@@ -20,6 +22,9 @@ import numpy as np
 from ocu.planning.geodesy import FloatArray
 from ocu.safety.route import Routes
 from ocu.soak.truth import Truth
+
+#: a leg whose first sample is this far from its planned path was begun somewhere else
+START_OFF_M = 15.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +79,7 @@ class Corridor:
     outside_s: dict[int, float] = field(default_factory=dict)
     tracked_s: dict[int, float] = field(default_factory=dict)
     unplanned_s: dict[int, float] = field(default_factory=dict)
+    off_start_s: dict[int, float] = field(default_factory=dict)
     p99_m: float = 0.0
 
     def as_dict(self) -> dict[str, object]:
@@ -87,6 +93,9 @@ class Corridor:
             "fraction_outside_corridor": round(outside / tracked, 6) if tracked else 0.0,
             "seconds_tracked": round(tracked, 1),
             "seconds_without_planned_path": round(sum(self.unplanned_s.values()), 1),
+            "seconds_on_legs_begun_off_their_path": {
+                str(s): round(v, 1) for s, v in sorted(self.off_start_s.items())
+            },
             "per_sysid": {
                 str(s): {
                     "max_m": round(self.max_m[s], 3),
@@ -107,7 +116,7 @@ def cross_track(
     errors: list[FloatArray] = []
     for sysid in truth.sysids:
         a = truth.column(sysid)
-        up = truth.airborne[:, a]
+        up = truth.airborne[:, a] & truth.alive[:, a]  # a killed airframe falls: not flown
         record = legs.get(sysid, [])
         starts = truth.sim_at_wall(np.array([r.wall for r in record])) if record else np.zeros(0)
         # index of the leg flown at each sample (-1: before the first leg)
@@ -120,10 +129,17 @@ def cross_track(
                 if li < 0
                 else routes.route(record[li].from_seq, record[li].to_seq, record[li].rule)
             )
-            if route is not None:
-                err[sel] = polyline_distance(truth.pos[sel, a], route.points)
+            if route is None:
+                continue
+            e = polyline_distance(truth.pos[sel, a], route.points)
+            if e[0] > START_OFF_M:  # begun far from its planned path: a spare launched away
+                out.off_start_s[sysid] = out.off_start_s.get(sysid, 0.0) + float(dt[sel].sum())
+                continue  # from its pad flies an unplanned path (counted apart, not as error)
+            err[sel] = e
         planned = up & ~np.isnan(err)
-        out.unplanned_s[sysid] = float(dt[up & np.isnan(err)].sum())
+        out.unplanned_s[sysid] = float(dt[up & np.isnan(err)].sum()) - out.off_start_s.get(
+            sysid, 0.0
+        )
         out.tracked_s[sysid] = float(dt[planned].sum())
         out.max_m[sysid] = float(np.nanmax(err)) if planned.any() else 0.0
         out.outside_s[sysid] = float(dt[planned & (err > corridor_m)].sum())

@@ -1,0 +1,75 @@
+"""``ocu soak``: fly the whole stand-in system with faults, faster than real time, and report."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ocu.errors import OcuError
+from ocu.soak.faults import FaultRates
+from ocu.soak.harness import Soak, SoakOptions
+from ocu.soak.report import build_report, render, write_report
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+
+
+def soak_command(
+    config: Annotated[Path, typer.Option("--config", "-c", help="mission TOML")] = DEFAULT_CONFIG,
+    workdir: Annotated[Path, typer.Option(help="recording, logs, database, report")] = Path(
+        "out/soak"
+    ),
+    minutes: Annotated[float, typer.Option(help="simulated minutes to fly")] = 20.0,
+    speedup: Annotated[float, typer.Option(help="simulated seconds per second")] = 20.0,
+    spares: Annotated[int, typer.Option(help="spare airframes (one per kill)")] = 1,
+    seed: Annotated[int, typer.Option(help="seed of the airframes, noise and fault plan")] = 1,
+    kills: Annotated[int, typer.Option(help="airframes killed in the air")] = 1,
+    link_cuts: Annotated[int, typer.Option(help="ground links cut for a while")] = 2,
+    lossy_links: Annotated[int, typer.Option(help="ground links dropping --loss %")] = 2,
+    loss: Annotated[float, typer.Option(help="packet loss of a lossy link, percent")] = 30.0,
+    ocu_kills: Annotated[int, typer.Option(help="times `ocu serve` is SIGKILLed")] = 1,
+    battery_wh: Annotated[
+        tuple[float, float], typer.Option(help="airframe batteries, uniform in MIN MAX Wh")
+    ] = (60.0, 110.0),
+    wind: Annotated[float, typer.Option(help="steady wind up to this speed, m/s")] = 5.0,
+    gust: Annotated[float, typer.Option(help="gusts, 1-sigma m/s")] = 1.0,
+    gps_noise: Annotated[
+        tuple[float, float], typer.Option(help="GPS error, 1-sigma m, uniform in MIN MAX")
+    ] = (0.2, 0.8),
+) -> None:
+    """Fly sitl + agents + `ocu serve` with random launches and faults; report from the recording.
+
+    Exits 1 when a criterion fails (separation, coverage after a loss, commands or data lost,
+    recovery after a SIGKILL over 5 s), 2 on bad input."""
+    if minutes <= 0 or speedup <= 0:
+        raise OcuError("--minutes and --speedup must be positive")
+    if not 0 <= loss <= 100:
+        raise OcuError(f"--loss is a percentage within 0..100, got {loss}")
+    if min(kills, link_cuts, lossy_links, ocu_kills, spares) < 0:
+        raise OcuError("counts of faults and spares cannot be negative")
+    if min(wind, gust, *gps_noise) < 0 or gps_noise[0] > gps_noise[1]:
+        raise OcuError("--wind, --gust and --gps-noise cannot be negative (and MIN <= MAX)")
+    if not 0 < battery_wh[0] <= battery_wh[1]:
+        raise OcuError(f"--battery-wh needs 0 < MIN <= MAX, got {battery_wh[0]} {battery_wh[1]}")
+    logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(message)s")
+    opts = SoakOptions(
+        mission_path=config, workdir=workdir, sim_s=minutes * 60.0, speedup=speedup,
+        spares=spares, seed=seed, battery_wh=battery_wh, wind_mps=wind, gust_mps=gust,
+        gps_noise_m=gps_noise,
+        rates=FaultRates(kills=kills, link_cuts=link_cuts, lossy_links=lossy_links,
+                         loss_percent=loss, ocu_kills=ocu_kills),
+    )  # fmt: skip
+    soak = Soak(opts)
+    try:
+        soak.start()
+        journal = soak.run()
+    finally:
+        soak.stop()
+    report = build_report(soak, journal)
+    path = write_report(report, workdir)
+    typer.echo(render(report))
+    typer.echo(f"report: {path}")
+    if not report["passed"]:
+        raise typer.Exit(1)

@@ -1,0 +1,154 @@
+"""The soak report: every figure computed from the recording and the journal, and a verdict.
+
+Criteria (the paper's promise and the OCU's): no two airborne drones ever closer than the
+configured separation; every vertex still visited in the round after each loss; no command the
+OCU accepted without its effect; nothing the OCU ever reported missing from its database after
+a crash; every restart knows every flying drone again within 5 s. The cross-track figures are
+reported against the corridor the certificate assumed, as a finding rather than a criterion:
+they measure the stand-in autopilot's tracking as much as the OCU.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ocu.safety.clearance import Clearance
+from ocu.safety.route import Routes
+from ocu.soak.corridor import cross_track, read_legs
+from ocu.soak.harness import Journal, Soak
+from ocu.soak.revisit import coverage_after, revisit_gaps, visit_times
+from ocu.soak.separation import min_separation
+from ocu.soak.truth import load_truth
+
+RECOVERY_LIMIT_S = 5.0
+
+
+def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
+    o, plan = soak.opts, soak.plan
+    cfg = plan.config
+    truth = load_truth(soak.record_path, plan.frame)
+    sep = min_separation(truth, cfg.separation_m)
+    legs = {s: read_legs(o.workdir / f"agent_{s}.flight.jsonl") for s in truth.sysids}
+    corridor = cross_track(truth, Routes.of(plan), legs, cfg.corridor_m)
+    radius = 5.0
+    visits = visit_times(truth, plan, radius_m=radius)
+    revisits = revisit_gaps(
+        visits, truth, drones=plan.drones, round_s=soak.round_s,
+        staggered_s=soak.schedule.worst_revisit_s, radius_m=radius,
+    )  # fmt: skip
+    window = 1.25 * soak.round_s
+    after_loss = []
+    for loss in journal.losses:
+        missed = coverage_after(visits, loss["sim_s"], window)
+        judged = loss["sim_s"] + window <= truth.sim[-1]
+        after_loss.append({
+            **loss, "window_s": round(window, 1), "judged": judged,
+            "vertices_missed": [f"{c}:{j}" for c, j in missed],
+        })  # fmt: skip
+    lost_cmds = [c for c in journal.commands if c["status"] == 200 and c["effect"] != "airborne"
+                 and c["effect"] != "airframe lost first"]  # fmt: skip
+    recoveries = [r["recovered_s"] for r in journal.restarts]
+    certificate = Clearance.build(plan).report()
+    checks = {
+        "separation": sep.min_m >= cfg.separation_m,
+        "coverage_after_loss": all(not a["vertices_missed"] for a in after_loss if a["judged"]),
+        "commands_lost": not lost_cmds,
+        "data_lost": not journal.missing_events and not journal.changed_events
+        and all(r["integrity"] == "ok" for r in journal.restarts),
+        "recovery_within_5s": all(r is not None and r <= RECOVERY_LIMIT_S for r in recoveries),
+    }  # fmt: skip
+    return {
+        "run": {
+            "mission": str(o.mission_path),
+            "drones": plan.drones,
+            "spares": o.spares,
+            "seed": o.seed,
+            "sim_s": round(journal.sim_s, 1),
+            "wall_s": round(journal.wall_s, 1),
+            "speedup_asked": o.speedup,
+            "speedup_achieved": round(journal.sim_s / journal.wall_s, 2) if journal.wall_s else 0,
+            "samples": truth.samples,
+            "airframes": len(truth.sysids),
+        },
+        "plan": {
+            "certified_clearance_m": round(certificate.min_m, 3),
+            "separation_m": cfg.separation_m,
+            "corridor_m": cfg.corridor_m,
+            "round_s": round(soak.round_s, 1),
+        },
+        "separation": sep.as_dict(),
+        "corridor": corridor.as_dict(),
+        "revisits": revisits.as_dict(),
+        "coverage_after_loss": after_loss,
+        "commands": {
+            "issued": len(journal.commands),
+            "accepted": sum(1 for c in journal.commands if c["status"] == 200),
+            "lost": lost_cmds,
+            "refused": [c for c in journal.commands if c["status"] != 200],
+            "calls_meeting_a_dead_ocu": journal.unreachable,
+        },
+        "ocu_restarts": journal.restarts,
+        "database": {
+            "events_seen": len(journal.events),
+            "missing_events": journal.missing_events,
+            "changed_events": journal.changed_events,
+        },
+        "faults": journal.actions,
+        "checks": checks,
+        "passed": all(checks.values()),
+    }
+
+
+def render(report: dict[str, Any]) -> str:
+    """The report as text an operator reads."""
+    r, p, s, c = report["run"], report["plan"], report["separation"], report["corridor"]
+    v, cmd, db = report["revisits"], report["commands"], report["database"]
+    lines = [
+        f"soak: {r['drones']} drones + {r['spares']} spares, {r['sim_s']:.0f} s simulated in "
+        f"{r['wall_s']:.0f} s (x{r['speedup_achieved']}), seed {r['seed']}",
+        f"plan: certified clearance {p['certified_clearance_m']} m, separation "
+        f"{p['separation_m']} m, corridor {p['corridor_m']} m, round {p['round_s']} s",
+        f"min separation flown: {s['min_m']} m (sysids {s['pair_sysids']} at "
+        f"{s['at_sim_s']} s, altitudes {s['altitudes_m']} m); pair-seconds below "
+        f"{s['separation_m']} m: {s['pair_seconds_below_separation']}",
+        f"cross-track: max {c['max_cross_track_m']} m, p99 {c['p99_cross_track_m']} m; "
+        f"{c['seconds_outside_corridor']} s outside the {c['corridor_m']} m corridor "
+        f"({100 * c['fraction_outside_corridor']:.3f} % of {c['seconds_tracked']} s tracked); "
+        f"{c['seconds_without_planned_path']} s without a planned path",
+        f"revisits: worst gap {v['worst_gap_s']} s (with the whole fleet up "
+        f"{v['worst_gap_full_fleet_s']} s = {v['worst_full_fleet_over_round']} x the round "
+        f"{v['theory_round_s']} s; staggered theory {v['theory_staggered_worst_s']} s); "
+        f"never visited: {v['never_visited'] or 'none'}",
+    ]
+    for a in report["coverage_after_loss"]:
+        missed = a["vertices_missed"] or "none"
+        judged = "" if a["judged"] else " (run ended inside the window)"
+        lines.append(
+            f"loss of drone {a['drone']} (airframe {a['sysid']}) at {a['sim_s']:.0f} s: "
+            f"vertices unvisited in the next {a['window_s']} s: {missed}{judged}"
+        )
+    lines.append(
+        f"commands: {cmd['issued']} issued, {cmd['accepted']} accepted, {len(cmd['lost'])} lost, "
+        f"{len(cmd['refused'])} refused; {cmd['calls_meeting_a_dead_ocu']} calls met a dead OCU"
+    )
+    for rs in report["ocu_restarts"]:
+        lines.append(
+            f"OCU SIGKILL at {rs['sim_s']} s: down {rs['down_wall_s']} s, database "
+            f"{rs['integrity']}, every flying drone known again after {rs['recovered_s']} s"
+        )
+    lines.append(
+        f"database: {db['events_seen']} events seen, {len(db['missing_events'])} missing, "
+        f"{len(db['changed_events'])} changed"
+    )
+    verdict = ", ".join(f"{k} {'ok' if ok else 'FAILED'}" for k, ok in report["checks"].items())
+    lines.append(f"verdict: {'PASS' if report['passed'] else 'FAIL'} ({verdict})")
+    return "\n".join(lines)
+
+
+def write_report(report: dict[str, Any], workdir: Path) -> Path:
+    import json
+
+    path = workdir / "soak-report.json"
+    path.write_text(json.dumps(report, indent=1, default=str), encoding="utf-8")
+    return path
