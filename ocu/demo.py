@@ -2,7 +2,9 @@
 spares, each on its plan pad), one onboard agent process per vehicle, and the OCU service.
 
 Processes are started here and ended here, by PID. Used by ``ocu demo`` and by the end-to-end
-tests, so both run the same wiring.
+tests, so both run the same wiring. With a ``signing_key`` every link is MAVLink 2 signed: the
+key goes (hex, mode 0600) to ``workdir/signing.key``, into every sitl vehicle, to every agent
+(``--signing-key``) and to the OCU (``signing_key_file``).
 """
 
 from __future__ import annotations
@@ -49,6 +51,14 @@ def free_block(width: int) -> int:
     raise RuntimeError("no free block of UDP ports on 127.0.0.1")
 
 
+def _write_private(path: Path, text: str) -> None:
+    """Write ``text`` to a file only its owner can read (mode 0600, also if it existed)."""
+    fd = os.open(path, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o600)
+    os.fchmod(fd, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(text)
+
+
 @dataclass
 class DemoStack:
     """The processes of a demo. ``start`` writes configs to ``workdir`` and launches them."""
@@ -62,6 +72,7 @@ class DemoStack:
     #: per airframe (index g), sitl settings on top of ``vehicle_overrides`` (speeds, wind...)
     per_vehicle: list[dict[str, object]] = field(default_factory=list)
     sitl_args: list[str] = field(default_factory=list)  #: more ``python -m sitl`` flags
+    signing_key: bytes | None = field(default=None, repr=False)  #: 32 bytes: sign every link
     procs: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
     mavlink_port: int = 0
     control_port: int = 0
@@ -70,6 +81,10 @@ class DemoStack:
     @property
     def vehicles(self) -> int:
         return build_plan(self.mission).drones + self.spares
+
+    @property
+    def signing_key_file(self) -> Path:
+        return self.workdir / "signing.key"
 
     def sitl_config(self) -> dict[str, object]:
         plan = build_plan(self.mission)
@@ -93,13 +108,21 @@ class DemoStack:
             v.update(self.vehicle_overrides)
             if g < len(self.per_vehicle):
                 v.update(self.per_vehicle[g])
+            if self.signing_key is not None:
+                v["signing_key"] = self.signing_key.hex()
             vehicles.append(v)
         return {"vehicle": vehicles}
 
     def start(self) -> DemoStack:
         self.workdir.mkdir(parents=True, exist_ok=True)
         cfg = self.workdir / "sitl.json"
-        cfg.write_text(json.dumps(self.sitl_config(), indent=1))
+        signed: list[str] = []
+        if self.signing_key is not None:
+            if len(self.signing_key) != 32:
+                raise ValueError(f"a signing key is 32 bytes, not {len(self.signing_key)}")
+            _write_private(self.signing_key_file, self.signing_key.hex() + "\n")
+            signed = ["--signing-key", str(self.signing_key_file)]
+        _write_private(cfg, json.dumps(self.sitl_config(), indent=1))  # may hold the key
         self.mavlink_port, self.control_port = free_udp_ports(2)
         self.base_port = free_block(10 * self.vehicles)
         log = (self.workdir / "sitl.log").open("ab")
@@ -141,6 +164,7 @@ class DemoStack:
                     f"udpout:127.0.0.1:{self.base_port + 10 * i + 1}",
                     "--log",
                     str(self.workdir / f"agent_{i + 1}.flight.jsonl"),
+                    *signed,
                 ],
                 stdout=alog,
                 stderr=subprocess.STDOUT,
@@ -149,11 +173,14 @@ class DemoStack:
 
     def service_overrides(self) -> dict[str, object]:
         """Settings for the OCU that flies this stack."""
-        return {
+        out: dict[str, object] = {
             "mavlink": [f"udpin:127.0.0.1:{self.mavlink_port}"],
             "recharger": f"sitl:127.0.0.1:{self.control_port}",
             "time_scale": self.speedup,
         }
+        if self.signing_key is not None:
+            out["signing_key_file"] = str(self.signing_key_file)
+        return out
 
     def stop(self) -> None:
         for proc in self.procs.values():

@@ -91,25 +91,28 @@ class ServiceSettings(BaseSettings):
         return token
 
     def signing_key(self) -> bytes | None:
-        """The MAVLink 2 signing key, by the rule sitl and MAVProxy use: 64 hex digits are the
-        32-byte key itself, anything else is a passphrase whose SHA-256 is the key."""
+        """The MAVLink 2 signing key of ``signing_key_file`` (see :func:`read_signing_key`)."""
         if self.signing_key_file is None:
             return None
+        return read_signing_key(self.signing_key_file)
+
+
+def read_signing_key(path: Path) -> bytes:
+    """A MAVLink 2 signing key file, by the rule sitl, the agent and MAVProxy use: 64 hex digits
+    are the 32-byte key itself, anything else is a passphrase whose SHA-256 is the key."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"cannot read the signing key {path}: {exc}") from None
+    text = raw.strip()
+    if len(text) == 64:
         try:
-            raw = self.signing_key_file.read_bytes()
-        except OSError as exc:
-            raise ConfigError(
-                f"cannot read the signing key {self.signing_key_file}: {exc}"
-            ) from None
-        text = raw.strip()
-        if len(text) == 64:
-            try:
-                return bytes.fromhex(text.decode("ascii"))
-            except (UnicodeDecodeError, ValueError):
-                pass
-        if not text:
-            raise ConfigError(f"the signing key file {self.signing_key_file} is empty")
-        return hashlib.sha256(text).digest()
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    if not text:
+        raise ConfigError(f"the signing key file {path} is empty")
+    return hashlib.sha256(text).digest()
 
 
 def load_service(path: Path | None, overrides: dict[str, Any] | None = None) -> ServiceSettings:

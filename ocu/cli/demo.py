@@ -15,7 +15,7 @@ from ocu.api import create_app
 from ocu.config import load_mission
 from ocu.demo import DemoStack
 from ocu.service.ocu import OcuService
-from ocu.settings import load_service
+from ocu.settings import load_service, read_signing_key
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
 
@@ -28,11 +28,23 @@ def demo_command(
     spares: Annotated[int, typer.Option(help="spare airframes at the site")] = 1,
     launch: Annotated[bool, typer.Option(help="launch every drone on the schedule")] = True,
     duration: Annotated[float, typer.Option(help="stop after this many seconds (0: never)")] = 0,
+    signing_key: Annotated[
+        Path | None,
+        typer.Option(
+            "--signing-key",
+            metavar="FILE",
+            help="MAVLink 2 signing key file (64 hex digits, or a passphrase): every link of "
+            "the demo is signed with it",
+        ),
+    ] = None,
 ) -> None:
     """Start simulated drones (sitl), their onboard agents and the OCU, all on 127.0.0.1."""
     mission = load_mission(config)
+    key = read_signing_key(signing_key) if signing_key is not None else None
     logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(message)s")
-    stack = DemoStack(mission=mission, workdir=workdir, spares=spares, speedup=speedup)
+    stack = DemoStack(
+        mission=mission, workdir=workdir, spares=spares, speedup=speedup, signing_key=key
+    )
     try:
         stack.start()
         settings = load_service(
@@ -49,6 +61,8 @@ def demo_command(
         typer.echo(f"OCU: http://127.0.0.1:{port}/  API docs: http://127.0.0.1:{port}/docs")
         typer.echo(f"API token: {settings.token()}  (also in {workdir / 'ocu-state.sqlite.token'})")
         typer.echo(f"{stack.vehicles} simulated vehicles at x{speedup:g}; logs in {workdir}")
+        if key is not None:
+            typer.echo(f"every link MAVLink 2 signed (key in {stack.signing_key_file})")
         if launch:
             deadline = time.monotonic() + 30.0
             while len(ocu.fleet.airframes) < stack.vehicles and time.monotonic() < deadline:
