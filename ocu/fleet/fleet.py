@@ -42,6 +42,7 @@ class Fleet:
         self._agent_handler = agent_handler
         self.on_position = on_position
         self.airframes: dict[int, Airframe] = {}
+        self._expected: dict[int, float] = {}  #: sysid -> since when, for airframes not yet heard
         self.lock = threading.Lock()
         self.messages = 0
         self._autopilot: dict[str, Callable[[Airframe, Message, float], None]] = {
@@ -82,10 +83,29 @@ class Fleet:
             if fn is _position and self.on_position is not None:
                 self.on_position(af, now)
 
+    def expect(self, sysids: list[int]) -> None:
+        """Airframes that should be out there (bound to drones, from the database after a
+        restart): one never heard within the timeout is reported lost like a silent one, so a
+        drone that died while the OCU was down does not go unnoticed."""
+        now = self._clock()
+        for s in sysids:
+            if s not in self.airframes:
+                self._expected.setdefault(s, now)
+
     def sweep(self) -> list[Airframe]:
         """Mark airframes silent for longer than the timeout as lost; return the newly lost."""
         now = self._clock()
         newly = []
+        for sysid, since in list(self._expected.items()):
+            if sysid in self.airframes:
+                del self._expected[sysid]
+            elif now - since > self.lost_after_s:
+                del self._expected[sysid]
+                with self.lock:
+                    af = self.airframes.setdefault(sysid, Airframe(sysid=sysid, first_seen=since))
+                af.last_seen = since
+                af.lost = True
+                newly.append(af)
         for af in list(self.airframes.values()):
             silent = now - max(af.last_seen, af.agent.last_seen) > self.lost_after_s
             if silent and not af.lost:
