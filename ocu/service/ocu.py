@@ -1,7 +1,9 @@
 """The OCU service object: owns the database, plan book, links, fleet and Algorithm 1.
 
 Routes call its methods; its background thread watches the fleet (lost airframes) and runs
-the launch schedule. Everything it decides is written to the event log.
+the launch schedule. Everything it decides is written to the event log. After a restart (the
+log holds an earlier run) it says once, as a ``recovered`` event, when every bound drone is
+heard again and how many seconds after the start that was.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ class OcuService:
         self.started_at = time.time()
         self.db = Database(settings.db_path)
         self.events = EventLog(self.db)
+        self._recovered = not self.db.events(limit=1)  #: a fresh database: nothing to recover
         self.planbook = PlanBook(self.db, self.events, mission)
         decoder = AgentDecoder(reached=self._reached, said=self._said)
         self.fleet = Fleet(lost_after_s=settings.lost_after_s, agent_handler=decoder)
@@ -116,9 +119,31 @@ class OcuService:
                     )
                     self.safety.gone(af.sysid, time.time())
                 self.controller.tick()
+                if not self._recovered:
+                    self._check_recovered()
                 self._save_signing_timestamp()
             except Exception:  # the watcher must survive anything
                 log.exception("watch loop")
+
+    def _check_recovered(self) -> None:
+        """After a restart: once every bound drone is heard again (a position from its autopilot
+        and a state from its agent), log how long it took, once."""
+        states: dict[str, str] = {}
+        for d, sysid in self.bindings().items():
+            af = self.fleet.get(sysid)
+            if af is None or af.lost or not af.position_time or af.agent.state == "unknown":
+                return
+            states[str(d)] = af.agent.state
+        self._recovered = True
+        took = time.time() - self.started_at
+        airborne = sum(1 for d in self.bindings() if self.controller.airborne(d))
+        self.events.emit(
+            "info",
+            "recovered",
+            f"fleet recovered {took:.1f} s after the restart: {len(states)} drones heard, "
+            f"{airborne} in the air",
+            data={"seconds": round(took, 3), "states": states},
+        )
 
     def _save_signing_timestamp(self, *, force: bool = False) -> None:
         """Persist the outgoing signing timestamp (every 5 s, and at stop) so a restart never
