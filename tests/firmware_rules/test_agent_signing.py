@@ -11,19 +11,14 @@
 from __future__ import annotations
 
 import hashlib
-import select
-import socket
-import struct
 import subprocess
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
+from agent_bench import SYSID, Bench, unknown_frame
 from agent_helpers import (
     REPO,
     AgentProc,
@@ -37,7 +32,7 @@ from agent_helpers import (
     vehicle_entries,
     wait_until,
 )
-from agent_ocu import AGENT, TinyOcu, sign
+from agent_ocu import AGENT, TinyOcu
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from firmware_rules import AgentState
@@ -46,7 +41,6 @@ _, TABLE = plan_and_table()
 PASSPHRASE = "circulant swarm test passphrase"
 KEY = hashlib.sha256(PASSPHRASE.encode()).digest()  # what sitl and the agent make of it
 WRONG = bytes(32)
-SYSID = 7
 S = AgentState
 
 
@@ -82,138 +76,6 @@ def test_a_signed_agent_takes_its_id_by_param_set_and_flies(tmp_path: Path) -> N
 
 
 # ------------------------------------------------------------------ a third party, directly
-@dataclass(frozen=True, slots=True)
-class Heard:
-    t: float
-    msg: Any
-
-
-class Bench:
-    """The far end of an agent listening on ``udpin:127.0.0.1:port``: one UDP socket that
-    plays its autopilot (system 7, signed HEARTBEAT at 10 Hz) and lets anyone inject frames
-    as whoever they like, signed with any key or none. It hears (and checks with the key)
-    everything the agent sends."""
-
-    def __init__(self, port: int, key: bytes) -> None:
-        self.addr = ("127.0.0.1", port)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.rx = self.codec(0, 0, key)
-        self.autopilot = self.codec(SYSID, 1, key)
-        self.heard: list[Heard] = []
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    @staticmethod
-    def codec(sysid: int, compid: int, key: bytes | None, *, stamp: int | None = None) -> Any:
-        mav = M.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        if key is not None:
-            sign(mav, key)
-            if stamp is not None:
-                mav.signing.timestamp = stamp
-        return mav
-
-    def send(self, mav: Any, msg: Any) -> None:
-        with self._lock:
-            buf = msg.pack(mav)
-            mav.seq = (mav.seq + 1) & 0xFF
-            self.sock.sendto(buf, self.addr)
-
-    def send_raw(self, data: bytes) -> None:
-        self.sock.sendto(data, self.addr)
-
-    def _run(self) -> None:
-        next_hb = 0.0
-        while not self._stop.is_set():
-            if time.monotonic() >= next_hb:
-                next_hb = time.monotonic() + 0.1
-                self.send(self.autopilot, M.MAVLink_heartbeat_message(
-                    M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0,
-                    M.MAV_STATE_STANDBY, 3,
-                ))  # fmt: skip
-            if not select.select([self.sock], [], [], 0.02)[0]:
-                continue
-            data = self.sock.recv(65536)
-            msgs = self.rx.parse_buffer(data) or []
-            now = time.time()
-            with self._lock:
-                self.heard += [Heard(now, m) for m in msgs if m.get_type() != "BAD_DATA"]
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        self.sock.close()
-
-    # ------------------------------------------------------------------------- queries
-    def mark(self) -> int:
-        with self._lock:
-            return len(self.heard)
-
-    def since(self, mark: int, kind: str) -> list[Any]:
-        with self._lock:
-            return [h.msg for h in self.heard[mark:] if h.msg.get_type() == kind]
-
-    def expect(
-        self, kind: str, mark: int, timeout: float, cond: Callable[[Any], bool] = lambda m: True
-    ) -> Any | None:
-        deadline = time.monotonic() + timeout
-        while True:
-            got = [m for m in self.since(mark, kind) if m.get_srcComponent() == AGENT and cond(m)]
-            if got:
-                return got[0]
-            if time.monotonic() > deadline:
-                return None
-            time.sleep(0.02)
-
-    def state(self) -> int | None:
-        hb = self.expect("HEARTBEAT", self.mark(), 3.0)
-        return None if hb is None else int(hb.custom_mode)
-
-    def param(self, gcs: Any, name: str) -> float | None:
-        mark = self.mark()
-        self.send(gcs, M.MAVLink_param_request_read_message(SYSID, AGENT, name.encode(), -1))
-        pv = self.expect("PARAM_VALUE", mark, 1.0, lambda p: p.param_id == name)
-        return None if pv is None else float(pv.param_value)
-
-    def set_param(self, mav: Any, name: str, value: float) -> None:
-        self.send(mav, M.MAVLink_param_set_message(
-            SYSID, AGENT, name.encode(), value, M.MAV_PARAM_TYPE_REAL32
-        ))  # fmt: skip
-
-    def command(self, mav: Any, cmd: int) -> None:
-        self.send(mav, M.MAVLink_command_long_message(SYSID, AGENT, cmd, 0, 0, 0, 0, 0, 0, 0, 0))
-
-    def acks(self, mark: int, cmd: int) -> list[Any]:
-        return [a for a in self.since(mark, "COMMAND_ACK") if a.command == cmd]
-
-    def upload(self, gcs: Any, items: list[Any]) -> int | None:
-        """A plain mission upload (no loss here): the final MISSION_ACK type."""
-        mark = self.mark()
-        self.send(gcs, M.MAVLink_mission_count_message(SYSID, AGENT, len(items), 0))
-        deadline = time.monotonic() + 10.0
-        answered = -1
-        while time.monotonic() < deadline:
-            for m in self.since(mark, "MISSION_REQUEST_INT"):
-                if m.seq > answered:
-                    answered = m.seq
-                    self.send(gcs, items[m.seq])
-            acks = self.since(mark, "MISSION_ACK")
-            if acks:
-                return int(acks[-1].type)
-            time.sleep(0.01)
-        return None
-
-
-def unknown_frame(sysid: int, compid: int) -> bytes:
-    """An unsigned MAVLink 2 frame of message id 60000, which the dialect does not know."""
-    payload = b"\x01\x02\x03\x04"
-    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, sysid, compid, 60000 & 0xFFFF,
-                         60000 >> 16)  # fmt: skip
-    return header + payload + b"\x00\x00"
-
-
 @pytest.fixture
 def bench(tmp_path: Path) -> Iterator[tuple[Bench, AgentProc]]:
     key_file = tmp_path / "swarm.key"
