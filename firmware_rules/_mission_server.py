@@ -11,15 +11,28 @@ Upload (OCU -> agent)::
 - An item that is not answered within 250 ms is requested again; after 5 unanswered requests
   (1.5 s) the upload ends with ``MAV_MISSION_OPERATION_CANCELLED``.
 - A duplicate of an earlier item is ignored and the expected one re-requested; an item ahead
-  of the expected one gets ``MAV_MISSION_INVALID_SEQUENCE`` (the upload goes on).
+  of the expected one gets ``MAV_MISSION_INVALID_SEQUENCE`` (the upload goes on). Items from
+  anyone but the uploader of the current transfer are ignored.
+- Two *different* items for one seq within an upload mean items of two transfers met (a stale
+  item of an earlier, abandoned upload taken for the requested one, or arriving after it):
+  the upload ends with ``MAV_MISSION_ERROR`` and a warning, and the table in force stays.
 - A bad item ends the upload with its code (``check_item``): ``MAV_MISSION_UNSUPPORTED``
   (not NAV_WAYPOINT), ``MAV_MISSION_UNSUPPORTED_FRAME``, ``MAV_MISSION_INVALID_PARAM5_X`` /
   ``6_Y`` / ``7``. ``count`` above the capacity gets ``MAV_MISSION_NO_SPACE``; a second
   uploader while one is active gets ``MAV_MISSION_DENIED``; a complete table that does not fit
   the drone's layout (when SWARM_K/N/ID are set) gets ``MAV_MISSION_INVALID``.
 - A complete, valid table is stored at once (``MAV_MISSION_ACCEPTED``); the agent flies it from
-  its next leg boundary. A repeated last item after the final ACK gets the ACK again.
+  its next leg boundary. The last item repeated after the final ACK gets that ACK again; a
+  *different* last item gets no ACK but a warning that the stored table may mix two uploads.
+- Every MISSION_COUNT (and MISSION_CLEAR_ALL, and an upload timing out) starts clean: the final
+  ACK of an earlier upload is never repeated after it.
 - ``count = 0`` or MISSION_CLEAR_ALL clears the table, refused (``MAV_MISSION_DENIED``) in flight.
+
+What cannot be told apart without a transfer id: a stale item of an earlier upload that
+arrives for the requested seq while the current uploader's own answer is lost (or, for the last
+item, arrives later than the ACK), and a delayed duplicate MISSION_COUNT (it restarts the
+upload, as a deliberate restart does). The OCU's read-back (and ``TABLE_CRC`` in the report)
+is what catches those.
 
 Read-back (OCU -> agent): MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT(seq) ->
 MISSION_ITEM_INT (MISSION_REQUEST -> MISSION_ITEM with float lat/lon); a seq past the end
@@ -90,7 +103,8 @@ class MissionServer:
         self.retries = retries
         self.stored: Table | None = None
         self._up: _Upload | None = None
-        self._last_done: tuple[tuple[int, int], int, int] | None = None  # src, last seq, result
+        #: the end of the last upload: its uploader, the item that ended it, the final result
+        self._last_done: tuple[tuple[int, int], Item, int] | None = None
 
     @property
     def receiving(self) -> bool:
@@ -116,7 +130,7 @@ class MissionServer:
         if up is not None and up.src != src:
             self._ack(src, M.MAV_MISSION_DENIED)
             return
-        self._up = None
+        self._up, self._last_done = None, None
         count = int(msg.count)
         if count == 0:
             self._clear(src)
@@ -131,13 +145,14 @@ class MissionServer:
         up = self._up
         seq = int(msg.seq)
         if up is None or up.src != src:
-            done = self._last_done
-            if done is not None and done[0] == src and done[1] == seq:
-                self._ack(src, done[2])  # our final ACK was lost: say it again
+            self._late_item(_item(msg), src)
             return
         expected = len(up.items)
         if seq < expected:
-            self._request(now)
+            if _item(msg) != up.items[seq]:
+                self._mixed(up, seq)
+                return
+            self._request(now)  # a duplicate: ask again for the one we want
             return
         if seq > expected:
             self._ack(src, M.MAV_MISSION_INVALID_SEQUENCE)
@@ -148,22 +163,42 @@ class MissionServer:
         if result != M.MAV_MISSION_ACCEPTED:
             self._up = None
             self._notify(M.MAV_SEVERITY_WARNING, f"table item {seq} refused (result {result})")
-            self._finish(src, seq, result)
+            self._finish(src, item, result)
             return
         up.items.append(item)
         if len(up.items) < up.count:
             self._request(now)
             return
+        self._complete(up, item)
+
+    def _complete(self, up: _Upload, last: Item) -> None:
         self._up = None
         table = Table(tuple(up.items))
         verdict = self._check(table)
         if verdict is not None:
             self._notify(M.MAV_SEVERITY_WARNING, f"table refused: {verdict[1]}")
-            self._finish(src, seq, verdict[0])
+            self._finish(up.src, last, verdict[0])
             return
         self.stored = table
         self._on_table(table)
-        self._finish(src, seq, M.MAV_MISSION_ACCEPTED)
+        self._finish(up.src, last, M.MAV_MISSION_ACCEPTED)
+
+    def _mixed(self, up: _Upload, seq: int) -> None:
+        """Two different items ``seq`` in one upload: items of two transfers met."""
+        self._up, self._last_done = None, None
+        self._notify(M.MAV_SEVERITY_WARNING, f"mixed uploads: refused at item {seq}")
+        self._ack(up.src, M.MAV_MISSION_ERROR)
+
+    def _late_item(self, item: Item, src: tuple[int, int]) -> None:
+        """An item outside any upload of ``src``: only the one that ended its last upload."""
+        done = self._last_done
+        if done is None or done[0] != src or done[1].seq != item.seq:
+            return
+        if item == done[1]:
+            self._ack(src, done[2])  # our final ACK was lost: say it again
+            return
+        # a different copy of the item that completed the upload: one of them was stale
+        self._notify(M.MAV_SEVERITY_WARNING, f"item {item.seq} differs: table may be mixed")
 
     def _request_list(self, msg: mavlink.MAVLink_message, src: tuple[int, int], now: float) -> None:
         count = len(self.stored) if self.stored else 0
@@ -190,6 +225,7 @@ class MissionServer:
         self._send(reply)
 
     def _clear_all(self, msg: mavlink.MAVLink_message, src: tuple[int, int], now: float) -> None:
+        self._last_done = None
         self._clear(src)
 
     def _ack_in(self, msg: mavlink.MAVLink_message, src: tuple[int, int], now: float) -> None:
@@ -201,7 +237,7 @@ class MissionServer:
         if up is None or now - up.asked_at < self.item_timeout:
             return
         if up.retries >= self.retries:
-            self._up = None
+            self._up, self._last_done = None, None
             self._notify(M.MAV_SEVERITY_WARNING, f"table upload timed out at item {len(up.items)}")
             self._ack(up.src, M.MAV_MISSION_OPERATION_CANCELLED)
             return
@@ -230,8 +266,8 @@ class MissionServer:
         self._on_table(None)
         self._ack(src, M.MAV_MISSION_ACCEPTED)
 
-    def _finish(self, src: tuple[int, int], seq: int, result: int) -> None:
-        self._last_done = (src, seq, result)
+    def _finish(self, src: tuple[int, int], last: Item, result: int) -> None:
+        self._last_done = (src, last, result)
         self._ack(src, result)
 
     def _ack(self, src: tuple[int, int], result: int, mission_type: int = MISSION) -> None:
