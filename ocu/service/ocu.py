@@ -48,7 +48,9 @@ class OcuService:
         self.planbook = PlanBook(self.db, self.events, mission)
         decoder = AgentDecoder(reached=self._reached, said=self._said)
         self.fleet = Fleet(lost_after_s=settings.lost_after_s, agent_handler=decoder)
-        self.coverage = Coverage(self.db, self._vertex_keys(), time_scale=self.settings.time_scale)
+        self.coverage = Coverage(
+            self.db, self._vertex_keys(), time_scale=self.settings.time_scale, since=time.time()
+        )
         self.hub = LinkHub(
             settings.mavlink,
             sysid=settings.gcs_sysid,
@@ -87,6 +89,8 @@ class OcuService:
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> OcuService:
+        if not self._recovered:  # a restart: a bound airframe that stays silent is lost
+            self.fleet.expect(sorted(set(self.bindings().values())))
         self.hub.start()
         self._thread = threading.Thread(target=self._watch, name="ocu watch", daemon=True)
         self._thread.start()
@@ -260,4 +264,6 @@ class OcuService:
         self.safety.replan(self.planbook.mission.plan)
         self.db.clear_bindings()
         self.controller.reset(self._initial_bindings())
-        self.coverage = Coverage(self.db, self._vertex_keys(), time_scale=self.settings.time_scale)
+        self.coverage = Coverage(
+            self.db, self._vertex_keys(), time_scale=self.settings.time_scale, since=time.time()
+        )
