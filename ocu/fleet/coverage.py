@@ -2,7 +2,9 @@
 
 A vertex is visited low (j^1) by drone j mod k and high (j^2) by drone (j-1) mod k; either
 pass counts as a visit. The largest gap is the longest time between two consecutive visits
-seen since the mission started (persisted, so a restart keeps it).
+seen since the mission started (persisted, so a restart keeps it). The OCU sees no visit
+while it is down, so the first visit after a restart starts a fresh count rather than
+reporting the whole outage as a gap nobody measured.
 """
 
 from __future__ import annotations
@@ -38,9 +40,15 @@ class VertexCoverage:
 
 class Coverage:
     def __init__(
-        self, db: Database, vertices: list[tuple[int, int]], *, time_scale: float = 1.0
+        self,
+        db: Database,
+        vertices: list[tuple[int, int]],
+        *,
+        time_scale: float = 1.0,
+        since: float = 0.0,
     ) -> None:
         self._db = db
+        self.since = since  #: when this process began watching (gaps from before are unknown)
         self.time_scale = time_scale  #: mission seconds per wall second (gaps are reported so)
         self._lock = threading.Lock()
         self.vertices = {key: VertexCoverage(*key) for key in vertices}
@@ -57,7 +65,8 @@ class Coverage:
         if v is None:
             return
         with self._lock:
-            gap = None if v.last_at is None else at - v.last_at
+            seen = v.last_at is not None and v.last_at >= self.since
+            gap = at - v.last_at if seen and v.last_at is not None else None
             if gap is not None and gap > v.largest_gap_s:
                 v.largest_gap_s = gap
             v.record(level, drone, at)
