@@ -51,5 +51,5 @@ class EventLog:
             if q in self._subs:
                 self._subs.remove(q)
 
-    def recent(self, *, after: int = 0, limit: int = 200) -> list[Event]:
+    def recent(self, *, after: int | None = None, limit: int = 200) -> list[Event]:
         return self._db.events(after=after, limit=limit)

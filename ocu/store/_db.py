@@ -257,11 +257,12 @@ class Database:
             eid = int(cur.lastrowid or 0)
         return Event(eid, now, level, kind, message, drone, sysid, data)
 
-    def events(self, *, after: int = 0, limit: int = 200) -> list[Event]:
-        """The ``limit`` events after id ``after``, oldest first; with ``after`` 0 the newest
+    def events(self, *, after: int | None = None, limit: int = 200) -> list[Event]:
+        """The ``limit`` events after id ``after``, oldest first (``after=0``: from the very
+        first, so a reader can page through the whole log); without ``after`` the newest
         ``limit`` (the page a log view opens on)."""
         with self._lock:
-            if after > 0:
+            if after is not None:
                 rows = self._conn.execute(
                     "SELECT id, at, level, kind, message, drone, sysid, data FROM events "
                     "WHERE id>? ORDER BY id ASC LIMIT ?",

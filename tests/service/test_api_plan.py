@@ -89,6 +89,14 @@ def test_edit_accepted_and_rejected_then_survive_a_restart(ocu: OcuProcess) -> N
     assert _vertex(again, 2) == pytest.approx((lat + 2e-5, lon), abs=1e-9)
     assert again["clearance"]["min_m"] == pytest.approx(new_min)
     assert len(again["edits"]) == 1
+    # the log pages from its very first event (after=0), or opens on the newest (no after)
+    first = httpx.get(ocu.url + "/api/events", params={"after": 0, "limit": 2}).json()
+    assert [e["id"] for e in first] == [1, 2] and first[0]["kind"] == "plan"
+    newest = httpx.get(ocu.url + "/api/events", params={"limit": 2}).json()
+    every = httpx.get(ocu.url + "/api/events", params={"after": 0, "limit": 5000}).json()
+    assert [e["id"] for e in newest] == [e["id"] for e in every[-2:]] and len(every) > 4
+    rest = httpx.get(ocu.url + "/api/events", params={"after": 2, "limit": 5000}).json()
+    assert [e["id"] for e in first + rest] == [e["id"] for e in every]
 
 
 def test_live_stream_sends_drones_and_events(ocu: OcuProcess) -> None:

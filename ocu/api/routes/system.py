@@ -22,7 +22,13 @@ def health(ocu: Ocu) -> dict[str, Any]:
 @router.get("/events")
 def events(
     ocu: Ocu,
-    after: int = Query(0, ge=0, le=SQLITE_INT_MAX, description="only events with a larger id"),
+    after: int | None = Query(
+        None,
+        ge=0,
+        le=SQLITE_INT_MAX,
+        description="only events with a larger id, oldest first (0: page from the first "
+        "event); omitted: the newest `limit` events",
+    ),
     limit: int = Query(200, ge=1, le=5000),
 ) -> list[dict[str, Any]]:
     """The event log, oldest first."""

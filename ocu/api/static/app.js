@@ -303,7 +303,8 @@
   }
   async function catchUpEvents() {
     try {
-      const evs = await getJson(`/api/events?after=${state.lastEventId}&limit=500`);
+      const from = state.lastEventId ? `after=${state.lastEventId}&` : "";  // first: the newest
+      const evs = await getJson(`/api/events?${from}limit=500`);
       evs.forEach(addEvent);
     } catch (_) { /* retried on the next reconnect */ }
   }
