@@ -7,7 +7,6 @@ from pathlib import Path
 
 from ocu.export.geojson import plan_geojson
 from ocu.export.mission import drone_mission
-from ocu.export.plot import plot_plan
 from ocu.export.qgc import write_qgc
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.summary import PlannedMission, mission_json
@@ -29,5 +28,7 @@ def export_all(m: PlannedMission, directory: Path) -> list[Path]:
         written += write_qgc(
             directory, g, items, cruise_speed=cfg.cruise_speed_mps, hover_speed=cfg.cruise_speed_mps
         )
+    from ocu.export.plot import plot_plan  # matplotlib: 0.4 s to import, only when plotting
+
     written.append(plot_plan(m.plan, m.report, directory / "plan.png"))
     return written
