@@ -266,7 +266,10 @@ class Soak:
             sysid = self.binding[act.drone]
             state = self.truth(sysid)
             if not (state["alive"] and state["airborne"]) or act.drone in self.to_replace:
-                return later if now_sim < self.opts.sim_s - 2 * self.round_s else None
+                if now_sim + 10.0 < self.opts.sim_s - 1.5 * self.round_s:
+                    return later  # not flying now (landed to recharge, say): a little later
+                self.journal.actions.append({**entry, "skipped": "never found flying in time"})
+                return None
             self.control(cmd="kill", sysid=sysid)
             loss = {"sim_s": now_sim + self.t0, "drone": act.drone, "sysid": sysid}
             self.journal.losses.append(loss)

@@ -83,6 +83,7 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
         "coverage_after_loss": after_loss,
         "commands": {
             "issued": len(journal.commands),
+            "issued_list": journal.commands,
             "accepted": sum(1 for c in journal.commands if c["status"] == 200),
             "lost": lost_cmds,
             "refused": [c for c in journal.commands if c["status"] != 200],

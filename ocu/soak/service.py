@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -16,9 +17,13 @@ OCU = str(Path(sys.executable).parent / "ocu")
 
 
 def free_tcp_port() -> int:
-    import socket
-
     with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 
@@ -27,11 +32,11 @@ class ServiceProcess:
     """One ``ocu serve`` process; ``start`` waits until its API answers."""
 
     def __init__(
-        self, config: Path, db: Path, *, mavlink: list[str], port: int | None = None
+        self, config: Path, db: Path, *, mavlink: list[str] | None = None, port: int | None = None
     ) -> None:
         self.config, self.db = config, db
         self.port = port or free_tcp_port()
-        self.mavlink = mavlink
+        self.mavlink = mavlink or [f"udpin:127.0.0.1:{free_udp_port()}"]
         self.proc: subprocess.Popen[bytes] | None = None
         self.log = db.with_suffix(".log")
 

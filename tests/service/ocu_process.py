@@ -1,105 +1,16 @@
-"""Run ``ocu serve`` as a real process on 127.0.0.1 for tests."""
+"""Run ``ocu serve`` as a real process on 127.0.0.1 for tests (the soak harness's runner)."""
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
-import httpx
+from ocu.soak.service import OCU, free_udp_port
+from ocu.soak.service import ServiceProcess as OcuProcess
+from ocu.soak.service import free_tcp_port as free_port
 
-OCU = str(Path(sys.executable).parent / "ocu")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class OcuProcess:
-    """``ocu serve`` in a child process; ``stop`` (SIGTERM) or ``kill`` (SIGKILL) it by PID."""
-
-    def __init__(
-        self, config: Path, db: Path, *, mavlink: list[str] | None = None, port: int | None = None
-    ) -> None:
-        self.config, self.db = config, db
-        self.port = port or free_port()
-        self.mavlink = mavlink or [f"udpin:127.0.0.1:{free_udp_port()}"]
-        self.proc: subprocess.Popen[bytes] | None = None
-        self.log = db.with_suffix(".log")
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    @property
-    def token(self) -> str:
-        return self.db.with_name(self.db.name + ".token").read_text().strip()
-
-    def auth(self) -> dict[str, str]:
-        return {"Authorization": f"Bearer {self.token}"}
-
-    def start(self, timeout: float = 20.0) -> OcuProcess:
-        args = [
-            OCU,
-            "serve",
-            "-c",
-            str(self.config),
-            "--db",
-            str(self.db),
-            "--port",
-            str(self.port),
-            "--log-level",
-            "warning",
-        ]
-        for m in self.mavlink:
-            args += ["--mavlink", m]
-        with self.log.open("ab") as out:
-            self.proc = subprocess.Popen(
-                args,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
-            )
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"ocu serve exited: {self.log.read_text()[-2000:]}")
-            try:
-                if httpx.get(self.url + "/api/health", timeout=0.5).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        self.kill()
-        raise RuntimeError(f"ocu serve did not come up: {self.log.read_text()[-2000:]}")
-
-    def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
-    def kill(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
+__all__ = ["OCU", "OcuProcess", "free_port", "free_udp_port", "wait_for"]
 
 
 def wait_for(what: str, check: Callable[[], Any], timeout: float, period: float = 0.2) -> Any:

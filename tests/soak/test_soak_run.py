@@ -1,0 +1,74 @@
+"""The soak harness end to end: sitl + agents + ``ocu serve`` with faults (short version in CI;
+``pytest -m slow`` flies an hour). Every figure comes from the ground-truth recording."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from ocu.soak.faults import FaultRates
+from ocu.soak.harness import Soak, SoakOptions
+from ocu.soak.report import build_report, render, write_report
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+
+
+def _soak(workdir: Path, minutes: float, rates: FaultRates, seed: int) -> dict[str, Any]:
+    opts = SoakOptions(
+        mission_path=EXAMPLE, workdir=workdir, sim_s=minutes * 60, speedup=20.0,
+        spares=rates.kills, seed=seed, rates=rates,
+    )  # fmt: skip
+    soak = Soak(opts)
+    try:
+        soak.start()
+        journal = soak.run()
+    finally:
+        soak.stop()
+    report = build_report(soak, journal)
+    write_report(report, workdir)
+    print(render(report))
+    return report
+
+
+def _assert_promises_kept(report: dict[str, Any], rates: FaultRates) -> None:
+    kinds = [f["kind"] for f in report["faults"]]
+    # the faults really happened
+    assert kinds.count("launch") == report["run"]["drones"]
+    assert kinds.count("kill") == rates.kills and len(report["coverage_after_loss"]) == rates.kills
+    assert len(report["ocu_restarts"]) == rates.ocu_kills
+    assert kinds.count("link_cut") == rates.link_cuts
+    assert kinds.count("link_loss") == rates.lossy_links
+    # no two airborne drones ever closer than the separation: measured, not assumed
+    sep = report["separation"]
+    assert sep["pair_intervals_checked"] > 1000
+    assert sep["min_m"] >= report["plan"]["separation_m"], sep
+    assert sep["pair_seconds_below_separation"] == 0.0
+    # every vertex visited, and still visited in the round after each loss
+    assert report["revisits"]["never_visited"] == []
+    for loss in report["coverage_after_loss"]:
+        assert loss["judged"] and loss["vertices_missed"] == [], loss
+    # the replacement flew: the spare took the lost drone's place
+    replaced = [c for c in report["commands"]["issued_list"] if c["kind"] == "replace"]
+    assert len(replaced) == rates.kills and all(c["effect"] == "airborne" for c in replaced)
+    assert report["commands"]["lost"] == []
+    # a SIGKILLed OCU loses nothing it reported and knows every flying drone within 5 s
+    assert report["database"]["missing_events"] == [] == report["database"]["changed_events"]
+    assert report["database"]["events_seen"] > 50
+    for r in report["ocu_restarts"]:
+        assert r["integrity"] == "ok" and r["recovered_s"] is not None and r["recovered_s"] <= 5.0
+    assert report["passed"], report["checks"]
+
+
+def test_short_soak_keeps_every_promise(tmp_path: Path) -> None:
+    rates = FaultRates(kills=1, link_cuts=1, lossy_links=1, ocu_kills=1)
+    report = _soak(tmp_path, minutes=12, rates=rates, seed=3)
+    _assert_promises_kept(report, rates)
+
+
+@pytest.mark.slow
+def test_hour_long_soak_keeps_every_promise(tmp_path: Path) -> None:
+    rates = FaultRates(kills=2, link_cuts=4, lossy_links=4, ocu_kills=3)
+    report = _soak(tmp_path, minutes=60, rates=rates, seed=7)
+    _assert_promises_kept(report, rates)
