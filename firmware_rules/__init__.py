@@ -37,7 +37,8 @@ from firmware_rules._rules import (
     next_step,
     next_waypoint,
 )
-from firmware_rules._signing import load_signing_key
+from firmware_rules._signing import advance as advance_signing
+from firmware_rules._signing import check_signatures, load_signing_key, signing_now
 from firmware_rules._state import AgentState
 from firmware_rules._table import Layout, Table, table_crc
 from firmware_rules._waypoint import Level, Waypoint, maintenance
@@ -64,8 +65,10 @@ __all__ = [
     "Step",
     "Table",
     "Waypoint",
+    "advance_signing",
     "another_round",
     "best_source",
+    "check_signatures",
     "check_swarm",
     "cycle",
     "estimate",
@@ -78,6 +81,7 @@ __all__ = [
     "next_step",
     "next_waypoint",
     "preflight_ok",
+    "signing_now",
     "state_name",
     "table_crc",
     "used_fraction",

@@ -93,6 +93,12 @@ def enable_signing(mav: Any, key: bytes, *, link_id: int = LINK_ID) -> None:
     signing.sign_outgoing = True
     signing.timestamp = max(int(signing.timestamp or 0), signing_now())
     signing.allow_unsigned_callback = _refuse_unsigned
+    check_signatures(mav)
+
+
+def check_signatures(mav: Any) -> None:
+    """Replace pymavlink's signature check of ``mav`` by :func:`_verified` (the same rule,
+    with the signature checked before a stream's timestamp is recorded). The OCU uses it too."""
     mav.check_signature = lambda buf, s, c: _verified(mav, buf, s, c)
 
 

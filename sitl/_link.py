@@ -158,6 +158,9 @@ class Channel:
     # --------------------------------------------------------------------------- out
     def encode(self, msg: mavlink.MAVLink_message) -> bytes:
         mav = self.mav
+        if self.signed:  # the timestamp follows the wall clock (never back), as ArduPilot's
+            sig = mav.signing  # does: a ground station started later must accept our stream
+            sig.timestamp = max(int(sig.timestamp), int((time.time() - SIGNING_EPOCH) * 100_000))
         buf: bytes = msg.pack(mav)
         mav.seq = (mav.seq + 1) & 0xFF
         return buf

@@ -19,6 +19,7 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from firmware_rules import advance_signing, check_signatures
 from ocu.errors import ConfigError
 from ocu.link.tlog import TlogWriter
 
@@ -64,6 +65,7 @@ class Endpoint:
         self._handler = handler
         self._tlog = tlog
         self._lock = threading.Lock()
+        self._signing = False
         self._peers: dict[int, tuple[str, int]] = {}
         self._fixed: tuple[str, int] | None = None
         self._sock: socket.socket | None = None
@@ -116,6 +118,8 @@ class Endpoint:
         signing.sign_outgoing = True
         signing.timestamp = max(int(signing.timestamp or 0), timestamp)
         signing.allow_unsigned_callback = _refuse_unsigned
+        check_signatures(self.mav)  # a forged far-future frame must not lock a vehicle out
+        self._signing = True
 
     @property
     def signing_timestamp(self) -> int:
@@ -199,6 +203,8 @@ class Endpoint:
     def send(self, msg: Message, sysid: int | None = None) -> bool:
         """Send to a system (its last address) or, with ``sysid`` None, to every known peer."""
         with self._lock:
+            if self._signing:  # the timestamp follows the wall clock: a restarted peer, whose
+                advance_signing(self.mav)  # window opens at its own clock, must accept us
             buf = msg.pack(self.mav)
         if self._tlog is not None:
             self._tlog.write(bytes(buf))

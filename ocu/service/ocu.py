@@ -13,6 +13,7 @@ import threading
 import time
 from typing import Any
 
+from firmware_rules import signing_now
 from ocu.config import MissionConfig
 from ocu.fleet.agent_link import AgentDecoder
 from ocu.fleet.airframe import Airframe
@@ -29,13 +30,6 @@ from ocu.settings import ServiceSettings
 from ocu.store import Database
 
 log = logging.getLogger("ocu.service")
-
-_SIGNING_EPOCH = 1420070400.0  # 2015-01-01T00:00:00Z, the MAVLink signing epoch
-
-
-def signing_now() -> int:
-    """The MAVLink 2 signing timestamp of now: 10 microsecond units since 2015-01-01."""
-    return int((time.time() - _SIGNING_EPOCH) * 1e5)
 
 
 class OcuService:

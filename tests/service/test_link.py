@@ -3,15 +3,19 @@ table push and verification, commands, signing, and the .tlog."""
 
 from __future__ import annotations
 
+import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.demo import free_block, free_udp_ports
 from ocu.link.command import CommandError, command_long, result_name
+from ocu.link.endpoint import Endpoint
 from ocu.link.hub import LinkHub
 from ocu.link.mission import Item, MissionPushError, download, push_and_verify
 from sitl import Swarm
@@ -93,8 +97,9 @@ def test_signed_link_commands_a_signing_vehicle(tmp_path: Path) -> None:
 
 
 def test_signing_timestamps_persist_across_restarts(tmp_path: Path) -> None:
+    from firmware_rules import signing_now
     from ocu.config import load_mission
-    from ocu.service.ocu import OcuService, signing_now
+    from ocu.service.ocu import OcuService
     from ocu.settings import load_service
 
     key_file = tmp_path / "key"
@@ -121,3 +126,45 @@ def test_signing_timestamps_persist_across_restarts(tmp_path: Path) -> None:
         assert second.hub.endpoints[0].mav.signing.secret_key == KEY
     finally:
         second.stop()
+
+
+def _signed_heartbeat(key: bytes, stamp: int, sysid: int = 1) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+    mav.signing.link_id, mav.signing.timestamp = 0, stamp
+    msg = mavlink.MAVLink_heartbeat_message(2, 3, 0, 4, 4, 3)
+    return bytes(msg.pack(mav))
+
+
+def test_signed_endpoint_follows_the_clock_and_resists_a_forged_future_frame() -> None:
+    """What a signed OCU sends carries the wall clock's timestamp even if its own counter lags
+    (else a vehicle restarted after it would refuse it as a stream from the past), and one
+    forged frame with a far-future timestamp does not lock a real vehicle out."""
+    from firmware_rules import signing_now
+
+    got: list[Any] = []
+    (port,) = free_udp_ports(1)
+    ep = Endpoint(
+        f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
+        handler=lambda m, _ep: got.append(m),
+    )  # fmt: skip
+    ep.setup_signing(KEY, link_id=0, timestamp=signing_now() - 300 * 100_000)  # 5 min behind
+    ep.start()
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind(("127.0.0.1", 0))
+    vehicle.settimeout(2.0)
+    try:
+        future = signing_now() + 3600 * 100_000
+        vehicle.sendto(_signed_heartbeat(bytes(32), future), ("127.0.0.1", port))  # wrong key
+        vehicle.sendto(_signed_heartbeat(KEY, signing_now()), ("127.0.0.1", port))
+        deadline = time.monotonic() + 3
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert [m.get_type() for m in got] == ["HEARTBEAT"]  # the real one, not locked out
+        assert ep.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), sysid=1)
+        data, _ = vehicle.recvfrom(65535)
+        stamp = int.from_bytes(data[-12:-6], "little")
+        assert abs(stamp - signing_now()) < 5 * 100_000  # the wall clock, not 5 min behind
+    finally:
+        vehicle.close()
+        ep.close()

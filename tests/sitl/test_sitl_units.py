@@ -251,3 +251,31 @@ def test_config_files_json_and_toml(tmp_path: object) -> None:
         load_config_file(d / "bad.toml")
     with pytest.raises(ConfigError, match="cannot read"):
         load_config_file(d / "missing.toml")
+
+
+def test_signed_channel_stamps_frames_with_the_wall_clock() -> None:
+    """A vehicle up for hours must not sign with its boot-time counter: a ground station that
+    starts later refuses a new stream more than a minute in the past."""
+    import time
+
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    from sitl._link import SIGNING_EPOCH, Channel, Endpoint
+
+    ep = Endpoint("127.0.0.1", 0, "test")
+    try:
+        ch = Channel(
+            name="gcs", endpoint=ep, sysid=1, compid=1, link_id=0, signing_key=bytes(range(32)),
+            schedule=lambda _d, _f: None, seed=0,
+        )  # fmt: skip
+        ch.mav.signing.timestamp -= 3600 * 100_000  # as if it booted an hour ago
+        frame = ch.encode(m.MAVLink_heartbeat_message(2, 3, 0, 4, 4, 3))
+        stamp = int.from_bytes(frame[-12:-6], "little")
+        now = int((time.time() - SIGNING_EPOCH) * 100_000)
+        assert abs(stamp - now) < 5 * 100_000
+        again = int.from_bytes(
+            ch.encode(m.MAVLink_heartbeat_message(2, 3, 0, 4, 4, 3))[-12:-6], "little"
+        )
+        assert again > stamp  # never twice the same, never back
+    finally:
+        ep.close()
