@@ -34,6 +34,7 @@ def soak_command(
         tuple[float, float], typer.Option(help="airframe batteries, uniform in MIN MAX Wh")
     ] = (60.0, 110.0),
     wind: Annotated[float, typer.Option(help="steady wind up to this speed, m/s")] = 5.0,
+    signing: Annotated[bool, typer.Option(help="MAVLink 2 signing on every link")] = True,
     gust: Annotated[float, typer.Option(help="gusts, 1-sigma m/s")] = 1.0,
     gps_noise: Annotated[
         tuple[float, float], typer.Option(help="GPS error, 1-sigma m, uniform in MIN MAX")
@@ -57,7 +58,7 @@ def soak_command(
     opts = SoakOptions(
         mission_path=config, workdir=workdir, sim_s=minutes * 60.0, speedup=speedup,
         spares=spares, seed=seed, battery_wh=battery_wh, wind_mps=wind, gust_mps=gust,
-        gps_noise_m=gps_noise,
+        gps_noise_m=gps_noise, signing=signing,
         rates=FaultRates(kills=kills, link_cuts=link_cuts, lossy_links=lossy_links,
                          loss_percent=loss, ocu_kills=ocu_kills),
     )  # fmt: skip

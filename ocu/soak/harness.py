@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import logging
 import random
+import secrets
 import socket
 import sqlite3
 import time
@@ -56,6 +57,7 @@ class SoakOptions:
     gust_mps: float = 1.0
     gps_noise_m: tuple[float, float] = (0.2, 0.8)
     record_every_s: float = 0.2
+    signing: bool = True  #: MAVLink 2 signing on every link (a fresh random key per run)
 
 
 @dataclass
@@ -136,6 +138,7 @@ class Soak:
         self.stack = DemoStack(
             mission=self.mission, workdir=o.workdir, spares=o.spares, speedup=o.speedup,
             per_vehicle=self.vehicle_overrides(),
+            signing_key=secrets.token_bytes(32) if o.signing else None,
             sitl_args=[
                 "--record", str(self.record_path), "--record-every", str(o.record_every_s),
                 "--seed", str(o.seed),
@@ -148,7 +151,8 @@ class Soak:
             + "\n[service]\n"
             + f"mavlink = {json.dumps(svc['mavlink'])}\n"
             + f'recharger = "{svc["recharger"]}"\n'
-            + f"time_scale = {o.speedup}\nlost_after_s = 3.0\n",
+            + f"time_scale = {o.speedup}\nlost_after_s = 3.0\n"
+            + (f'signing_key_file = "{svc["signing_key_file"]}"\n' if o.signing else ""),
             encoding="utf-8",
         )
         db = o.workdir / "ocu.sqlite"

@@ -70,6 +70,7 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
             "speedup_achieved": round(journal.sim_s / journal.wall_s, 2) if journal.wall_s else 0,
             "samples": truth.samples,
             "airframes": len(truth.sysids),
+            "signed": o.signing,
         },
         "plan": {
             "certified_clearance_m": round(certificate.min_m, 3),
@@ -107,7 +108,8 @@ def render(report: dict[str, Any]) -> str:
     v, cmd, db = report["revisits"], report["commands"], report["database"]
     lines = [
         f"soak: {r['drones']} drones + {r['spares']} spares, {r['sim_s']:.0f} s simulated in "
-        f"{r['wall_s']:.0f} s (x{r['speedup_achieved']}), seed {r['seed']}",
+        f"{r['wall_s']:.0f} s (x{r['speedup_achieved']}), seed {r['seed']}, "
+        f"{'signed' if r['signed'] else 'unsigned'} links",
         f"plan: certified clearance {p['certified_clearance_m']} m, separation "
         f"{p['separation_m']} m, corridor {p['corridor_m']} m, round {p['round_s']} s",
         f"min separation flown: {s['min_m']} m (sysids {s['pair_sysids']} at "
