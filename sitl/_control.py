@@ -19,6 +19,8 @@ are 0..100):
 - ``battery`` {sysid, drain_factor?, to_percent?, fail?}: drain faster, set the charge, or
   fail the battery (power lost: a flying vehicle falls)
 - ``recharge`` {sysid}: full battery (only when disarmed on the ground)
+- ``place`` {sysid, lat, lon}: carry a vehicle disarmed on the ground to another spot (a person
+  moving a spare to a lost drone's pad)
 - ``clear`` {sysid?, link?}: clear faults (of one link, one vehicle, or every vehicle)
 """
 
@@ -102,6 +104,22 @@ class Controls:
         if v.flight.armed or v.flight.airborne:
             raise ControlError(f"vehicle {v.sysid} must be disarmed on the ground to recharge")
         v.fleet.batt.recharge(v.i)
+
+    def place(self, v: Vehicle, lat: object, lon: object) -> None:
+        if v.flight.armed or v.flight.airborne:
+            raise ControlError(f"vehicle {v.sysid} must be disarmed on the ground to be carried")
+        if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in (lat, lon)):
+            raise ControlError("place needs numeric lat and lon (degrees)")
+        la, lo = float(lat), float(lon)  # type: ignore[arg-type]
+        if not (-90.0 <= la <= 90.0 and -180.0 <= lo <= 180.0):
+            raise ControlError(f"no such place: lat {la}, lon {lo}")
+        f, i = v.fleet, v.i
+        f.lat0[i], f.lon0[i] = la, lo  # the vehicle's local frame moves with it
+        f.kin.pos[i] = 0.0
+        f.kin.leg_start[i] = 0.0
+        f.kin.place_on_ground(i)
+        if v.flight.home is not None:
+            v.flight.home = (la, lo, v.flight.home[2])
 
     def clear_faults(self, v: Vehicle | None = None) -> None:
         targets = [v] if v is not None else self.core.vehicles
@@ -239,6 +257,8 @@ class ControlServer:
             return None
         if cmd == "recharge":
             return c.recharge(need())
+        if cmd == "place":
+            return c.place(need(), request.pop("lat", None), request.pop("lon", None))
         if cmd == "clear":
             link = request.pop("link", None)
             if link is not None:

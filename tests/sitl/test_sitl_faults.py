@@ -170,3 +170,26 @@ def test_control_channel_reports_errors(sitl: SitlProcess) -> None:
     assert bad["ok"] is False and "0..100" in bad["error"]
     ping = sitl.control(cmd="ping")
     assert ping["vehicles"] == 6 and ping["speedup"] == 5.0 and ping["sim_time"] > 0
+
+
+def test_place_carries_a_vehicle_on_the_ground_only(sitl: SitlProcess) -> None:
+    gcs = Gcs(sitl.port(6))
+    try:
+        assert gcs.wait_gps(6) is not None
+        before = sitl.control(cmd="state", sysid=6)
+        lat, lon = before["lat"] + 0.001, before["lon"] - 0.001  # ~110 m north, ~85 m west
+        sitl.control(cmd="place", sysid=6, lat=lat, lon=lon)
+        after = sitl.control(cmd="state", sysid=6)
+        assert abs(after["lat"] - lat) < 1e-9 and abs(after["lon"] - lon) < 1e-9
+        assert not after["airborne"] and after["relative_alt"] == pytest.approx(0.0, abs=0.01)
+        pos = gcs.recv(
+            "GLOBAL_POSITION_INT", src=6, cond=lambda p: abs(p.lat - lat * 1e7) < 50, timeout=3
+        )
+        assert pos is not None  # its telemetry reports the new spot
+        with pytest.raises(AssertionError, match="numeric lat"):
+            sitl.control(cmd="place", sysid=6, lat="north", lon=lon)
+        _fly(gcs, 6, 8.0)
+        with pytest.raises(AssertionError, match="disarmed on the ground"):
+            sitl.control(cmd="place", sysid=6, lat=lat, lon=lon)
+    finally:
+        gcs.close()
