@@ -29,6 +29,7 @@ from ocu.fleet.fleet import Fleet
 from ocu.link.command import CommandError
 from ocu.link.hub import LinkHub
 from ocu.link.mission import MissionPushError
+from ocu.safety.launch_path import AT_PAD_M, LaunchPath, launch_path
 from ocu.service.agents import AgentLink, CommandRefused
 from ocu.service.events import EventLog
 from ocu.service.maintenance import Recharger
@@ -396,6 +397,7 @@ class Controller:
                 f"drone {drone} (airframe {old}) is still flying and heard: land it "
                 "(return-now or land-now) before replacing it"
             )
+        path = self._spare_launch_path(drone, sysid)
         with self._lock:
             self._cancel_pending("replaced", [drone])
             self._bindings[drone] = sysid
@@ -405,11 +407,31 @@ class Controller:
         self.events.emit(
             "warning",
             "replace",
-            f"drone {drone}: airframe {sysid} replaces airframe {old}",
+            f"drone {drone}: airframe {sysid} replaces airframe {old}; {path.describe()}",
             drone=drone,
             sysid=sysid,
+            data={"launch_path_min_m": None if path.from_pad else round(path.min_m, 3)},
         )
         self._schedule(drone, time.time(), "replacement")
+
+    def _spare_launch_path(self, drone: int, sysid: int) -> LaunchPath:
+        """A spare launches where it stands: refuse one whose path there is not clear of every
+        other drone's legs by the plan's requirement (from the lost drone's pad it is the
+        certified access path)."""
+        af = self.fleet.get(sysid)
+        if af is None or af.lat is None or af.lon is None:
+            raise Conflict(f"airframe {sysid} has reported no position yet: wait for its GPS fix")
+        plan = self.planbook.mission.plan
+        start = plan.frame.to_enu(af.lat, af.lon, max(0.0, af.alt_rel_m or 0.0))
+        path = launch_path(plan, drone, start)
+        if not path.ok:
+            lat, lon, _ = (float(x) for x in plan.pads_geodetic()[drone])
+            raise Conflict(
+                f"airframe {sysid} cannot replace drone {drone} from where it stands: its "
+                f"{path.describe()}. Carry it to drone {drone}'s pad (lat {lat:.7f}, lon "
+                f"{lon:.7f}, within {AT_PAD_M:g} m) and ask again"
+            )
+        return path
 
     def close(self) -> None:
         self._prep_pool.shutdown(wait=False, cancel_futures=True)

@@ -128,7 +128,11 @@ def test_replace_refuses_while_the_old_airframe_flies(db_path: Path) -> None:
             ocu.controller.replace(1, 5)
         with pytest.raises(Conflict, match="already flies drone 0"):
             ocu.controller.replace(1, 1)
-        old.lost = True  # now it is gone: the spare takes drone 1's ID
+        old.lost = True  # now it is gone: the spare takes drone 1's ID ...
+        with pytest.raises(Conflict, match="no position yet"):  # ... once it knows where it is
+            ocu.controller.replace(1, 5)
+        pad = ocu.planbook.mission.plan.pads_geodetic()[1]
+        spare.lat, spare.lon, spare.alt_rel_m = float(pad[0]) + 1e-5, float(pad[1]), 0.0
         ocu.controller.replace(1, 5)
         assert ocu.controller.bindings()[1] == 5
         assert sorted(ocu.controller._pending) == [1]

@@ -132,21 +132,37 @@ def test_fly_edit_restart_lose_replace_stop(stack: Stack) -> None:
     ]
     assert sorted(e["drone"] for e in launches) == [0, 1, 2, 3]  # nothing launched twice
 
-    # drone 1's airframe dies: marked lost, replaced by the spare, which flies drone 1's cycle
-    assert stack.control(cmd="kill", sysid=2)["ok"]
+    # drone 2's airframe dies: marked lost. The spare waits at the site, from where its launch
+    # would pass 5 m from drone 3's a2 leg (below the 9 m requirement): refused, with the way
+    # out. Carried to drone 2's pad, it replaces drone 2 and flies its cycle.
+    assert stack.control(cmd="kill", sysid=3)["ok"]
     wait_for(
-        "drone 1 lost",
-        lambda: next(d for d in stack.get("/api/drones")["drones"] if d["drone"] == 1)["airframe"][
+        "drone 2 lost",
+        lambda: next(d for d in stack.get("/api/drones")["drones"] if d["drone"] == 2)["airframe"][
             "lost"
         ],
         10,
     )
     assert 5 in stack.get("/api/drones")["spares"]
-    r = stack.post("/api/commands/replace", {"drone": 1, "sysid": 5})
+    r = stack.post("/api/commands/replace", {"drone": 2, "sysid": 5})
+    assert r.status_code == 409, r.text
+    assert "below the required 9.00 m" in r.text and "Carry it to drone 2's pad" in r.text
+    pad = stack.get("/api/plan")["pads"]["positions"][2]
+    lat, lon = pad["lat"], pad["lon"]
+    assert stack.control(cmd="place", sysid=5, lat=lat, lon=lon)["ok"]
+
+    def at_pad() -> bool:
+        spare = next(a for a in stack.get("/api/drones")["airframes"] if a["sysid"] == 5)
+        return abs(spare["lat"] - lat) < 2e-5 and abs(spare["lon"] - lon) < 2e-5
+
+    wait_for("the OCU hears the spare at drone 2's pad", at_pad, 10)
+    r = stack.post("/api/commands/replace", {"drone": 2, "sysid": 5})
     assert r.status_code == 200, r.text
-    wait_for("the spare flying as drone 1", lambda: stack.states()[1] == "flying", 40)
+    wait_for("the spare flying as drone 2", lambda: stack.states()[2] == "flying", 40)
     spare = next(a for a in stack.get("/api/drones")["airframes"] if a["sysid"] == 5)
-    assert spare["agent"]["swarm_id"] == 1
+    assert spare["agent"]["swarm_id"] == 2
+    replaced = [e for e in stack.get("/api/events?limit=1000") if e["kind"] == "replace"]
+    assert "certified access legs" in replaced[-1]["message"]
 
     # STOP: each drone lands at its pad on its next pass home
     r = stack.post("/api/commands/stop")

@@ -1,0 +1,74 @@
+"""Clearance of a launch from somewhere other than the drone's pad (a spare replacing a lost
+drone takes off where it stands).
+
+The agent flies a launch the way it flies one from its pad (:mod:`ocu.safety.route`): straight
+up to the low altitude L of its cell, then level to its first low waypoint i^1. From its own
+pad that path is one of the plan's certified access legs; from anywhere else it is a new path,
+so before the OCU binds a spare it measures that path against every leg the other drones may
+be flying (their circulation and access legs) and compares it with the plan's requirement
+(separation + 2 x corridor).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ocu.planning.geodesy import FloatArray
+from ocu.planning.leg import LegKind
+from ocu.planning.plan import Plan
+from ocu.safety.segment import segment_distance
+
+AT_PAD_M = 5.0  #: horizontally this close to its pad, a launch flies the certified access legs
+
+
+@dataclass(frozen=True, slots=True)
+class LaunchPath:
+    """The path a launch from ``start`` would fly, and its clearance."""
+
+    drone: int
+    start: tuple[float, float, float]  #: ENU of the airframe now
+    from_pad: bool  #: within :data:`AT_PAD_M` of the drone's pad: the certified access legs
+    min_m: float  #: the path's clearance from every other drone's legs (inf: no other legs)
+    requirement_m: float
+    nearest: str  #: which leg is nearest, for the operator
+
+    @property
+    def ok(self) -> bool:
+        return self.from_pad or self.min_m >= self.requirement_m
+
+    def describe(self) -> str:
+        if self.from_pad:
+            return f"launch from drone {self.drone}'s pad: its certified access legs"
+        verdict = "clears" if self.ok else "is below the required"
+        return (
+            f"launch path from where it stands (up to L, then level to its first waypoint) "
+            f"{verdict} {self.requirement_m:.2f} m: {self.min_m:.2f} m from {self.nearest}"
+        )
+
+
+def launch_path(plan: Plan, drone: int, start: FloatArray) -> LaunchPath:
+    """The clearance of drone ``drone``'s launch flown from ENU point ``start``."""
+    cell, i = plan.cell_of(drone)
+    first = cell.low_point(i)
+    pad = plan.pads[drone]
+    s = np.asarray(start, dtype=np.float64)
+    from_pad = float(np.hypot(*(s[:2] - pad[:2]))) <= AT_PAD_M
+    above = np.array([s[0], s[1], cell.low])
+    legs = plan.legs
+    others = legs.owner != drone
+    p0, p1 = legs.p0[others], legs.p1[others]
+    best, name = np.inf, "no other leg"
+    for a, b in ((s, above), (above, first)):
+        d, _, _ = segment_distance(a[None, :], b[None, :], p0, p1)
+        if d.size and float(d.min()) < best:
+            j = int(np.argmin(d))
+            idx = np.flatnonzero(others)[j]
+            best = float(d[j])
+            kind = LegKind(int(legs.kind[idx])).name.lower()
+            name = f"drone {int(legs.owner[idx])}'s {kind} leg from vertex {int(legs.vertex[idx])}"
+    return LaunchPath(
+        drone=drone, start=(float(s[0]), float(s[1]), float(s[2])), from_pad=from_pad,
+        min_m=best, requirement_m=plan.requirement_m, nearest=name,
+    )  # fmt: skip
