@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import logging
+import signal
 from pathlib import Path
+from types import FrameType
 from typing import Annotated
 
 import typer
@@ -63,6 +65,11 @@ def soak_command(
                          loss_percent=loss, ocu_kills=ocu_kills),
     )  # fmt: skip
     soak = Soak(opts)
+
+    def _terminate(signum: int, frame: FrameType | None) -> None:
+        raise SystemExit(128 + signum)  # so the finally below ends every process it started
+
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         soak.start()
         journal = soak.run()

@@ -101,6 +101,7 @@ class Soak:
         self.checks: list[_Check] = []
         self.undo: list[tuple[float, dict[str, Any]]] = []  #: (sim time, control command)
         self.cut: set[int] = set()  #: airframes whose ground link is cut right now
+        self.carried: dict[int, int] = {}  #: spare sysid -> drone whose pad it was carried to
         self.t0 = 0.0  #: simulated time at which the fault plan starts
         self.stack: DemoStack | None = None
         self.ocu: ServiceProcess | None = None
@@ -329,7 +330,9 @@ class Soak:
         self.checks.clear()
 
     def replace_lost(self) -> None:
-        """An operator's move: a drone the OCU reports lost gets a spare airframe."""
+        """An operator's move: a drone the OCU reports lost gets a spare airframe, carried first
+        to the lost drone's pad (from there its launch flies the certified access legs; the OCU
+        refuses a spare whose launch path from elsewhere is not clear)."""
         if not self.to_replace or not self.spares:
             return
         drones = {d["drone"]: d for d in self.get("/api/drones")["drones"]}
@@ -338,6 +341,15 @@ class Soak:
             if not af.get("lost"):
                 continue
             spare = self.spares[0]
+            if self.carried.get(spare) != d:
+                lat, lon, _ = (float(x) for x in self.plan.pads_geodetic()[d])
+                self.control(cmd="place", sysid=spare, lat=lat, lon=lon)
+                self.carried[spare] = d
+                self.journal.actions.append(
+                    {"sim_s": round(self.sim_time(), 1), "kind": "carry_spare", "drone": d,
+                     "sysid": spare}
+                )  # fmt: skip
+                continue  # ask once the OCU has heard it at the pad
             r = self.post("/api/commands/replace", {"drone": d, "sysid": spare})
             if r is None:
                 return
