@@ -142,3 +142,23 @@ def test_new_plan_only_when_it_passes(ocu: OcuProcess) -> None:
     bad = {**cfg, "n": 7}
     r = httpx.post(ocu.url + "/api/plan", json=bad, headers=ocu.auth())
     assert r.status_code == 422 and "divide" in r.text
+
+
+def _listening(port: int) -> set[str]:
+    """Local addresses (hex, as /proc/net/tcp writes them) listening on ``port``."""
+    out = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, _, p = local.partition(":")
+            if state == "0A" and int(p, 16) == port:  # 0A: LISTEN
+                out.add(addr)
+    return out
+
+
+def test_the_service_listens_on_loopback_only(ocu: OcuProcess) -> None:
+    assert _listening(ocu.port) == {"0100007F"}  # 127.0.0.1, nothing else
