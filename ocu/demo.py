@@ -182,6 +182,17 @@ class DemoStack:
             out["signing_key_file"] = str(self.signing_key_file)
         return out
 
+    def write_service_config(self, mission_file: Path, dest: Path, **extra: object) -> Path:
+        """``mission_file`` plus a ``[service]`` table that flies this stack (and ``extra``
+        settings, e.g. ``lost_after_s``): the file ``ocu serve -c`` takes."""
+        values = {**self.service_overrides(), **extra}
+        lines = [f"{k} = {json.dumps(v)}" for k, v in values.items()]
+        dest.write_text(
+            mission_file.read_text(encoding="utf-8") + "\n[service]\n" + "\n".join(lines) + "\n",
+            encoding="utf-8",
+        )
+        return dest
+
     def stop(self) -> None:
         for proc in self.procs.values():
             if proc.poll() is None:

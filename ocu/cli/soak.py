@@ -12,8 +12,8 @@ import typer
 
 from ocu.errors import OcuError
 from ocu.soak.faults import FaultRates
-from ocu.soak.harness import Soak, SoakOptions
-from ocu.soak.report import build_report, render, write_report
+from ocu.soak.harness import SoakOptions
+from ocu.soak.report import render, run_soak
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
 
@@ -64,20 +64,13 @@ def soak_command(
         rates=FaultRates(kills=kills, link_cuts=link_cuts, lossy_links=lossy_links,
                          loss_percent=loss, ocu_kills=ocu_kills),
     )  # fmt: skip
-    soak = Soak(opts)
 
     def _terminate(signum: int, frame: FrameType | None) -> None:
-        raise SystemExit(128 + signum)  # so the finally below ends every process it started
+        raise SystemExit(128 + signum)
 
-    signal.signal(signal.SIGTERM, _terminate)
-    try:
-        soak.start()
-        journal = soak.run()
-    finally:
-        soak.stop()
-    report = build_report(soak, journal)
-    path = write_report(report, workdir)
+    signal.signal(signal.SIGTERM, _terminate)  # so run_soak ends every process it started
+    report = run_soak(opts)
     typer.echo(render(report))
-    typer.echo(f"report: {path}")
+    typer.echo(f"report: {workdir / 'soak-report.json'}")
     if not report["passed"]:
         raise typer.Exit(1)

@@ -146,15 +146,8 @@ class Soak:
             ],
         ).start()  # fmt: skip
         svc = self.stack.service_overrides()
-        config = o.workdir / "mission.toml"
-        config.write_text(
-            o.mission_path.read_text(encoding="utf-8")
-            + "\n[service]\n"
-            + f"mavlink = {json.dumps(svc['mavlink'])}\n"
-            + f'recharger = "{svc["recharger"]}"\n'
-            + f"time_scale = {o.speedup}\nlost_after_s = 3.0\n"
-            + (f'signing_key_file = "{svc["signing_key_file"]}"\n' if o.signing else ""),
-            encoding="utf-8",
+        config = self.stack.write_service_config(
+            o.mission_path, o.workdir / "mission.toml", lost_after_s=3.0
         )
         db = o.workdir / "ocu.sqlite"
         for stale in (db, db.with_name(db.name + "-wal"), db.with_name(db.name + "-shm")):

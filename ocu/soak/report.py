@@ -16,7 +16,7 @@ from typing import Any
 from ocu.safety.clearance import Clearance
 from ocu.safety.route import Routes
 from ocu.soak.corridor import cross_track, read_legs
-from ocu.soak.harness import Journal, Soak
+from ocu.soak.harness import Journal, Soak, SoakOptions
 from ocu.soak.revisit import coverage_after, revisit_gaps, visit_times
 from ocu.soak.separation import min_separation
 from ocu.soak.truth import load_truth
@@ -147,6 +147,19 @@ def render(report: dict[str, Any]) -> str:
     verdict = ", ".join(f"{k} {'ok' if ok else 'FAILED'}" for k, ok in report["checks"].items())
     lines.append(f"verdict: {'PASS' if report['passed'] else 'FAIL'} ({verdict})")
     return "\n".join(lines)
+
+
+def run_soak(opts: SoakOptions) -> dict[str, Any]:
+    """Fly a soak, end every process it started, and report (also written to the workdir)."""
+    soak = Soak(opts)
+    try:
+        soak.start()
+        journal = soak.run()
+    finally:
+        soak.stop()
+    report = build_report(soak, journal)
+    write_report(report, opts.workdir)
+    return report
 
 
 def write_report(report: dict[str, Any], workdir: Path) -> Path:

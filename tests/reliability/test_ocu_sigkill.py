@@ -128,13 +128,7 @@ def stack(tmp_path: Path) -> Iterator[Stack]:
         mission=mission, workdir=tmp_path, spares=0, speedup=SPEEDUP, battery_wh=[400.0]
     ).start()
     svc = demo.service_overrides()
-    config = tmp_path / "mission.toml"
-    config.write_text(
-        EXAMPLE.read_text() + "\n[service]\n"
-        f"mavlink = {json.dumps(svc['mavlink'])}\n"
-        f'recharger = "{svc["recharger"]}"\n'
-        f"time_scale = {SPEEDUP}\nlost_after_s = 3.0\n"
-    )
+    config = demo.write_service_config(EXAMPLE, tmp_path / "mission.toml", lost_after_s=3.0)
     ocu = OcuProcess(config, tmp_path / "ocu.sqlite", mavlink=svc["mavlink"])  # type: ignore[arg-type]
     s = Stack(demo, ocu)
     try:

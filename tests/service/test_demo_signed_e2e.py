@@ -5,7 +5,6 @@ Launched through REST, every drone flies; a vehicle ignores what is not signed."
 from __future__ import annotations
 
 import contextlib
-import json
 import secrets
 import socket
 import stat
@@ -36,14 +35,7 @@ def signed(tmp_path: Path) -> Iterator[tuple[DemoStack, OcuProcess]]:
     try:
         demo.start()
         svc = demo.service_overrides()
-        config = tmp_path / "mission.toml"
-        config.write_text(
-            EXAMPLE.read_text() + "\n[service]\n"
-            f"mavlink = {json.dumps(svc['mavlink'])}\n"
-            f'recharger = "{svc["recharger"]}"\n'
-            f'signing_key_file = "{svc["signing_key_file"]}"\n'
-            f"time_scale = {SPEEDUP}\n"
-        )
+        config = demo.write_service_config(EXAMPLE, tmp_path / "mission.toml")
         ocu = OcuProcess(config, tmp_path / "ocu.sqlite", mavlink=svc["mavlink"])  # type: ignore[arg-type]
         try:
             yield demo, ocu.start()

@@ -9,8 +9,8 @@ from typing import Any
 import pytest
 
 from ocu.soak.faults import FaultRates
-from ocu.soak.harness import Soak, SoakOptions
-from ocu.soak.report import build_report, render, write_report
+from ocu.soak.harness import SoakOptions
+from ocu.soak.report import render, run_soak
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
 
@@ -20,14 +20,7 @@ def _soak(workdir: Path, minutes: float, rates: FaultRates, seed: int) -> dict[s
         mission_path=EXAMPLE, workdir=workdir, sim_s=minutes * 60, speedup=20.0,
         spares=rates.kills, seed=seed, rates=rates,
     )  # fmt: skip
-    soak = Soak(opts)
-    try:
-        soak.start()
-        journal = soak.run()
-    finally:
-        soak.stop()
-    report = build_report(soak, journal)
-    write_report(report, workdir)
+    report = run_soak(opts)
     print(render(report))
     return report
 

@@ -122,13 +122,7 @@ def page(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Page]:
     mission = load_mission(EXAMPLE)
     demo = DemoStack(mission=mission, workdir=work, spares=1, speedup=SPEEDUP).start()
     svc = demo.service_overrides()
-    config = work / "mission.toml"
-    config.write_text(
-        EXAMPLE.read_text() + "\n[service]\n"
-        f"mavlink = {json.dumps(svc['mavlink'])}\n"
-        f'recharger = "{svc["recharger"]}"\n'
-        f"time_scale = {SPEEDUP}\nlost_after_s = 3.0\n"
-    )
+    config = demo.write_service_config(EXAMPLE, work / "mission.toml", lost_after_s=3.0)
     ocu = OcuProcess(config, work / "ocu.sqlite", mavlink=svc["mavlink"])  # type: ignore[arg-type]
     driver = None
     try:
