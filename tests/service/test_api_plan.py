@@ -162,3 +162,24 @@ def _listening(port: int) -> set[str]:
 
 def test_the_service_listens_on_loopback_only(ocu: OcuProcess) -> None:
     assert _listening(ocu.port) == {"0100007F"}  # 127.0.0.1, nothing else
+
+
+def test_every_changing_route_refuses_a_request_without_the_token(ocu: OcuProcess) -> None:
+    """Read from the OpenAPI schema, so a route added later is covered too."""
+    schema = httpx.get(ocu.url + "/openapi.json").json()
+    changing = [
+        (method, path)
+        for path, ops in schema["paths"].items()
+        for method in ops
+        if method.upper() not in ("GET", "HEAD", "OPTIONS")
+    ]
+    assert len(changing) >= 7  # the plan, the edit and five commands
+    before = httpx.get(ocu.url + "/api/events", params={"after": 0, "limit": 5000}).json()
+    for method, path in changing:
+        url = ocu.url + path.replace("{cell}", "0").replace("{vertex}", "1")
+        for headers in ({}, {"Authorization": "Bearer not-the-token"}):
+            r = httpx.request(method.upper(), url, json={}, headers=headers)
+            assert r.status_code == 401, (method, path, r.status_code, r.text)
+            assert r.json()["detail"]
+    after = httpx.get(ocu.url + "/api/events", params={"after": 0, "limit": 5000}).json()
+    assert after == before  # nothing happened
