@@ -12,7 +12,9 @@ Fed one position at a time (each GLOBAL_POSITION_INT of an airborne drone), it k
 
 Alarms have hysteresis: a separation alarm fires below ``separation_m`` and clears above
 ``separation_m·(1 + hysteresis)``; a corridor alarm fires above ``corridor_m`` and clears below
-``corridor_m·(1 − hysteresis)``. Every transition is returned as an :class:`Alarm`.
+``corridor_m·(1 − hysteresis)`` for ``settle`` updates in a row (GPS noise and gusts wander
+across the line: without it a drone near the edge raised and cleared an alarm every few
+seconds, and the operator's log drowned). Every transition is returned as an :class:`Alarm`.
 Keys are opaque ints (the service uses MAVLink system ids). Not thread-safe: one lock outside.
 """
 
@@ -52,8 +54,16 @@ def _pair(a: int, b: int) -> Pair:
 class Monitor:
     """Separation and corridor watch of one plan (see the module docstring)."""
 
-    def __init__(self, plan: Plan, *, hysteresis: float = 0.1, watch_m: float | None = None):
+    def __init__(
+        self,
+        plan: Plan,
+        *,
+        hysteresis: float = 0.1,
+        watch_m: float | None = None,
+        settle: int = 8,
+    ):
         self.hysteresis = hysteresis
+        self.settle = settle  #: updates back inside the corridor before its alarm clears
         self._watch = watch_m
         self._reset()
         self._set_plan(plan)
@@ -67,6 +77,7 @@ class Monitor:
         self._sep_alarms: dict[Pair, tuple[float, float]] = {}  #: pair -> (since, distance)
         self._xte: dict[int, float | None] = {}
         self._cor_alarms: dict[int, tuple[float, float]] = {}  #: key -> (since, error)
+        self._inside: dict[int, int] = {}  #: key -> updates in a row back inside, while alarmed
         self._leg: dict[int, tuple[int | None, int | None]] = {}
         self._held: dict[int, tuple[tuple[int | None, int | None], Routes]] = {}
         self.all_time: tuple[float, Pair, float] | None = None  #: (distance, pair, time)
@@ -159,6 +170,7 @@ class Monitor:
         self._xte.pop(key, None)
         self._leg.pop(key, None)
         self._held.pop(key, None)
+        self._inside.pop(key, None)
         gone = self._cor_alarms.pop(key, None)
         if gone is not None:
             out.append(Alarm("corridor", False, gone[1], self.corridor_m, now, key=key))
@@ -253,10 +265,17 @@ class Monitor:
                 self._cor_alarms[key] = (now, e)
                 out.append(Alarm("corridor", True, e, self.corridor_m, now, key=key))
         elif e < self.cor_clear_m or (self.corridor_m == 0.0 and e == 0.0):
-            del self._cor_alarms[key]
-            out.append(Alarm("corridor", False, e, self.corridor_m, now, key=key))
-        elif e > active[1]:
-            self._cor_alarms[key] = (active[0], e)
+            inside = self._inside.get(key, 0) + 1
+            if inside >= self.settle:
+                del self._cor_alarms[key]
+                self._inside.pop(key, None)
+                out.append(Alarm("corridor", False, e, self.corridor_m, now, key=key))
+            else:
+                self._inside[key] = inside
+        else:
+            self._inside.pop(key, None)  # out again (or on the line): start counting afresh
+            if e > active[1]:
+                self._cor_alarms[key] = (active[0], e)
 
     # -- figures ----------------------------------------------------------------------------
     def pairs(self) -> dict[Pair, float]:

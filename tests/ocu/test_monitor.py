@@ -131,6 +131,11 @@ def test_cross_track_is_the_distance_to_the_reported_leg() -> None:
     (al,) = mon.update_enu(1, _v(mid + 2.5 * normal), leg_from=frm, leg_to=to)
     assert al.kind == "corridor" and al.raised and al.key == 1
     assert mon.update_enu(1, _v(mid + 1.9 * normal), leg_from=frm, leg_to=to) == []
+    for _ in range(mon.settle - 1):  # back inside, but not yet for long: still alarmed
+        assert mon.update_enu(1, _v(mid + 1.7 * normal), leg_from=frm, leg_to=to) == []
+    assert mon.update_enu(1, _v(mid + 2.2 * normal), leg_from=frm, leg_to=to) == []  # out again
+    for _ in range(mon.settle - 1):
+        assert mon.update_enu(1, _v(mid + 1.7 * normal), leg_from=frm, leg_to=to) == []
     (al,) = mon.update_enu(1, _v(mid + 1.7 * normal), leg_from=frm, leg_to=to)
     assert not al.raised
     # no leg reported: no figure, no alarm
