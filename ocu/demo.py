@@ -16,10 +16,12 @@ import socket
 import subprocess
 import sys
 import time
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ocu.config import MissionConfig
+from ocu.errors import ConfigError
 from ocu.planning.plan import build_plan
 
 
@@ -114,6 +116,14 @@ class DemoStack:
         return {"vehicle": vehicles}
 
     def start(self) -> DemoStack:
+        """Launch sitl and the agents; on any failure (or a signal) end what was started."""
+        try:
+            return self._start()
+        except BaseException:
+            self.stop()
+            raise
+
+    def _start(self) -> DemoStack:
         self.workdir.mkdir(parents=True, exist_ok=True)
         cfg = self.workdir / "sitl.json"
         signed: list[str] = []
@@ -185,10 +195,20 @@ class DemoStack:
     def write_service_config(self, mission_file: Path, dest: Path, **extra: object) -> Path:
         """``mission_file`` plus a ``[service]`` table that flies this stack (and ``extra``
         settings, e.g. ``lost_after_s``): the file ``ocu serve -c`` takes."""
+        text = mission_file.read_text(encoding="utf-8")
+        try:
+            has_service = "service" in tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{mission_file} is not valid TOML: {exc}") from None
+        if has_service:
+            raise ConfigError(
+                f"{mission_file} has a [service] table of its own; the stand-in stack writes "
+                "one: give a mission file without it"
+            )
         values = {**self.service_overrides(), **extra}
         lines = [f"{k} = {json.dumps(v)}" for k, v in values.items()]
         dest.write_text(
-            mission_file.read_text(encoding="utf-8") + "\n[service]\n" + "\n".join(lines) + "\n",
+            text + "\n[service]\n" + "\n".join(lines) + "\n",
             encoding="utf-8",
         )
         return dest

@@ -1,6 +1,6 @@
 """Ground truth for soak tests: every vehicle's true position, sampled on simulated time.
 
-``python -m sitl --record FILE [--record-every S]`` appends one row per vehicle every ``S``
+``python -m sitl --record FILE [--record-every S]`` writes one row per vehicle every ``S``
 simulated seconds (default 0.2) to ``FILE``. Rows are little-endian float64 records of
 :data:`COLUMNS`::
 
@@ -12,12 +12,14 @@ simulated seconds (default 0.2) to ``FILE``. Rows are little-endian float64 reco
     airborne  1.0 when flying, else 0.0
     alive     1.0 unless the vehicle was killed
 
-Read it back with ``numpy.fromfile(FILE, dtype="<f8").reshape(-1, len(COLUMNS))``. The file is
-flushed every sample, so a reader can follow a run while it goes.
+The file is truncated when recording starts, so it holds one run. Read it back with
+``numpy.fromfile(FILE, dtype="<f8").reshape(-1, len(COLUMNS))``. The file is flushed every
+sample, so a reader can follow a run while it goes.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from pathlib import Path
@@ -29,17 +31,18 @@ from sitl._errors import ConfigError
 from sitl._fleet import Fleet
 from sitl._geo import latlon_from_ne
 
+log = logging.getLogger("sitl.record")
 COLUMNS = ("wall", "sim", "sysid", "lat", "lon", "alt", "airborne", "alive")
 
 
 class Recorder:
-    """Appends a sample of every vehicle each ``every`` simulated seconds."""
+    """Writes a sample of every vehicle each ``every`` simulated seconds."""
 
     def __init__(self, path: str | Path, *, every: float, sysids: list[int]) -> None:
         if not every > 0:
             raise ConfigError(f"record interval must be > 0 simulated seconds, got {every}")
         try:
-            self._file: IO[bytes] = open(path, "ab")  # noqa: SIM115 - closed by close()
+            self._file: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed by close()
         except OSError as exc:
             raise ConfigError(f"cannot write the recording {path}: {exc.strerror}") from None
         self.every = float(every)
@@ -64,8 +67,13 @@ class Recorder:
         rows[:, 5] = fleet.alt0 + pos[:, 2]
         rows[:, 6] = fleet.kin.airborne
         rows[:, 7] = fleet.alive
-        self._file.write(rows.tobytes())
-        self._file.flush()
+        try:
+            self._file.write(rows.tobytes())
+            self._file.flush()
+        except OSError as exc:  # a full disk ends the recording, not the swarm
+            log.error("recording stopped after %d samples: %s", self.samples, exc)
+            self._next = math.inf
+            return
         self.samples += 1
 
     def close(self) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import signal
 from pathlib import Path
 from types import FrameType
@@ -46,6 +47,9 @@ def soak_command(
 
     Exits 1 when a criterion fails (separation, coverage after a loss, commands or data lost,
     recovery after a SIGKILL over 5 s), 2 on bad input."""
+    numbers = [minutes, speedup, loss, wind, gust, *gps_noise, *battery_wh]
+    if not all(math.isfinite(x) for x in numbers):
+        raise OcuError("every figure must be a finite number (no nan or inf)")
     if minutes <= 0 or speedup <= 0:
         raise OcuError("--minutes and --speedup must be positive")
     if not 0 <= loss <= 100:
@@ -54,6 +58,11 @@ def soak_command(
         raise OcuError("counts of faults and spares cannot be negative")
     if min(wind, gust, *gps_noise) < 0 or gps_noise[0] > gps_noise[1]:
         raise OcuError("--wind, --gust and --gps-noise cannot be negative (and MIN <= MAX)")
+    if spares < kills:
+        raise OcuError(
+            f"--spares {spares} is fewer than --kills {kills}: every loss needs a spare to replace "
+            "it (give --spares at least --kills)"
+        )
     if not 0 < battery_wh[0] <= battery_wh[1]:
         raise OcuError(f"--battery-wh needs 0 < MIN <= MAX, got {battery_wh[0]} {battery_wh[1]}")
     logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(message)s")

@@ -102,9 +102,10 @@ class Fleet:
             elif now - since > self.lost_after_s:
                 del self._expected[sysid]
                 with self.lock:
-                    af = self.airframes.setdefault(sysid, Airframe(sysid=sysid, first_seen=since))
-                af.last_seen = since
-                af.lost = True
+                    if sysid in self.airframes:
+                        continue  # heard just now: not lost after all
+                    af = Airframe(sysid=sysid, first_seen=since, last_seen=since, lost=True)
+                    self.airframes[sysid] = af
                 newly.append(af)
         for af in list(self.airframes.values()):
             silent = now - max(af.last_seen, af.agent.last_seen) > self.lost_after_s

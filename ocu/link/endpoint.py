@@ -191,6 +191,9 @@ class Endpoint:
             if msg.get_type() == "BAD_DATA":
                 self.rx_bad += 1
                 continue
+            if self._signing and isinstance(msg, mavlink.MAVLink_unknown):
+                self.rx_bad += 1  # pymavlink skips the signature check of unknown ids
+                continue
             self.rx_packets += 1
             sysid = msg.get_srcSystem()
             if addr is not None and self._peers.get(sysid) != addr:

@@ -20,7 +20,11 @@ from ocu.planning.leg import LegKind
 from ocu.planning.plan import Plan
 from ocu.safety.segment import segment_distance
 
-AT_PAD_M = 5.0  #: horizontally this close to its pad, a launch flies the certified access legs
+
+def pad_tolerance_m(plan: Plan) -> float:
+    """Horizontally this close to its pad (the corridor the certificate allows each drone, at
+    least half a metre), a launch flies the certified access legs."""
+    return max(0.5, plan.config.corridor_m)
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,7 +33,7 @@ class LaunchPath:
 
     drone: int
     start: tuple[float, float, float]  #: ENU of the airframe now
-    from_pad: bool  #: within :data:`AT_PAD_M` of the drone's pad: the certified access legs
+    from_pad: bool  #: within :func:`pad_tolerance_m` of its pad: the certified access legs
     min_m: float  #: the path's clearance from every other drone's legs (inf: no other legs)
     requirement_m: float
     nearest: str  #: which leg is nearest, for the operator
@@ -54,7 +58,7 @@ def launch_path(plan: Plan, drone: int, start: FloatArray) -> LaunchPath:
     first = cell.low_point(i)
     pad = plan.pads[drone]
     s = np.asarray(start, dtype=np.float64)
-    from_pad = float(np.hypot(*(s[:2] - pad[:2]))) <= AT_PAD_M
+    from_pad = float(np.hypot(*(s[:2] - pad[:2]))) <= pad_tolerance_m(plan)
     above = np.array([s[0], s[1], cell.low])
     legs = plan.legs
     others = legs.owner != drone

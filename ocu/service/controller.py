@@ -29,7 +29,7 @@ from ocu.fleet.fleet import Fleet
 from ocu.link.command import CommandError
 from ocu.link.hub import LinkHub
 from ocu.link.mission import MissionPushError
-from ocu.safety.launch_path import AT_PAD_M, LaunchPath, launch_path
+from ocu.safety.launch_path import LaunchPath, launch_path, pad_tolerance_m
 from ocu.service.agents import AgentLink, CommandRefused
 from ocu.service.events import EventLog
 from ocu.service.maintenance import Recharger
@@ -429,7 +429,7 @@ class Controller:
             raise Conflict(
                 f"airframe {sysid} cannot replace drone {drone} from where it stands: its "
                 f"{path.describe()}. Carry it to drone {drone}'s pad (lat {lat:.7f}, lon "
-                f"{lon:.7f}, within {AT_PAD_M:g} m) and ask again"
+                f"{lon:.7f}, within {pad_tolerance_m(plan):g} m) and ask again"
             )
         return path
 

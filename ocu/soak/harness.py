@@ -3,15 +3,15 @@
 It starts ``sitl`` (recording ground truth) with heterogeneous airframes, wind and GPS noise,
 one agent process per airframe, and ``ocu serve`` as a child process; launches every drone on
 its own at a random instant; then plays the fault plan (:mod:`ocu.soak.faults`) while it
-keeps a journal of what it asked for and what the OCU said. Faults:
+keeps a journal (:mod:`ocu.soak.journal`) of what it asked for and what the OCU said. Faults:
 
 - ``kill``: the drone's airframe dies in the air; once the OCU reports it lost, the harness
-  asks the OCU to replace it with a spare (as an operator would);
+  carries a spare to the lost drone's pad and asks the OCU to replace it (as an operator would);
 - ``link_cut`` / ``link_loss``: the airframe's ground link is cut, or drops 30 % of packets,
   for a while (the drone flies on: its agent is onboard);
-- ``ocu_kill``: ``ocu serve`` is killed with SIGKILL, its database checked while it is down,
-  and it is restarted; the harness measures how long until the OCU knows every flying drone
-  again.
+- ``ocu_kill``: ``ocu serve`` is killed with SIGKILL, its database checked (on a copy) while it
+  is down, and it is restarted; the harness measures how long until the OCU knows every flying
+  drone again, from the restart and from the moment its API answers.
 
 Everything is on 127.0.0.1; every process is started here and ended here, by PID.
 """
@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import random
 import secrets
 import socket
-import sqlite3
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,13 +33,17 @@ import httpx
 
 from ocu.config import MissionConfig, load_mission
 from ocu.demo import DemoStack
+from ocu.errors import OcuError
 from ocu.planning.plan import build_plan
 from ocu.planning.schedule import launch_schedule
+from ocu.safety.launch_path import pad_tolerance_m
 from ocu.soak.faults import Action, FaultRates, fault_plan
+from ocu.soak.journal import Journal, check_database
 from ocu.soak.service import ServiceProcess
 
 log = logging.getLogger("ocu.soak")
 FLYING = {"flying", "returning", "landing", "taking_off", "launching"}
+REPLACE_TRIES = 5  #: refused replacements of one loss before the harness gives up on it
 
 
 @dataclass(frozen=True)
@@ -61,28 +65,12 @@ class SoakOptions:
 
 
 @dataclass
-class Journal:
-    """What the harness did and saw, for the report."""
-
-    actions: list[dict[str, Any]] = field(default_factory=list)
-    losses: list[dict[str, Any]] = field(default_factory=list)  #: airframes killed in the air
-    commands: list[dict[str, Any]] = field(default_factory=list)  #: REST commands and outcomes
-    restarts: list[dict[str, Any]] = field(default_factory=list)
-    events: dict[int, dict[str, Any]] = field(default_factory=dict)  #: every event seen, by id
-    missing_events: list[int] = field(default_factory=list)
-    changed_events: list[int] = field(default_factory=list)
-    unreachable: int = 0  #: REST calls that met a dead OCU (retried)
-    wall_s: float = 0.0
-    sim_s: float = 0.0
-
-
-@dataclass
 class _Check:
-    """A command the OCU accepted, and the effect that must follow by ``deadline``."""
+    """A command the OCU accepted, and the effect that must follow by ``deadline_sim``."""
 
     record: dict[str, Any]
     sysid: int
-    deadline: float
+    deadline_sim: float  #: recording time
 
 
 class Soak:
@@ -98,16 +86,17 @@ class Soak:
         self.binding = {d: d + 1 for d in range(self.k)}
         self.spares = [self.k + 1 + i for i in range(opts.spares)]
         self.to_replace: list[int] = []
+        self.refusals: dict[int, int] = {}  #: drone -> refused replacements so far
         self.checks: list[_Check] = []
-        self.undo: list[tuple[float, dict[str, Any]]] = []  #: (sim time, control command)
+        self.undo: list[tuple[float, dict[str, Any]]] = []  #: (run time, control command)
         self.cut: set[int] = set()  #: airframes whose ground link is cut right now
         self.carried: dict[int, int] = {}  #: spare sysid -> drone whose pad it was carried to
-        self.t0 = 0.0  #: simulated time at which the fault plan starts
+        self.t0 = 0.0  #: recording time at which the fault plan starts
         self.stack: DemoStack | None = None
         self.ocu: ServiceProcess | None = None
         self.http = httpx.Client(timeout=5.0)
         self.record_path = opts.workdir / "truth.f8"
-        self.plan_json: Any = None
+        self.last_event = 0
 
     # ------------------------------------------------------------------------------ set-up
     def vehicle_overrides(self) -> list[dict[str, object]]:
@@ -135,7 +124,11 @@ class Soak:
     def start(self) -> None:
         o = self.opts
         o.workdir.mkdir(parents=True, exist_ok=True)
-        self.record_path.unlink(missing_ok=True)
+        db = o.workdir / "ocu.sqlite"
+        stale = [self.record_path, db, db.with_name(db.name + "-wal")]
+        stale += [db.with_name(db.name + "-shm"), *o.workdir.glob("agent_*.flight.jsonl")]
+        for path in stale:  # a reused workdir must not mix two runs (agents append their logs)
+            path.unlink(missing_ok=True)
         self.stack = DemoStack(
             mission=self.mission, workdir=o.workdir, spares=o.spares, speedup=o.speedup,
             per_vehicle=self.vehicle_overrides(),
@@ -144,22 +137,23 @@ class Soak:
                 "--record", str(self.record_path), "--record-every", str(o.record_every_s),
                 "--seed", str(o.seed),
             ],
-        ).start()  # fmt: skip
-        svc = self.stack.service_overrides()
+        )  # fmt: skip
+        self.stack.start()
         config = self.stack.write_service_config(
             o.mission_path, o.workdir / "mission.toml", lost_after_s=3.0
         )
-        db = o.workdir / "ocu.sqlite"
-        for stale in (db, db.with_name(db.name + "-wal"), db.with_name(db.name + "-shm")):
-            stale.unlink(missing_ok=True)
-        self.ocu = ServiceProcess(config, db, mavlink=svc["mavlink"])  # type: ignore[arg-type]
+        mavlink = [str(m) for m in self.stack.service_overrides()["mavlink"]]  # type: ignore[attr-defined]
+        self.ocu = ServiceProcess(config, db, mavlink=mavlink)
         self.ocu.start()
+        want = self.k + o.spares
         deadline = time.monotonic() + 30.0
+        heard = 0
         while time.monotonic() < deadline:
-            if len(self.get("/api/drones")["airframes"]) >= self.k + o.spares:
-                break
+            heard = len(self.get("/api/drones")["airframes"])
+            if heard >= want:
+                return
             time.sleep(0.2)
-        self.plan_json = self.get("/api/plan")
+        raise OcuError(f"the OCU heard {heard} of {want} airframes within 30 s: see {o.workdir}")
 
     def stop(self) -> None:
         if self.ocu is not None:
@@ -169,19 +163,31 @@ class Soak:
         self.http.close()
 
     # ------------------------------------------------------------------------------ I/O
-    def control(self, **cmd: Any) -> dict[str, Any]:
+    def control(self, **cmd: Any) -> Any:
+        """One sitl control request (UDP, retried); its result, or an error that says why."""
         assert self.stack is not None
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.settimeout(2.0)
-            s.sendto(json.dumps({"id": 1, **cmd}).encode(), ("127.0.0.1", self.stack.control_port))
-            reply: dict[str, Any] = json.loads(s.recv(1 << 20))
-        return reply
+        for attempt in range(3):
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                s.settimeout(2.0)
+                s.sendto(
+                    json.dumps({"id": attempt, **cmd}).encode(),
+                    ("127.0.0.1", self.stack.control_port),
+                )
+                try:
+                    reply: dict[str, Any] = json.loads(s.recv(1 << 20))
+                except TimeoutError:
+                    continue
+            if not reply.get("ok"):
+                raise OcuError(f"sitl refused {cmd}: {reply.get('error')}")
+            return reply.get("result")
+        raise OcuError(f"sitl did not answer {cmd} three times: is it running?")
 
     def sim_time(self) -> float:
-        return float(self.control(cmd="ping")["result"]["sim_time"])
+        """Simulated seconds of the recording."""
+        return float(self.control(cmd="ping")["sim_time"])
 
     def truth(self, sysid: int) -> dict[str, Any]:
-        return dict(self.control(cmd="state", sysid=sysid)["result"])
+        return dict(self.control(cmd="state", sysid=sysid))
 
     def get(self, path: str) -> Any:
         assert self.ocu is not None
@@ -203,56 +209,62 @@ class Soak:
     # ------------------------------------------------------------------------------ run
     def run(self) -> Journal:
         o = self.opts
-        actions = fault_plan(
+        waiting = fault_plan(
             drones=self.k, sim_s=o.sim_s, round_s=self.round_s, rates=o.rates, seed=o.seed
         )
-        waiting: list[Action] = list(actions)
         started = time.monotonic()
-        last_events = 0.0
+        last_poll = 0.0
         self.t0 = self.sim_time()
-        now_sim = 0.0
-        while now_sim < o.sim_s:
-            now_sim = self.tick()
-            while waiting and waiting[0].at_s <= now_sim:
-                act = waiting.pop(0)
-                retry = self.perform(act, now_sim)
+        now = 0.0
+        while now < o.sim_s:
+            now = self.tick()
+            while waiting and waiting[0].at_s <= now:
+                retry = self.perform(waiting.pop(0), now)
                 if retry is not None:
                     waiting.append(retry)
                     waiting.sort(key=lambda a: a.at_s)
-            if time.monotonic() - last_events > 1.0 and self.ocu is not None and self.ocu.running:
-                last_events = time.monotonic()
-                self.poll_events()
-                self.replace_lost()
+                now = self.tick()  # an action may take a while (a crashed OCU: seconds)
+            if time.monotonic() - last_poll > 1.0 and self.ocu is not None and self.ocu.running:
+                last_poll = time.monotonic()
+                try:
+                    self.poll_events()
+                    self.replace_lost()
+                except (httpx.HTTPError, ValueError, KeyError):
+                    self.journal.unreachable += 1  # a busy OCU: next second
             time.sleep(0.1)
         for _, cmd in self.undo:
             self.restore(cmd)
         self.undo.clear()
-        self.poll_events()
-        self.finish_checks()
+        self.poll_events(full=True)
+        for c in self.checks:
+            c.record["effect"] = "pending at the end of the run"
+        self.checks.clear()
         self.journal.wall_s = time.monotonic() - started
-        self.journal.sim_s = now_sim
+        self.journal.sim_s = now
         assert self.ocu is not None
         self.ocu.stop()
-        self.verify_database("final")
+        self.journal.final_integrity = check_database(self.ocu.db, self.journal)
         return self.journal
 
     def tick(self) -> float:
-        """Simulated time of the run; undo link faults that are over; settle commands."""
-        now_sim = self.sim_time() - self.t0
-        while self.undo and self.undo[0][0] <= now_sim:
+        """Run time (simulated seconds since the plan started); undo link faults that are
+        over; settle commands whose effect has shown."""
+        sim = self.sim_time()
+        now = sim - self.t0
+        while self.undo and self.undo[0][0] <= now:
             self.restore(self.undo.pop(0)[1])
-        self.settle_checks()
-        return now_sim
+        self.settle_checks(sim)
+        return now
 
     def restore(self, cmd: dict[str, Any]) -> None:
         self.control(**cmd)
         if cmd.get("cut") is False:
             self.cut.discard(int(cmd["sysid"]))
 
-    def perform(self, act: Action, now_sim: float) -> Action | None:
+    def perform(self, act: Action, now: float) -> Action | None:
         """Do one action; an action that cannot happen yet comes back, a little later."""
-        later = Action(now_sim + 10.0, act.kind, act.drone, act.seconds, act.percent)
-        entry = {"sim_s": round(self.t0 + now_sim, 1), **act.as_dict()}  # recording time
+        later = Action(now + 10.0, act.kind, act.drone, act.seconds, act.percent)
+        entry = {"sim_s": round(self.t0 + now, 1), **act.as_dict()}  # recording time
         if act.kind == "launch":
             assert act.drone is not None
             r = self.post("/api/commands/launch", {"drones": [act.drone]})
@@ -264,13 +276,14 @@ class Soak:
             sysid = self.binding[act.drone]
             state = self.truth(sysid)
             if not (state["alive"] and state["airborne"]) or act.drone in self.to_replace:
-                if now_sim + 10.0 < self.opts.sim_s - 1.5 * self.round_s:
+                if now + 10.0 < self.opts.sim_s - 1.5 * self.round_s:
                     return later  # not flying now (landed to recharge, say): a little later
                 self.journal.actions.append({**entry, "skipped": "never found flying in time"})
                 return None
             self.control(cmd="kill", sysid=sysid)
-            loss = {"sim_s": now_sim + self.t0, "drone": act.drone, "sysid": sysid}
-            self.journal.losses.append(loss)
+            at = self.sim_time()
+            entry["sim_s"] = round(at, 1)
+            self.journal.losses.append({"sim_s": at, "drone": act.drone, "sysid": sysid})
             if self.spares:
                 self.to_replace.append(act.drone)
             entry["sysid"] = sysid
@@ -283,7 +296,7 @@ class Soak:
                 self.cut.add(sysid)
             restore = {"cut": False} if act.kind == "link_cut" else {"drop": 0.0}
             self.undo.append(
-                (now_sim + act.seconds, {"cmd": "link", "sysid": sysid, "link": "gcs", **restore})
+                (now + act.seconds, {"cmd": "link", "sysid": sysid, "link": "gcs", **restore})
             )
             self.undo.sort(key=lambda u: u[0])
             entry["sysid"] = sysid
@@ -292,6 +305,7 @@ class Soak:
         self.journal.actions.append(entry)
         return None
 
+    # ------------------------------------------------------------------------------ commands
     def command(self, entry: dict[str, Any], r: httpx.Response, sysid: int) -> None:
         rec = {
             "sim_s": entry["sim_s"], "kind": entry.get("kind", "replace"),
@@ -299,111 +313,124 @@ class Soak:
         }  # fmt: skip
         if r.status_code != 200:
             rec["reason"] = r.text[:300]
+            rec["effect"] = "refused"
         self.journal.commands.append(rec)
         if r.status_code == 200:  # the drone must leave the ground within a launch's time
-            budget = (120.0 + self.round_s) / self.opts.speedup + 30.0
-            self.checks.append(_Check(rec, sysid, time.monotonic() + budget))
+            deadline = float(entry["sim_s"]) + 120.0 + self.round_s
+            self.checks.append(_Check(rec, sysid, deadline))
 
-    def settle_checks(self) -> None:
+    def settle_checks(self, sim: float) -> None:
         for c in list(self.checks):
             state = self.truth(c.sysid)
             if state["airborne"]:
                 c.record["effect"] = "airborne"
-                self.checks.remove(c)
             elif not state["alive"]:
                 c.record["effect"] = "airframe lost first"
-                self.checks.remove(c)
-            elif time.monotonic() > c.deadline:
+            elif sim > c.deadline_sim:
                 c.record["effect"] = "lost: never left the ground"
-                self.checks.remove(c)
-
-    def finish_checks(self) -> None:
-        for c in self.checks:
-            c.record["effect"] = "pending at the end of the run"
-        self.checks.clear()
+            else:
+                continue
+            self.checks.remove(c)
 
     def replace_lost(self) -> None:
         """An operator's move: a drone the OCU reports lost gets a spare airframe, carried first
         to the lost drone's pad (from there its launch flies the certified access legs; the OCU
-        refuses a spare whose launch path from elsewhere is not clear)."""
+        refuses a spare whose launch path from elsewhere is not clear). One at a time."""
         if not self.to_replace or not self.spares:
             return
-        drones = {d["drone"]: d for d in self.get("/api/drones")["drones"]}
-        for d in list(self.to_replace):
-            af = drones.get(d, {}).get("airframe") or {}
-            if not af.get("lost"):
-                continue
-            spare = self.spares[0]
-            if self.carried.get(spare) != d:
-                lat, lon, _ = (float(x) for x in self.plan.pads_geodetic()[d])
-                self.control(cmd="place", sysid=spare, lat=lat, lon=lon)
-                self.carried[spare] = d
-                self.journal.actions.append(
-                    {"sim_s": round(self.sim_time(), 1), "kind": "carry_spare", "drone": d,
-                     "sysid": spare}
-                )  # fmt: skip
-                continue  # ask once the OCU has heard it at the pad
-            r = self.post("/api/commands/replace", {"drone": d, "sysid": spare})
-            if r is None:
-                return
-            entry = {"sim_s": round(self.sim_time(), 1), "kind": "replace", "drone": d}
-            self.command(entry, r, spare)
-            if r.status_code == 200:
-                self.spares.pop(0)
-                self.binding[d] = spare
-                self.to_replace.remove(d)
+        d, spare = self.to_replace[0], self.spares[0]
+        view = self.get("/api/drones")
+        drone: dict[str, Any] = next((x for x in view["drones"] if x["drone"] == d), {})
+        if not (drone.get("airframe") or {}).get("lost"):
+            return  # not yet reported lost
+        lat, lon, _ = (float(x) for x in self.plan.pads_geodetic()[d])
+        if self.carried.get(spare) != d:
+            self.control(cmd="place", sysid=spare, lat=lat, lon=lon)
+            self.carried[spare] = d
+            sim = round(self.sim_time(), 1)
+            self.journal.actions.append(
+                {"sim_s": sim, "kind": "carry_spare", "drone": d, "sysid": spare}
+            )
+            return
+        heard: dict[str, Any] = next((a for a in view["airframes"] if a["sysid"] == spare), {})
+        if heard.get("lat") is None or not self._near_pad(d, heard["lat"], heard["lon"]):
+            return  # ask once the OCU has heard it at the pad
+        r = self.post("/api/commands/replace", {"drone": d, "sysid": spare})
+        if r is None:
+            return
+        sim = round(self.sim_time(), 1)
+        self.command({"sim_s": sim, "kind": "replace", "drone": d}, r, spare)
+        if r.status_code == 200:
+            self.spares.pop(0)
+            self.binding[d] = spare
+            self.to_replace.pop(0)
+            self.journal.replacements.append({"sim_s": sim, "drone": d, "sysid": spare})
+        else:
+            self.refusals[d] = self.refusals.get(d, 0) + 1
+            if self.refusals[d] >= REPLACE_TRIES:
+                self.to_replace.pop(0)  # an operator would stop and look: so does the report
+
+    def _near_pad(self, drone: int, lat: float, lon: float) -> bool:
+        e, n, _ = self.plan.frame.to_enu(lat, lon, 0.0)
+        pad = self.plan.pads[drone]
+        return math.hypot(e - pad[0], n - pad[1]) <= pad_tolerance_m(self.plan)
 
     # ------------------------------------------------------------------------------ the OCU dies
     def crash_ocu(self, down_s: float, entry: dict[str, Any]) -> None:
         assert self.ocu is not None
-        self.poll_events()
+        self.poll_events(full=True)
         seen = len(self.journal.events)
         self.ocu.kill()
         killed = time.monotonic()
-        integrity = self.verify_database(f"after SIGKILL at {entry['sim_s']} s")
-        time.sleep(max(0.0, down_s - (time.monotonic() - killed)))
+        integrity = check_database(self.ocu.db, self.journal)
+        while time.monotonic() - killed < down_s:
+            self.tick()  # link faults end on time while the OCU is dead
+            time.sleep(0.05)
         spawned = time.monotonic()
         self.ocu.start()
-        recovered = self.wait_recovered(spawned, timeout=30.0)
-        self.poll_events()
+        answering = time.monotonic()
+        recovered = self.wait_recovered(timeout=30.0)
+        self.poll_events(full=True)
         self.journal.restarts.append({
             "sim_s": entry["sim_s"], "down_wall_s": round(spawned - killed, 2),
             "events_before": seen, "integrity": integrity,
-            "recovered_s": None if recovered is None else round(recovered, 2),
+            "api_after_s": round(answering - spawned, 2),
+            "recovered_after_api_s": _since(recovered, answering),
+            "recovered_after_restart_s": _since(recovered, spawned),
         })  # fmt: skip
 
-    def wait_recovered(self, spawned: float, timeout: float) -> float | None:
-        """Seconds from the restart until the OCU reports every flying drone as flying, on the
-        airframe it is bound to; None if it never does within ``timeout``. A drone whose
-        ground link is cut cannot be heard, so it is not waited for."""
-        while time.monotonic() - spawned < timeout:
+    def wait_recovered(self, timeout: float) -> float | None:
+        """When (monotonic) the OCU reports every flying drone as flying, on the airframe it is
+        bound to; None if not within ``timeout``. A drone whose ground link is cut cannot be
+        heard, so it is not waited for."""
+        start = time.monotonic()
+        while time.monotonic() - start < timeout:
             self.tick()
             try:
                 drones = {d["drone"]: d for d in self.get("/api/drones")["drones"]}
             except (httpx.HTTPError, ValueError):
                 time.sleep(0.1)
                 continue
-            ok = True
-            for d, sysid in self.binding.items():
-                truth = self.truth(sysid)
-                if not (truth["alive"] and truth["airborne"]) or sysid in self.cut:
-                    continue
-                af = drones.get(d, {}).get("airframe") or {}
-                state = (af.get("agent") or {}).get("state")
-                if af.get("sysid") != sysid or af.get("lost") or state not in FLYING:
-                    ok = False
-                    break
-            if ok:
-                return time.monotonic() - spawned
+            if all(self._known(drones.get(d, {}), sysid) for d, sysid in self.binding.items()):
+                return time.monotonic()
             time.sleep(0.1)
         return None
 
+    def _known(self, drone: dict[str, Any], sysid: int) -> bool:
+        truth = self.truth(sysid)
+        if not (truth["alive"] and truth["airborne"]) or sysid in self.cut:
+            return True
+        af = drone.get("airframe") or {}
+        state = (af.get("agent") or {}).get("state")
+        return bool(af.get("sysid") == sysid and not af.get("lost") and state in FLYING)
+
     # ------------------------------------------------------------------------------ data
-    def poll_events(self) -> None:
-        """Every event the OCU shows is kept; one it showed before must never change."""
+    def poll_events(self, *, full: bool = False) -> None:
+        """Keep every event the OCU shows. ``full`` re-reads the whole log (after a crash and
+        at the end) so an event lost by a crash is missed; otherwise only the new ones."""
         if self.ocu is None or not self.ocu.running:
             return
-        after = 0  # re-read everything: an event lost by a crash would not come back otherwise
+        after = 0 if full else self.last_event
         got: dict[int, dict[str, Any]] = {}
         try:
             while True:
@@ -416,34 +443,13 @@ class Soak:
         except (httpx.HTTPError, ValueError):
             self.journal.unreachable += 1
             return
-        self.compare(got)
-        self.journal.events.update(got)
+        if full:
+            self.journal.keep(got)
+        else:
+            self.journal.compare(got, complete=False)
+            self.journal.events.update(got)
+        self.last_event = max(self.last_event, after)
 
-    def compare(self, got: dict[int, dict[str, Any]]) -> None:
-        for i, old in self.journal.events.items():
-            new = got.get(i)
-            if new is None:
-                if i not in self.journal.missing_events:
-                    self.journal.missing_events.append(i)
-            elif (new["kind"], new["message"], new.get("drone")) != (
-                old["kind"],
-                old["message"],
-                old.get("drone"),
-            ) and i not in self.journal.changed_events:
-                self.journal.changed_events.append(i)
 
-    def verify_database(self, when: str) -> str:
-        """With the OCU dead: the SQLite file passes its integrity check and holds every event
-        the OCU has ever shown (a crash may lose nothing it reported)."""
-        assert self.ocu is not None
-        try:
-            with sqlite3.connect(self.ocu.db, timeout=5.0) as db:
-                result = str(db.execute("PRAGMA integrity_check").fetchone()[0])
-                rows = db.execute("SELECT id, kind, message, drone FROM events").fetchall()
-        except sqlite3.Error as exc:
-            return f"{when}: cannot open the database: {exc}"
-        stored = {
-            int(r[0]): {"id": r[0], "kind": r[1], "message": r[2], "drone": r[3]} for r in rows
-        }
-        self.compare(stored)
-        return result
+def _since(t: float | None, origin: float) -> float | None:
+    return None if t is None else round(t - origin, 2)

@@ -1,9 +1,12 @@
 """The soak report: every figure computed from the recording and the journal, and a verdict.
 
-Criteria (the paper's promise and the OCU's): no two airborne drones ever closer than the
-configured separation; every vertex still visited in the round after each loss; no command the
-OCU accepted without its effect; nothing the OCU ever reported missing from its database after
-a crash; every restart knows every flying drone again within 5 s. The cross-track figures are
+Criteria (the paper's promise and the OCU's): every drone launched and flew; every planned
+fault happened; no two airborne drones ever closer than the configured separation; every vertex
+visited, and still visited in the round after each loss wherever one of its two drones flew
+(with both down, lost or recharging, the method itself leaves it: reported apart); every loss
+replaced while spares last; no command the OCU accepted without its effect; nothing the OCU ever
+reported missing from its database after a crash, which stays sound; every restarted OCU knows
+every flying drone again within 5 s of its API answering. The cross-track figures are
 reported against the corridor the certificate assumed, as a finding rather than a criterion:
 they measure the stand-in autopilot's tracking as much as the OCU.
 """
@@ -16,12 +19,20 @@ from typing import Any
 from ocu.safety.clearance import Clearance
 from ocu.safety.route import Routes
 from ocu.soak.corridor import cross_track, read_legs
-from ocu.soak.harness import Journal, Soak, SoakOptions
-from ocu.soak.revisit import coverage_after, revisit_gaps, visit_times
+from ocu.soak.harness import Soak, SoakOptions
+from ocu.soak.journal import Journal
+from ocu.soak.revisit import (
+    Visits,
+    coverage_after,
+    flew_throughout,
+    revisit_gaps,
+    visit_times,
+    visitors,
+)
 from ocu.soak.separation import min_separation
-from ocu.soak.truth import load_truth
+from ocu.soak.truth import Truth, load_truth
 
-RECOVERY_LIMIT_S = 5.0
+RECOVERY_LIMIT_S = 5.0  #: from the restarted OCU's API answering (Python start-up excluded)
 
 
 def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
@@ -37,25 +48,25 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
         visits, truth, drones=plan.drones, round_s=soak.round_s,
         staggered_s=soak.schedule.worst_revisit_s, radius_m=radius,
     )  # fmt: skip
-    window = 1.25 * soak.round_s
-    after_loss = []
-    for loss in journal.losses:
-        missed = coverage_after(visits, loss["sim_s"], window)
-        judged = loss["sim_s"] + window <= truth.sim[-1]
-        after_loss.append({
-            **loss, "window_s": round(window, 1), "judged": judged,
-            "vertices_missed": [f"{c}:{j}" for c, j in missed],
-        })  # fmt: skip
-    lost_cmds = [c for c in journal.commands if c["status"] == 200 and c["effect"] != "airborne"
-                 and c["effect"] != "airframe lost first"]  # fmt: skip
-    recoveries = [r["recovered_s"] for r in journal.restarts]
+    after_loss = [_after_loss(soak, journal, truth, visits, loss) for loss in journal.losses]
+    accepted = [c for c in journal.commands if c["status"] == 200]
+    lost_cmds = [c for c in accepted if c["effect"] not in ("airborne", "airframe lost first")]
+    launches = [c for c in accepted if c["kind"] == "launch"]
+    skipped = [a for a in journal.actions if a.get("skipped")]
+    recoveries = [r["recovered_after_api_s"] for r in journal.restarts]
     certificate = Clearance.build(plan).report()
+    integrity = [journal.final_integrity, *(r["integrity"] for r in journal.restarts)]
     checks = {
-        "separation": sep.min_m >= cfg.separation_m,
-        "coverage_after_loss": all(not a["vertices_missed"] for a in after_loss if a["judged"]),
+        "every_drone_launched": len({c["drone"] for c in launches if c["effect"] == "airborne"})
+        == plan.drones,
+        "faults_performed": not skipped,
+        "separation": sep.pairs_checked > 0 and sep.min_m >= cfg.separation_m,
+        "every_vertex_visited": not revisits.never_visited,
+        "coverage_after_loss": all(not a["missed_while_a_visitor_flew"] for a in after_loss),
+        "losses_replaced": len(journal.replacements) == min(len(journal.losses), o.spares),
         "commands_lost": not lost_cmds,
         "data_lost": not journal.missing_events and not journal.changed_events
-        and all(r["integrity"] == "ok" for r in journal.restarts),
+        and all(v == "ok" for v in integrity),
         "recovery_within_5s": all(r is not None and r <= RECOVERY_LIMIT_S for r in recoveries),
     }  # fmt: skip
     return {
@@ -85,20 +96,58 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
         "commands": {
             "issued": len(journal.commands),
             "issued_list": journal.commands,
-            "accepted": sum(1 for c in journal.commands if c["status"] == 200),
+            "accepted": len(accepted),
             "lost": lost_cmds,
             "refused": [c for c in journal.commands if c["status"] != 200],
             "calls_meeting_a_dead_ocu": journal.unreachable,
         },
+        "replacements": journal.replacements,
         "ocu_restarts": journal.restarts,
         "database": {
             "events_seen": len(journal.events),
             "missing_events": journal.missing_events,
             "changed_events": journal.changed_events,
+            "final_integrity": journal.final_integrity,
         },
         "faults": journal.actions,
         "checks": checks,
         "passed": all(checks.values()),
+    }
+
+
+def _binding(journal: Journal, drone: int, at: float) -> int:
+    """The airframe flying ``drone`` at recording time ``at`` (the harness binds d to d + 1)."""
+    sysid = drone + 1
+    for r in journal.replacements:
+        if r["drone"] == drone and r["sim_s"] <= at:
+            sysid = int(r["sysid"])
+    return sysid
+
+
+def _after_loss(
+    soak: Soak, journal: Journal, truth: Truth, visits: Visits, loss: dict[str, Any]
+) -> dict[str, Any]:
+    """Coverage in the round after a loss. A vertex nobody visited is a failure if one of its
+    two drones flew throughout that round; if both were down (lost, or recharging at the
+    site) the method itself leaves it uncovered, and the report says so apart."""
+    t0 = float(loss["sim_s"])
+    window = 1.25 * soak.round_s
+    t1 = t0 + window
+    failed: list[str] = []
+    both_down: list[str] = []
+    for c, j in coverage_after(visits, t0, window):
+        flew = [
+            flew_throughout(truth, _binding(journal, d, t), t0, t1)
+            for d in visitors(soak.plan, c, j)
+            for t in (t0, t1)
+        ]
+        (failed if any(flew) else both_down).append(f"{c}:{j}")
+    return {
+        **loss,
+        "window_s": round(window, 1),
+        "judged": t1 <= truth.sim[-1],
+        "missed_while_a_visitor_flew": failed,
+        "missed_with_both_visitors_down": both_down,
     }
 
 
@@ -125,11 +174,16 @@ def render(report: dict[str, Any]) -> str:
         f"never visited: {v['never_visited'] or 'none'}",
     ]
     for a in report["coverage_after_loss"]:
-        missed = a["vertices_missed"] or "none"
-        judged = "" if a["judged"] else " (run ended inside the window)"
+        judged = "" if a["judged"] else " (the run ended inside that round)"
         lines.append(
-            f"loss of drone {a['drone']} (airframe {a['sysid']}) at {a['sim_s']:.0f} s: "
-            f"vertices unvisited in the next {a['window_s']} s: {missed}{judged}"
+            f"loss of drone {a['drone']} (airframe {a['sysid']}) at {a['sim_s']:.0f} s: in the "
+            f"next {a['window_s']} s unvisited while one of its drones flew: "
+            f"{a['missed_while_a_visitor_flew'] or 'none'}; with both its drones down "
+            f"(lost or recharging): {a['missed_with_both_visitors_down'] or 'none'}{judged}"
+        )
+    for rp in report["replacements"]:
+        lines.append(
+            f"drone {rp['drone']} replaced by spare airframe {rp['sysid']} at {rp['sim_s']:.0f} s"
         )
     lines.append(
         f"commands: {cmd['issued']} issued, {cmd['accepted']} accepted, {len(cmd['lost'])} lost, "
@@ -138,11 +192,13 @@ def render(report: dict[str, Any]) -> str:
     for rs in report["ocu_restarts"]:
         lines.append(
             f"OCU SIGKILL at {rs['sim_s']} s: down {rs['down_wall_s']} s, database "
-            f"{rs['integrity']}, every flying drone known again after {rs['recovered_s']} s"
+            f"{rs['integrity']}; API up {rs['api_after_s']} s after the restart, every flying "
+            f"drone known again {rs['recovered_after_api_s']} s later "
+            f"({rs['recovered_after_restart_s']} s after the restart)"
         )
     lines.append(
         f"database: {db['events_seen']} events seen, {len(db['missing_events'])} missing, "
-        f"{len(db['changed_events'])} changed"
+        f"{len(db['changed_events'])} changed, final integrity {db['final_integrity']}"
     )
     verdict = ", ".join(f"{k} {'ok' if ok else 'FAILED'}" for k, ok in report["checks"].items())
     lines.append(f"verdict: {'PASS' if report['passed'] else 'FAIL'} ({verdict})")

@@ -18,6 +18,7 @@ from ocu.planning.geodesy import FloatArray
 from ocu.planning.plan import Plan
 from ocu.soak.truth import Truth
 
+Visits = dict[tuple[int, int], list[tuple[float, int]]]  #: (cell, j) -> [(sim time, sysid)]
 _BLOCK = 4_000_000  # sample x airframe x waypoint distances per vectorised block
 
 
@@ -31,9 +32,7 @@ def waypoints(plan: Plan) -> tuple[FloatArray, list[tuple[int, int]]]:
     return np.array(pts), keys
 
 
-def visit_times(
-    truth: Truth, plan: Plan, radius_m: float
-) -> dict[tuple[int, int], list[tuple[float, int]]]:
+def visit_times(truth: Truth, plan: Plan, radius_m: float) -> Visits:
     """Per (cell, vertex): the (simulated time, sysid) of every visit, in time order."""
     wps, keys = waypoints(plan)
     s_count, a_count = truth.pos.shape[:2]
@@ -42,11 +41,12 @@ def visit_times(
     for s0 in range(0, s_count, step):
         p = truth.pos[s0 : s0 + step]
         d = np.linalg.norm(p[:, :, None, :] - wps[None, None, :, :], axis=-1)
-        near = (d < radius_m) & truth.airborne[s0 : s0 + step, :, None]
+        flying = truth.airborne[s0 : s0 + step] & truth.alive[s0 : s0 + step]  # no wrecks
+        near = (d < radius_m) & flying[:, :, None]
         s, a, w = np.nonzero(near)
         if s.size:
             hits.append(np.column_stack([s + s0, a, w]))
-    out: dict[tuple[int, int], list[tuple[float, int]]] = {key: [] for key in keys}
+    out: Visits = {key: [] for key in keys}
     if not hits:
         return out
     h = np.concatenate(hits)
@@ -91,7 +91,7 @@ class Revisits:
 
 
 def revisit_gaps(
-    visits: dict[tuple[int, int], list[tuple[float, int]]],
+    visits: Visits,
     truth: Truth,
     *,
     drones: int,
@@ -102,7 +102,7 @@ def revisit_gaps(
     """Gaps between consecutive visits of each vertex; 'full fleet' gaps are those during which
     at least ``drones`` airframes were airborne throughout (nobody lost or recharging)."""
     out = Revisits(round_s=round_s, staggered_s=staggered_s, radius_m=radius_m)
-    flying = truth.airborne.sum(axis=1)
+    flying = (truth.airborne & truth.alive).sum(axis=1)
     for key, vs in visits.items():
         times = np.array([t for t, _ in vs])
         if times.size == 0:
@@ -129,12 +129,27 @@ def revisit_gaps(
     return out
 
 
-def coverage_after(
-    visits: dict[tuple[int, int], list[tuple[float, int]]], at_s: float, window_s: float
-) -> list[tuple[int, int]]:
+def coverage_after(visits: Visits, at_s: float, window_s: float) -> list[tuple[int, int]]:
     """Vertices nobody visited within ``window_s`` simulated seconds after ``at_s``."""
     return [
         key
         for key, vs in sorted(visits.items())
         if not any(at_s <= t <= at_s + window_s for t, _ in vs)
     ]
+
+
+def visitors(plan: Plan, cell: int, j: int) -> tuple[int, int]:
+    """The two drones (global indices) that pass vertex j of a cell: low by j mod k, high by
+    (j - 1) mod k."""
+    c = plan.cells[cell]
+    return c.first_drone + j % c.k, c.first_drone + (j - 1) % c.k
+
+
+def flew_throughout(truth: Truth, sysid: int, t0: float, t1: float) -> bool:
+    """Was airframe ``sysid`` airborne (and alive) for all but 2 % of [t0, t1]?"""
+    if sysid not in truth.sysids:
+        return False
+    sel = (truth.sim >= t0) & (truth.sim <= t1)
+    a = truth.column(sysid)
+    up = truth.airborne[sel, a] & truth.alive[sel, a]
+    return bool(up.size) and float(up.mean()) >= 0.98

@@ -99,7 +99,10 @@ def min_separation(truth: Truth, required_m: float) -> Separation:
             s = s0 + si
             t = float(truth.sim[s] + u[si, pi] * dt[s])
             a, b = int(ia[pi]), int(ib[pi])
-            alts = (float(truth.pos[s, a, 2]), float(truth.pos[s, b, 2]))
+            w = float(u[si, pi])  # the altitudes at the closest approach, not at the sample
+            za = (1 - w) * truth.pos[s, a, 2] + w * truth.pos[s + 1, a, 2]
+            zb = (1 - w) * truth.pos[s, b, 2] + w * truth.pos[s + 1, b, 2]
+            alts = (float(za), float(zb))
             best = (float(dist[si, pi]), t, (truth.sysids[a], truth.sysids[b]), alts)
     return Separation(
         min_m=best[0], at_sim_s=best[1], pair=best[2], altitudes_m=best[3],

@@ -62,6 +62,9 @@ def load_truth(path: Path, frame: LocalFrame, *, home_alt_amsl: float = 0.0) -> 
     cube = rows[: rows.shape[0] - rows.shape[0] % a].reshape(-1, a, width)
     if not np.all(cube[:, :, _COL["sysid"]] == sysids[None, :]):
         raise OcuError(f"the recording {path} is not one row per vehicle per sample")
+    sim = cube[:, 0, _COL["sim"]]
+    if sim.size > 1 and not np.all(np.diff(sim) > 0):
+        raise OcuError(f"the recording {path} does not advance in time: is it two runs in one?")
     enu = frame.to_enu(cube[:, :, _COL["lat"]], cube[:, :, _COL["lon"]])
     enu[..., 2] = cube[:, :, _COL["alt"]] - home_alt_amsl
     return Truth(

@@ -36,7 +36,7 @@ def _brute(plan, drone: int, start: np.ndarray) -> float:  # type: ignore[no-unt
 
 def test_from_the_pad_it_is_the_certified_access_path() -> None:
     for d in range(EXAMPLE.drones):
-        p = launch_path(EXAMPLE, d, EXAMPLE.pads[d] + np.array([3.0, 0.0, 0.0]))
+        p = launch_path(EXAMPLE, d, EXAMPLE.pads[d] + np.array([1.5, 0.0, 0.0]))  # corridor 2 m
         assert p.from_pad and p.ok and "certified" in p.describe()
 
 

@@ -103,13 +103,11 @@ class Stack:
         return {d["drone"]: d for d in self.get("/api/drones")["drones"]}
 
     def events(self) -> list[dict[str, Any]]:
-        """The whole event log: ``after=0`` answers the newest page, so the log must fit one
-        page; then page forward (``after`` = last id) for what came in meanwhile."""
-        out: list[dict[str, Any]] = self.get("/api/events?limit=5000")
-        assert len(out) < 5000, "the event log outgrew one page: its start cannot be read"
+        """The whole event log, paged from its first event (``after=0``)."""
+        out: list[dict[str, Any]] = []
         while True:
             more = self.get(f"/api/events?after={out[-1]['id'] if out else 0}&limit=5000")
-            if not more or not out:
+            if not more:
                 return out
             out += more
 

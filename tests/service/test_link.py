@@ -161,6 +161,17 @@ def test_signed_endpoint_follows_the_clock_and_resists_a_forged_future_frame() -
         while not got and time.monotonic() < deadline:
             time.sleep(0.02)
         assert [m.get_type() for m in got] == ["HEARTBEAT"]  # the real one, not locked out
+        # an unsigned frame of an id the dialect does not know (pymavlink skips the signature
+        # check for those) from a stranger: dropped, and the stranger does not become a peer
+        plain = bytearray(mavlink.MAVLink_heartbeat_message(2, 3, 0, 4, 4, 3).pack(
+            mavlink.MAVLink(None, srcSystem=42, srcComponent=1)
+        ))  # fmt: skip
+        plain[7:10] = (42424).to_bytes(3, "little")
+        stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        stranger.sendto(bytes(plain), ("127.0.0.1", port))
+        stranger.close()
+        time.sleep(0.3)
+        assert len(got) == 1 and not ep.knows(42)
         assert ep.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3), sysid=1)
         data, _ = vehicle.recvfrom(65535)
         stamp = int.from_bytes(data[-12:-6], "little")
