@@ -39,7 +39,7 @@ from ocu.planning.schedule import launch_schedule
 from ocu.safety.launch_path import pad_tolerance_m
 from ocu.soak.faults import Action, FaultRates, fault_plan
 from ocu.soak.journal import Journal, check_database
-from ocu.soak.service import ServiceProcess
+from ocu.soak.service import ServiceProcess, service_for
 
 log = logging.getLogger("ocu.soak")
 FLYING = {"flying", "returning", "landing", "taking_off", "launching"}
@@ -139,11 +139,7 @@ class Soak:
             ],
         )  # fmt: skip
         self.stack.start()
-        config = self.stack.write_service_config(
-            o.mission_path, o.workdir / "mission.toml", lost_after_s=3.0
-        )
-        mavlink = [str(m) for m in self.stack.service_overrides()["mavlink"]]  # type: ignore[attr-defined]
-        self.ocu = ServiceProcess(config, db, mavlink=mavlink)
+        self.ocu = service_for(self.stack, o.mission_path, db, lost_after_s=3.0)
         self.ocu.start()
         want = self.k + o.spares
         deadline = time.monotonic() + 30.0

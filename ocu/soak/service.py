@@ -13,6 +13,8 @@ from pathlib import Path
 
 import httpx
 
+from ocu.demo import DemoStack
+
 OCU = str(Path(sys.executable).parent / "ocu")
 
 
@@ -104,3 +106,12 @@ class ServiceProcess:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
+
+
+def service_for(stack: DemoStack, mission_file: Path, db: Path, **extra: object) -> ServiceProcess:
+    """An ``ocu serve`` (not started) that flies ``stack``: ``mission_file`` plus the stack's
+    ``[service]`` settings and ``extra`` ones, written beside the database."""
+    config = stack.write_service_config(mission_file, db.with_name("mission.toml"), **extra)
+    mavlink = stack.service_overrides()["mavlink"]
+    assert isinstance(mavlink, list)
+    return ServiceProcess(config, db, mavlink=[str(m) for m in mavlink])

@@ -28,6 +28,7 @@ import pytest
 
 from ocu.config import load_mission
 from ocu.demo import DemoStack
+from ocu.soak.service import service_for
 from tests.service.ocu_process import OcuProcess, wait_for
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
@@ -125,9 +126,7 @@ def stack(tmp_path: Path) -> Iterator[Stack]:
     demo = DemoStack(
         mission=mission, workdir=tmp_path, spares=0, speedup=SPEEDUP, battery_wh=[400.0]
     ).start()
-    svc = demo.service_overrides()
-    config = demo.write_service_config(EXAMPLE, tmp_path / "mission.toml", lost_after_s=3.0)
-    ocu = OcuProcess(config, tmp_path / "ocu.sqlite", mavlink=svc["mavlink"])  # type: ignore[arg-type]
+    ocu = service_for(demo, EXAMPLE, tmp_path / "ocu.sqlite", lost_after_s=3.0)
     s = Stack(demo, ocu)
     try:
         ocu.start()

@@ -15,6 +15,7 @@ import pytest
 
 from ocu.config import load_mission
 from ocu.demo import DemoStack
+from ocu.soak.service import service_for
 from tests.service.ocu_process import OcuProcess, wait_for
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
@@ -60,9 +61,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
     demo = DemoStack(
         mission=mission, workdir=work, spares=1, speedup=SPEEDUP, battery_wh=[400.0]
     ).start()
-    svc = demo.service_overrides()
-    config = demo.write_service_config(EXAMPLE, work / "mission.toml", lost_after_s=3.0)
-    ocu = OcuProcess(config, work / "ocu.sqlite", mavlink=svc["mavlink"])  # type: ignore[arg-type]
+    ocu = service_for(demo, EXAMPLE, work / "ocu.sqlite", lost_after_s=3.0)
     try:
         ocu.start()
         yield Stack(demo, ocu)

@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from ocu.config import load_mission
 from ocu.demo import DemoStack
+from ocu.soak.service import service_for
 from tests.service.ocu_process import OcuProcess, wait_for
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
@@ -34,9 +35,7 @@ def signed(tmp_path: Path) -> Iterator[tuple[DemoStack, OcuProcess]]:
     )  # fmt: skip
     try:
         demo.start()
-        svc = demo.service_overrides()
-        config = demo.write_service_config(EXAMPLE, tmp_path / "mission.toml")
-        ocu = OcuProcess(config, tmp_path / "ocu.sqlite", mavlink=svc["mavlink"])  # type: ignore[arg-type]
+        ocu = service_for(demo, EXAMPLE, tmp_path / "ocu.sqlite")
         try:
             yield demo, ocu.start()
         finally:

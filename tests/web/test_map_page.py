@@ -16,6 +16,7 @@ import pytest
 
 from ocu.config import load_mission
 from ocu.demo import DemoStack
+from ocu.soak.service import service_for
 from tests.service.ocu_process import OcuProcess, wait_for
 
 webdriver = pytest.importorskip("selenium.webdriver")
@@ -121,9 +122,7 @@ def page(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Page]:
     work = tmp_path_factory.mktemp("web")
     mission = load_mission(EXAMPLE)
     demo = DemoStack(mission=mission, workdir=work, spares=1, speedup=SPEEDUP).start()
-    svc = demo.service_overrides()
-    config = demo.write_service_config(EXAMPLE, work / "mission.toml", lost_after_s=3.0)
-    ocu = OcuProcess(config, work / "ocu.sqlite", mavlink=svc["mavlink"])  # type: ignore[arg-type]
+    ocu = service_for(demo, EXAMPLE, work / "ocu.sqlite", lost_after_s=3.0)
     driver = None
     try:
         ocu.start()
