@@ -66,15 +66,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SitlError as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return 2
-    for record in core.describe():
-        print(json.dumps(record), flush=True)
-
     def _stop(signum: int, frame: FrameType | None) -> None:
         core.request_stop()
 
-    if threading.current_thread() is threading.main_thread():
+    if threading.current_thread() is threading.main_thread():  # before anyone knows we are up
         signal.signal(signal.SIGINT, _stop)
         signal.signal(signal.SIGTERM, _stop)
+    for record in core.describe():
+        print(json.dumps(record), flush=True)
     logging.getLogger("sitl").info(
         "%d vehicles running, speedup %g", len(core.vehicles), args.speedup
     )
