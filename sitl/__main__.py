@@ -66,6 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SitlError as exc:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return 2
+
     def _stop(signum: int, frame: FrameType | None) -> None:
         core.request_stop()
 
