@@ -9,11 +9,14 @@ share one endpoint (the shared GCS port), each vehicle with its own codec.
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import logging
 import socket
 import time
 from collections import OrderedDict
 from collections.abc import Callable
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -117,6 +120,29 @@ def _reject_unsigned(_mav: object, _msg_id: int) -> bool:
     return False
 
 
+NEW_STREAM_WINDOW = 6_000_000  # a minute in signing units: how old a new stream may start
+
+
+def _verified(mav: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+    """ArduPilot's order: the signature first, then the stream's timestamp. pymavlink records
+    a stream's timestamp before it checks the signature, so one forged frame with a far-future
+    timestamp would lock the real sender of that stream out of the vehicle for good."""
+    signing = mav.signing
+    digest = hashlib.sha256(bytes(signing.secret_key) + bytes(msgbuf[:-6])).digest()[:6]
+    if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+        return False
+    stamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+    stream = (msgbuf[-13], src_system, src_component)
+    last = signing.stream_timestamps.get(stream)
+    if last is not None and stamp <= last:
+        return False  # a replay
+    if last is None and stamp + NEW_STREAM_WINDOW < signing.timestamp:
+        return False  # a new stream more than a minute in the past
+    signing.stream_timestamps[stream] = stamp
+    signing.timestamp = max(int(signing.timestamp), stamp)
+    return True
+
+
 class Channel:
     """One vehicle's end of one link: codec, faults, and the endpoint it uses."""
 
@@ -143,6 +169,8 @@ class Channel:
             sig.link_id = link_id
             sig.allow_unsigned_callback = _reject_unsigned
             sig.timestamp = int((time.time() - SIGNING_EPOCH) * 100_000)
+            mav = self.mav
+            mav.check_signature = lambda buf, s, c: _verified(mav, buf, s, c)
         self.signed = signing_key is not None
         self.faults = LinkFaults()
         self.injector = FaultInjector(self.faults, seed)

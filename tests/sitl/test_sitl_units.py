@@ -279,3 +279,38 @@ def test_signed_channel_stamps_frames_with_the_wall_clock() -> None:
         assert again > stamp  # never twice the same, never back
     finally:
         ep.close()
+
+
+def test_signed_channel_is_not_locked_out_by_a_forged_future_frame() -> None:
+    """The signature is checked before a stream's timestamp is recorded (ArduPilot's order):
+    a frame signed with a wrong key and a far-future timestamp must not make the vehicle
+    refuse the real ground station's next frames."""
+    import time
+
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    from sitl._link import SIGNING_EPOCH, Channel, Endpoint
+
+    key = bytes(range(32))
+    ep = Endpoint("127.0.0.1", 0, "test")
+    got: list[str] = []
+    try:
+        ch = Channel(
+            name="gcs", endpoint=ep, sysid=1, compid=1, link_id=0, signing_key=key,
+            schedule=lambda _d, _f: None, seed=0,
+        )  # fmt: skip
+        ch.deliver = lambda msg, _ch, _frame: got.append(msg.get_type())
+        now = int((time.time() - SIGNING_EPOCH) * 100_000)
+
+        def frame(secret: bytes, stamp: int) -> bytes:
+            gcs = m.MAVLink(None, srcSystem=255, srcComponent=190)
+            gcs.signing.secret_key, gcs.signing.sign_outgoing = secret, True
+            gcs.signing.link_id, gcs.signing.timestamp = 0, stamp
+            return bytes(m.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(gcs))
+
+        ch.receive(frame(bytes(32), now + 3600 * 100_000))  # forged: wrong key, an hour ahead
+        ch.receive(frame(key, now))  # the real ground station, now
+        ch.receive(frame(key, now))  # the same frame again: a replay
+        assert got == ["HEARTBEAT"]
+    finally:
+        ep.close()
