@@ -7,10 +7,8 @@ full again. The stand-in swarm (``sitl``) can be recharged through its control c
 
 from __future__ import annotations
 
-import json
-import socket
-
 from ocu.errors import OcuError
+from ocu.sitl_control import SitlControl
 
 
 class Recharger:
@@ -31,13 +29,8 @@ class SitlRecharger(Recharger):
             raise OcuError(f"recharger {address!r} is not HOST:PORT") from None
 
     def recharge(self, sysid: int) -> bool:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.settimeout(1.0)
-            s.sendto(
-                json.dumps({"id": sysid, "cmd": "recharge", "sysid": sysid}).encode(), self._addr
-            )
-            try:
-                reply = json.loads(s.recv(65535))
-            except (TimeoutError, ValueError):
-                return False
-        return bool(reply.get("ok"))
+        try:
+            SitlControl(self._addr, timeout=1.0, tries=1).call(cmd="recharge", sysid=sysid)
+        except OcuError:
+            return False  # not disarmed on the ground yet, or sitl busy: asked again later
+        return True

@@ -18,12 +18,10 @@ Everything is on 127.0.0.1; every process is started here and ended here, by PID
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import random
 import secrets
-import socket
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +35,7 @@ from ocu.errors import OcuError
 from ocu.planning.plan import build_plan
 from ocu.planning.schedule import launch_schedule
 from ocu.safety.launch_path import pad_tolerance_m
+from ocu.sitl_control import SitlControl
 from ocu.soak.faults import Action, FaultRates, fault_plan
 from ocu.soak.journal import Journal, check_database
 from ocu.soak.service import ServiceProcess, service_for
@@ -93,6 +92,7 @@ class Soak:
         self.carried: dict[int, int] = {}  #: spare sysid -> drone whose pad it was carried to
         self.t0 = 0.0  #: recording time at which the fault plan starts
         self.stack: DemoStack | None = None
+        self.sitl: SitlControl | None = None
         self.ocu: ServiceProcess | None = None
         self.http = httpx.Client(timeout=5.0)
         self.record_path = opts.workdir / "truth.f8"
@@ -139,6 +139,7 @@ class Soak:
             ],
         )  # fmt: skip
         self.stack.start()
+        self.sitl = SitlControl(("127.0.0.1", self.stack.control_port))
         self.ocu = service_for(self.stack, o.mission_path, db, lost_after_s=3.0)
         self.ocu.start()
         want = self.k + o.spares
@@ -160,30 +161,17 @@ class Soak:
 
     # ------------------------------------------------------------------------------ I/O
     def control(self, **cmd: Any) -> Any:
-        """One sitl control request (UDP, retried); its result, or an error that says why."""
-        assert self.stack is not None
-        for attempt in range(3):
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                s.settimeout(2.0)
-                s.sendto(
-                    json.dumps({"id": attempt, **cmd}).encode(),
-                    ("127.0.0.1", self.stack.control_port),
-                )
-                try:
-                    reply: dict[str, Any] = json.loads(s.recv(1 << 20))
-                except TimeoutError:
-                    continue
-            if not reply.get("ok"):
-                raise OcuError(f"sitl refused {cmd}: {reply.get('error')}")
-            return reply.get("result")
-        raise OcuError(f"sitl did not answer {cmd} three times: is it running?")
+        assert self.sitl is not None
+        return self.sitl.call(**cmd)
 
     def sim_time(self) -> float:
         """Simulated seconds of the recording."""
-        return float(self.control(cmd="ping")["sim_time"])
+        assert self.sitl is not None
+        return self.sitl.sim_time()
 
     def truth(self, sysid: int) -> dict[str, Any]:
-        return dict(self.control(cmd="state", sysid=sysid))
+        assert self.sitl is not None
+        return self.sitl.state(sysid)
 
     def get(self, path: str) -> Any:
         assert self.ocu is not None
