@@ -77,33 +77,15 @@ class PlanBook:
                 reason=verdict.reason,
                 min_m=verdict.report.min_m,
             )
+            data = {"cell": cell, "vertex": vertex, "lat": lat, "lon": lon}
+            data["min_m"] = verdict.report.min_m
             if verdict.accepted:
                 self._mission = PlannedMission.of(verdict.plan, verdict.clearance)
-                self._events.emit(
-                    "info",
-                    "edit",
-                    f"vertex {vertex} moved: {verdict.reason}",
-                    data={
-                        "cell": cell,
-                        "vertex": vertex,
-                        "lat": lat,
-                        "lon": lon,
-                        "min_m": verdict.report.min_m,
-                    },
-                )
+                text = f"vertex {vertex} moved: {verdict.reason}"
+                self._events.emit("info", "edit", text, data=data)
             else:
-                self._events.emit(
-                    "warning",
-                    "edit_rejected",
-                    f"vertex {vertex} not moved: {verdict.reason}",
-                    data={
-                        "cell": cell,
-                        "vertex": vertex,
-                        "lat": lat,
-                        "lon": lon,
-                        "min_m": verdict.report.min_m,
-                    },
-                )
+                text = f"vertex {vertex} not moved: {verdict.reason}"
+                self._events.emit("warning", "edit_rejected", text, data=data)
             return verdict
 
     def replace_plan(self, config: MissionConfig) -> PlannedMission:
