@@ -21,16 +21,9 @@ from ocu.safety.route import Routes
 from ocu.soak.corridor import cross_track, read_legs
 from ocu.soak.harness import Soak, SoakOptions
 from ocu.soak.journal import Journal
-from ocu.soak.revisit import (
-    Visits,
-    coverage_after,
-    flew_throughout,
-    revisit_gaps,
-    visit_times,
-    visitors,
-)
+from ocu.soak.revisit import coverage_after_loss, revisit_gaps, visit_times
 from ocu.soak.separation import min_separation
-from ocu.soak.truth import Truth, load_truth
+from ocu.soak.truth import load_truth
 
 RECOVERY_LIMIT_S = 5.0  #: from the restarted OCU's API answering (Python start-up excluded)
 
@@ -48,7 +41,10 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
         visits, truth, drones=plan.drones, round_s=soak.round_s,
         staggered_s=soak.schedule.worst_revisit_s, radius_m=radius,
     )  # fmt: skip
-    after_loss = [_after_loss(soak, journal, truth, visits, loss) for loss in journal.losses]
+    after_loss = [
+        coverage_after_loss(plan, soak.round_s, journal.replacements, truth, visits, loss)
+        for loss in journal.losses
+    ]
     accepted = [c for c in journal.commands if c["status"] == 200]
     lost_cmds = [c for c in accepted if c["effect"] not in ("airborne", "airframe lost first")]
     launches = [c for c in accepted if c["kind"] == "launch"]
@@ -112,42 +108,6 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
         "faults": journal.actions,
         "checks": checks,
         "passed": all(checks.values()),
-    }
-
-
-def _binding(journal: Journal, drone: int, at: float) -> int:
-    """The airframe flying ``drone`` at recording time ``at`` (the harness binds d to d + 1)."""
-    sysid = drone + 1
-    for r in journal.replacements:
-        if r["drone"] == drone and r["sim_s"] <= at:
-            sysid = int(r["sysid"])
-    return sysid
-
-
-def _after_loss(
-    soak: Soak, journal: Journal, truth: Truth, visits: Visits, loss: dict[str, Any]
-) -> dict[str, Any]:
-    """Coverage in the round after a loss. A vertex nobody visited is a failure if one of its
-    two drones flew throughout that round; if both were down (lost, or recharging at the
-    site) the method itself leaves it uncovered, and the report says so apart."""
-    t0 = float(loss["sim_s"])
-    window = 1.25 * soak.round_s
-    t1 = t0 + window
-    failed: list[str] = []
-    both_down: list[str] = []
-    for c, j in coverage_after(visits, t0, window):
-        flew = [
-            flew_throughout(truth, _binding(journal, d, t), t0, t1)
-            for d in visitors(soak.plan, c, j)
-            for t in (t0, t1)
-        ]
-        (failed if any(flew) else both_down).append(f"{c}:{j}")
-    return {
-        **loss,
-        "window_s": round(window, 1),
-        "judged": t1 <= truth.sim[-1],
-        "missed_while_a_visitor_flew": failed,
-        "missed_with_both_visitors_down": both_down,
     }
 
 

@@ -11,6 +11,7 @@ asks exactly that: in the round after a drone was lost, was every vertex still v
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -153,3 +154,45 @@ def flew_throughout(truth: Truth, sysid: int, t0: float, t1: float) -> bool:
     a = truth.column(sysid)
     up = truth.airborne[sel, a] & truth.alive[sel, a]
     return bool(up.size) and float(up.mean()) >= 0.98
+
+
+def bound_airframe(replacements: list[dict[str, Any]], drone: int, at: float) -> int:
+    """The airframe flying ``drone`` at recording time ``at``: the stand-in binds drone d to
+    airframe d + 1, and each replacement (``{"sim_s", "drone", "sysid"}``) rebinds one."""
+    sysid = drone + 1
+    for r in replacements:
+        if r["drone"] == drone and r["sim_s"] <= at:
+            sysid = int(r["sysid"])
+    return sysid
+
+
+def coverage_after_loss(
+    plan: Plan,
+    round_s: float,
+    replacements: list[dict[str, Any]],
+    truth: Truth,
+    visits: Visits,
+    loss: dict[str, Any],
+) -> dict[str, Any]:
+    """Coverage in the 1.25 rounds after a loss (``{"sim_s", ...}``). A vertex nobody visited
+    is a failure if one of its two drones flew throughout; if both were down (lost, or
+    recharging at the site) the method itself leaves it uncovered, and that is told apart."""
+    t0 = float(loss["sim_s"])
+    window = 1.25 * round_s
+    t1 = t0 + window
+    failed: list[str] = []
+    both_down: list[str] = []
+    for c, j in coverage_after(visits, t0, window):
+        flew = [
+            flew_throughout(truth, bound_airframe(replacements, d, t), t0, t1)
+            for d in visitors(plan, c, j)
+            for t in (t0, t1)
+        ]
+        (failed if any(flew) else both_down).append(f"{c}:{j}")
+    return {
+        **loss,
+        "window_s": round(window, 1),
+        "judged": t1 <= truth.sim[-1],
+        "missed_while_a_visitor_flew": failed,
+        "missed_with_both_visitors_down": both_down,
+    }

@@ -133,3 +133,47 @@ def test_visits_gaps_and_coverage_after_a_loss() -> None:
     missed = coverage_after(visits, at_s=100.0, window_s=50.0)
     assert (0, 0) not in missed and (0, 1) in missed
     assert (0, 0) in coverage_after(visits, at_s=120.0, window_s=150.0)
+
+
+def test_coverage_after_a_loss_tells_a_failure_from_both_drones_down() -> None:
+    from ocu.soak.revisit import bound_airframe, coverage_after_loss
+
+    plan = build_plan(load_mission(EXAMPLE))  # k = 4: vertex 0 is passed by drones 0 and 3
+    sim = np.arange(0.0, 600.0, 1.0)
+    pos = np.zeros((sim.size, 5, 3))
+    up = np.ones((sim.size, 5), bool)
+    up[:, 0] = sim < 100.0  # airframe 1 (drone 0) lost at t = 100
+    truth = _truth(sim, pos, up)
+    visits = {(0, j): [(50.0, 1)] for j in range(plan.cells[0].n)}  # nobody visits after t=100
+    loss = {"sim_s": 100.0, "drone": 0, "sysid": 1}
+    r = coverage_after_loss(plan, 150.0, [], truth, visits, loss)
+    # every vertex has one drone flying throughout (airframes 2-4 never land): all failures
+    assert len(r["missed_while_a_visitor_flew"]) == plan.cells[0].n and r["judged"]
+    assert r["window_s"] == 187.5
+    # airframe 4 (drone 3) recharging through the window: vertex 0 lost both its drones
+    up[100:300, 3] = False
+    r = coverage_after_loss(plan, 150.0, [], _truth(sim, pos, up), visits, loss)
+    assert "0:0" in r["missed_with_both_visitors_down"]
+    assert "0:0" not in r["missed_while_a_visitor_flew"]
+    # a spare bound to drone 0 at t = 120 (airframe 5) flies: drone 0 covers vertex 0 again
+    spare = [{"sim_s": 120.0, "drone": 0, "sysid": 5}]
+    assert bound_airframe(spare, 0, 110.0) == 1 and bound_airframe(spare, 0, 130.0) == 5
+    r = coverage_after_loss(plan, 150.0, spare, _truth(sim, pos, up), visits, loss)
+    assert "0:0" in r["missed_while_a_visitor_flew"]
+
+
+def test_a_recording_of_two_runs_is_refused(tmp_path: Path) -> None:
+    import pytest
+
+    from ocu.errors import OcuError
+
+    plan = build_plan(load_mission(EXAMPLE))
+    row = [[5000.0, t, 1, plan.frame.lat0, plan.frame.lon0, 0.0, 0.0, 1.0] for t in (0.2, 0.4)]
+    one = np.array(row, dtype="<f8").tobytes()
+    path = tmp_path / "truth.f8"
+    path.write_bytes(one + one)
+    with pytest.raises(OcuError, match="two runs in one"):
+        load_truth(path, plan.frame)
+    path.write_bytes(b"")
+    with pytest.raises(OcuError, match="empty"):
+        load_truth(path, plan.frame)
