@@ -77,4 +77,7 @@ class Recorder:
         self.samples += 1
 
     def close(self) -> None:
-        self._file.close()
+        try:
+            self._file.close()
+        except OSError as exc:  # what a full disk would not take is lost, said once
+            log.error("recording closed with unwritten samples: %s", exc)

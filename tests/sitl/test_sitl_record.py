@@ -68,3 +68,16 @@ def test_bad_record_interval_is_refused(tmp_path: Path) -> None:
     )  # fmt: skip
     assert out.returncode == 2
     assert "record interval must be > 0" in out.stderr
+
+
+def test_a_full_disk_ends_the_recording_not_the_swarm() -> None:
+    import logging
+
+    from sitl import Swarm
+
+    with Swarm(vehicles=1, home=HOME, base_port=0, control_port=0, speedup=20,
+               record="/dev/full") as swarm:  # fmt: skip
+        logging.getLogger("sitl.record").setLevel(logging.CRITICAL)
+        t0 = swarm.ping()["sim_time"]
+        time.sleep(0.3)
+        assert swarm.ping()["sim_time"] > t0  # still running
