@@ -38,6 +38,9 @@ def test_from_the_pad_it_is_the_certified_access_path() -> None:
     for d in range(EXAMPLE.drones):
         p = launch_path(EXAMPLE, d, EXAMPLE.pads[d] + np.array([1.5, 0.0, 0.0]))  # corridor 2 m
         assert p.from_pad and p.ok and "certified" in p.describe()
+        off = launch_path(EXAMPLE, d, EXAMPLE.pads[d] + np.array([3.0, 0.0, 0.0]))
+        assert not off.from_pad  # beyond the 2 m corridor: its own path, measured
+        assert off.ok == (off.min_m >= off.requirement_m)
 
 
 def test_a_spare_at_the_site_may_cross_another_drones_leg() -> None:
