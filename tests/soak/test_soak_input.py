@@ -49,3 +49,14 @@ def test_a_mission_with_its_own_service_table_is_refused(tmp_path: Path) -> None
     written = stack.write_service_config(EXAMPLE, tmp_path / "out.toml", lost_after_s=3.0)
     text = written.read_text()
     assert text.startswith(EXAMPLE.read_text()) and "\nlost_after_s = 3.0\n" in text
+
+
+def test_a_stack_that_fails_to_start_ends_what_it_started(tmp_path: Path) -> None:
+    stack = DemoStack(
+        mission=load_mission(EXAMPLE), workdir=tmp_path,
+        sitl_args=["--record", str(tmp_path / "t.f8"), "--record-every", "0"],  # refused
+    )  # fmt: skip
+    with pytest.raises(RuntimeError, match="sitl did not start"):
+        stack.start()
+    assert stack.procs == {}  # stopped and forgotten: nothing left running
+    assert "record interval must be > 0" in (tmp_path / "sitl.log").read_text()
