@@ -92,6 +92,16 @@ class MissionConfig(_Model):
     cruise_speed_mps: float = Field(default=8.0, gt=0.0)
     climb_speed_mps: float = Field(default=2.5, gt=0.0)
     descent_speed_mps: float = Field(default=1.5, gt=0.0)
+    wind_limit_mps: float = Field(
+        default=8.0, ge=0.0,
+        description="strongest steady wind the mission flies in: the corridor must have been "
+        "measured up to it (ocu envelope), and above it the OCU acts (wind_action)",
+    )  # fmt: skip
+    wind_action: Literal["alarm", "hold", "return"] = Field(
+        default="hold",
+        description="when an autopilot estimates more wind than wind_limit_mps: alarm only, "
+        "also hold launches (default), or also bring the flying drones home",
+    )
     pads: PadConfig = PadConfig()
 
     @model_validator(mode="after")

@@ -45,6 +45,11 @@ class ServiceSettings(BaseSettings):
         description="initial drone -> sysid bindings; default drone g flies sysid g + 1",
     )
     tlog: Path | None = Field(default=None, description="MAVProxy-format telemetry log")
+    envelope: Path | None = Field(
+        default=None,
+        description="a measured corridor envelope (ocu envelope): every plan's corridor_m must "
+        "cover the cross-track flown up to its wind_limit_mps, or it is refused",
+    )
     time_scale: float = Field(
         default=1.0,
         gt=0.0,

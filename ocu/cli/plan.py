@@ -15,6 +15,7 @@ from ocu.errors import CertificateError, OcuError
 from ocu.export.files import export_all
 from ocu.planning.advisor import advise
 from ocu.planning.plan import build_plan
+from ocu.safety.envelope import check_corridor, load_envelope
 from ocu.summary import PlannedMission, mission_json
 
 
@@ -48,6 +49,13 @@ def plan_command(
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     export: Annotated[Path | None, typer.Option(help="write GeoJSON, QGC files, PNG here")] = None,
     advise_: Annotated[bool, typer.Option("--advise", help="advise on n, H - L, radius")] = False,
+    envelope: Annotated[
+        Path | None,
+        typer.Option(help="measured corridor envelope (ocu envelope): refuse a corridor below it"),
+    ] = None,
+    wind_limit: Annotated[
+        float | None, typer.Option(help="strongest steady wind the mission flies in (m/s)")
+    ] = None,
 ) -> None:
     """Plan a mission, certify its clearance and print the summary (exit 2 if it fails)."""
     if config is None and k is None:
@@ -71,8 +79,12 @@ def plan_command(
         "area.inset_m": inset,
         "area.polygon_geojson": str(polygon) if polygon else None,
         "pads.layout": pads,
+        "wind_limit_mps": wind_limit,
     }
     cfg = load_mission(config, overrides)
+    measured = None
+    if envelope is not None:
+        measured = check_corridor(cfg.corridor_m, cfg.wind_limit_mps, load_envelope(envelope))
     mission = PlannedMission.of(build_plan(cfg))
     report = mission.report
     advice = None
@@ -88,6 +100,8 @@ def plan_command(
         )
     if as_json:
         doc = mission_json(mission)
+        if measured is not None:
+            doc["corridor_measured_m"] = round(measured, 3)
         if advice is not None:
             doc["advice"] = {
                 "best_n": advice.best.n,
@@ -104,6 +118,11 @@ def plan_command(
         sys.stdout.write("\n")
     else:
         render_summary(mission)
+        if measured is not None:
+            typer.echo(
+                f"corridor {cfg.corridor_m:g} m covers the flight measured up to "
+                f"{cfg.wind_limit_mps:g} m/s of wind ({measured:.2f} m at most, {envelope})"
+            )
         if advice is not None:
             render_advice(advice)
     if export is not None:

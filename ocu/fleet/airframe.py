@@ -53,6 +53,9 @@ class Airframe:
     energy_used_j: float | None = None
     landed_state: int = 0
     position_time: float = 0.0
+    wind_mps: float | None = None  #: the autopilot's wind estimate (WIND)
+    wind_from_deg: float | None = None  #: where that wind blows from
+    wind_time: float | None = None
     lost: bool = False
     agent: AgentStatus = field(default_factory=AgentStatus)
 
@@ -73,5 +76,7 @@ class Airframe:
             "voltage_v": self.voltage_v,
             "energy_used_j": self.energy_used_j,
             "landed_state": self.landed_state,
+            "wind_mps": self.wind_mps,
+            "wind_from_deg": self.wind_from_deg,
             "agent": dict(self.agent.__dict__),
         }

@@ -8,6 +8,7 @@ benchmark runs through :meth:`Fleet.handle`. Each GLOBAL_POSITION_INT is also ha
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -52,6 +53,7 @@ class Fleet:
             "SYS_STATUS": _sys_status,
             "BATTERY_STATUS": _battery,
             "EXTENDED_SYS_STATE": _extended,
+            "WIND": _wind,
         }
 
     def handle(self, msg: Message) -> None:
@@ -158,3 +160,8 @@ def _battery(af: Airframe, m: Message, now: float) -> None:
 
 def _extended(af: Airframe, m: Message, now: float) -> None:
     af.landed_state = m.landed_state
+
+
+def _wind(af: Airframe, m: Message, now: float) -> None:
+    if math.isfinite(m.speed) and math.isfinite(m.direction) and m.speed >= 0:
+        af.wind_mps, af.wind_from_deg, af.wind_time = float(m.speed), m.direction % 360.0, now

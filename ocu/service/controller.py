@@ -18,6 +18,7 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -69,9 +70,11 @@ class Controller:
         persistent: bool,
         bindings: dict[int, int],
         time_scale: float = 1.0,
+        launch_hold: Callable[[], str | None] = lambda: None,
     ) -> None:
         self.hub, self.fleet, self.planbook, self.db, self.events = hub, fleet, planbook, db, events
         self.recharger = recharger
+        self.launch_hold = launch_hold  #: why launches are held now (None: they are not)
         self.time_scale = time_scale  #: mission seconds per wall second
         self.persistent = persistent
         self._bindings = dict(bindings)
@@ -152,6 +155,9 @@ class Controller:
         mission = self.planbook.mission
         if not mission.report.ok:
             raise Conflict("the plan fails its certificate: nothing is launched")
+        held = self.launch_hold()
+        if held is not None:
+            raise Conflict(f"{held}: nothing is launched")
         now = time.time()
         with self._lock:
             if drones is None:
@@ -214,8 +220,11 @@ class Controller:
     def tick(self) -> None:
         """Run due launches; recharge and relaunch landed drones (persistent flying)."""
         now = time.time()
+        held = self.launch_hold() is not None  # scheduled launches wait in the queue
         with self._lock:
-            due = [] if self.stopping else [s for s in self._pending.values() if s.due <= now]
+            due = (
+                [] if self.stopping or held else [s for s in self._pending.values() if s.due <= now]
+            )
             due.sort(key=lambda x: x.due)
             started: list[Scheduled] = []
             for s in due:
@@ -230,7 +239,7 @@ class Controller:
         for s in due:
             self._prep_pool.submit(self._launch_now, s, self._generation.get(s.drone, 0))
         self._settle_launching()
-        if self.persistent and not self.stopping:
+        if self.persistent and not self.stopping and not held:
             self._relaunch_landed(now)
 
     def _conflicts(self) -> dict[int, set[int]]:

@@ -21,11 +21,13 @@ from ocu.fleet.coverage import Coverage
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 from ocu.safety.edit import EditVerdict
+from ocu.safety.envelope import load_envelope
 from ocu.service.controller import Controller
 from ocu.service.events import EventLog
 from ocu.service.maintenance import Recharger, SitlRecharger
 from ocu.service.planbook import PlanBook, PlanConflict
 from ocu.service.safety import SafetyWatch
+from ocu.service.wind import WindWatch
 from ocu.settings import ServiceSettings
 from ocu.store import Database
 
@@ -39,7 +41,8 @@ class OcuService:
         self.db = Database(settings.db_path)
         self.events = EventLog(self.db)
         self._recovered = not self.db.events(limit=1)  #: a fresh database: nothing to recover
-        self.planbook = PlanBook(self.db, self.events, mission)
+        envelope = load_envelope(settings.envelope) if settings.envelope else None
+        self.planbook = PlanBook(self.db, self.events, mission, envelope)
         decoder = AgentDecoder(reached=self._reached, said=self._said)
         self.fleet = Fleet(lost_after_s=settings.lost_after_s, agent_handler=decoder)
         self.coverage = Coverage(
@@ -72,7 +75,16 @@ class OcuService:
             persistent=settings.persistent,
             bindings=self._initial_bindings(),
             time_scale=settings.time_scale,
+            launch_hold=lambda: self.wind.held(),
         )
+        cfg = self.planbook.mission.plan.config
+        self.wind = WindWatch(
+            hub=self.hub, fleet=self.fleet, events=self.events, limit_mps=cfg.wind_limit_mps,
+            action=cfg.wind_action, drone_of=self.controller.drone_of,
+            return_all=lambda: threading.Thread(
+                target=self.controller.return_now, name="ocu wind return", daemon=True
+            ).start(),
+        )  # fmt: skip
         self.safety = SafetyWatch(self.planbook.mission.plan, self.events, self.controller.bindings)
         self.fleet.on_position = self.safety.on_position
         self._stop = threading.Event()
@@ -116,6 +128,7 @@ class OcuService:
                         sysid=af.sysid,
                     )
                     self.safety.gone(af.sysid, time.time())
+                self.wind.tick()
                 self.controller.tick()
                 if not self._recovered:
                     self._check_recovered()
@@ -256,6 +269,7 @@ class OcuService:
             )
         self.planbook.replace_plan(config)
         self.safety.replan(self.planbook.mission.plan)
+        self.wind.configure(limit_mps=config.wind_limit_mps, action=config.wind_action)
         self.db.clear_bindings()
         self.controller.reset(self._initial_bindings())
         self.coverage = Coverage(

@@ -15,6 +15,7 @@ from ocu.errors import Conflict, PlanError
 from ocu.planning.plan import build_plan
 from ocu.safety.clearance import Clearance
 from ocu.safety.edit import EditVerdict, check_move
+from ocu.safety.envelope import Envelope, check_corridor
 from ocu.service.events import EventLog
 from ocu.store import Database
 from ocu.summary import PlannedMission
@@ -27,9 +28,13 @@ class PlanConflict(Conflict):
 class PlanBook:
     """Owns the current :class:`PlannedMission`; all changes go through here."""
 
-    def __init__(self, db: Database, events: EventLog, default: MissionConfig) -> None:
+    def __init__(
+        self, db: Database, events: EventLog, default: MissionConfig,
+        envelope: Envelope | None = None,
+    ) -> None:  # fmt: skip
         self._db = db
         self._events = events
+        self.envelope = envelope  #: the measured corridor every plan's corridor_m must cover
         self._lock = threading.RLock()
         record = db.current_plan()
         if record is None:
@@ -37,6 +42,7 @@ class PlanBook:
             events.emit("info", "plan", f"plan {record.id} created from the mission file")
         self.plan_id = record.id
         cfg = MissionConfig.model_validate(record.config)
+        self.check_corridor(cfg)
         cert = Clearance.build(build_plan(cfg))
         for edit in db.edits(record.id, accepted_only=True):
             cert = check_move(
@@ -89,7 +95,9 @@ class PlanBook:
             return verdict
 
     def replace_plan(self, config: MissionConfig) -> PlannedMission:
-        """Make a new plan (the caller has checked that nothing flies). Refuses failing plans."""
+        """Make a new plan (the caller has checked that nothing flies). Refuses failing plans,
+        and a corridor narrower than the measured envelope."""
+        self.check_corridor(config)
         mission = PlannedMission.of(build_plan(config))
         if not mission.report.ok:
             raise PlanError(f"the new plan fails its certificate: {mission.report.verdict()}")
@@ -100,6 +108,11 @@ class PlanBook:
             self._mission = mission
         self._events.emit("info", "plan", f"plan {record.id} created: {mission.report.verdict()}")
         return mission
+
+    def check_corridor(self, config: MissionConfig) -> None:
+        """Refuse (CorridorError, HTTP 409) a corridor narrower than the measured flight."""
+        if self.envelope is not None:
+            check_corridor(config.corridor_m, config.wind_limit_mps, self.envelope)
 
     def config_json(self) -> dict[str, Any]:
         return self.mission.plan.config.model_dump(mode="json")

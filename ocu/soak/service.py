@@ -57,21 +57,16 @@ class ServiceProcess:
     def running(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
-    def start(self, timeout: float = 20.0) -> ServiceProcess:
-        args = [
-            OCU,
-            "serve",
-            "-c",
-            str(self.config),
-            "--db",
-            str(self.db),
-            "--port",
-            str(self.port),
-            "--log-level",
-            "warning",
-        ]
+    def command(self) -> list[str]:
+        """The ``ocu serve`` command line this process runs."""
+        args = [OCU, "serve", "-c", str(self.config), "--db", str(self.db)]
+        args += ["--port", str(self.port), "--log-level", "warning"]
         for m in self.mavlink:
             args += ["--mavlink", m]
+        return args
+
+    def start(self, timeout: float = 20.0) -> ServiceProcess:
+        args = self.command()
         with self.log.open("ab") as out:
             self.proc = subprocess.Popen(
                 args,

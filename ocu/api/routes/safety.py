@@ -14,6 +14,7 @@ router = APIRouter(prefix="/api", tags=["safety"])
 def safety(ocu: Ocu) -> JSONResponse:
     """Airborne drones now: the closest pair and its distance, the smallest distance ever
     flown (pair, time), the closest pairs with their minima, each drone's cross-track error
-    against the leg it reports, and the active separation / corridor alarms. Alarm raises and
-    clears are also in the event log (kinds ``separation`` and ``corridor``)."""
-    return JSONResponse(ocu.safety.json())
+    against the leg it reports, the active separation / corridor alarms, and ``wind``: each
+    autopilot's wind estimate against the mission's limit, its alarm and action. Alarm raises
+    and clears are also in the event log (kinds ``separation``, ``corridor`` and ``wind``)."""
+    return JSONResponse(ocu.safety.json() | {"wind": ocu.wind.json()})
