@@ -7,6 +7,7 @@ import sys
 import typer
 
 from ocu.cli.demo import demo_command
+from ocu.cli.envelope import envelope_command
 from ocu.cli.plan import plan_command
 from ocu.cli.serve import serve_command
 from ocu.cli.soak import soak_command
@@ -23,6 +24,7 @@ app.command("plan")(plan_command)
 app.command("serve")(serve_command)
 app.command("demo")(demo_command)
 app.command("soak")(soak_command)
+app.command("envelope")(envelope_command)
 
 
 @app.callback()

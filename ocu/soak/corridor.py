@@ -25,6 +25,10 @@ from ocu.soak.truth import Truth
 
 #: a leg whose first sample is this far from its planned path was begun somewhere else
 START_OFF_M = 15.0
+#: the share of tracked time a soak may spend outside the corridor
+MAX_OUTSIDE = 0.001
+#: the excursion a GPS error of sigma metres excuses: 3 sigma
+GPS_SIGMAS = 3.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,6 +85,28 @@ class Corridor:
     unplanned_s: dict[int, float] = field(default_factory=dict)
     off_start_s: dict[int, float] = field(default_factory=dict)
     p99_m: float = 0.0
+    p999_m: float = 0.0
+    #: per airframe: the excursion beyond the corridor its GPS error excuses (3 sigma)
+    gps_allowance_m: dict[int, float] = field(default_factory=dict)
+
+    @property
+    def fraction_outside(self) -> float:
+        tracked = sum(self.tracked_s.values())
+        return sum(self.outside_s.values()) / tracked if tracked else 0.0
+
+    def excursions(self) -> dict[int, float]:
+        """Per airframe: how far beyond corridor + GPS allowance it flew (only those that did)."""
+        out = {}
+        for s, worst in self.max_m.items():
+            beyond = worst - self.corridor_m - self.gps_allowance_m.get(s, 0.0)
+            if beyond > 0.0:
+                out[s] = round(beyond, 3)
+        return out
+
+    def inside(self) -> bool:
+        """The soak's corridor criterion: at most MAX_OUTSIDE of the tracked time outside the
+        corridor, and no excursion beyond it by more than the GPS error the airframe had."""
+        return self.fraction_outside <= MAX_OUTSIDE and not self.excursions()
 
     def as_dict(self) -> dict[str, object]:
         tracked = sum(self.tracked_s.values())
@@ -89,8 +115,11 @@ class Corridor:
             "corridor_m": self.corridor_m,
             "max_cross_track_m": round(max(self.max_m.values(), default=0.0), 3),
             "p99_cross_track_m": round(self.p99_m, 3),
+            "p999_cross_track_m": round(self.p999_m, 3),
+            "beyond_corridor_and_gps_m": {str(s): v for s, v in self.excursions().items()},
             "seconds_outside_corridor": round(outside, 2),
-            "fraction_outside_corridor": round(outside / tracked, 6) if tracked else 0.0,
+            "fraction_outside_corridor": round(self.fraction_outside, 6),
+            "max_fraction_outside": MAX_OUTSIDE,
             "seconds_tracked": round(tracked, 1),
             "seconds_without_planned_path": round(sum(self.unplanned_s.values()), 1),
             "seconds_on_legs_begun_off_their_path": {
@@ -108,10 +137,17 @@ class Corridor:
 
 
 def cross_track(
-    truth: Truth, routes: Routes, legs: dict[int, list[LegRecord]], corridor_m: float
+    truth: Truth,
+    routes: Routes,
+    legs: dict[int, list[LegRecord]],
+    corridor_m: float,
+    gps_sigma_m: dict[int, float] | None = None,
 ) -> Corridor:
-    """Cross-track error of every airborne sample against the leg its agent was flying."""
+    """Cross-track error of every airborne sample against the leg its agent was flying;
+    ``gps_sigma_m``: per airframe, the GPS error (1-sigma) it flew with."""
     out = Corridor(corridor_m=corridor_m)
+    for s, sigma in (gps_sigma_m or {}).items():
+        out.gps_allowance_m[s] = GPS_SIGMAS * sigma
     dt = np.diff(truth.sim, append=truth.sim[-1])
     errors: list[FloatArray] = []
     for sysid in truth.sysids:
@@ -146,4 +182,5 @@ def cross_track(
         errors.append(err[planned])
     every = np.concatenate(errors) if errors else np.zeros(0)
     out.p99_m = float(np.percentile(every, 99)) if every.size else 0.0
+    out.p999_m = float(np.percentile(every, 99.9)) if every.size else 0.0
     return out

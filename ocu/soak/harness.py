@@ -57,6 +57,7 @@ class SoakOptions:
     battery_wh: tuple[float, float] = (60.0, 110.0)  #: per airframe, uniform in this range
     speed_spread: float = 0.15  #: horizontal/vertical speeds vary by up to +-15 %
     wind_mps: float = 5.0  #: steady wind up to this speed, from a random direction
+    wind_fixed: bool = False  #: every airframe gets exactly ``wind_mps`` (ocu envelope)
     gust_mps: float = 1.0
     gps_noise_m: tuple[float, float] = (0.2, 0.8)
     record_every_s: float = 0.2
@@ -97,6 +98,7 @@ class Soak:
         self.http = httpx.Client(timeout=5.0)
         self.record_path = opts.workdir / "truth.f8"
         self.last_event = 0
+        self.airframes: list[dict[str, object]] = []  #: per airframe (sysid g + 1) as flown
 
     # ------------------------------------------------------------------------------ set-up
     def vehicle_overrides(self) -> list[dict[str, object]]:
@@ -108,12 +110,13 @@ class Soak:
             return round(value * (1.0 + rng.uniform(-o.speed_spread, o.speed_spread)), 3)
 
         for g in range(self.k + o.spares):
-            out.append({
+            wind = o.wind_mps if o.wind_fixed else round(rng.uniform(0.0, o.wind_mps), 2)
+            out.append({  # airframe g is sysid g + 1
                 "speed_h": vary(m.cruise_speed_mps),
                 "speed_up": vary(m.climb_speed_mps),
                 "speed_dn": vary(m.descent_speed_mps),
                 "battery_wh": round(rng.uniform(*o.battery_wh), 1),
-                "wind_speed": round(rng.uniform(0.0, o.wind_mps), 2),
+                "wind_speed": wind,
                 "wind_dir": round(rng.uniform(0.0, 360.0), 1),
                 "wind_gust": o.gust_mps,
                 "gps_noise_m": round(rng.uniform(*o.gps_noise_m), 2),
@@ -129,9 +132,10 @@ class Soak:
         stale += [db.with_name(db.name + "-shm"), *o.workdir.glob("agent_*.flight.jsonl")]
         for path in stale:  # a reused workdir must not mix two runs (agents append their logs)
             path.unlink(missing_ok=True)
+        self.airframes = self.vehicle_overrides()
         self.stack = DemoStack(
             mission=self.mission, workdir=o.workdir, spares=o.spares, speedup=o.speedup,
-            per_vehicle=self.vehicle_overrides(),
+            per_vehicle=self.airframes,
             signing_key=secrets.token_bytes(32) if o.signing else None,
             sitl_args=[
                 "--record", str(self.record_path), "--record-every", str(o.record_every_s),

@@ -6,9 +6,9 @@ visited, and still visited in the round after each loss wherever one of its two 
 (with both down, lost or recharging, the method itself leaves it: reported apart); every loss
 replaced while spares last; no command the OCU accepted without its effect; nothing the OCU ever
 reported missing from its database after a crash, which stays sound; every restarted OCU knows
-every flying drone again within 5 s of its API answering. The cross-track figures are
-reported against the corridor the certificate assumed, as a finding rather than a criterion:
-they measure the stand-in autopilot's tracking as much as the OCU.
+every flying drone again within 5 s of its API answering; and the flight stays inside the
+corridor the certificate assumed: at most 0.1 % of the tracked time outside it, and no
+excursion beyond it by more than the GPS error (3 sigma) the airframe was given.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
     truth = load_truth(soak.record_path, plan.frame)
     sep = min_separation(truth, cfg.separation_m)
     legs = {s: read_legs(o.workdir / f"agent_{s}.flight.jsonl") for s in truth.sysids}
-    corridor = cross_track(truth, Routes.of(plan), legs, cfg.corridor_m)
+    sigma = {g + 1: float(str(a["gps_noise_m"])) for g, a in enumerate(soak.airframes)}
+    corridor = cross_track(truth, Routes.of(plan), legs, cfg.corridor_m, sigma)
     radius = 5.0
     visits = visit_times(truth, plan, radius_m=radius)
     revisits = revisit_gaps(
@@ -57,6 +58,7 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
         == plan.drones,
         "faults_performed": not skipped,
         "separation": sep.pairs_checked > 0 and sep.min_m >= cfg.separation_m,
+        "inside_corridor": corridor.inside(),
         "every_vertex_visited": not revisits.never_visited,
         "coverage_after_loss": all(not a["missed_while_a_visitor_flew"] for a in after_loss),
         "losses_replaced": len(journal.replacements) == min(len(journal.losses), o.spares),
@@ -124,7 +126,8 @@ def render(report: dict[str, Any]) -> str:
         f"min separation flown: {s['min_m']} m (sysids {s['pair_sysids']} at "
         f"{s['at_sim_s']} s, altitudes {s['altitudes_m']} m); pair-seconds below "
         f"{s['separation_m']} m: {s['pair_seconds_below_separation']}",
-        f"cross-track: max {c['max_cross_track_m']} m, p99 {c['p99_cross_track_m']} m; "
+        f"cross-track: max {c['max_cross_track_m']} m, p99 {c['p99_cross_track_m']} m, p99.9 "
+        f"{c['p999_cross_track_m']} m; "
         f"{c['seconds_outside_corridor']} s outside the {c['corridor_m']} m corridor "
         f"({100 * c['fraction_outside_corridor']:.3f} % of {c['seconds_tracked']} s tracked); "
         f"{c['seconds_without_planned_path']} s without a planned path",

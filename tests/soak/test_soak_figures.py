@@ -177,3 +177,40 @@ def test_a_recording_of_two_runs_is_refused(tmp_path: Path) -> None:
     path.write_bytes(b"")
     with pytest.raises(OcuError, match="empty"):
         load_truth(path, plan.frame)
+
+
+def _leg_truth(offsets: np.ndarray, plan_routes: Routes) -> tuple[Truth, Routes]:
+    a, b = np.array(plan_routes.seq_points[1]), np.array(plan_routes.seq_points[4])
+    sim = np.linspace(0.0, offsets.size * 0.1, offsets.size)
+    along = a + np.linspace(0, 1, sim.size)[:, None] * (b - a)
+    side = np.cross(b - a, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    return _truth(sim, (along + offsets[:, None] * side)[:, None, :]), plan_routes
+
+
+def test_the_corridor_criterion_fails_time_outside_and_excursions_beyond_the_gps_error() -> None:
+    """The soak's verdict: at most 0.1 % of the tracked time outside the corridor, and no
+    excursion beyond it by more than 3 x the GPS error (1-sigma) the airframe was given."""
+    routes = Routes.of(build_plan(load_mission(EXAMPLE)))
+    legs = {1: [LegRecord(-1e9, 1, 4, 3)]}
+    inside = np.full(20_001, 1.5)
+    t, r = _leg_truth(inside, routes)
+    assert cross_track(t, r, legs, corridor_m=2.0).inside()
+    # one sample in two thousand at 2.5 m: the time outside alone is within 0.1 %, but 0.5 m
+    # beyond the corridor is more than a GPS error of 0.1 m excuses (0.3 m)...
+    spike = inside.copy()
+    spike[::2000] = 2.5
+    t, r = _leg_truth(spike, routes)
+    c = cross_track(t, r, legs, corridor_m=2.0, gps_sigma_m={1: 0.1})
+    assert c.fraction_outside <= 0.001 and c.excursions() == {1: 0.2}
+    assert not c.inside()
+    # ... and within what 0.2 m does (0.6 m)
+    assert cross_track(t, r, legs, corridor_m=2.0, gps_sigma_m={1: 0.2}).inside()
+    # 0.2 % of the time outside, however little: fails
+    often = inside.copy()
+    often[::500] = 2.05
+    t, r = _leg_truth(often, routes)
+    c = cross_track(t, r, legs, corridor_m=2.0, gps_sigma_m={1: 0.5})
+    assert c.fraction_outside > 0.001 and not c.excursions() and not c.inside()
+    d = c.as_dict()
+    assert d["p999_cross_track_m"] >= d["p99_cross_track_m"] and d["max_fraction_outside"] == 0.001
