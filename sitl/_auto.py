@@ -173,7 +173,7 @@ class MissionRunner:
     def _target(self, item: MissionItem) -> tuple[float, float, float]:
         """Local (n, e, up) of a nav item; lat/lon 0 = current position."""
         fl = self.v.flight
-        lat, lon, alt = fl.position()
+        lat, lon, alt = fl.estimated_position()
         if item.x != 0 or item.y != 0:
             lat, lon = item.x * 1e-7, item.y * 1e-7
         amsl = item.z if item.frame in (0, 5) else fl.home_alt() + item.z  # 0/5: AMSL
@@ -191,14 +191,12 @@ class MissionRunner:
                 if fl.takeoff(rel, done=lambda: self._reached(seq), auto=True) != 0:
                     self.running = False
                 return
-            p = self.v.fleet.kin.pos[self.v.i]
+            n, e, here_up = fl.here()
             up = fl.relative_to_local_up(rel)
-            if float(p[2]) >= up - 0.5:
+            if here_up >= up - 0.5:
                 self._reached(seq)
                 return
-            fl.fly_to_local(
-                float(p[0]), float(p[1]), up, radius=0.5, arrive=lambda: self._reached(seq)
-            )
+            fl.fly_to_local(n, e, up, radius=0.5, arrive=lambda: self._reached(seq), vertical=True)
             return
         if not fl.airborne:
             self.running = False  # cannot fly a nav item from the ground
@@ -208,12 +206,11 @@ class MissionRunner:
             return
         n, e, u = self._target(item)
         if item.command == NAV_LAND:
-            p = self.v.fleet.kin.pos[self.v.i]
             if item.x == 0 and item.y == 0:
                 fl.descend_and_land(lambda: self._landed(seq))
                 return
             fl.fly_to_local(
-                n, e, float(p[2]), radius=0.5,
+                n, e, fl.here()[2], radius=0.5,
                 arrive=lambda: fl.descend_and_land(lambda: self._landed(seq), over=(n, e)),
             )  # fmt: skip
             return

@@ -194,7 +194,7 @@ def _set_home(v: Vehicle, cmd: Command) -> int:
     if cmd.p1 == 1.0:
         if not fl.has_fix:
             return FAILED
-        fl.home = fl.position()
+        fl.home = fl.estimated_position()
     else:
         if not _valid_latlon(cmd.x, cmd.y) or (cmd.x == 0 and cmd.y == 0):
             return DENIED

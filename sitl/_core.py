@@ -214,24 +214,20 @@ class SwarmCore:
         clock = self.clock
         clock.restart()
         next_poll = time.monotonic()
-        sel = self._sel
         while not self._stop.is_set():
             now = time.monotonic()
             wake = clock.next_due_wall()
             if self._timers:
                 wake = min(wake, self._timers[0][0])
-            for key, _ in sel.select(max(0.0, min(wake - now, 0.1))):
-                ep = key.data
-                if ep is None:
-                    self._drain_wake()
-                else:
-                    ep.read_ready()
+            self._read_input(max(0.0, min(wake - now, 0.1)))
             self._run_calls()
             now = time.monotonic()
             while self._timers and self._timers[0][0] <= now:
                 heapq.heappop(self._timers)[2]()
             steps = 0
             while clock.due(time.monotonic()) and steps < 50:
+                if steps:
+                    self._read_input(0.0)  # catching up: still take commands between steps
                 self.step()
                 steps += 1
             if now >= next_poll:
@@ -242,6 +238,14 @@ class SwarmCore:
                     except Exception:
                         log.exception("vehicle %d: mission poll failed", v.sysid)
         self._run_calls()
+
+    def _read_input(self, timeout: float) -> None:
+        for key, _ in self._sel.select(timeout):
+            ep = key.data
+            if ep is None:
+                self._drain_wake()
+            else:
+                ep.read_ready()
 
     def _drain_wake(self) -> None:
         try:

@@ -58,6 +58,7 @@ class Fleet:
         k.vh[i], k.vup[i], k.vdn[i], k.acc[i] = c.speed_h, c.speed_up, c.speed_dn, c.accel
         self.set_wind(i, c.wind_speed, c.wind_dir, c.wind_gust)
         k.gps_sigma[i] = c.gps_noise_m
+        k.seed_vehicle(i, c.seed)
         self.batt.configure(
             i,
             capacity_wh=c.battery_wh,

@@ -15,6 +15,8 @@ from collections.abc import Callable
 from enum import IntEnum
 from typing import TYPE_CHECKING
 
+import numpy as np
+import numpy.typing as npt
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl._geo import latlon_from_ne, ne_from_latlon
@@ -48,6 +50,7 @@ NEEDS_POSITION = {Mode.AUTO, Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.POSHOLD, M
 ALLOWS_ARMING = {Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER, Mode.POSHOLD}
 USER_TAKEOFF = {Mode.GUIDED, Mode.LOITER, Mode.POSHOLD}
 GUIDED_LIKE = {Mode.GUIDED}
+GUID_WPNAV = 1 << 6  # GUID_OPTIONS: position targets fly waypoint legs
 
 Callback = Callable[[], None]
 
@@ -77,10 +80,17 @@ class Flight:
 
     def position(self) -> tuple[float, float, float]:
         """True (noise-free) latitude, longitude and AMSL altitude."""
+        return self._latlon(self.v.fleet.kin.pos[self.i])
+
+    def estimated_position(self) -> tuple[float, float, float]:
+        """What the autopilot believes (GPS error included): home, "here", telemetry."""
+        return self._latlon(self.v.fleet.kin.estimate(self.i))
+
+    def _latlon(self, p: npt.NDArray[np.float64]) -> tuple[float, float, float]:
         f = self.v.fleet
-        p = f.kin.pos[self.i]
-        lat, lon = latlon_from_ne(float(f.lat0[self.i]), float(f.lon0[self.i]), p[0], p[1])
-        return float(lat), float(lon), float(f.alt0[self.i] + p[2])
+        n, e, u = (float(x) for x in p)
+        lat, lon = latlon_from_ne(float(f.lat0[self.i]), float(f.lon0[self.i]), n, e)
+        return float(lat), float(lon), float(f.alt0[self.i] + u)
 
     def home_alt(self) -> float:
         return self.home[2] if self.home else float(self.v.fleet.alt0[self.i])
@@ -111,11 +121,17 @@ class Flight:
         self.v.fleet.timer_at[self.i] = math.inf
 
     def fly_to_local(
-        self, n: float, e: float, u: float, *, radius: float = -1.0, arrive: Callback | None = None
-    ) -> None:
+        self, n: float, e: float, u: float, *, radius: float = -1.0,
+        arrive: Callback | None = None, vertical: bool = False,
+    ) -> None:  # fmt: skip
         self._motion(arrive=arrive)
         self.taking_off = False
-        self.v.fleet.kin.fly_to(self.i, n, e, max(u, 0.0), radius)
+        self.v.fleet.kin.fly_to(self.i, n, e, max(u, 0.0), radius, vertical=vertical)
+
+    def here(self) -> tuple[float, float, float]:
+        """The estimated local position (north, east, up)."""
+        n, e, u = (float(x) for x in self.v.fleet.kin.estimate(self.i))
+        return n, e, u
 
     def hold(self) -> None:
         self._motion()
@@ -174,7 +190,7 @@ class Flight:
 
     def on_gps_fix(self) -> None:
         if self.home is None:
-            self.home = self.position()
+            self.home = self.estimated_position()
             self.v.statustext(mavlink.MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS")
             self.v.send_home()
 
@@ -232,7 +248,7 @@ class Flight:
         f.kin.motors[self.i] = not batt.empty(self.i)
         f.landed_since[self.i] = self.v.now
         if self.has_fix and not self.airborne:
-            self.home = self.position()  # ArduCopter resets home on arming
+            self.home = self.estimated_position()  # ArduCopter resets home on arming
             self.v.send_home()
         self.v.statustext(mavlink.MAV_SEVERITY_INFO, "Arming motors")
         self.v.send_heartbeat()
@@ -265,13 +281,16 @@ class Flight:
             return RESULT_FAILED
         if not self.v.fleet.kin.motors[self.i]:
             return RESULT_FAILED
-        k = self.v.fleet.kin
-        p = k.pos[self.i]
-        k.airborne[self.i] = True
+        n, e, _ = self.here()
+        self.v.fleet.kin.airborne[self.i] = True
         self.fly_to_local(
-            float(p[0]), float(p[1]), self.relative_to_local_up(rel_alt), radius=0.3,
+            n,
+            e,
+            self.relative_to_local_up(rel_alt),
+            radius=0.3,
             arrive=done or self._takeoff_done,
-        )  # fmt: skip
+            vertical=True,
+        )  # fmt: skip  (NAV_TAKEOFF climbs straight up)
         self.taking_off = True
         return RESULT_ACCEPTED
 
@@ -280,11 +299,40 @@ class Flight:
 
     # ------------------------------------------------------------------------- guided
     def guided_goto(self, lat: float, lon: float, alt_amsl: float) -> bool:
-        """Fly a straight line to the point (GUIDED only, while flying)."""
+        """GUIDED position target (while flying): ArduCopter's position control, or with
+        GUID_OPTIONS bit 6 (WPNavUsedForPosControl) a waypoint leg (S-curve)."""
         if self.mode not in GUIDED_LIKE or not self.armed or not self.airborne:
             return False
         n, e, u = self.local_of(lat, lon, alt_amsl)
-        self.fly_to_local(n, e, u)
+        if int(self.v.params["GUID_OPTIONS"]) & GUID_WPNAV:
+            self.fly_to_local(n, e, u)
+        else:
+            self._motion()
+            self.taking_off = False
+            self.v.fleet.kin.goto(self.i, n, e, max(u, 0.0))
+        return True
+
+    def guided_posvel(
+        self, lat: float, lon: float, alt_amsl: float, vel_ned: tuple[float, float, float]
+    ) -> bool:
+        """GUIDED position + velocity target (SET_POSITION_TARGET with both in the mask)."""
+        if self.mode not in GUIDED_LIKE or not self.armed or not self.airborne:
+            return False
+        n, e, u = self.local_of(lat, lon, alt_amsl)
+        self._motion()
+        self.taking_off = False
+        vn, ve, vd = vel_ned
+        self.v.fleet.kin.fly_posvel(self.i, np.array([n, e, u]), np.array([vn, ve, -vd]))
+        return True
+
+    def guided_velocity(self, vel_ned: tuple[float, float, float]) -> bool:
+        """GUIDED velocity-only target: a posvel target starting at the current one."""
+        if self.mode not in GUIDED_LIKE or not self.armed or not self.airborne:
+            return False
+        self._motion()
+        self.taking_off = False
+        vn, ve, vd = vel_ned
+        self.v.fleet.kin.fly_velocity(self.i, np.array([vn, ve, -vd]))
         return True
 
     # ---------------------------------------------------------------------------- RTL
@@ -294,11 +342,11 @@ class Flight:
             self.descend_and_land(done)
             return
         k = self.v.fleet.kin
-        p = k.pos[self.i]
-        home = self.home or self.position()
+        p = self.here()
+        home = self.home or self.estimated_position()
         hn, he, _ = self.local_of(home[0], home[1], home[2])
         rtl_up = self.relative_to_local_up(self.v.params["RTL_ALT"] / 100.0)
-        cruise_up = max(float(p[2]), rtl_up)
+        cruise_up = max(p[2], rtl_up)
         speed = self.v.params["RTL_SPEED"] / 100.0
         land_done = done or self._landed_disarm
 
@@ -312,8 +360,8 @@ class Flight:
             if speed > 0:
                 k.speed_cmd[self.i] = speed
 
-        if cruise_up - float(p[2]) > 0.5:
+        if cruise_up - p[2] > 0.5:
             self.rtl_stage = "climb"
-            self.fly_to_local(float(p[0]), float(p[1]), cruise_up, radius=0.5, arrive=go_home)
+            self.fly_to_local(p[0], p[1], cruise_up, radius=0.5, arrive=go_home, vertical=True)
         else:
             go_home()

@@ -39,6 +39,7 @@ STREAM_RATES: list[tuple[int, float]] = [
     (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0.0),
     (M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT, 0.0),
     (M.MAVLINK_MSG_ID_SYSTEM_TIME, 0.0),
+    (M.MAVLINK_MSG_ID_WIND, 0.0),
 ]
 STREAM_INDEX = {msgid: k for k, (msgid, _) in enumerate(STREAM_RATES)}
 DATA_STREAMS: dict[int, list[int]] = {
@@ -46,7 +47,7 @@ DATA_STREAMS: dict[int, list[int]] = {
     M.MAV_DATA_STREAM_POSITION: [3, 10],
     M.MAV_DATA_STREAM_EXTRA1: [8],
     M.MAV_DATA_STREAM_EXTRA2: [9],
-    M.MAV_DATA_STREAM_EXTRA3: [5, 6, 12],
+    M.MAV_DATA_STREAM_EXTRA3: [5, 6, 12, STREAM_INDEX[M.MAVLINK_MSG_ID_WIND]],
 }
 DATA_STREAMS[M.MAV_DATA_STREAM_ALL] = sorted({k for v in DATA_STREAMS.values() for k in v})
 
@@ -204,7 +205,7 @@ def global_position_int(v: Vehicle) -> mavlink.MAVLink_message:
     if not f.has_fix[i]:
         return M.MAVLink_global_position_int_message(time_boot_ms(v), 0, 0, 0, 0, 0, 0, 0, 0)
     lat, lon, alt = reported_position(v)
-    vel = f.kin.vel[i] + (*f.kin.gust[i], 0.0)
+    vel = f.kin.vel[i]
     hdg = int(math.degrees(float(f.kin.yaw[i])) % 360.0 * 100) % 36000
     return M.MAVLink_global_position_int_message(
         time_boot_ms(v), round(lat * 1e7), round(lon * 1e7), int(alt * 1000),
@@ -274,15 +275,18 @@ def home_position(v: Vehicle) -> mavlink.MAVLink_message | None:
 
 
 def attitude(v: Vehicle) -> mavlink.MAVLink_message:
-    yaw = float(v.fleet.kin.yaw[v.i])
-    return M.MAVLink_attitude_message(time_boot_ms(v), 0.0, 0.0, yaw, 0.0, 0.0, 0.0)
+    k = v.fleet.kin
+    roll, pitch = k.lean_angles(v.i)
+    yaw = float(k.yaw[v.i])
+    return M.MAVLink_attitude_message(time_boot_ms(v), roll, pitch, yaw, 0.0, 0.0, 0.0)
 
 
 def vfr_hud(v: Vehicle) -> mavlink.MAVLink_message:
     f, i = v.fleet, v.i
     vel = f.kin.vel[i]
     ground = math.hypot(vel[0], vel[1])
-    air = math.hypot(vel[0] - f.kin.wind[i, 0], vel[1] - f.kin.wind[i, 1])
+    va = f.kin.air_velocity(i)
+    air = math.hypot(va[0], va[1])
     hdg = int(math.degrees(float(f.kin.yaw[i])) % 360.0)
     throttle = int(min(100.0, 100.0 * float(f.batt.power_w[i]) / (2 * float(f.batt.p_hover[i]))))
     _, _, alt = reported_position(v)
@@ -291,7 +295,7 @@ def vfr_hud(v: Vehicle) -> mavlink.MAVLink_message:
 
 def local_position_ned(v: Vehicle) -> mavlink.MAVLink_message:
     k, i = v.fleet.kin, v.i
-    p, vel = k.pos[i], k.vel[i]
+    p, vel = k.estimate(i), k.vel[i]
     return M.MAVLink_local_position_ned_message(
         time_boot_ms(v), float(p[0]), float(p[1]), float(-p[2]),
         float(vel[0]), float(vel[1]), float(-vel[2]),
@@ -306,6 +310,17 @@ def position_target_global_int(v: Vehicle) -> mavlink.MAVLink_message:
         time_boot_ms(v), M.MAV_FRAME_GLOBAL_INT, 0x0DF8, round(float(lat) * 1e7),
         round(float(lon) * 1e7), float(f.alt0[i] + t[2]), 0, 0, 0, 0, 0, 0, 0, 0,
     )  # fmt: skip
+
+
+def wind(v: Vehicle) -> mavlink.MAVLink_message:
+    """The autopilot's wind estimate (ArduPilot WIND: the direction it blows *from*, as
+    ``degrees(atan2(-east, -north))``, so -180..180; speed; vertical speed, 0 from the EKF).
+
+    As on ArduCopter 4.5.5, the estimate stays zero (0 m/s "from" -180°) unless EKF3 drag
+    fusion is configured (EK3_DRAG_BCOEF_X/_Y or EK3_DRAG_MCOEF) and the vehicle has flown.
+    """
+    wn, we = (float(x) for x in v.fleet.kin.wind_est[v.i])
+    return M.MAVLink_wind_message(math.degrees(math.atan2(-we, -wn)), math.hypot(wn, we), 0.0)
 
 
 def system_time(v: Vehicle) -> mavlink.MAVLink_message:
@@ -333,6 +348,7 @@ BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned,
     M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: position_target_global_int,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
+    M.MAVLINK_MSG_ID_WIND: wind,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
 }
 STREAM_BUILDERS: list[Builder] = [BUILDERS[msgid] for msgid, _ in STREAM_RATES]

@@ -9,6 +9,7 @@ its autopilot (compid 1) are handled here; replies go back on the link the reque
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from typing import Protocol
@@ -31,6 +32,7 @@ AUTOPILOT_COMPID = 1
 log = logging.getLogger("sitl.vehicle")
 
 _RELATIVE = {3, 6, 10, 11}
+_TERRAIN = {10, 11}  # ArduCopter's posvel controller refuses terrain altitudes
 _ABSOLUTE = {0, 5}
 
 
@@ -177,16 +179,38 @@ class Vehicle:
         self.send(M.MAVLink_command_ack_message(M.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, *src), ch)
 
     def _position_target(self, msg: mavlink.MAVLink_message, ch: Channel) -> None:
-        if msg.type_mask & 0b111:
-            return  # only position targets are flown
+        """ArduCopter's handling of the type mask: position only (GUIDED position control,
+        from the stopping point), position + velocity ("posvel": the position advances at the
+        velocity until the next message or GUID_TIMEOUT), velocity only (posvel from the
+        current target); acceleration-only targets are ignored, invalid mixes stop."""
+        mask = int(msg.type_mask)
+        use_pos = mask & 0b111 != 0b111
+        use_vel = mask & 0b111_000 != 0b111_000
+        use_acc = mask & 0b111_000_000 != 0b111_000_000
+        fl = self.flight
+        vel = (float(msg.vx), float(msg.vy), float(msg.vz))
+        if not use_pos:
+            if use_vel:
+                fl.guided_velocity(vel)
+            elif not use_acc and fl.mode == Mode.GUIDED and fl.airborne:
+                fl.hold()  # nothing usable: ArduCopter re-initialises GUIDED (stops)
+            return  # acceleration-only targets are not simulated
         frame = msg.coordinate_frame
-        if frame in _RELATIVE:
-            amsl = self.flight.home_alt() + msg.alt
+        if frame in _RELATIVE and not (use_vel and frame in _TERRAIN):
+            amsl = fl.home_alt() + msg.alt
         elif frame in _ABSOLUTE:
             amsl = msg.alt
         else:
             return
-        self.flight.guided_goto(msg.lat_int * 1e-7, msg.lon_int * 1e-7, amsl)
+        lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return
+        if use_vel:
+            fl.guided_posvel(lat, lon, amsl, vel)
+        elif not use_acc:
+            fl.guided_goto(lat, lon, amsl)
+        elif fl.mode == Mode.GUIDED and fl.airborne:
+            fl.hold()  # position + acceleration is not a valid combination
 
     def _param_request_list(self, msg: mavlink.MAVLink_message, ch: Channel) -> None:
         for i, _, _ in self.params.items():
@@ -217,7 +241,7 @@ class Vehicle:
 
     # --------------------------------------------------------------------- internals
     def _home_item(self) -> MissionItem:
-        home = self.flight.home or self.flight.position()
+        home = self.flight.home or self.flight.estimated_position()
         return MissionItem(
             seq=0, frame=M.MAV_FRAME_GLOBAL, command=M.MAV_CMD_NAV_WAYPOINT,
             x=round(home[0] * 1e7), y=round(home[1] * 1e7), z=home[2],
@@ -237,6 +261,14 @@ class Vehicle:
             k.vdn[i] = value / 100.0
         elif name == "WPNAV_ACCEL":
             k.acc[i] = value / 100.0
+        elif name == "WPNAV_ACCEL_Z":
+            k.acc_z[i] = value / 100.0
+        elif name == "WPNAV_JERK":
+            k.jerk[i] = value
+        elif name == "ANGLE_MAX":
+            k.angle_max[i] = math.radians(value / 100.0)
+        elif name == "GUID_TIMEOUT":
+            k.guid_timeout[i] = value
         elif name == "LAND_SPEED":
             k.land_speed[i] = value / 100.0
         elif name == "LAND_SPEED_HIGH":
@@ -246,6 +278,13 @@ class Vehicle:
         elif name in ("SIM_WIND_SPD", "SIM_WIND_DIR", "SIM_WIND_TURB"):
             p = self.params
             f.set_wind(i, p["SIM_WIND_SPD"], p["SIM_WIND_DIR"], p["SIM_WIND_TURB"])
+        elif name in ("EK3_DRAG_BCOEF_X", "EK3_DRAG_BCOEF_Y", "EK3_DRAG_MCOEF"):
+            p = self.params  # NavEKF3 estimates wind only with a drag model (SampleDragData)
+            k.wind_fusion[i] = (
+                p["EK3_DRAG_BCOEF_X"] > 1.0
+                or p["EK3_DRAG_BCOEF_Y"] > 1.0
+                or p["EK3_DRAG_MCOEF"] > 0.001
+            )
         elif name == "SIM_GPS_NOISE":
             k.gps_sigma[i] = value
 

@@ -119,7 +119,9 @@ def test_guided_arm_takeoff_fly_straight_and_land(sitl: SitlProcess) -> None:
                 break
         assert reached is not None, "never reached the target"
         assert worst_xtrack < 0.5
-        assert max(speeds) <= 10.0 + 0.05  # WPNAV_SPEED 10 m/s
+        # WPNAV_SPEED 10 m/s is the reference's limit; the position controller overshoots it
+        # by a few per cent while it catches up the lag the drag built during the acceleration
+        assert max(speeds) <= 10.0 * 1.03
         assert max(speeds) > 8.0  # and it really cruised
 
         assert gcs.command(2, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
@@ -133,7 +135,17 @@ def test_guided_arm_takeoff_fly_straight_and_land(sitl: SitlProcess) -> None:
         assert hb is not None and hb.custom_mode == LAND  # auto-disarmed on touchdown
         p = gcs.position(2)
         assert abs(p.relative_alt) < 100
-        assert _dist_m(p.lat / 1e7, p.lon / 1e7, tlat, tlon) < 1.0  # landed straight down
+        # LAND brakes to its stopping point (it was still moving at the 0.5 m arrival) ...
+        assert _dist_m(p.lat / 1e7, p.lon / 1e7, tlat, tlon) < 2.0
+        # ... and comes straight down from there
+        descent = [
+            q
+            for q in gcs.history("GLOBAL_POSITION_INT", src=2)
+            if q.time_boot_ms > reached.time_boot_ms and q.relative_alt < 15_000
+        ]
+        assert len(descent) > 20
+        drift = max(_dist_m(q.lat / 1e7, q.lon / 1e7, p.lat / 1e7, p.lon / 1e7) for q in descent)
+        assert drift < 0.3
         ext = gcs.recv("EXTENDED_SYS_STATE", src=2, cond=lambda e: e.landed_state == 1)
         assert ext is not None
     finally:

@@ -1,112 +1,20 @@
-"""Unit tests of the pure parts: kinematics, battery, routing, faults, config, framing."""
+"""Unit tests of the pure parts: battery, routing, faults, config, framing (physics: see
+test_sitl_physics.py)."""
 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from sitl import ConfigError, ControlError, build_vehicle_configs, load_config_file
 from sitl._battery import Batteries
 from sitl._faults import FaultInjector, LinkFaults
 from sitl._link import split_frames
-from sitl._physics import Kinematics
 from sitl._router import Router
 
 HOME = (47.0, 8.0, 400.0)
-
-
-def _fly(k: Kinematics, steps: int, dt: float = 0.05) -> list[np.ndarray]:
-    track = []
-    for _ in range(steps):
-        k.step(dt)
-        track.append(k.pos.copy())
-    return track
-
-
-@settings(max_examples=25, deadline=None)
-@given(
-    n=st.floats(-200, 200),
-    e=st.floats(-200, 200),
-    u=st.floats(2, 60),
-    vh=st.floats(2, 15),
-    vup=st.floats(0.5, 5),
-    vdn=st.floats(0.5, 3),
-)
-def test_straight_leg_respects_every_limit(
-    n: float, e: float, u: float, vh: float, vup: float, vdn: float
-) -> None:
-    k = Kinematics(1)
-    k.pos[0] = (0.0, 0.0, 30.0)
-    k.airborne[0] = k.motors[0] = True
-    k.vh[0], k.vup[0], k.vdn[0] = vh, vup, vdn
-    k.fly_to(0, n, e, u, radius=0.2)
-    start, goal = k.pos[0].copy(), np.array([n, e, u])
-    leg = goal - start
-    prev_v = k.vel[0].copy()
-    arrived = False
-    for _ in range(4000):
-        ev = k.step(0.05)
-        v = k.vel[0]
-        assert math.hypot(v[0], v[1]) <= vh + 1e-6
-        assert -vdn - 1e-6 <= v[2] <= vup + 1e-6
-        dv = v - prev_v
-        assert math.hypot(dv[0], dv[1]) <= 2.5 * 0.05 + 1e-6  # accel limit
-        prev_v = v.copy()
-        rel = k.pos[0] - start
-        if np.dot(leg, leg) > 1:
-            cross = np.linalg.norm(np.cross(rel, leg)) / np.linalg.norm(leg)
-            assert cross < 0.05  # a straight line
-        if ev.arrived.size:
-            arrived = True
-            break
-    assert arrived
-    assert np.linalg.norm(k.pos[0] - goal) < 0.2
-
-
-def test_land_touchdown_and_fall() -> None:
-    k = Kinematics(2)
-    k.pos[:] = (0.0, 0.0, 20.0)
-    k.airborne[:] = True
-    k.motors[:] = (True, False)  # vehicle 1 has no thrust
-    k.land(0)
-    touchdown = crashed = None
-    for step in range(1200):
-        ev = k.step(0.05)
-        if ev.touchdown.size and touchdown is None:
-            touchdown = step * 0.05
-        if ev.crashed.size and crashed is None:
-            crashed = step * 0.05
-    # LAND: 10 m at WPNAV_SPEED_DN 1.5 m/s, then 10 m at LAND_SPEED 0.5 m/s
-    assert touchdown == pytest.approx(10 / 1.5 + 10 / 0.5, rel=0.08)
-    assert crashed is not None and crashed < 2.5  # free fall from 20 m
-    assert not k.airborne.any() and (k.pos[:, 2] == 0).all()
-
-
-def test_gusts_and_gps_noise_are_seeded() -> None:
-    def run(seed: int) -> np.ndarray:
-        k = Kinematics(1, seed=seed)
-        k.pos[0] = (0, 0, 10)
-        k.airborne[0] = k.motors[0] = True
-        k.gust_sigma[0] = 2.0
-        k.gps_sigma[0] = 1.0
-        k.hold(0)
-        _fly(k, 400)
-        return np.concatenate([k.pos[0], k.gps_err[0]])
-
-    assert np.array_equal(run(4), run(4))
-    assert not np.array_equal(run(4), run(5))
-    k = Kinematics(1, seed=1)
-    k.pos[0] = (0, 0, 10)
-    k.airborne[0] = k.motors[0] = True
-    k.gust_sigma[0] = 2.0
-    k.hold(0)
-    worst = max(float(np.hypot(p[0, 0], p[0, 1])) for p in _fly(k, 2000))
-    assert 0.05 < worst < 10.0  # gusts push it, the position hold brings it back
 
 
 def test_battery_energy_follows_power() -> None:
