@@ -25,7 +25,8 @@ Wire contract with the OCU (MAVLink 2; the OCU reaches (sysid, 191) through the 
 - **State report** (:mod:`firmware_rules._report`): HEARTBEAT (custom_mode = AgentState),
   MISSION_CURRENT (seq = target), NAMED_VALUE_INT SWARM_ID / LEG_FROM / LEG_TO / LEG_RULE /
   ROUNDS / TABLE_CRC / TABLE_NEW / STOP_PEND, NAMED_VALUE_FLOAT E_LEFT / E_ROUND / E_BACK /
-  E_NEED, at 1 Hz and on every state change; MISSION_ITEM_REACHED and STATUSTEXT as they happen.
+  E_NEED, at 1 Hz and on every state change and new leg; MISSION_ITEM_REACHED and STATUSTEXT
+  as they happen.
 - **Signing** (MAVLink 2, with ``signing_key`` / ``--signing-key FILE``;
   :mod:`firmware_rules._signing`): the key the vehicles and the OCU share (a file of 64 hex
   digits is the key, anything else a passphrase whose SHA-256 is the key). Everything the agent
@@ -245,7 +246,7 @@ class Agent:
     # ---------------------------------------------------------------------------- timers
     def _tick(self, now: float) -> None:
         if self.sysid is not None:
-            self.ap.keep_streams(now, flying=not self.flight.state.on_ground)
+            self.ap.keep_streams(now)
             self.missions.tick(now)
             self.flight.tick(now)
         if self._report_now or now >= self._next_report:
@@ -285,7 +286,7 @@ class Agent:
 
     def _emit(self, event: str, **fields: Any) -> None:
         record = {"t": time.time(), "event": event, **fields}
-        if event == "state":
+        if event in ("state", "leg"):  # a new leg at once: the OCU judges the corridor by it
             self._report_now = True
         self._events.append(record)
         if self._log_file is not None:

@@ -2,15 +2,18 @@
 
 Only what real autopilots accept is used: COMMAND_LONG (DO_SET_MODE, COMPONENT_ARM_DISARM,
 NAV_TAKEOFF, NAV_LAND, SET_MESSAGE_INTERVAL), PARAM_REQUEST_READ of the battery capacity and
-SET_POSITION_TARGET_GLOBAL_INT with a position-only type mask in
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT. Firmware differences live in a :class:`Profile`:
+the speed limits, and SET_POSITION_TARGET_GLOBAL_INT in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT with a
+position + velocity type mask: the moving reference on the planned leg
+(:mod:`firmware_rules._track`), streamed at ``SETPOINT_HZ`` of the autopilot's own clock.
+Firmware differences live in a :class:`Profile`:
 
 - ArduPilot (ArduCopter): GUIDED (custom mode 4) before arming, NAV_TAKEOFF param7 relative
-  to home, one position target per leg (re-sent only if the autopilot's
-  POSITION_TARGET_GLOBAL_INT does not show it, or, without that feedback, if the vehicle makes
-  no progress), LAND mode 9, capacity from BATT_CAPACITY.
+  to home, GUIDED "posvel" targets (the position target advances with the velocity between
+  messages; GUID_TIMEOUT, 3 s by default, stops it if the stream stops), LAND mode 9, capacity
+  from BATT_CAPACITY, limits from WPNAV_SPEED, WPNAV_SPEED_UP, WPNAV_SPEED_DN, WPNAV_ACCEL (cm).
 - PX4 (written to the PX4 offboard rules, not yet flown here): arm, NAV_TAKEOFF with param7
-  AMSL, then OFFBOARD with the same setpoint streamed at 5 Hz, AUTO_LAND, BAT1_CAPACITY.
+  AMSL, then OFFBOARD with the same setpoints, AUTO_LAND, BAT1_CAPACITY, MPC_XY_CRUISE,
+  MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_ACC_HOR (m).
 """
 
 from __future__ import annotations
@@ -22,11 +25,14 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_rules._energy import BatteryReading
-from firmware_rules._geo import Position, horizontal_m
+from firmware_rules._geo import Position
+from firmware_rules._track import Limits, Setpoint
 
 M = mavlink
 AUTOPILOT_COMPID = 1
 POSITION_ONLY = 0x0DF8  # ignore velocity, acceleration, yaw and yaw rate
+POSITION_VELOCITY_ACCEL = 0x0C00  # ignore yaw and yaw rate
+SETPOINT_HZ = 5.0  #: reference updates per second of autopilot time
 FIX_3D = M.GPS_FIX_TYPE_3D_FIX
 HEARTBEAT_TIMEOUT_S = 3.0
 STREAM_CHECK_S = 5.0
@@ -40,7 +46,6 @@ STREAMS: dict[int, int] = {
     M.MAVLINK_MSG_ID_SYS_STATUS: 500_000,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 500_000,
     M.MAVLINK_MSG_ID_HOME_POSITION: 2_000_000,
-    M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 500_000,
 }
 
 
@@ -53,8 +58,11 @@ class Profile:
     land_mode: int
     guided_before_arm: bool
     takeoff_amsl: bool
-    setpoint_hz: float  #: stream the leg's setpoint at this rate (0: send once per leg)
     capacity_param: str
+    #: parameters holding the horizontal, climb and descent speeds and the acceleration
+    limit_params: tuple[str, str, str, str]
+    limit_scale: float  #: parameter units per metre (ArduPilot: cm)
+    jerk_param: str  #: the path's jerk limit, m/s³
 
     def mode_params(self, mode: int) -> tuple[float, float, float]:
         """DO_SET_MODE param1..3 for a custom mode."""
@@ -64,8 +72,15 @@ class Profile:
         return flag, float(mode), 0.0
 
 
-ARDUPILOT = Profile("ArduPilot", 4, 9, True, False, 0.0, "BATT_CAPACITY")
-PX4 = Profile("PX4", 6 << 16, (4 << 16) | (6 << 24), False, True, 5.0, "BAT1_CAPACITY")
+ARDUPILOT = Profile(
+    "ArduPilot", 4, 9, True, False, "BATT_CAPACITY",
+    ("WPNAV_SPEED", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN", "WPNAV_ACCEL"), 100.0, "WPNAV_JERK",
+)  # fmt: skip
+PX4 = Profile(
+    "PX4", 6 << 16, (4 << 16) | (6 << 24), False, True, "BAT1_CAPACITY",
+    ("MPC_XY_CRUISE", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR"), 1.0,
+    "MPC_JERK_AUTO",
+)  # fmt: skip
 
 
 def profile_for(autopilot: int) -> Profile:
@@ -82,12 +97,14 @@ class Telemetry:
     armed: bool = False
     fix_type: int = 0
     position: Position | None = None  #: altitude relative to the autopilot's home
+    position_clock: float | None = None  #: its time_boot_ms, in seconds (the autopilot's clock)
     landed_state: int | None = None
     home_amsl: float | None = None
     alt_amsl: float | None = None
     battery: BatteryReading = field(default_factory=BatteryReading)
     battery_at: float | None = None
     capacity_mah: float | None = None
+    limits: dict[str, float] = field(default_factory=dict)  #: limit parameter -> value read
     target: tuple[float, float, float, int] | None = None  #: lat, lon, alt, frame
     target_at: float | None = None
     seen: dict[int, float] = field(default_factory=dict)  #: msgid -> last arrival
@@ -108,7 +125,7 @@ class Autopilot:
         self._acks: dict[int, int] = {}
         self._sent: dict[int, tuple[float, int]] = {}  # command -> (sent at, attempts)
         self._streams_at = -math.inf
-        self._capacity_asks = 0
+        self._param_asks = 0
 
     # ---------------------------------------------------------------------- telemetry
     def handle(self, msg: mavlink.MAVLink_message, now: float) -> None:
@@ -125,6 +142,7 @@ class Autopilot:
         elif kind == "GLOBAL_POSITION_INT":
             if msg.lat != 0 or msg.lon != 0:
                 t.position = Position(msg.lat * 1e-7, msg.lon * 1e-7, msg.relative_alt / 1000.0)
+                t.position_clock = msg.time_boot_ms / 1000.0
                 t.alt_amsl = msg.alt / 1000.0
         elif kind == "GPS_RAW_INT":
             t.fix_type = int(msg.fix_type)
@@ -161,6 +179,10 @@ class Autopilot:
             name = msg.param_id.split("\x00", 1)[0] if isinstance(msg.param_id, str) else ""
             if name == self.profile.capacity_param and msg.param_value > 0:
                 t.capacity_mah = float(msg.param_value)
+            elif name in (*self.profile.limit_params, self.profile.jerk_param) and (
+                msg.param_value > 0
+            ):
+                t.limits[name] = float(msg.param_value)
         elif kind == "COMMAND_ACK":
             self._acks[int(msg.command)] = int(msg.result)
 
@@ -185,20 +207,22 @@ class Autopilot:
         ls = self.t.landed_state
         return not self.t.armed and (ls is None or ls in (M.MAV_LANDED_STATE_ON_GROUND, 0))
 
-    def target_shown(self, p: Position, now: float) -> bool | None:
-        """Whether the autopilot's reported position target is ``p`` (within 1 m); None if it
-        has not reported one for 2 s."""
-        t = self.t
-        if t.target is None or t.target_at is None or now - t.target_at > 2.0:
-            return None
-        lat, lon, alt, frame = t.target
-        if horizontal_m(p, Position(lat, lon, 0.0)) > 1.0:
-            return False
-        if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            return abs(alt - p.alt) <= 1.0
-        if t.home_amsl is not None:
-            return abs(alt - t.home_amsl - p.alt) <= 1.0
-        return True
+    def limits(self) -> Limits:
+        """The reference's limits: the autopilot's own speed and acceleration parameters once
+        read (the autopilot caps what it flies by them anyway), cautious defaults until then."""
+        got, scale = self.t.limits, self.profile.limit_scale
+        names = self.profile.limit_params
+        default = Limits()
+        values = [
+            got[name] / scale if name in got else fallback
+            for name, fallback in zip(
+                names, (default.speed_h, default.speed_up, default.speed_dn, default.accel),
+                strict=True,
+            )
+        ]  # fmt: skip
+        h, up, dn, accel = values
+        jerk = got.get(self.profile.jerk_param, default.jerk)
+        return Limits(speed_h=h, speed_up=up, speed_dn=dn, accel=accel, jerk=jerk)
 
     # ------------------------------------------------------------------------ commands
     def command(self, cmd: int, *params: float, now: float) -> None:
@@ -247,15 +271,22 @@ class Autopilot:
 
     def goto(self, p: Position, now: float) -> None:
         """One position-only target, altitude relative to the autopilot's home."""
+        self.setpoint(Setpoint(p, (0.0, 0.0, 0.0)), now, velocity=False)
+
+    def setpoint(self, sp: Setpoint, now: float, *, velocity: bool = True) -> None:
+        """A position target with velocity and acceleration feed-forward (north, east, down);
+        altitude relative to the autopilot's home."""
+        p, (vn, ve, vd), (an, ae, ad) = sp.position, sp.velocity_ned, sp.accel_ned
+        mask = POSITION_VELOCITY_ACCEL if velocity else POSITION_ONLY
         msg = M.MAVLink_set_position_target_global_int_message(
             self._boot_ms(now), self.sysid, AUTOPILOT_COMPID, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            POSITION_ONLY, round(p.lat * 1e7), round(p.lon * 1e7), float(p.alt),
-            0, 0, 0, 0, 0, 0, 0, 0,
+            mask, round(p.lat * 1e7), round(p.lon * 1e7), float(p.alt),
+            vn, ve, vd, an, ae, ad, 0, 0,
         )  # fmt: skip
         self._send(msg)
 
     # ------------------------------------------------------------------- housekeeping
-    def keep_streams(self, now: float, *, flying: bool) -> None:
+    def keep_streams(self, now: float) -> None:
         """Ask for the messages the agent needs (again, if one has gone stale), and for the
         battery capacity until it is known."""
         if now - self._streams_at < STREAM_CHECK_S:
@@ -263,8 +294,6 @@ class Autopilot:
         first = self._streams_at == -math.inf
         self._streams_at = now
         for msgid, interval in STREAMS.items():
-            if msgid == M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT and not flying and not first:
-                continue
             last = self.t.seen.get(msgid)
             if first or last is None or now - last > STREAM_STALE_S:
                 msg = M.MAVLink_command_long_message(
@@ -272,11 +301,18 @@ class Autopilot:
                     float(msgid), float(interval), 0, 0, 0, 0, 0,
                 )  # fmt: skip
                 self._send(msg)
-        if self.t.capacity_mah is None and self._capacity_asks < 5:
-            self._capacity_asks += 1
+        if self._param_asks >= 5:
+            return
+        limits = (*self.profile.limit_params, self.profile.jerk_param)
+        wanted = [name for name in limits if name not in self.t.limits]
+        if self.t.capacity_mah is None:
+            wanted.append(self.profile.capacity_param)
+        if wanted:
+            self._param_asks += 1
+        for name in wanted:
             self._send(
                 M.MAVLink_param_request_read_message(
-                    self.sysid, AUTOPILOT_COMPID, self.profile.capacity_param.encode(), -1
+                    self.sysid, AUTOPILOT_COMPID, name.encode(), -1
                 )
             )
 

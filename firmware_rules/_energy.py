@@ -18,7 +18,8 @@ cannot measure a free climb.
 
 - the takeoff: cost per metre of climb (``climb_rate``),
 - the level transit from above its pad to its home waypoint i^1: cost per horizontal metre
-  (``level_rate``; the climb rate stands in when the transit is too short to measure),
+  (``level_rate``; the climb rate stands in when the transit is too short to measure) and per
+  second of flight (``level_power``),
 - every round i^1 -> ... -> i^1 it completes: its cost.
 
 **Decision at i^1** (:func:`estimate`, :func:`another_round`): another round is flown only if
@@ -27,15 +28,21 @@ cannot measure a free climb.
 
 where ``round`` is the most expensive round measured so far in this flight or, before the
 first round, a prior from the measured rates applied to the round's legs (each leg costs the
-largest of horizontal x level_rate, climb x climb_rate, descent x climb_rate, because the
-binding axis sets how long a straight leg takes), and ``back`` is the flight to its pad and the
+largest of: its flying time, as the agent's own speed profile predicts it (acceleration and
+braking included), x level_power x ``CRUISE_POWER``, or without one horizontal x level_rate;
+climb x climb_rate; descent x climb_rate — the binding axis sets how long a straight leg
+takes), and ``back`` is the flight to its pad and the
 landing, costed with the same rates times ``return_factor`` (descending and the slow final
 landing take longer than the climb did).
 
 The decision keeps the reserve as long as the next round costs no more than its estimate: the
 most expensive round flown, or for the first round the prior, which is safe when a round costs
-no more than the measured rates predict. The short transit, all acceleration and braking,
-overstates the level rate, so the prior runs high (about 1.4x a flown round in the stub).
+no more than the measured rates predict. The transit is short and nearly all acceleration
+and braking, so a cost per *metre* measured on it runs far too high on long legs (2.5x a flown
+round on the stand-in once every leg ends at rest on its vertex: drones that could fly three
+rounds came home before the first); a cost per *second* does not, but it is measured slow, and
+a multirotor may draw more at cruise than slow: ``CRUISE_POWER`` allows for 1.3x (the stand-in
+airframes draw 220 W at cruise, 180 W hovering), which puts the prior at about a flown round.
 """
 
 from __future__ import annotations
@@ -47,6 +54,7 @@ from dataclasses import dataclass, replace
 
 MIN_CLIMB_M = 1.0  #: shorter takeoffs give no climb rate
 MIN_LEVEL_M = 5.0  #: shorter transits give no level rate (the climb rate stands in)
+CRUISE_POWER = 1.3  #: power at cruise over the power measured on the (slow) transit
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +73,7 @@ class LegShape:
     horizontal: float
     up: float = 0.0
     down: float = 0.0
+    seconds: float = 0.0  #: predicted flying time (0: unknown)
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,6 +159,7 @@ class EnergyLog:
     climbed: float | None = None  #: used fraction when the takeoff ended
     climb_rate: float | None = None  #: per metre of climb
     level_rate: float | None = None  #: per horizontal metre
+    level_power: float | None = None  #: per second of the level transit
     home: float | None = None  #: used fraction at the last arrival at i^1
     rounds: tuple[float, ...] = ()
     resolution: float = 0.0
@@ -166,19 +176,26 @@ class EnergyLog:
             rate = self._cost(used, self.start) / climb_m
         return replace(self, climbed=used, climb_rate=rate)
 
-    def at_home(self, used: float, transit_m: float = 0.0) -> EnergyLog:
+    def at_home(self, used: float, transit_m: float = 0.0, transit_s: float = 0.0) -> EnergyLog:
         """An arrival at i^1: the first one closes the transit, later ones close a round."""
         if self.home is None:
-            rate = self.level_rate
+            rate, power = self.level_rate, self.level_power
             if self.climbed is not None and transit_m >= MIN_LEVEL_M:
                 rate = self._cost(used, self.climbed) / transit_m
-            return replace(self, home=used, level_rate=rate)
+                if transit_s > 0.0:
+                    power = self._cost(used, self.climbed) / transit_s
+            return replace(self, home=used, level_rate=rate, level_power=power)
         return replace(self, home=used, rounds=(*self.rounds, self._cost(used, self.home)))
 
 
-def leg_cost(shape: LegShape, *, level_rate: float, climb_rate: float) -> float:
-    """Cost of one straight leg from per-metre rates: its binding axis sets its duration."""
-    return max(shape.horizontal * level_rate, shape.up * climb_rate, shape.down * climb_rate)
+def leg_cost(
+    shape: LegShape, *, level_rate: float, climb_rate: float, level_power: float | None = None
+) -> float:
+    """Cost of one straight leg from the measured rates: its binding axis sets its duration."""
+    level = shape.horizontal * level_rate
+    if level_power is not None and shape.seconds > 0.0:
+        level = shape.seconds * level_power * CRUISE_POWER
+    return max(level, shape.up * climb_rate, shape.down * climb_rate)
 
 
 def estimate(
@@ -198,10 +215,13 @@ def estimate(
         rnd = max(log.rounds)
         back = rnd
     else:
-        prior = sum(leg_cost(s, level_rate=level, climb_rate=climb) for s in round_legs)
+        power = log.level_power
+        prior = sum(
+            leg_cost(s, level_rate=level, climb_rate=climb, level_power=power) for s in round_legs
+        )
         rnd = max(log.rounds) if log.rounds else prior
         back = policy.return_factor * sum(
-            leg_cost(s, level_rate=level, climb_rate=climb) for s in back_legs
+            leg_cost(s, level_rate=level, climb_rate=climb, level_power=power) for s in back_legs
         )
     need = policy.round_margin * rnd + back + policy.reserve
     return Estimate(round=rnd, back=back, need=need, measured=bool(log.rounds))

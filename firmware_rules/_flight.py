@@ -5,8 +5,12 @@ Policy only: no sockets. :class:`Flight` reads telemetry from an
 
 - Every next waypoint comes from :func:`firmware_rules.next_step`; the energy decision at i^1
   from :mod:`firmware_rules._energy`.
-- A leg is one straight line to one fixed target; arrival is the 3-D distance within
-  SWARM_ACC_RAD. The target never changes mid-leg: a new table is adopted at the next leg
+- A leg is the *planned* straight line from its planned start to one fixed end, flown by
+  streaming the autopilot a reference that moves along it (:mod:`firmware_rules._track`), so
+  the drone flies the segment the certificate assumed, not a line from wherever it happens to
+  be. Arrival: the reference has reached the end and the drone is within SWARM_ACC_RAD of it
+  (3-D), or it has waited ``SETTLE_S`` of autopilot time there (then it goes on and says how
+  far off it was). The line never changes mid-leg: a new table is adopted at the next leg
   boundary, and only return-now / land-now (emergencies) end a leg early.
 - Takeoff climbs straight up to L; the way home is level at L to above the pad, then
   NAV_LAND (see :mod:`firmware_rules._procedures` for the procedures and altitudes).
@@ -14,21 +18,26 @@ Policy only: no sockets. :class:`Flight` reads telemetry from an
 
 from __future__ import annotations
 
+import logging
 import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from firmware_rules._autopilot import SETPOINT_HZ
 from firmware_rules._energy import EnergyLog, LegShape, another_round, estimate
 from firmware_rules._geo import Position, distance_m, horizontal_m
-from firmware_rules._procedures import ACCEPTED, MODE_TRIES, RETRY_S, Leg, Procedures
+from firmware_rules._procedures import ACCEPTED, MODE_TRIES, Leg, Procedures
 from firmware_rules._rules import Rule, cycle, next_step
 from firmware_rules._state import AgentState
 from firmware_rules._table import Table
+from firmware_rules._track import Limits, Track
 from firmware_rules._waypoint import Waypoint
 
 M = mavlink
 S = AgentState
-PROGRESS_M, PROGRESS_S = 0.5, 3.0
+log = logging.getLogger("firmware_rules.flight")
+#: autopilot seconds a drone may hold at a leg's end trying to come within SWARM_ACC_RAD
+SETTLE_S = 5.0
 
 
 class Flight(Procedures):
@@ -85,7 +94,7 @@ class Flight(Procedures):
         here = self.ap.t.position
         target = self._pos(self.layout.pad_seq).at(self._cruise_alt())
         from_seq = self.leg.from_seq if self.leg else self.layout.pad_seq
-        self._start(Leg("return_now", from_seq, self.layout.pad_seq, None, target, 0), now)
+        self._start(Leg("return_now", from_seq, self.layout.pad_seq, None, target, 0, here), now)
         self._emit("return_now", at=[here.lat, here.lon, here.alt])
         self._set(S.RETURNING, now)
         return ACCEPTED, "returning"
@@ -143,35 +152,53 @@ class Flight(Procedures):
                 self._want_guided = False
                 self._override(now, "GUIDED was not confirmed")
                 return
-        pos = ap.t.position
-        dist = distance_m(pos, leg.target) if pos is not None else math.inf
-        if dist <= self.params["SWARM_ACC_RAD"]:
+        self._follow(now)
+        if self._at_end():
             self._arrived(now)
-            return
-        self._keep_target(now, dist)
 
-    def _keep_target(self, now: float, dist: float) -> None:
-        """Make sure the autopilot holds this leg's target (the same one, never another)."""
-        ap, leg = self.ap, self.leg
-        assert leg is not None
-        if ap.profile.setpoint_hz > 0:
-            if now - self._sent_at >= 1.0 / ap.profile.setpoint_hz:
-                self._send_target(now)
-            return
-        shown = ap.target_shown(leg.target, now)
-        if shown is False and now - self._sent_at > RETRY_S:
-            self._send_target(now)
-        elif shown is None:
-            if dist < self._mark[0] - PROGRESS_M:
-                self._mark = (dist, now)
-            elif now - self._mark[1] > PROGRESS_S and now - self._sent_at > PROGRESS_S:
-                self._send_target(now)
-                self._mark = (dist, now)
+    def _follow(self, now: float) -> None:
+        """Advance the reference on the autopilot's clock, and stream it at SETPOINT_HZ."""
+        track, t = self.track, self.ap.t
+        assert track is not None
+        clock = t.position_clock
+        if clock is None or clock == self._clock_seen:
+            return  # no new position: the autopilot flies on with the last reference's velocity
+        self._clock_seen = clock
+        was_done = track.done
+        setpoint = track.advance(clock, t.position)
+        rebooted = clock < self._sent_clock
+        if rebooted or track.done != was_done or clock - self._sent_clock >= 1.0 / SETPOINT_HZ:
+            self.ap.setpoint(setpoint, now)
+            self._sent_clock = clock
+            if log.isEnabledFor(logging.DEBUG):
+                assert t.position is not None
+                log.debug(
+                    "setpoint t=%.2f s=%.2f/%.2f v=%.2f drone at %.2f, %.2f m off the line",
+                    clock,
+                    track.s,
+                    track.length,
+                    track.speed,
+                    track.progress(t.position),
+                    track.cross_track(t.position),
+                )
+        if track.done and self._end_clock is None:
+            self._end_clock = clock
 
-    def _send_target(self, now: float) -> None:
-        assert self.leg is not None
-        self.ap.goto(self.leg.target, now)
-        self._sent_at = now
+    def _at_end(self) -> bool:
+        """Arrived: the reference rests at the end and the drone is there (or has tried to be
+        for SETTLE_S)."""
+        track, t, leg = self.track, self.ap.t, self.leg
+        assert track is not None and leg is not None
+        if not track.done or t.position is None or self._end_clock is None:
+            return False
+        off = distance_m(t.position, leg.target)
+        if off <= self.params["SWARM_ACC_RAD"]:
+            return True
+        assert t.position_clock is not None
+        if t.position_clock - self._end_clock < SETTLE_S:
+            return False
+        self._emit("arrival_wide", seq=leg.to_seq, off_m=round(off, 2))
+        return True
 
     def _arrived(self, now: float) -> None:
         leg, layout = self.leg, self.layout
@@ -195,7 +222,9 @@ class Flight(Procedures):
         used = self.metered()
         if used is not None:
             transit = horizontal_m(self._takeoff_from, leg.target)
-            self.energy = self.energy.at_home(used, transit)
+            clock, began = self.ap.t.position_clock, self._transit_clock
+            seconds = clock - began if clock is not None and began is not None else 0.0
+            self.energy = self.energy.at_home(used, transit, max(seconds, 0.0))
         self.estimate = estimate(
             self.energy, self.policy, round_legs=self._round_shapes(), back_legs=self._back_shapes()
         )
@@ -220,29 +249,38 @@ class Flight(Procedures):
             drone_id=layout.drone_id, at=at, k=layout.k, n=layout.n, another_round=another
         )
         from_seq = layout.seq(at)
+        start = self._pos(from_seq)  # the planned start: the waypoint this leg leaves
         if step.rule is Rule.RETURN:
             target = self._pos(layout.pad_seq).at(self._cruise_alt())
             self._start(
-                Leg("return", from_seq, layout.pad_seq, step.to, target, int(step.rule)), now
+                Leg("return", from_seq, layout.pad_seq, step.to, target, int(step.rule), start),
+                now,
             )
             self._set(S.RETURNING, now)
             return
         to_seq = layout.seq(step.to)
+        target = self._pos(to_seq)
         kind = "launch" if step.rule is Rule.LAUNCH else "cycle"
-        self._start(Leg(kind, from_seq, to_seq, step.to, self._pos(to_seq), int(step.rule)), now)
+        if step.rule is Rule.LAUNCH:
+            start = start.at(target.alt)  # above the pad at L: the takeoff's end
+        self._start(Leg(kind, from_seq, to_seq, step.to, target, int(step.rule), start), now)
         if self.state is not S.FLYING:
             self._set(S.FLYING, now)
 
     def _start(self, leg: Leg, now: float) -> None:
         self.leg = leg
-        self._mark = (math.inf, now)
+        start = leg.start or self.ap.t.position or leg.target
+        self.track = Track(start, leg.target, self.ap.limits())
+        self._clock_seen, self._end_clock = None, None
         t = leg.target
         crc = self.table.crc if self.table else 0
         self._emit(
             "leg", kind=leg.kind, from_seq=leg.from_seq, to_seq=leg.to_seq, rule=leg.rule,
-            target=[t.lat, t.lon, t.alt], table_crc=crc,
+            start=[start.lat, start.lon, start.alt], target=[t.lat, t.lon, t.alt],
+            table_crc=crc, cruise=round(self.track.cruise, 2),
         )  # fmt: skip
-        self._send_target(now)
+        self.ap.setpoint(self.track.setpoint(), now)
+        self._sent_clock = self.ap.t.position_clock or -math.inf
 
     def _adopt_pending(self) -> None:
         table, layout = self.pending, self.layout
@@ -261,16 +299,20 @@ class Flight(Procedures):
         assert layout is not None
         route = cycle(drone_id=layout.drone_id, k=layout.k, n=layout.n)
         pts = [self._pos(layout.seq(w)) for w in route]
-        return [_shape(a, b) for a, b in zip(pts, pts[1:] + pts[:1], strict=True)]
+        limits = self.ap.limits()
+        return [_shape(a, b, limits) for a, b in zip(pts, pts[1:] + pts[:1], strict=True)]
 
     def _back_shapes(self) -> list[LegShape]:
         layout = self.layout
         assert layout is not None
         home = self._pos(layout.low_seq(layout.drone_id))
         pad = self._pos(layout.pad_seq)
-        return [_shape(home, pad.at(home.alt)), LegShape(0.0, 0.0, max(home.alt - pad.alt, 0.0))]
+        back = _shape(home, pad.at(home.alt), self.ap.limits())
+        return [back, LegShape(0.0, 0.0, max(home.alt - pad.alt, 0.0))]
 
 
-def _shape(a: Position, b: Position) -> LegShape:
+def _shape(a: Position, b: Position, limits: Limits) -> LegShape:
+    """A leg's geometry and the time the reference takes to fly it."""
     dz = b.alt - a.alt
-    return LegShape(horizontal_m(a, b), max(dz, 0.0), max(-dz, 0.0))
+    seconds = Track(a, b, limits).duration()
+    return LegShape(horizontal_m(a, b), max(dz, 0.0), max(-dz, 0.0), seconds)

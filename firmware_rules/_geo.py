@@ -43,3 +43,11 @@ def distance_m(a: Position, b: Position) -> float:
     """Straight-line 3-D distance."""
     n, e = north_east(a, b)
     return math.sqrt(n * n + e * e + (b.alt - a.alt) ** 2)
+
+
+def offset(p: Position, *, north: float, east: float, up: float = 0.0) -> Position:
+    """The point ``north``/``east``/``up`` metres from ``p`` (inverse of :func:`north_east`)."""
+    lat = p.lat + math.degrees(north / EARTH_RADIUS_M)
+    mean = math.radians((p.lat + lat) / 2.0)
+    lon = p.lon + math.degrees(east / (EARTH_RADIUS_M * math.cos(mean)))
+    return Position(lat, lon, p.alt + up)

@@ -47,7 +47,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("SWARM_RESERVE", 0.20, 0.0, 0.9, False, False, "battery fraction kept at landing"),
     ParamSpec("SWARM_RND_MARG", 1.15, 1.0, 5.0, False, False, "multiplier on a round's cost"),
     ParamSpec("SWARM_RTN_FAC", 2.0, 1.0, 10.0, False, False, "multiplier on the way back"),
-    ParamSpec("SWARM_ACC_RAD", 2.0, 0.1, 50.0, False, False, "arrival radius, metres (3-D)"),
+    ParamSpec("SWARM_ACC_RAD", 0.5, 0.1, 50.0, False, False, "arrival radius, metres (3-D)"),
     ParamSpec("SWARM_BATT_MAH", 0, 0, 1e6, False, False, "capacity mAh; 0 = autopilot's"),
     ParamSpec("SWARM_BATT_WH", 0, 0, 1e5, False, False, "capacity Wh (for energy_consumed)"),
 )

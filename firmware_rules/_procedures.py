@@ -35,6 +35,7 @@ from firmware_rules._geo import Position
 from firmware_rules._params import Params
 from firmware_rules._state import AgentState
 from firmware_rules._table import Layout, Table
+from firmware_rules._track import Track
 from firmware_rules._waypoint import Level, Waypoint, maintenance
 
 M = mavlink
@@ -58,6 +59,7 @@ class Leg:
     to: Waypoint | None
     target: Position  #: altitude relative to the autopilot's home
     rule: int  #: the paper's rule number (0: takeoff or an emergency leg)
+    start: Position | None = None  #: the planned start (None: the takeoff, straight up)
 
 
 class Procedures:
@@ -87,8 +89,11 @@ class Procedures:
         self._sub = ""
         self._want_guided = False
         self._land_confirmed = False
-        self._sent_at = -math.inf
-        self._mark = (math.inf, 0.0)
+        self.track: Track | None = None  #: the reference on the leg flown (not the takeoff)
+        self._clock_seen: float | None = None  #: autopilot clock of the last position used
+        self._sent_clock = -math.inf  #: autopilot clock of the last setpoint sent
+        self._end_clock: float | None = None  #: autopilot clock when the reference ended
+        self._transit_clock: float | None = None  #: autopilot clock when the transit began
         self._takeoff_from: Position | None = None
         self._source: Source | None = None
         self._launched_at = -math.inf
@@ -225,6 +230,7 @@ class Procedures:
         if used is not None:
             self.energy = self.energy.climb_done(used, pos.alt - self._takeoff_from.alt)
         self._emit("took_off", alt=pos.alt, source=self._source.value if self._source else None)
+        self._transit_clock = self.ap.t.position_clock
         self._want_guided = not ap.in_guided
         self._next(maintenance(self._n), now)
 

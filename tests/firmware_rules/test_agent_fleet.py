@@ -32,7 +32,7 @@ K, N = 3, 6
 RESERVE = 0.2
 START_IDS = [0, 1, 2]  # what each agent is started with (--id)
 NEW_IDS = [1, 2, 0]  # what the OCU binds each airframe to
-BATTERY_WH = [15.5, 24.0, 11.5]  # ID 1 normal, ID 2 slow with a big battery, ID 0 small
+BATTERY_WH = [20.0, 31.0, 14.8]  # ID 1 normal, ID 2 slow with a big battery, ID 0 small
 SPEED_H = [10.0, 6.0, 10.0]
 SPEED_UP = [2.5, 1.8, 2.5]
 

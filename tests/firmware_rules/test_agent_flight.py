@@ -3,21 +3,25 @@
 One flight, recorded, then checked from several sides: every drone flies two rounds and
 lands by energy at its pad; the waypoints each flew (its onboard log, and independently the
 autopilot's telemetry) are exactly what rules 1-5 prescribe; an edited table pushed
-mid-flight is adopted only at a leg boundary; the autopilots' targets change only at leg
-boundaries; and cutting one drone's OCU link for more than a round changes nothing in its
-flight.
+mid-flight is adopted only at a leg boundary; the autopilots' targets stay on the planned legs
+(the reference the agent streams); and cutting one drone's OCU link for more than a round
+changes nothing in its flight.
 """
 
 from __future__ import annotations
 
+import itertools
+import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from agent_flight import (
+    EARTH_R,
     dist,
     is_subsequence,
     positions,
@@ -45,12 +49,12 @@ from firmware_rules import AgentState
 from ocu.planning.waypoint_table import WaypointTable, waypoint_table
 
 K, N = 3, 6
-CAPACITY_WH = 15.5  # two rounds of this plan, then the reserve forbids a third
+CAPACITY_WH = 20.0  # two rounds of this plan, then the reserve forbids a third
 RESERVE = 0.2
 RADIUS = 2.0
 MOVED_VERTEX = 3  # 3^1 is drone 0's, 3^2 drone 2's
 CUT_DRONE = 1
-CUT_S = 3.0  # wall seconds: 75 s simulated, more than a round
+CUT_ARRIVALS = 5  # waypoints the cut-off drone reaches while cut: more than a round (4 legs)
 
 
 @dataclass
@@ -62,6 +66,10 @@ class Flown:
     final: list[dict[str, Any]]
     push_leg: dict[str, Any]  #: drone 0's leg in progress when the new table was pushed
     cut: tuple[float, float]
+
+
+def _arrivals_at(agent: AgentProc) -> list[float]:
+    return [float(e["t"]) for e in agent.events("arrived")]
 
 
 def _last_leg(agent: AgentProc) -> dict[str, Any] | None:
@@ -103,10 +111,11 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flown]:
         assert _last_leg(agents[0]) == push_leg, "drone 0 finished the leg before the push"
         for o in links[1:]:
             assert o.upload(table_items(new, o.target)) == M.MAV_MISSION_ACCEPTED
-        # cut one drone's OCU link for more than a round
+        # cut one drone's OCU link for more than a round (its arrivals say when: not the clock)
         cut_from = time.time()
         sitl.control(cmd="link", sysid=sitl.sysid(CUT_DRONE), link="gcs", cut=True)
-        time.sleep(CUT_S)
+        since = lambda: sum(t > cut_from for t in _arrivals_at(agents[CUT_DRONE]))  # noqa: E731
+        assert wait_until(lambda: since() >= CUT_ARRIVALS, 90.0, 0.05), "no round while cut"
         sitl.control(cmd="link", sysid=sitl.sysid(CUT_DRONE), link="gcs", cut=False)
         cut = (cut_from, time.time())
         landed = lambda a: any(e["state"] == "landed" for e in a.events("state"))  # noqa: E731
@@ -182,18 +191,59 @@ def test_a_table_pushed_mid_leg_is_adopted_at_the_next_leg_boundary(flown: Flown
     assert not any(near(s, flown.old.items[high]) for s in late)
 
 
-def test_autopilot_targets_change_only_when_a_leg_is_done(flown: Flown) -> None:
+def _local(lat: float, lon: float, alt: float, origin: tuple[float, float]) -> np.ndarray:
+    """North, east, up metres from ``origin`` (the equirectangular plane ``dist`` uses)."""
+    north = math.radians(lat - origin[0]) * EARTH_R
+    east = math.radians(lon - origin[1]) * EARTH_R * math.cos(math.radians(origin[0]))
+    return np.array([north, east, alt])
+
+
+def _planned_legs(table: WaypointTable, drone: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Every straight leg drone ``drone`` may fly in this table (launch, cycle, return), in
+    metres around its pad, altitudes relative to home."""
+    pad = table.items[table.pad_seq(drone)]
+    origin = (pad.lat, pad.lon)
+    low = table.items[table.low_seq(0, drone)].alt - pad.alt
+    above_pad = _local(pad.lat, pad.lon, low, origin)
+    seqs = expected_arrivals(table, drone, K, N, rounds=1)  # i^1 ... i^1, pad
+    pts = [
+        _local(it.lat, it.lon, it.alt - pad.alt, origin)
+        for it in (table.items[q] for q in seqs[:-1])
+    ]
+    legs = [(above_pad, pts[0]), (pts[0], above_pad)]
+    legs += list(itertools.pairwise(pts))
+    return legs
+
+
+def _off_line(p: np.ndarray, legs: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    best = math.inf
+    for a, b in legs:
+        ab = b - a
+        u = 0.0 if not ab.any() else float(np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0))
+        best = min(best, float(np.linalg.norm(p - a - u * ab)))
+    return best
+
+
+def test_the_autopilots_targets_stay_on_the_planned_legs(flown: Flown) -> None:
+    """The agent streams its autopilot a reference on the planned segment, never a target
+    off it (the tracking the certificate's corridor assumes); the autopilot's reported target
+    (POSITION_TARGET_GLOBAL_INT) is on one of the drone's planned legs, old table or new."""
     for i in range(3):
-        pos = positions(flown.heard[i])
+        pad = flown.old.items[flown.old.pad_seq(i)]
+        low = flown.old.items[flown.old.low_seq(0, i)].alt - pad.alt
+        legs = _planned_legs(flown.old, i) + _planned_legs(flown.new, i)
+        seen = [
+            _local(t.lat, t.lon, t.alt - SITE_AMSL, (pad.lat, pad.lon))
+            for t in targets(flown.heard[i])
+        ]
+        flying = [p for p in seen if p[2] > low - 0.5]  # not the landing's descent
+        assert len(flying) > 100, f"drone {i}: too few targets seen"
+        # (the autopilot moves its target on with the last velocity between two setpoints,
+        # 0.2 s apart: near a vertex that is a few decimetres past the end of the leg)
+        worst = max(_off_line(p, legs) for p in flying)
+        assert worst <= 0.6, f"drone {i}: a target {worst:.2f} m off its planned legs"
         changes = target_changes(targets(flown.heard[i]))
-        assert len(changes) >= 4 * 2, f"drone {i}: too few targets seen"
-        for old, new in changes:
-            old_rel = (old.lat, old.lon, old.alt - SITE_AMSL)
-            if new.t - old.t > 0.3:
-                continue  # the OCU heard nothing in between (the cut): nothing to judge
-            window = [s for s in pos if old.t - 0.1 <= s.t <= new.t]
-            closest = min(dist((s.lat, s.lon, s.alt), old_rel) for s in window)
-            assert closest <= RADIUS + 0.5, f"drone {i}: target left {closest:.1f} m early"
+        assert len(changes) > 4 * 2 * 5, f"drone {i}: the reference did not move along legs"
 
 
 def test_an_ocu_link_cut_changes_nothing_in_the_flight(flown: Flown) -> None:
