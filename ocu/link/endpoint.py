@@ -103,8 +103,9 @@ class Endpoint:
                 )
             except Exception as exc:  # pymavlink raises bare exceptions for bad devices
                 raise ConfigError(f"cannot open {url}: {exc}") from None
-            self.mav = self._conn.mav
-            self.mav.robust_parsing = True
+            # our own MAVLink 2 codec: pymavlink opens tcp: and serial links with a MAVLink 1
+            # one unless MAVLINK20 is set in the environment, which must never matter here
+            self.mav.file = self._conn
 
     def setup_signing(self, key: bytes, *, link_id: int, timestamp: int) -> None:
         """Sign everything sent; accept only correctly signed messages (MAVLink 2 signing).
@@ -157,11 +158,13 @@ class Endpoint:
                         continue
                     self.feed(data, addr)
                 else:
-                    msg = self._conn.recv_msg()
-                    if msg is None:
+                    data = self._conn.recv(4096)  # a byte stream: a frame may span two reads
+                    if not data:
                         self._stop.wait(0.005)
                         continue
-                    self._deliver([msg], None)
+                    msgs = self.mav.parse_buffer(bytes(data))
+                    if msgs:
+                        self._deliver(msgs, None)
             except OSError:
                 if self._stop.is_set():
                     return

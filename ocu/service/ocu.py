@@ -81,6 +81,7 @@ class OcuService:
         self.wind = WindWatch(
             hub=self.hub, fleet=self.fleet, events=self.events, limit_mps=cfg.wind_limit_mps,
             action=cfg.wind_action, drone_of=self.controller.drone_of,
+            time_scale=settings.time_scale,
             return_all=lambda: threading.Thread(
                 target=self.controller.return_now, name="ocu wind return", daemon=True
             ).start(),

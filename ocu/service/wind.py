@@ -12,7 +12,8 @@ over the limit, raises one alarm and acts by the mission's ``wind_action``:
 - ``return``: also every flying drone is sent home (return-now) once, when the alarm rises.
 
 The alarm clears when every estimate has been at or below ``CLEAR_FRACTION`` of the limit for
-``CLEAR_S`` seconds, so a wind hovering at the limit does not raise and clear it every second.
+``CLEAR_S`` mission seconds (wall seconds times the service's ``time_scale``), so a wind
+hovering at the limit does not raise and clear it every second.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ class WindWatch:
     def __init__(
         self, *, hub: LinkHub, fleet: Fleet, events: EventLog, limit_mps: float, action: str,
         drone_of: Callable[[int], int | None], return_all: Callable[[], object],
-        clock: Callable[[], float] = time.time,
+        time_scale: float = 1.0, clock: Callable[[], float] = time.time,
     ) -> None:  # fmt: skip
         self.hub, self.fleet, self.events = hub, fleet, events
         self.limit_mps = limit_mps
@@ -58,6 +59,7 @@ class WindWatch:
         self._drone_of = drone_of
         self._return_all = return_all
         self._clock = clock
+        self.clear_wall_s = CLEAR_S / time_scale
         self._asked: dict[int, float] = {}
         self._lock = threading.Lock()
         self.alarm: _Held | None = None  #: the airframe whose estimate raised the alarm
@@ -117,7 +119,7 @@ class WindWatch:
                     self.alarm, self._calm_since, raised = worst, None, True
             elif worst is None or worst.speed_mps <= CLEAR_FRACTION * limit:
                 self._calm_since = self._calm_since if self._calm_since is not None else now
-                if now - self._calm_since >= CLEAR_S:
+                if now - self._calm_since >= self.clear_wall_s:
                     self.alarm, cleared = None, True
             else:
                 self._calm_since = None
