@@ -313,16 +313,23 @@ class Flight:
         return True
 
     def guided_posvel(
-        self, lat: float, lon: float, alt_amsl: float, vel_ned: tuple[float, float, float]
+        self,
+        lat: float,
+        lon: float,
+        alt_amsl: float,
+        vel_ned: tuple[float, float, float],
+        acc_ned: tuple[float, float, float] | None = None,
     ) -> bool:
-        """GUIDED position + velocity target (SET_POSITION_TARGET with both in the mask)."""
+        """GUIDED position + velocity (+ acceleration) target (SET_POSITION_TARGET with them
+        in the mask: ArduCopter's set_destination_posvelaccel)."""
         if self.mode not in GUIDED_LIKE or not self.armed or not self.airborne:
             return False
         n, e, u = self.local_of(lat, lon, alt_amsl)
         self._motion()
         self.taking_off = False
         vn, ve, vd = vel_ned
-        self.v.fleet.kin.fly_posvel(self.i, np.array([n, e, u]), np.array([vn, ve, -vd]))
+        acc = None if acc_ned is None else np.array([acc_ned[0], acc_ned[1], -acc_ned[2]])
+        self.v.fleet.kin.fly_posvel(self.i, np.array([n, e, u]), np.array([vn, ve, -vd]), acc)
         return True
 
     def guided_velocity(self, vel_ned: tuple[float, float, float]) -> bool:

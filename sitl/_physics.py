@@ -170,13 +170,15 @@ class Kinematics:
         """Brake to the stopping point and hold it (without an arrival event)."""
         self.fly_to(i, *self.stopping_point(i))
 
-    def fly_posvel(self, i: int, pos: FloatArr, vel: FloatArr) -> None:
-        """GUIDED position+velocity target: ``pos`` (n, e, up) advances at ``vel`` (m/s)."""
+    def fly_posvel(self, i: int, pos: FloatArr, vel: FloatArr, acc: FloatArr | None = None) -> None:
+        """GUIDED position+velocity(+acceleration) target: ``pos`` (n, e, up) advances at
+        ``vel`` (m/s), which changes at ``acc`` (m/s²)."""
         ref = self.ref
         if ref.kind[i] != POSVEL:
             self._engage(i)  # ArduCopter posvelaccel_control_start: target = current state
             ref.pos[i], ref.vel[i], ref.acc[i] = self.estimate(i), self.vel[i], 0.0
-        ref.start_posvel(i, np.asarray(pos, dtype=float), np.asarray(vel, dtype=float), self.t)
+        a = None if acc is None else np.asarray(acc, dtype=float)
+        ref.start_posvel(i, np.asarray(pos, dtype=float), np.asarray(vel, dtype=float), self.t, a)
         self.landing[i] = self.watch[i] = False
 
     def fly_velocity(self, i: int, vel: FloatArr) -> None:

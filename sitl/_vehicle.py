@@ -182,7 +182,8 @@ class Vehicle:
         """ArduCopter's handling of the type mask: position only (GUIDED position control,
         from the stopping point), position + velocity ("posvel": the position advances at the
         velocity until the next message or GUID_TIMEOUT), velocity only (posvel from the
-        current target); acceleration-only targets are ignored, invalid mixes stop."""
+        current target), position + velocity + acceleration (the same, the velocity changing
+        at the acceleration); acceleration-only targets are ignored, invalid mixes stop."""
         mask = int(msg.type_mask)
         use_pos = mask & 0b111 != 0b111
         use_vel = mask & 0b111_000 != 0b111_000
@@ -206,7 +207,8 @@ class Vehicle:
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
             return
         if use_vel:
-            fl.guided_posvel(lat, lon, amsl, vel)
+            acc = (float(msg.afx), float(msg.afy), float(msg.afz)) if use_acc else None
+            fl.guided_posvel(lat, lon, amsl, vel, acc)
         elif not use_acc:
             fl.guided_goto(lat, lon, amsl)
         elif fl.mode == Mode.GUIDED and fl.airborne:

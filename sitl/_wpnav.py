@@ -76,6 +76,7 @@ class Reference:
         # POSVEL
         self.in_pos = np.zeros((n, 3))
         self.in_vel = np.zeros((n, 3))
+        self.in_acc = np.zeros((n, 3))
         self.in_time = np.zeros(n)
 
     # ---------------------------------------------------------------- starting a reference
@@ -112,16 +113,21 @@ class Reference:
         self.vplan[i] = vmax
         self.tau[i] = 0.0
 
-    def start_posvel(self, i: int, pos: FloatArr, vel: FloatArr, t: float) -> None:
-        """A new position+velocity input (the caller initialised the target when switching)."""
+    def start_posvel(
+        self, i: int, pos: FloatArr, vel: FloatArr, t: float, acc: FloatArr | None = None
+    ) -> None:
+        """A new position+velocity(+acceleration) input (the caller initialised the target
+        when switching)."""
         self.kind[i] = POSVEL
         self.in_pos[i], self.in_vel[i], self.in_time[i] = pos, vel, t
+        self.in_acc[i] = 0.0 if acc is None else acc
         self.dest[i] = pos
 
     def start_pos(self, i: int, dest: FloatArr, start: FloatArr | None) -> None:
         """A GUIDED position target; ``start`` (the stopping point) when entering POS."""
         self.kind[i] = POS
         self.in_pos[i], self.in_vel[i], self.dest[i] = dest, 0.0, dest
+        self.in_acc[i] = 0.0
         if start is not None:
             self.pos[i], self.vel[i], self.acc[i] = start, 0.0, 0.0
 
@@ -198,6 +204,7 @@ class Reference:
         stale = posvel & (t - self.in_time > lim.guid_timeout)
         if stale.any():
             self.in_vel[stale] = 0.0  # GUID_TIMEOUT: stop, hold the last target
+            self.in_acc[stale] = 0.0
         r = rows[:, None]
         # the controller's target moves on with its own velocity and acceleration ...
         pos = self.pos + self.vel * dt + self.acc * (dt * dt / 2.0)
@@ -220,7 +227,7 @@ class Reference:
         corr = sqrt_controller(en, jxy / (TIME_CONSTANT_RATIO * a_xy), ac, dt)
         corr = np.where(v_xy > 0, np.minimum(corr, v_xy), corr)
         vt = e * (corr / np.maximum(en, _EPS))[:, None] + self.in_vel[:, :2]
-        at = (vt - vel[:, :2]) * (jxy / a_xy)[:, None]
+        at = (vt - vel[:, :2]) * (jxy / a_xy)[:, None] + self.in_acc[:, :2]
         at *= np.minimum(1.0, a_xy / np.maximum(norm2(at), _EPS))[:, None]
         da = at - acc[:, :2]
         acc[:, :2] += da * np.minimum(1.0, jxy * dt / np.maximum(norm2(da), _EPS))[:, None]
@@ -230,12 +237,16 @@ class Reference:
         limited = (v_up > 0) & (v_dn > 0)
         corr_z = np.where(limited, np.minimum(np.maximum(corr_z, -v_dn), v_up), corr_z)
         vtz = corr_z + self.in_vel[:, 2]
-        atz = np.clip((vtz - vel[:, 2]) * (jz / az), -az, az)
+        atz = np.clip((vtz - vel[:, 2]) * (jz / az) + self.in_acc[:, 2], -az, az)
         acc[:, 2] += np.clip(atz - acc[:, 2], -jz * dt, jz * dt)
         self.pos = np.where(r, pos, self.pos)
         self.vel = np.where(r, vel, self.vel)
         self.acc = np.where(r, acc, self.acc)
-        self.in_pos = np.where(r, self.in_pos + self.in_vel * dt, self.in_pos)
+        # ArduCopter advances the input itself with its velocity and acceleration
+        # (update_pos_vel_accel on the GUIDED targets) until the next message
+        step = self.in_vel * dt + self.in_acc * (dt * dt / 2.0)
+        self.in_pos = np.where(r, self.in_pos + step, self.in_pos)
+        self.in_vel = np.where(r, self.in_vel + self.in_acc * dt, self.in_vel)
         self.dest = np.where(r, self.in_pos, self.dest)
 
     def _update_land(self, dt: float, lim: Limits, pos: FloatArr, rows: BoolArr) -> None:

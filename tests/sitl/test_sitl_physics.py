@@ -164,6 +164,24 @@ def test_posvel_target_is_advanced_tracked_and_times_out() -> None:
     assert np.linalg.norm(k.pos[0] - held) < 0.3
 
 
+def test_posvelaccel_target_changes_its_velocity_between_messages() -> None:
+    """ArduCopter's set_destination_posvelaccel: between two messages the target's velocity
+    changes at the given acceleration (and the position with it), so a braking reference sent
+    at 5 Hz is followed without overrunning its end; without the acceleration the target
+    coasts on at the last velocity."""
+    for with_acc in (True, False):
+        k = _flying()
+        p0 = k.pos[0].copy()
+        a = np.array([0.0, -1.0, 0.0])  # braking eastwards at 1 m/s²
+        v = np.array([0.0, 5.0, 0.0])
+        k.fly_posvel(0, p0, v, a if with_acc else None)
+        _run(k, 1.0)  # no message for 1 s
+        want_v = v + (a if with_acc else 0.0) * 1.0
+        assert np.allclose(k.ref.in_vel[0], want_v, atol=1e-6)
+        want_p = p0 + v * 1.0 + ((a * 0.5) if with_acc else 0.0)
+        assert np.linalg.norm(k.ref.in_pos[0] - want_p) < 0.06  # one step of rounding
+
+
 def test_steady_crosswind_is_a_transient_the_integrator_removes() -> None:
     k = _flying()
     _cruise_north(k)
