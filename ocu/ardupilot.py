@@ -163,7 +163,7 @@ class Recorder:
         next_row = 0.0
         last_sim = 0.0
         t0 = time.time()
-        with self.path.open("ab") as out:
+        with self.path.open("wb") as out:  # one run per file (load_truth refuses two)
             while not self._stop.is_set():
                 now = time.time()
                 if now - asked > 3.0:

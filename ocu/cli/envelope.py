@@ -30,7 +30,7 @@ def envelope_command(
     wind_max: Annotated[float, typer.Option(help="strongest steady wind to fly, m/s")] = 8.0,
     wind_step: Annotated[float, typer.Option(help="wind speeds from 0 in these steps, m/s")] = 2.0,
     gust: Annotated[float, typer.Option(help="gusts, 1-sigma m/s")] = 1.0,
-    gps_noise: Annotated[float, typer.Option(help="GPS error of the airframes, 1-sigma m")] = 0.0,
+    gps_noise: Annotated[float, typer.Option(help="GPS error of the airframes, 1-sigma m")] = 0.2,
     rounds: Annotated[float, typer.Option(help="rounds each drone flies per wind speed")] = 1.5,
     speedup: Annotated[float, typer.Option(help="simulated seconds per second")] = 20.0,
     seed: Annotated[int, typer.Option(help="seed of wind directions, gusts and noise")] = 1,

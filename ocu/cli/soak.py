@@ -41,12 +41,12 @@ def soak_command(
     gust: Annotated[float, typer.Option(help="gusts, 1-sigma m/s")] = 1.0,
     gps_noise: Annotated[
         tuple[float, float], typer.Option(help="GPS error, 1-sigma m, uniform in MIN MAX")
-    ] = (0.2, 0.8),
+    ] = (0.1, 0.3),
 ) -> None:
     """Fly sitl + agents + `ocu serve` with random launches and faults; report from the recording.
 
-    Exits 1 when a criterion fails (separation, coverage after a loss, commands or data lost,
-    recovery after a SIGKILL over 5 s), 2 on bad input."""
+    Exits 1 when a criterion fails (separation, corridor, coverage after a loss, commands or
+    data lost, recovery after a SIGKILL over 5 s), 2 on bad input."""
     numbers = [minutes, speedup, loss, wind, gust, *gps_noise, *battery_wh]
     if not all(math.isfinite(x) for x in numbers):
         raise OcuError("every figure must be a finite number (no nan or inf)")

@@ -5,7 +5,9 @@ above it, the clearance the operator sees is no longer backed by a measurement. 
 estimates the wind it flies in and reports it in the WIND message (id 168: the direction it
 blows *from*, speed); the stand-in sends it too. The OCU asks every airframe for it once a
 second (SET_MESSAGE_INTERVAL, again when it goes stale) and, when any airframe's estimate is
-over the limit, raises one alarm and acts by the mission's ``wind_action``:
+over the limit, raises one alarm and acts by the mission's ``wind_action``. ArduCopter 4.5
+estimates wind only in flight and only with EKF3 drag fusion configured (EK3_DRAG_BCOEF_X/_Y
+or EK3_DRAG_MCOEF); otherwise WIND says 0 m/s from -180°, shown as ``estimating: false``:
 
 - ``alarm``: the alarm only;
 - ``hold`` (default): also no launch, scheduled, relaunch or by hand, until the wind drops;
@@ -157,7 +159,10 @@ class WindWatch:
 
     def _row(self, h: _Held) -> dict[str, Any]:
         drone = self._drone_of(h.sysid)
-        return {"sysid": h.sysid, "drone": drone, "wind_mps": h.speed_mps, "from_deg": h.from_deg}
+        return {
+            "sysid": h.sysid, "drone": drone, "wind_mps": h.speed_mps, "from_deg": h.from_deg,
+            "estimating": h.speed_mps > 0.0,  # exactly 0 (from -180): no estimate is made
+        }  # fmt: skip
 
     def json(self) -> dict[str, Any]:
         now = self._clock()

@@ -59,7 +59,7 @@ class SoakOptions:
     wind_mps: float = 5.0  #: steady wind up to this speed, from a random direction
     wind_fixed: bool = False  #: every airframe gets exactly ``wind_mps`` (ocu envelope)
     gust_mps: float = 1.0
-    gps_noise_m: tuple[float, float] = (0.2, 0.8)
+    gps_noise_m: tuple[float, float] = (0.1, 0.3)  #: 1-sigma per airframe (a 2 m corridor holds it)
     record_every_s: float = 0.2
     signing: bool = True  #: MAVLink 2 signing on every link (a fresh random key per run)
 

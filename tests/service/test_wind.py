@@ -38,6 +38,23 @@ def _wind_events(ocu: OcuProcess) -> list[dict[str, Any]]:
     return [e for e in events if e["kind"] == "wind"]
 
 
+def _take_off(gcs: Any, ocu: OcuProcess) -> None:
+    """GUIDED, arm (once the fix is there) and climb to 10 m, as any ground station would."""
+
+    def armed() -> bool:
+        drones = httpx.get(ocu.url + "/api/drones").json()["airframes"]
+        if drones and drones[0]["armed"]:
+            return True
+        gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0)
+        gcs.mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+        )
+        return False
+
+    wait_for("the vehicle armed in GUIDED", armed, 30.0, period=0.5)
+    gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 10.0)
+
+
 def test_wind_above_the_limit_alarms_holds_launches_and_clears(tmp_path: Path) -> None:
     port = free_udp_port()
     ocu = OcuProcess(
@@ -48,10 +65,16 @@ def test_wind_above_the_limit_alarms_holds_launches_and_clears(tmp_path: Path) -
     cfg = {"vehicle": [{"home": [40.0, -74.0, 0.0], "wind_speed": 9.0, "wind_dir": 270.0}]}
     try:
         with Swarm(config=cfg, base_port=base, speedup=SPEEDUP, out=[f"127.0.0.1:{port}"]):
+            gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{base}", source_system=250)
+            gcs.mav = mavlink.MAVLink(gcs, srcSystem=250, srcComponent=190)
+            # ArduCopter estimates wind only with EKF3 drag fusion configured, and in flight
+            for name in (b"EK3_DRAG_BCOEF_X", b"EK3_DRAG_BCOEF_Y"):
+                gcs.mav.param_set_send(1, 1, name, 40.0, mavlink.MAV_PARAM_TYPE_REAL32)
+            _take_off(gcs, ocu)
             # nobody else asks this vehicle for WIND: it comes because the OCU asked for it
             raised = wait_for(
                 "the wind alarm", lambda: [e for e in _wind_events(ocu) if e["level"] == "alarm"],
-                30.0,
+                60.0,
             )  # fmt: skip
             assert "above the mission's 6 m/s limit: launches held" in raised[0]["message"]
             assert raised[0]["sysid"] == 1
@@ -64,8 +87,6 @@ def test_wind_above_the_limit_alarms_holds_launches_and_clears(tmp_path: Path) -
             r = httpx.post(ocu.url + "/api/commands/launch", json={}, headers=ocu.auth())
             assert r.status_code == 409 and "launches held" in r.json()["detail"], r.text
             # the wind drops (the simulator's parameter, as ArduCopter SITL's SIM_WIND_SPD)
-            gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{base}", source_system=250)
-            gcs.mav = mavlink.MAVLink(gcs, srcSystem=250, srcComponent=190)
             gcs.mav.param_set_send(1, 1, b"SIM_WIND_SPD", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
             wait_for(
                 "the wind alarm to clear",
