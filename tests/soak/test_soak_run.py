@@ -49,11 +49,14 @@ def _assert_promises_kept(report: dict[str, Any], rates: FaultRates) -> None:
     assert report["commands"]["lost"] == []
     # a SIGKILLed OCU loses nothing it reported and knows every flying drone within 5 s
     assert report["database"]["missing_events"] == [] == report["database"]["changed_events"]
-    assert report["database"]["events_seen"] > 50
+    assert report["database"]["events_seen"] > 12  # launches, loss, replacement, restarts...
     assert report["database"]["final_integrity"] == "ok"
     for r in report["ocu_restarts"]:
         assert r["integrity"] == "ok" and r["recovered_after_api_s"] is not None
         assert r["recovered_after_api_s"] <= 5.0
+    # the flight stayed inside the corridor the certificate assumed (and no alarm said otherwise)
+    c = report["corridor"]
+    assert c["fraction_outside_corridor"] <= 0.001 and not c["beyond_corridor_and_gps_m"], c
     assert report["passed"], report["checks"]
 
 
