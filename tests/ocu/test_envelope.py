@@ -15,7 +15,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from ocu.errors import ConfigError
-from ocu.safety.envelope import CorridorError, Envelope, WindRow, check_corridor, load_envelope
+from ocu.safety.envelope import CorridorError, Envelope, check_corridor, load_envelope
 from ocu.soak.envelope import wind_steps
 from tests.ocu.test_cli_plan import EXAMPLE, run_ocu
 from tests.service.ocu_process import OcuProcess
@@ -145,9 +145,7 @@ def test_a_new_plan_with_a_corridor_below_the_envelope_is_409(
         assert r.status_code == 409, r.text
         assert "corridor_m = 1 m is narrower" in r.json()["detail"]
         assert httpx.get(proc.url + "/api/plan").json()["plan_id"] == before["plan_id"]
-        r = httpx.post(
-            proc.url + "/api/plan", json={**cfg, "corridor_m": 1.8}, headers=proc.auth()
-        )
+        r = httpx.post(proc.url + "/api/plan", json={**cfg, "corridor_m": 1.8}, headers=proc.auth())
         assert r.status_code == 200, r.text
     finally:
         proc.stop()
