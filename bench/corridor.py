@@ -37,11 +37,10 @@ sys.path.insert(0, str(REPO))
 from ocu import ardupilot  # noqa: E402
 from ocu.config import load_mission  # noqa: E402
 from ocu.planning.plan import build_plan  # noqa: E402
+from ocu.planning.schedule import launch_schedule  # noqa: E402
 from ocu.safety.route import Routes  # noqa: E402
 from ocu.soak.corridor import cross_track, read_legs  # noqa: E402
-from ocu.soak.faults import FaultRates  # noqa: E402
-from ocu.soak.harness import SoakOptions  # noqa: E402
-from ocu.soak.report import run_soak  # noqa: E402
+from ocu.soak.envelope import fly_in_wind  # noqa: E402
 from ocu.soak.service import ServiceProcess  # noqa: E402
 from ocu.soak.truth import Truth, load_truth  # noqa: E402
 
@@ -141,17 +140,12 @@ def fly_ardupilot(config: Path, wind: float, wind_dir: float, gust: float, speed
 
 
 def fly_sitl(config: Path, wind: float, gust: float, speedup: float, work: Path) -> dict[str, Any]:
-    rates = FaultRates(kills=0, link_cuts=0, lossy_links=0, ocu_kills=0, launch_window_s=60.0)
     plan = build_plan(load_mission(config))
-    from ocu.planning.schedule import launch_schedule
-
     round_s = float(launch_schedule(plan).round_s.max())
-    opts = SoakOptions(
-        mission_path=config, workdir=work, sim_s=60.0 + 1.5 * round_s, speedup=speedup,
-        spares=0, seed=1, rates=rates, battery_wh=(5000.0, 5000.0), wind_mps=wind,
-        wind_fixed=True, gust_mps=gust, gps_noise_m=(0.0, 0.0), speed_spread=0.0,
+    report = fly_in_wind(
+        config, work, wind=wind, gust=gust, gps_noise=0.0, sim_s=60.0 + 1.5 * round_s,
+        speedup=speedup, seed=1, speed_spread=0.0,
     )  # fmt: skip
-    report = run_soak(opts)
     d = dict(report["corridor"])
     logs = sorted(work.glob("agent_*.flight.jsonl"))
     rounds = round_times(logs, load_truth(work / "truth.f8", plan.frame))
@@ -202,7 +196,6 @@ def main() -> None:
                 flush=True,
             )
     (base / "corridor-bench.json").write_text(json.dumps(rows, indent=1), encoding="utf-8")
-    os.environ.pop("_", None)
 
 
 if __name__ == "__main__":

@@ -3,17 +3,18 @@
 Only what real autopilots accept is used: COMMAND_LONG (DO_SET_MODE, COMPONENT_ARM_DISARM,
 NAV_TAKEOFF, NAV_LAND, SET_MESSAGE_INTERVAL), PARAM_REQUEST_READ of the battery capacity and
 the speed limits, and SET_POSITION_TARGET_GLOBAL_INT in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT with a
-position + velocity type mask: the moving reference on the planned leg
+position + velocity + acceleration type mask: the moving reference on the planned leg
 (:mod:`firmware_rules._track`), streamed at ``SETPOINT_HZ`` of the autopilot's own clock.
 Firmware differences live in a :class:`Profile`:
 
 - ArduPilot (ArduCopter): GUIDED (custom mode 4) before arming, NAV_TAKEOFF param7 relative
-  to home, GUIDED "posvel" targets (the position target advances with the velocity between
-  messages; GUID_TIMEOUT, 3 s by default, stops it if the stream stops), LAND mode 9, capacity
-  from BATT_CAPACITY, limits from WPNAV_SPEED, WPNAV_SPEED_UP, WPNAV_SPEED_DN, WPNAV_ACCEL (cm).
+  to home, GUIDED "posvelaccel" targets (the target advances with its velocity and
+  acceleration between messages; GUID_TIMEOUT, 3 s by default, stops it if the stream stops),
+  LAND mode 9, capacity from BATT_CAPACITY, limits from WPNAV_SPEED, WPNAV_SPEED_UP,
+  WPNAV_SPEED_DN, WPNAV_ACCEL (cm) and WPNAV_JERK (m/s³).
 - PX4 (written to the PX4 offboard rules, not yet flown here): arm, NAV_TAKEOFF with param7
   AMSL, then OFFBOARD with the same setpoints, AUTO_LAND, BAT1_CAPACITY, MPC_XY_CRUISE,
-  MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_ACC_HOR (m).
+  MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_ACC_HOR, MPC_JERK_AUTO (m).
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ from firmware_rules._track import Limits, Setpoint
 
 M = mavlink
 AUTOPILOT_COMPID = 1
-POSITION_ONLY = 0x0DF8  # ignore velocity, acceleration, yaw and yaw rate
 POSITION_VELOCITY_ACCEL = 0x0C00  # ignore yaw and yaw rate
 SETPOINT_HZ = 5.0  #: reference updates per second of autopilot time
 FIX_3D = M.GPS_FIX_TYPE_3D_FIX
@@ -105,8 +105,6 @@ class Telemetry:
     battery_at: float | None = None
     capacity_mah: float | None = None
     limits: dict[str, float] = field(default_factory=dict)  #: limit parameter -> value read
-    target: tuple[float, float, float, int] | None = None  #: lat, lon, alt, frame
-    target_at: float | None = None
     seen: dict[int, float] = field(default_factory=dict)  #: msgid -> last arrival
 
 
@@ -167,14 +165,6 @@ class Autopilot:
             ):
                 t.battery = BatteryReading(remaining_pct=float(msg.battery_remaining))
                 t.battery_at = now
-        elif kind == "POSITION_TARGET_GLOBAL_INT":
-            t.target = (
-                msg.lat_int * 1e-7,
-                msg.lon_int * 1e-7,
-                float(msg.alt),
-                int(msg.coordinate_frame),
-            )
-            t.target_at = now
         elif kind == "PARAM_VALUE":
             name = msg.param_id.split("\x00", 1)[0] if isinstance(msg.param_id, str) else ""
             if name == self.profile.capacity_param and msg.param_value > 0:
@@ -210,19 +200,17 @@ class Autopilot:
     def limits(self) -> Limits:
         """The reference's limits: the autopilot's own speed and acceleration parameters once
         read (the autopilot caps what it flies by them anyway), cautious defaults until then."""
-        got, scale = self.t.limits, self.profile.limit_scale
-        names = self.profile.limit_params
-        default = Limits()
-        values = [
-            got[name] / scale if name in got else fallback
-            for name, fallback in zip(
-                names, (default.speed_h, default.speed_up, default.speed_dn, default.accel),
-                strict=True,
-            )
-        ]  # fmt: skip
-        h, up, dn, accel = values
-        jerk = got.get(self.profile.jerk_param, default.jerk)
-        return Limits(speed_h=h, speed_up=up, speed_dn=dn, accel=accel, jerk=jerk)
+        got, p, d = self.t.limits, self.profile, Limits()
+
+        def read(name: str, fallback: float, scale: float = p.limit_scale) -> float:
+            return got[name] / scale if name in got else fallback
+
+        h, up, dn, acc = p.limit_params
+        return Limits(
+            speed_h=read(h, d.speed_h), speed_up=read(up, d.speed_up),
+            speed_dn=read(dn, d.speed_dn), accel=read(acc, d.accel),
+            jerk=read(p.jerk_param, d.jerk, 1.0),
+        )  # fmt: skip
 
     # ------------------------------------------------------------------------ commands
     def command(self, cmd: int, *params: float, now: float) -> None:
@@ -269,18 +257,13 @@ class Autopilot:
         nan = math.nan
         self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan, now=now)
 
-    def goto(self, p: Position, now: float) -> None:
-        """One position-only target, altitude relative to the autopilot's home."""
-        self.setpoint(Setpoint(p, (0.0, 0.0, 0.0)), now, velocity=False)
-
-    def setpoint(self, sp: Setpoint, now: float, *, velocity: bool = True) -> None:
+    def setpoint(self, sp: Setpoint, now: float) -> None:
         """A position target with velocity and acceleration feed-forward (north, east, down);
         altitude relative to the autopilot's home."""
         p, (vn, ve, vd), (an, ae, ad) = sp.position, sp.velocity_ned, sp.accel_ned
-        mask = POSITION_VELOCITY_ACCEL if velocity else POSITION_ONLY
         msg = M.MAVLink_set_position_target_global_int_message(
             self._boot_ms(now), self.sysid, AUTOPILOT_COMPID, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            mask, round(p.lat * 1e7), round(p.lon * 1e7), float(p.alt),
+            POSITION_VELOCITY_ACCEL, round(p.lat * 1e7), round(p.lon * 1e7), float(p.alt),
             vn, ve, vd, an, ae, ad, 0, 0,
         )  # fmt: skip
         self._send(msg)
@@ -288,7 +271,7 @@ class Autopilot:
     # ------------------------------------------------------------------- housekeeping
     def keep_streams(self, now: float) -> None:
         """Ask for the messages the agent needs (again, if one has gone stale), and for the
-        battery capacity until it is known."""
+        battery capacity and the speed limits until they are known."""
         if now - self._streams_at < STREAM_CHECK_S:
             return
         first = self._streams_at == -math.inf

@@ -16,6 +16,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from ocu.errors import OcuError
 from ocu.safety.envelope import Envelope, WindRow
@@ -51,6 +52,28 @@ def wind_steps(limit: float, step: float) -> tuple[float, ...]:
     return tuple(winds)
 
 
+def fly_in_wind(
+    mission_path: Path,
+    workdir: Path,
+    *,
+    wind: float,
+    gust: float,
+    gps_noise: float,
+    sim_s: float,
+    speedup: float,
+    seed: int,
+    speed_spread: float = 0.15,
+) -> dict[str, Any]:
+    """One fault-free soak with every airframe in exactly ``wind`` (m/s, each from its own
+    random direction); its report."""
+    soak = SoakOptions(
+        mission_path=mission_path, workdir=workdir, sim_s=sim_s, speedup=speedup, spares=0,
+        seed=seed, rates=NO_FAULTS, battery_wh=(5000.0, 5000.0), wind_mps=wind, wind_fixed=True,
+        gust_mps=gust, gps_noise_m=(gps_noise, gps_noise), speed_spread=speed_spread,
+    )  # fmt: skip
+    return run_soak(soak)
+
+
 def measure(
     opts: EnvelopeOptions, *, round_s: float, said: Callable[[str], None] = log.info
 ) -> Envelope:
@@ -58,18 +81,16 @@ def measure(
     rows: list[WindRow] = []
     corridor = 0.0
     for i, wind in enumerate(opts.winds):
-        soak = SoakOptions(
-            mission_path=opts.mission_path, workdir=opts.workdir / f"wind_{wind:g}",
-            sim_s=NO_FAULTS.launch_window_s + opts.rounds * round_s, speedup=opts.speedup,
-            spares=0, seed=opts.seed + i, rates=NO_FAULTS, battery_wh=(5000.0, 5000.0),
-            wind_mps=wind, wind_fixed=True, gust_mps=opts.gust_mps,
-            gps_noise_m=(opts.gps_noise_m, opts.gps_noise_m),
+        workdir = opts.workdir / f"wind_{wind:g}"
+        report = fly_in_wind(
+            opts.mission_path, workdir, wind=wind, gust=opts.gust_mps,
+            gps_noise=opts.gps_noise_m, sim_s=NO_FAULTS.launch_window_s + opts.rounds * round_s,
+            speedup=opts.speedup, seed=opts.seed + i,
         )  # fmt: skip
-        report = run_soak(soak)
         c = report["corridor"]
         corridor = float(c["corridor_m"])
         if not c["seconds_tracked"]:
-            raise OcuError(f"no drone flew a planned leg at {wind:g} m/s: see {soak.workdir}")
+            raise OcuError(f"no drone flew a planned leg at {wind:g} m/s: see {workdir}")
         row = WindRow(
             wind_mps=wind, p99_m=c["p99_cross_track_m"], p999_m=c["p999_cross_track_m"],
             max_m=c["max_cross_track_m"], fraction_outside=c["fraction_outside_corridor"],
