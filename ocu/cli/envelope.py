@@ -16,7 +16,6 @@ from ocu.config import load_mission
 from ocu.errors import OcuError
 from ocu.planning.plan import build_plan
 from ocu.planning.schedule import launch_schedule
-from ocu.soak.envelope import EnvelopeOptions, measure, wind_steps
 
 
 def envelope_command(
@@ -38,6 +37,8 @@ def envelope_command(
     """Fly the mission's legs on the stand-in through winds from 0 to --wind-max (gusts, GPS
     error) and write the cross-track envelope: p99, p99.9 and max per wind speed. Give the file
     to `ocu plan --envelope` or `[service] envelope` to hold every corridor to it."""
+    from ocu.soak.envelope import EnvelopeOptions, measure, wind_steps  # httpx: see ocu soak
+
     numbers = [wind_max, wind_step, gust, gps_noise, rounds, speedup]
     if not all(math.isfinite(x) for x in numbers):
         raise OcuError("every figure must be a finite number (no nan or inf)")

@@ -12,9 +12,6 @@ from typing import Annotated
 import typer
 
 from ocu.errors import OcuError
-from ocu.soak.faults import FaultRates
-from ocu.soak.harness import SoakOptions
-from ocu.soak.report import render, run_soak
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
 
@@ -65,6 +62,11 @@ def soak_command(
         )
     if not 0 < battery_wh[0] <= battery_wh[1]:
         raise OcuError(f"--battery-wh needs 0 < MIN <= MAX, got {battery_wh[0]} {battery_wh[1]}")
+    # the harness needs httpx (a dev extra): imported here, so a plain install's `ocu` starts
+    from ocu.soak.faults import FaultRates
+    from ocu.soak.harness import SoakOptions
+    from ocu.soak.report import render, run_soak
+
     logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(message)s")
     opts = SoakOptions(
         mission_path=config, workdir=workdir, sim_s=minutes * 60.0, speedup=speedup,
