@@ -57,6 +57,8 @@ class Airframe:
     wind_from_deg: float | None = None  #: where that wind blows from
     wind_time: float | None = None
     lost: bool = False
+    #: message id -> when the autopilot last sent it (what it streams to the OCU)
+    seen: dict[int, float] = field(default_factory=dict)
     agent: AgentStatus = field(default_factory=AgentStatus)
 
     def json(self) -> dict[str, Any]:

@@ -79,6 +79,7 @@ class Fleet:
         fn = self._autopilot.get(msg.get_type())
         if fn is not None:
             af.last_seen = now
+            af.seen[msg.get_msgId()] = now
             if fn is _position and (abs(msg.lat) > 900_000_000 or abs(msg.lon) > 1_800_000_000):
                 return  # an impossible fix (beyond +-90 / +-180 degrees): keep the last good one
             fn(af, msg, now)

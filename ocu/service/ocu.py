@@ -27,6 +27,7 @@ from ocu.service.events import EventLog
 from ocu.service.maintenance import Recharger, SitlRecharger
 from ocu.service.planbook import PlanBook, PlanConflict
 from ocu.service.safety import SafetyWatch
+from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
 from ocu.service.wind import WindWatch
 from ocu.settings import ServiceSettings
 from ocu.store import Database
@@ -86,6 +87,7 @@ class OcuService:
                 target=self.controller.return_now, name="ocu wind return", daemon=True
             ).start(),
         )  # fmt: skip
+        self.telemetry = TelemetryRates(hub=self.hub, fleet=self.fleet, streams=STATUS_STREAMS)
         self.safety = SafetyWatch(self.planbook.mission.plan, self.events, self.controller.bindings)
         self.fleet.on_position = self.safety.on_position
         self._stop = threading.Event()
@@ -129,6 +131,7 @@ class OcuService:
                         sysid=af.sysid,
                     )
                     self.safety.gone(af.sysid, time.time())
+                self.telemetry.tick()
                 self.wind.tick()
                 self.controller.tick()
                 if not self._recovered:
@@ -180,6 +183,7 @@ class OcuService:
             "airframes": len(self.fleet.airframes),
             "links": [ep.url for ep in self.hub.endpoints],
             "messages": self.fleet.messages,
+            "telemetry_hz": self.telemetry.json(),
         }
 
     def _initial_bindings(self) -> dict[int, int]:

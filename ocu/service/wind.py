@@ -4,10 +4,11 @@ The corridor was measured up to the mission's ``wind_limit_mps`` (:mod:`ocu.safe
 above it, the clearance the operator sees is no longer backed by a measurement. ArduPilot
 estimates the wind it flies in and reports it in the WIND message (id 168: the direction it
 blows *from*, speed); the stand-in sends it too. The OCU asks every airframe for it once a
-second (SET_MESSAGE_INTERVAL, again when it goes stale) and, when any airframe's estimate is
-over the limit, raises one alarm and acts by the mission's ``wind_action``. ArduCopter 4.5
-estimates wind only in flight and only with EKF3 drag fusion configured (EK3_DRAG_BCOEF_X/_Y
-or EK3_DRAG_MCOEF); otherwise WIND says 0 m/s from -180°, shown as ``estimating: false``:
+second (SET_MESSAGE_INTERVAL, again when it goes stale: :mod:`ocu.service.telemetry`) and,
+when any airframe's estimate is over the limit, raises one alarm and acts by the mission's
+``wind_action``. ArduCopter 4.5 estimates wind only in flight and only with EKF3 drag fusion
+configured (EK3_DRAG_BCOEF_X/_Y or EK3_DRAG_MCOEF); otherwise WIND says 0 m/s from -180°,
+shown as ``estimating: false``:
 
 - ``alarm``: the alarm only;
 - ``hold`` (default): also no launch, scheduled, relaunch or by hand, until the wind drops;
@@ -20,7 +21,6 @@ hovering at the limit does not raise and clear it every second.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -32,10 +32,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 from ocu.service.events import EventLog
+from ocu.service.telemetry import STALE_S, TelemetryRates
 
 M = mavlink
-WIND_INTERVAL_US = 1_000_000
-ASK_EVERY_S = 5.0  #: re-ask an airframe whose estimate is older than this
+WIND_INTERVAL_S = 1.0
 CLEAR_FRACTION = 0.9
 CLEAR_S = 10.0
 
@@ -62,7 +62,9 @@ class WindWatch:
         self._return_all = return_all
         self._clock = clock
         self.clear_wall_s = CLEAR_S / time_scale
-        self._asked: dict[int, float] = {}
+        self._rates = TelemetryRates(
+            hub=hub, fleet=fleet, streams={M.MAVLINK_MSG_ID_WIND: WIND_INTERVAL_S}, clock=clock
+        )
         self._lock = threading.Lock()
         self.alarm: _Held | None = None  #: the airframe whose estimate raised the alarm
         self._calm_since: float | None = None
@@ -84,29 +86,15 @@ class WindWatch:
             )
 
     def tick(self) -> None:
-        now = self._clock()
-        for af in list(self.fleet.airframes.values()):
-            if af.lost:
-                continue
-            fresh = af.wind_time is not None and now - af.wind_time < ASK_EVERY_S
-            if not fresh and now - self._asked.get(af.sysid, -math.inf) >= ASK_EVERY_S:
-                self._asked[af.sysid] = now
-                self.hub.send(
-                    self.hub.encode(
-                        "command_long", af.sysid, M.MAV_COMP_ID_AUTOPILOT1,
-                        M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                        float(M.MAVLINK_MSG_ID_WIND), float(WIND_INTERVAL_US), 0, 0, 0, 0, 0,
-                    ),
-                    af.sysid,
-                )  # fmt: skip
-        self._judge(now)
+        self._rates.tick()
+        self._judge(self._clock())
 
     def _estimates(self, now: float) -> list[_Held]:
         out = []
         for af in list(self.fleet.airframes.values()):
             if af.lost or af.wind_mps is None or af.wind_time is None:
                 continue
-            if now - af.wind_time <= 3 * ASK_EVERY_S:
+            if now - af.wind_time <= 5 * STALE_S:
                 out.append(_Held(af.sysid, af.wind_mps, af.wind_from_deg or 0.0))
         return out
 
