@@ -35,6 +35,15 @@ class MissionPushError(OcuError):
         self.sysid, self.compid, self.item, self.reason = sysid, compid, item, reason
 
 
+#: frames that mean the same thing: the ``_INT`` variant only says how lat/lon travel.
+#: ArduPilot stores waypoints in the plain frame and reads back frame 3 for an upload in 6.
+SAME_FRAME: dict[int, int] = {
+    mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+}
+
+
 @dataclass(frozen=True, slots=True)
 class Item:
     """One mission item as sent: lat/lon in degrees, altitude metres relative to home."""
@@ -47,11 +56,12 @@ class Item:
     frame: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 
     def key(self) -> tuple[int, int, int, int, int, int]:
-        """What must survive the round trip exactly (lat/lon as 1e-7 degrees, alt as mm)."""
+        """What must survive the round trip exactly (lat/lon as 1e-7 degrees, alt as mm; the
+        frame by its meaning, see :data:`SAME_FRAME`)."""
         return (
             self.seq,
             self.command,
-            self.frame,
+            SAME_FRAME.get(self.frame, self.frame),
             round(self.lat * 1e7),
             round(self.lon * 1e7),
             round(self.alt * 1000),
