@@ -27,9 +27,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from firmware_rules import AgentState
 from ocu.errors import Conflict, OcuError
 from ocu.fleet.fleet import Fleet
-from ocu.link.command import CommandError
 from ocu.link.hub import LinkHub
-from ocu.link.mission import MissionPushError
 from ocu.safety.launch_path import LaunchPath, launch_path, pad_tolerance_m
 from ocu.service.agents import AgentLink, CommandRefused
 from ocu.service.events import EventLog
@@ -188,8 +186,10 @@ class Controller:
     def _prepare_quietly(self, drone: int) -> None:
         try:
             self.agents.prepare(drone)
-        except (CommandError, MissionPushError):
-            log.info("early preparation of drone %d failed; retried at launch", drone)
+        except OcuError as exc:
+            log.info("early preparation of drone %d failed (%s); retried at launch", drone, exc)
+        except Exception:
+            log.exception("early preparation of drone %d; retried at launch", drone)
 
     def _resume(self) -> None:
         """After a restart: scheduled launches not yet sent are kept, shifted by the downtime
@@ -290,9 +290,14 @@ class Controller:
             self.agents.command(drone, "launch", LAUNCH)
             self._launched_at[drone] = time.time()  # on its launch legs for its access time
             self.db.finish_command(s.row, "accepted", "launched")
-        except OcuError as exc:
-            self.db.finish_command(s.row, "failed", str(exc))
-            self.events.emit("alarm", "launch_failed", str(exc), drone=drone)
+        except Exception as exc:  # a thread pool swallows what is not caught here
+            if isinstance(exc, OcuError):
+                reason = str(exc)
+            else:
+                log.exception("launch of drone %d", drone)
+                reason = f"internal error {type(exc).__name__}: {exc} (see the OCU log)"
+            self.db.finish_command(s.row, "failed", reason)
+            self.events.emit("alarm", "launch_failed", f"drone {drone}: {reason}", drone=drone)
             with self._lock:
                 self._launching.discard(drone)
 
@@ -329,7 +334,16 @@ class Controller:
                     )
 
     def _recharge(self, drone: int, sysid: int) -> None:
-        if self.recharger.recharge(sysid):
+        try:
+            done = self.recharger.recharge(sysid)
+        except Exception as exc:
+            log.exception("recharge of airframe %d", sysid)
+            self.events.emit(
+                "warning", "recharge", f"drone {drone} (airframe {sysid}): recharge failed: {exc}",
+                drone=drone, sysid=sysid,
+            )  # fmt: skip
+            return
+        if done:
             self.events.emit(
                 "info",
                 "recharge",
