@@ -3,6 +3,13 @@
 One table push at a time per airframe (two overlapping uploads flood an agent and could leave a
 table no certificate has seen); the table is read after the lock is taken, so the last push
 carries the last edit. Commands are checked against their COMMAND_ACK and recorded.
+
+Nothing is sent to an agent that is not heard. ArduPilot routes a message for a component it
+has never heard to the autopilot itself, so to a drone without a live agent the OCU's land-now
+would make the autopilot LAND, a table upload would replace the autopilot's own mission,
+MISSION_START would put it in AUTO and return-now in RTL — while the OCU waited for an agent
+that never answers. If the autopilot answers a command meant for the agent anyway (the agent
+fell silent in between), the error says what the autopilot did.
 """
 
 from __future__ import annotations
@@ -11,11 +18,12 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.errors import OcuError
-from ocu.fleet.fleet import AGENT, Fleet
+from ocu.fleet.fleet import AGENT, AUTOPILOT, Fleet
 from ocu.link.command import CommandError, command_long, result_name, set_param
 from ocu.link.hub import LinkHub
 from ocu.link.mission import Item, MissionPushError, push_and_verify
@@ -27,6 +35,10 @@ from ocu.store import Database
 
 class CommandRefused(OcuError):
     """A drone refused or did not answer a command (the reason says which and why)."""
+
+
+class AgentSilent(CommandRefused):
+    """The drone's onboard agent is not heard: nothing was sent to it."""
 
 
 class AgentLink:
@@ -59,9 +71,25 @@ class AgentLink:
         with self._lock:
             return self._push_locks.setdefault(sysid, threading.Lock())
 
+    def require_agent(self, sysid: int, drone: int | None = None) -> None:
+        """Raise :class:`AgentSilent` unless the agent of ``sysid`` was heard lately."""
+        af = self.fleet.get(sysid)
+        who = f"drone {drone} (airframe {sysid})" if drone is not None else f"airframe {sysid}"
+        if af is None or af.lost:
+            raise AgentSilent(f"{who} is not heard: nothing was sent")
+        silent = time.time() - af.agent.last_seen
+        if af.agent.last_seen <= 0.0 or silent > self.fleet.lost_after_s:
+            since = "never heard" if af.agent.last_seen <= 0.0 else f"silent for {silent:.0f} s"
+            raise AgentSilent(
+                f"{who}: its onboard agent (component {AGENT}) is {since}, so nothing was "
+                "sent (ArduPilot would carry out a message for a silent component itself); "
+                "restart the agent, or fly the airframe from its autopilot"
+            )
+
     def push_table(self, sysid: int) -> float:
         """Push the current table to one airframe, verified; one push at a time per airframe,
         and the table is read after the lock is taken, so the last push carries the last edit."""
+        self.require_agent(sysid)
         with self._push_lock(sysid):
             return push_and_verify(self.hub, sysid, AGENT, self._table_items())
 
@@ -81,10 +109,11 @@ class AgentLink:
         }
         t0 = time.monotonic()
         try:
+            self.require_agent(sysid, drone)
             for name, value in params.items():
                 set_param(self.hub, sysid, AGENT, name, float(value))
             self.push_table(sysid)
-        except (CommandError, MissionPushError) as exc:
+        except (CommandError, MissionPushError, CommandRefused) as exc:
             self.events.emit(
                 "alarm",
                 "prepare_failed",
@@ -106,6 +135,9 @@ class AgentLink:
             except MissionPushError as exc:
                 self.events.emit("alarm", "push_failed", str(exc), drone=d, sysid=s)
                 return d, f"failed: {exc.reason}"
+            except AgentSilent as exc:
+                self.events.emit("alarm", "push_failed", str(exc), drone=d, sysid=s)
+                return d, f"failed: {exc}"
 
         results = dict(self._pool.map(push, targets))
         ok = sum(1 for r in results.values() if r.startswith("ok"))
@@ -122,10 +154,20 @@ class AgentLink:
         sysid = self._sysid_of(drone)
         rec = self.db.add_command(kind, drone=drone, sysid=sysid)
         try:
+            self.require_agent(sysid, drone)
+        except AgentSilent as exc:
+            self.db.finish_command(rec.id, "failed", str(exc))
+            raise
+        autopilot = self.hub.waiter(sysid, AUTOPILOT, "COMMAND_ACK")
+        try:
             result = command_long(self.hub, sysid, AGENT, command)
         except CommandError as exc:
-            self.db.finish_command(rec.id, "failed", str(exc))
-            raise CommandRefused(f"drone {drone} (airframe {sysid}): {exc}") from None
+            did = self._autopilot_did(autopilot, sysid, command)
+            reason = f"{exc}; {did}" if did else str(exc)
+            self.db.finish_command(rec.id, "failed", reason)
+            raise CommandRefused(f"drone {drone} (airframe {sysid}): {reason}") from None
+        finally:
+            self.hub.drop(autopilot)
         name = result_name(result)
         if result != mavlink.MAV_RESULT_ACCEPTED:
             self.db.finish_command(rec.id, "failed", name)
@@ -139,3 +181,16 @@ class AgentLink:
             sysid=sysid,
         )
         return name
+
+    def _autopilot_did(self, waiter: Any, sysid: int, command: int) -> str | None:
+        """What the autopilot itself made of a command meant for the agent (ArduPilot's
+        routing of an unknown component), from its COMMAND_ACK and its mode now."""
+        ack = self.hub.next(waiter, 0.05, lambda m: m.command == command)
+        if ack is None:
+            return None
+        af = self.fleet.get(sysid)
+        mode = f", and it is now in {af.mode}" if af is not None else ""
+        return (
+            f"the autopilot answered it itself ({result_name(int(ack.result))}){mode}: "
+            "the agent is not there to act on it"
+        )
