@@ -46,7 +46,12 @@ STREAMS: dict[int, int] = {
     M.MAVLINK_MSG_ID_SYS_STATUS: 500_000,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 500_000,
     M.MAVLINK_MSG_ID_HOME_POSITION: 2_000_000,
+    M.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1_000_000,
 }
+#: EKF_STATUS_REPORT: the estimator has an absolute horizontal position (arming needs it) ...
+EKF_POSITION = M.EKF_POS_HORIZ_ABS
+#: ... and is not in constant-position mode (no GPS fused yet: "Arm: Need Position Estimate")
+EKF_NO_POSITION = M.EKF_CONST_POS_MODE
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +68,7 @@ class Profile:
     limit_params: tuple[str, str, str, str]
     limit_scale: float  #: parameter units per metre (ArduPilot: cm)
     jerk_param: str  #: the path's jerk limit, m/s³
+    ekf_report: bool = True  #: sends EKF_STATUS_REPORT (ArduPilot); arming waits for it
 
     def mode_params(self, mode: int) -> tuple[float, float, float]:
         """DO_SET_MODE param1..3 for a custom mode."""
@@ -79,7 +85,7 @@ ARDUPILOT = Profile(
 PX4 = Profile(
     "PX4", 6 << 16, (4 << 16) | (6 << 24), False, True, "BAT1_CAPACITY",
     ("MPC_XY_CRUISE", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_ACC_HOR"), 1.0,
-    "MPC_JERK_AUTO",
+    "MPC_JERK_AUTO", ekf_report=False,
 )  # fmt: skip
 
 
@@ -99,6 +105,7 @@ class Telemetry:
     position: Position | None = None  #: altitude relative to the autopilot's home
     position_clock: float | None = None  #: its time_boot_ms, in seconds (the autopilot's clock)
     landed_state: int | None = None
+    ekf_flags: int | None = None  #: EKF_STATUS_REPORT flags
     home_amsl: float | None = None
     alt_amsl: float | None = None
     battery: BatteryReading = field(default_factory=BatteryReading)
@@ -146,6 +153,8 @@ class Autopilot:
             t.fix_type = int(msg.fix_type)
         elif kind == "EXTENDED_SYS_STATE":
             t.landed_state = int(msg.landed_state)
+        elif kind == "EKF_STATUS_REPORT":
+            t.ekf_flags = int(msg.flags)
         elif kind == "HOME_POSITION":
             t.home_amsl = msg.altitude / 1000.0
         elif kind == "BATTERY_STATUS":
@@ -179,9 +188,24 @@ class Autopilot:
     def alive(self, now: float) -> bool:
         return self.t.heartbeat_at is not None and now - self.t.heartbeat_at < HEARTBEAT_TIMEOUT_S
 
-    @property
-    def gps_ready(self) -> bool:
-        return self.t.fix_type >= FIX_3D and self.t.position is not None
+    def not_ready(self) -> str | None:
+        """What the autopilot still lacks before it will arm (None: ready). ArduCopter gives a
+        3-D fix within a second of boot, but refuses to arm ("Arm: Need Position Estimate",
+        "AHRS: waiting for home") until its EKF fuses GPS, about 40 s later."""
+        t = self.t
+        if t.fix_type < FIX_3D:
+            return f"a 3-D GPS fix (fix type {t.fix_type})"
+        if t.position is None:
+            return "a position"
+        if self.profile.ekf_report:
+            flags = t.ekf_flags
+            if flags is None:
+                return "the EKF's status (EKF_STATUS_REPORT)"
+            if not flags & EKF_POSITION or flags & EKF_NO_POSITION:
+                return f"the EKF's position estimate (EKF flags {flags:#x})"
+            if t.home_amsl is None:
+                return "its home position"
+        return None
 
     @property
     def in_guided(self) -> bool:

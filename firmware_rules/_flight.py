@@ -66,7 +66,7 @@ class Flight(Procedures):
         self.layout = layout
         self.energy, self.estimate, self.rounds = EnergyLog(), None, 0
         self.stop_pending, self.reason, self.leg = False, "", None
-        self._source, self._launched_at = None, now
+        self._source, self._launched_at, self._waiting_for = None, now, None
         self._set(S.WAITING_GPS, now)
         return ACCEPTED, "launching"
 
@@ -100,12 +100,23 @@ class Flight(Procedures):
         return ACCEPTED, "returning"
 
     def land_now(self, now: float) -> tuple[int, str]:
+        """Land where it is: on a leg, first brake to rest *along* the leg (still in its
+        corridor), then NAV_LAND straight down. ArduCopter's LAND from cruise brakes on its own
+        stopping path: 2.3 m past the leg's line on ArduCopter SITL."""
         if self.state in (S.WAITING_GPS, S.ARMING):
             self._cancel(now, "land-now before takeoff")
         elif (self.state.airborne or self.state is S.OVERRIDE) and not (
             self.state is S.LANDING and self.reason == "land_now"
         ):
-            self._begin_landing(now, "land_now")
+            track = self.track
+            if self.state in (S.FLYING, S.RETURNING) and track is not None and not track.done:
+                track.brake()
+                self._end_clock = None
+                self.reason, self._braking = "land_now", True
+                self._emit("braking", length=round(track.length, 2), s=round(track.s, 2))
+                self._set(S.LANDING, now)
+            else:
+                self._begin_landing(now, "land_now")
         return ACCEPTED, "landing"
 
     def offer_table(self, table: Table | None, now: float) -> None:
@@ -135,6 +146,8 @@ class Flight(Procedures):
             self._taking_off(now)
         elif st in (S.FLYING, S.RETURNING):
             self._flying(now)
+        elif st is S.LANDING and self._braking:
+            self._brake_to_rest(now)
         elif st is S.LANDING:
             self._landing(now)
         elif st is S.OVERRIDE and ap.on_ground and ap.alive(now):
@@ -183,6 +196,26 @@ class Flight(Procedures):
                 )
         if track.done and self._end_clock is None:
             self._end_clock = clock
+
+    def _brake_to_rest(self, now: float) -> None:
+        """Land-now on a leg: follow the braking reference, then land where it rests."""
+        track, t, leg = self.track, self.ap.t, self.leg
+        assert track is not None and leg is not None
+        if not self.ap.in_guided:  # someone else has the autopilot: land at once
+            self._begin_landing(now, "land_now")
+            return
+        self._follow(now)
+        if not track.done or t.position is None or self._end_clock is None:
+            return
+        assert t.position_clock is not None
+        near = distance_m(t.position, track.end) <= self.params["SWARM_ACC_RAD"]
+        if not near and t.position_clock - self._end_clock < SETTLE_S:
+            return
+        self._braking = False
+        # the way down is no planned leg: say so (table seq 0), so no corridor is judged
+        self.leg = Leg("land_now", leg.from_seq, 0, None, t.position, 0, t.position)
+        self._emit("leg", kind="land_now", from_seq=leg.from_seq, to_seq=0, rule=0)
+        self._begin_landing(now, "land_now")
 
     def _at_end(self) -> bool:
         """Arrived: the reference rests at the end and the drone is there (or has tried to be

@@ -44,6 +44,7 @@ ACCEPTED = M.MAV_RESULT_ACCEPTED
 RETRY_S = 1.0
 MODE_TRIES, ARM_TRIES, TAKEOFF_TRIES, LAND_TRIES = 10, 15, 5, 10
 ARMED_WAIT_S = 3.0  #: an accepted arm must show in HEARTBEAT within this, or is re-sent
+WAIT_SAY_S = 2.0  #: a launch waiting this long for the autopilot says what it waits for
 
 Emit = Callable[..., None]
 Notify = Callable[[int, str], None]
@@ -89,6 +90,7 @@ class Procedures:
         self._sub = ""
         self._want_guided = False
         self._land_confirmed = False
+        self._braking = False  #: land-now: braking along the leg before NAV_LAND
         self.track: Track | None = None  #: the reference on the leg flown (not the takeoff)
         self._clock_seen: float | None = None  #: autopilot clock of the last position used
         self._sent_clock = -math.inf  #: autopilot clock of the last setpoint sent
@@ -97,6 +99,7 @@ class Procedures:
         self._takeoff_from: Position | None = None
         self._source: Source | None = None
         self._launched_at = -math.inf
+        self._waiting_for: str | None = None  #: what a waiting launch last said it waits for
 
     # ------------------------------------------------------------------------ derived
     @property
@@ -159,9 +162,18 @@ class Procedures:
     # ------------------------------------------------------------------------- launch
     def _waiting(self, now: float) -> None:
         ap = self.ap
+        missing = ap.not_ready()
+        if missing is not None:
+            if self._waiting_for != missing and now - self._launched_at >= WAIT_SAY_S:
+                self._waiting_for = missing  # said once per cause, not every tick
+                self._notify(M.MAV_SEVERITY_INFO, f"launch waits for {missing}")
+            return
         fresh = ap.t.battery_at is not None and ap.t.battery_at > self._launched_at
-        if not (ap.gps_ready and fresh):
+        if not fresh:
             return  # a battery sample from before the launch may predate a battery swap
+        if self._waiting_for is not None:
+            self._waiting_for = None
+            self._notify(M.MAV_SEVERITY_INFO, "autopilot ready: arming")
         if not self._preflight():
             self._abort(now, "battery too low to launch")
             return
@@ -242,6 +254,7 @@ class Procedures:
     # ------------------------------------------------------------------------ landing
     def _begin_landing(self, now: float, reason: str) -> None:
         self.reason = reason
+        self._braking = False
         self._land_confirmed = False
         self._want_guided = False
         self.ap.reset(M.MAV_CMD_NAV_LAND)

@@ -117,6 +117,22 @@ class Track:
         d = max(d, 0.0)
         return min(math.sqrt(2.0 * self.accel * d), math.cbrt(self.jerk * d * d))
 
+    def stopping_distance(self, speed: float) -> float:
+        """Shortest distance in which ``speed`` can be shed within the limits (inverse of
+        :meth:`_reach`)."""
+        v = max(speed, 0.0)
+        return max(v * v / (2.0 * self.accel), math.sqrt(v**3 / self.jerk))
+
+    def brake(self) -> None:
+        """Come to rest on the line as soon as the limits allow: the leg now ends where the
+        reference can stop from its speed now (a land-now brakes along its leg, in the
+        corridor, instead of leaving it by the autopilot's own stopping path)."""
+        if self.done:
+            return
+        self.length = min(self.length, self.s + self.stopping_distance(self.speed))
+        u, d = self.unit, self.length
+        self.end = offset(self.start, north=u[0] * d, east=u[1] * d, up=u[2] * d)
+
     def profile_speed(self, s: float) -> float:
         """The reference's speed at along-track distance ``s``."""
         if s >= self.length:

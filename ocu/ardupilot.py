@@ -45,6 +45,31 @@ def port(instance: int, serial: int) -> int:
     return BASE_PORT + 10 * instance + {0: 0, 1: 2, 2: 3}[serial]
 
 
+def free_instances(count: int, *, start: int = 0, limit: int = 200) -> int:
+    """The first instance index ``i >= start`` such that instances ``i .. i + count - 1`` have
+    all their TCP ports free on 127.0.0.1 (two test runs or a bench beside a test then do not
+    collide)."""
+    import socket
+
+    def free(idx: int) -> bool:
+        for serial in (0, 1, 2):
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                try:
+                    s.bind(("127.0.0.1", port(idx, serial)))
+                except OSError:
+                    return False
+        return True
+
+    i = start
+    while i < limit:
+        bad = next((j for j in range(i, i + count) if not free(j)), None)
+        if bad is None:
+            return i
+        i = bad + 1
+    raise OcuError(f"no {count} free ArduCopter SITL instance slots below {limit}")
+
+
 @dataclass
 class Instance:
     index: int

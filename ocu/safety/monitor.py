@@ -45,6 +45,8 @@ class Alarm:
     at: float
     pair: Pair | None = None
     key: int | None = None
+    #: why an alarm ended without the drone coming back (landed, lost, left its legs)
+    ended: str | None = None
 
 
 def _pair(a: int, b: int) -> Pair:
@@ -152,8 +154,9 @@ class Monitor:
         self._cross_track(key, p, (leg_from, leg_to), leg_rule, now, out)
         return out
 
-    def remove(self, key: int, *, now: float = 0.0) -> list[Alarm]:
-        """A drone no longer airborne (landed, disarmed, lost): its alarms clear."""
+    def remove(self, key: int, *, now: float = 0.0, why: str = "no longer airborne") -> list[Alarm]:
+        """A drone no longer airborne (landed, disarmed, lost): its alarms end, saying ``why``
+        (not "back within": it did not come back), with the last figure measured."""
         out: list[Alarm] = []
         if self._pos.pop(key, None) is None:
             return out
@@ -166,14 +169,17 @@ class Monitor:
             self._near[other].pop(key, None)
             pair = _pair(key, other)
             if self._sep_alarms.pop(pair, None) is not None:
-                out.append(Alarm("separation", False, d, self.separation_m, now, pair=pair))
-        self._xte.pop(key, None)
+                out.append(
+                    Alarm("separation", False, d, self.separation_m, now, pair=pair, ended=why)
+                )
+        last = self._xte.pop(key, None)
         self._leg.pop(key, None)
         self._held.pop(key, None)
         self._inside.pop(key, None)
         gone = self._cor_alarms.pop(key, None)
         if gone is not None:
-            out.append(Alarm("corridor", False, gone[1], self.corridor_m, now, key=key))
+            value = last if last is not None else gone[1]
+            out.append(Alarm("corridor", False, value, self.corridor_m, now, key=key, ended=why))
         return out
 
     def _place(self, key: int, p: Vec) -> None:
@@ -255,7 +261,16 @@ class Monitor:
                 del self._held[key]
         route: Route | None = routes.route(leg[0], leg[1], rule)
         if route is None:
+            last = self._xte.get(key)
             self._xte[key] = None
+            gone = self._cor_alarms.pop(key, None)
+            if gone is not None:  # an emergency land-now or return-now: no planned path
+                self._inside.pop(key, None)
+                why = "it left its planned legs (an emergency landing or return)"
+                value = last if last is not None else gone[1]
+                out.append(
+                    Alarm("corridor", False, value, self.corridor_m, now, key=key, ended=why)
+                )
             return
         e = route.distance(p)
         self._xte[key] = e

@@ -73,7 +73,7 @@ class SafetyWatch:
     def _on_position(self, af: Airframe, now: float) -> None:
         if not airborne(af):
             if self.monitor.position(af.sysid) is not None:
-                self.gone(af.sysid, now)
+                self.gone(af.sysid, now, "it landed" if not af.lost else "it was lost")
             return
         if usable(af):
             a = af.agent
@@ -85,10 +85,10 @@ class SafetyWatch:
                 )  # fmt: skip
             self._emit(alarms)
 
-    def gone(self, sysid: int, now: float) -> list[Alarm]:
-        """An airframe landed or was lost: forget it; its alarms clear (and are logged)."""
+    def gone(self, sysid: int, now: float, why: str = "it was lost") -> list[Alarm]:
+        """An airframe landed or was lost: forget it; its alarms end (and are logged)."""
         with self._lock:
-            alarms = self.monitor.remove(sysid, now=now)
+            alarms = self.monitor.remove(sysid, now=now, why=why)
         self._emit(alarms)
         return alarms
 
@@ -127,6 +127,9 @@ class SafetyWatch:
             if al.raised:
                 where = "below" if al.kind == "separation" else "outside"
                 text = f"{what}: {where} the {al.limit_m:g} m {limit}"
+            elif al.ended is not None:
+                data["ended"] = al.ended
+                text = f"{what} when last measured: {limit} alarm ended, {al.ended}"
             else:
                 text = f"{what}: back within the {al.limit_m:g} m {limit} (cleared)"
             self._events.emit(

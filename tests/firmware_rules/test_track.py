@@ -9,7 +9,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from firmware_rules._geo import Position, distance_m, north_east, offset
-from firmware_rules._track import LAG_SLOW_M, LAG_SPAN_M, Limits, Track, line_speed
+from firmware_rules._track import (
+    LAG_SLOW_M,
+    LAG_SPAN_M,
+    MIN_SPEED,
+    Limits,
+    Track,
+    line_speed,
+)
 
 ORIGIN = Position(47.397742, 8.545594, 0.0)
 metres = st.floats(-400.0, 400.0, allow_nan=False)
@@ -112,3 +119,40 @@ def test_limits_refuse_nonsense() -> None:
             assert "speed_h" in str(exc)
         else:
             raise AssertionError(f"Limits(speed_h={bad}) was accepted")
+
+
+@settings(max_examples=60, deadline=None)
+@given(metres, metres, alts, metres, metres, alts, limits, st.floats(0.05, 0.95))
+def test_braking_rests_on_the_line_within_the_limits(
+    n0: float, e0: float, z0: float, n1: float, e1: float, z1: float, lim: Limits, at: float
+) -> None:
+    """Land-now mid-leg: the reference sheds its speed along the planned line, no faster than
+    the limits allow, and rests short of the planned end, on the segment."""
+    a, b = _leg(n0, e0, z0, n1, e1, z1)
+    track = Track(a, b, lim)
+    dt, clock, drone = 0.05, 0.0, a
+    while track.s < at * track.length:
+        drone = track.advance(clock, None).position
+        clock += dt
+    v0, s0, planned = track.speed, track.s, track.length
+    track.brake()
+    # it rests as soon as its limits allow: one stopping distance on, or the end if nearer
+    assert math.isclose(
+        track.length, min(planned, s0 + track.stopping_distance(v0)), abs_tol=1e-6
+    )
+    assert track.stopping_distance(v0) <= v0 * v0 / (2 * lim.accel) + math.sqrt(v0**3 / lim.jerk)
+    last = track.speed
+    steps = 0
+    while not track.done:
+        sp = track.advance(clock, drone)
+        drone = sp.position
+        assert track.cross_track(sp.position) < 1e-3  # still on the planned segment
+        assert track.speed <= max(last, MIN_SPEED) + 1e-6  # it only slows down
+        last = track.speed
+        clock += dt
+        steps += 1
+        assert steps < 20_000, "the braking reference never came to rest"
+    rest = track.advance(clock, drone)
+    assert rest.velocity_ned == (0.0, 0.0, 0.0)
+    assert distance_m(rest.position, track.end) < 1e-3
+    assert track.progress(track.end) <= planned + 1e-6
