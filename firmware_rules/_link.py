@@ -3,9 +3,11 @@
 pymavlink opens the transport from any connection string it knows (``udpout:HOST:PORT``,
 ``udpin:HOST:PORT``, ``tcp:HOST:PORT``, a serial device with ``baud``); this module keeps its
 own MAVLink 2 codec (source component 191) so the process-wide MAVLink 1/2 switch of
-``mavutil`` never matters, and parses whole reads with ``parse_buffer``. With a signing key
-(:mod:`firmware_rules._signing`) it signs all it sends and drops all it cannot verify, counting
-those in :attr:`Link.refused`.
+``mavutil`` never matters, and parses whole reads with ``parse_buffer``. A TCP link that
+drops is reconnected here, one quick attempt a second, never inside pymavlink's own
+reconnect (which blocks for seconds on every send and read, so a SIGTERM went unheeded).
+With a signing key (:mod:`firmware_rules._signing`) it signs all it sends and drops all it
+cannot verify, counting those in :attr:`Link.refused`.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import select
+import time
 from collections.abc import Iterable
 
 from pymavlink import mavutil
@@ -22,6 +25,7 @@ from firmware_rules import _signing as signing
 from firmware_rules._errors import LinkError
 
 COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+RECONNECT_S = 1.0  #: seconds between two attempts to reopen a dropped TCP link
 log = logging.getLogger("firmware_rules.link")
 
 
@@ -38,11 +42,15 @@ class Link:
         try:
             self._conn = mavutil.mavlink_connection(
                 url, baud=baud, source_system=sysid, source_component=COMPID,
-                autoreconnect=url.startswith("tcp:"),
             )  # fmt: skip
         except Exception as exc:  # pymavlink raises OSError, SerialException, ValueError...
             raise LinkError(f"cannot open autopilot connection {url!r}: {exc}") from None
         self.url = url
+        self._tcp = url.startswith("tcp:")
+        if self._tcp:
+            self._conn.retries = 0  # one connect per attempt (do_connect); we pace them
+        self._down_at: float | None = None  #: when the TCP link dropped (None: it is up)
+        self._tried_at = 0.0
         #: UDP delivers whole frames per datagram: a truncated one must not eat the next
         self._datagrams = url.split(":", 1)[0] in ("udp", "udpin", "udpout", "udpbcast")
         codec.file = self._conn
@@ -69,7 +77,37 @@ class Link:
     def sysid(self, value: int) -> None:
         self.mav.srcSystem = value
 
+    @property
+    def down(self) -> bool:
+        """A TCP link that dropped and is not open again yet."""
+        return self._down_at is not None
+
+    def _dropped(self) -> None:
+        if self._down_at is None:
+            log.warning("autopilot link %s closed; reconnecting", self.url)
+            self._down_at = time.monotonic()
+        with contextlib.suppress(Exception):
+            self._conn.port.close()
+
+    def _reconnect(self) -> None:
+        now = time.monotonic()
+        if now - self._tried_at < RECONNECT_S:
+            return
+        self._tried_at = now
+        try:
+            self._conn.do_connect()
+        except OSError as exc:
+            log.debug("reconnect to %s failed: %s", self.url, exc)
+            return
+        self._conn.fd = self._conn.port.fileno()
+        self._reset_parser()
+        log.warning("autopilot link %s open again", self.url)
+        self._down_at = None
+
     def send(self, msg: mavlink.MAVLink_message) -> None:
+        if self._down_at is not None:
+            self.send_errors += 1
+            return
         if self.signed:
             signing.advance(self.mav)
         try:
@@ -81,6 +119,11 @@ class Link:
 
     def poll(self, timeout: float) -> list[mavlink.MAVLink_message]:
         """Every message that arrives within ``timeout`` seconds (returns early on data)."""
+        if self._down_at is not None:
+            self._reconnect()
+            if self._down_at is not None:
+                time.sleep(timeout)
+                return []
         fd = getattr(self._conn, "fd", None)
         if fd is not None:
             try:
@@ -90,13 +133,17 @@ class Link:
             if not ready:
                 return []
         out: list[mavlink.MAVLink_message] = []
-        for _ in range(64):
+        for i in range(64):
             try:
                 data = self._conn.recv(65536)
             except OSError as exc:
                 log.debug("receive failed: %s", exc)
+                if self._tcp:
+                    self._dropped()
                 break
             if not data:
+                if self._tcp and fd is not None and i == 0:
+                    self._dropped()  # readable yet empty: the peer closed the connection
                 break
             if self._datagrams and self.mav.buf_len():
                 self._reset_parser()  # the rest of a truncated datagram: drop it
