@@ -122,6 +122,7 @@ class Agent:
         self._period = 1.0 / report_hz
         self._next_report = 0.0
         self._report_now = False
+        self._texts = 0  #: STATUSTEXTs sent: the id of a text sent in chunks
         self._refused, self._refused_noted = 0, 0.0
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -278,7 +279,9 @@ class Agent:
 
     def notify(self, severity: int, text: str) -> None:
         log.log(logging.WARNING if severity <= M.MAV_SEVERITY_WARNING else logging.INFO, text)
-        self._send(statustext(severity, self.params.whole("SWARM_ID"), text))
+        self._texts += 1
+        for m in statustext(severity, self.params.whole("SWARM_ID"), text, self._texts):
+            self._send(m)
         self._emit("statustext", severity=severity, text=text)
 
     def _reached(self, seq: int) -> None:

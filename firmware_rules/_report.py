@@ -118,6 +118,25 @@ def report(s: Status, boot_ms: int) -> list[mavlink.MAVLink_message]:
     return out
 
 
-def statustext(severity: int, swarm_id: int, text: str) -> mavlink.MAVLink_message:
-    body = f"swarm {swarm_id}: {text}".encode()[:50]
-    return M.MAVLink_statustext_message(severity, body, 0, 0)
+#: STATUSTEXT carries 50 bytes; a longer text goes in chunks (MAVLink 2: one ``id``,
+#: ``chunk_seq`` 0, 1, ...; the last chunk is shorter than 50 bytes, or empty)
+TEXT_BYTES = 50
+MAX_CHUNKS = 6
+
+
+def statustext(
+    severity: int, swarm_id: int, text: str, text_id: int = 0
+) -> list[mavlink.MAVLink_message]:
+    """``text`` as STATUSTEXT chunks, cut on a character boundary (``text_id``: nonzero and
+    new for every multi-chunk text; a text that fits is one message with id 0)."""
+    body = f"swarm {swarm_id}: {text}".encode()
+    limit = TEXT_BYTES * MAX_CHUNKS - 1
+    if len(body) > limit:
+        body = body[: limit - 3].decode("utf-8", "ignore").encode() + b"..."
+    if len(body) <= TEXT_BYTES:
+        return [M.MAVLink_statustext_message(severity, body, 0, 0)]
+    chunks = [body[i : i + TEXT_BYTES] for i in range(0, len(body), TEXT_BYTES)]
+    if len(chunks[-1]) == TEXT_BYTES:
+        chunks.append(b"")  # a full last chunk would leave the receiver waiting for more
+    ident = text_id & 0xFFFF or 1
+    return [M.MAVLink_statustext_message(severity, c, ident, k) for k, c in enumerate(chunks)]

@@ -3,7 +3,8 @@
 HEARTBEAT custom_mode is the :class:`~firmware_rules.AgentState`; MISSION_CURRENT carries the
 table seq of the leg's target; NAMED_VALUE_INT / _FLOAT carry the swarm ID, the leg, the table
 CRC and the energy figures (fractions of capacity); MISSION_ITEM_REACHED marks a waypoint
-reached (a coverage visit); STATUSTEXT goes to the event log.
+reached (a coverage visit); STATUSTEXT goes to the event log (a text longer than 50 bytes
+arrives in MAVLink 2 chunks: one ``id``, ``chunk_seq`` 0, 1, ..., the last one short).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from ocu.fleet.airframe import Airframe
 Message = Any
 Reached = Callable[[Airframe, int, float], None]  #: (airframe, table seq, time)
 Said = Callable[[Airframe, int, str], None]  #: (airframe, severity, text)
+TEXT_BYTES = 50  #: STATUSTEXT's text field
 
 _INTS = {
     "SWARM_ID": "swarm_id",
@@ -48,6 +50,28 @@ class AgentDecoder:
     def __init__(self, *, reached: Reached | None = None, said: Said | None = None) -> None:
         self._reached = reached
         self._said = said
+        #: sysid -> (text id, chunks so far) of a text arriving in chunks
+        self._chunks: dict[int, tuple[int, list[str]]] = {}
+
+    def _text(self, af: Airframe, msg: Message) -> None:
+        assert self._said is not None
+        text = _name(msg.text)
+        ident = int(getattr(msg, "id", 0) or 0)
+        if ident == 0:
+            self._said(af, int(msg.severity), text)
+            return
+        seq = int(getattr(msg, "chunk_seq", 0) or 0)
+        held = self._chunks.get(af.sysid)
+        if held is None or held[0] != ident or seq != len(held[1]):
+            if held is not None and held[1]:  # a text cut off by a lost chunk: say what came
+                self._said(af, int(msg.severity), "".join(held[1]) + " [...]")
+            held = (ident, []) if seq == 0 else (ident, ["[...] "])
+        held[1].append(text)
+        if len(text.encode()) < TEXT_BYTES:
+            self._chunks.pop(af.sysid, None)
+            self._said(af, int(msg.severity), "".join(held[1]))
+        else:
+            self._chunks[af.sysid] = held
 
     def __call__(self, af: Airframe, msg: Message, now: float) -> None:
         a = af.agent
@@ -77,4 +101,4 @@ class AgentDecoder:
             if self._reached is not None:
                 self._reached(af, int(msg.seq), now)
         elif mtype == "STATUSTEXT" and self._said is not None:
-            self._said(af, int(msg.severity), _name(msg.text))
+            self._text(af, msg)
