@@ -117,7 +117,9 @@ class AgentLink:
             self.events.emit(
                 "alarm",
                 "prepare_failed",
-                f"drone {drone} (airframe {sysid}): {exc}",
+                str(exc)
+                if isinstance(exc, AgentSilent)
+                else f"drone {drone} (airframe {sysid}): {exc}",
                 drone=drone,
                 sysid=sysid,
             )

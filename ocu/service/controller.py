@@ -295,9 +295,9 @@ class Controller:
                 reason = str(exc)
             else:
                 log.exception("launch of drone %d", drone)
-                reason = f"internal error {type(exc).__name__}: {exc} (see the OCU log)"
+                reason = f"drone {drone}: internal error {type(exc).__name__}: {exc} (see the log)"
             self.db.finish_command(s.row, "failed", reason)
-            self.events.emit("alarm", "launch_failed", f"drone {drone}: {reason}", drone=drone)
+            self.events.emit("alarm", "launch_failed", reason, drone=drone)
             with self._lock:
                 self._launching.discard(drone)
 
