@@ -99,6 +99,10 @@ class Stack:
         self.agents[inst.sysid] = agent
         return agent
 
+    def stop_agents(self) -> None:
+        for a in self.agents.values():
+            a.stop()
+
     def wait(self, what: str, check: Any, sim_s: float) -> Any:
         """Wait for ``check`` up to ``sim_s`` simulated seconds (plus slack for a busy machine)."""
         return wait_for(what, check, sim_s / SPEEDUP * 2.0 + 60.0, period=0.25)
@@ -134,5 +138,5 @@ def ocu_on(
                 os.environ["MAVLINK20"] = saved
         stack.callback(ocu.stop)
         s = Stack(ocu, plan, instances, work)
-        stack.callback(lambda: [a.stop() for a in s.agents.values()])
+        stack.callback(s.stop_agents)
         yield s
