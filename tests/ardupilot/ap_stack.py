@@ -78,6 +78,19 @@ class Stack:
                 return dict(af)
         return None
 
+    def fleet(self) -> list[dict[str, Any]]:
+        return list(self.get("/api/drones")["airframes"])
+
+    def drone(self, d: int) -> dict[str, Any]:
+        return dict(next(x for x in self.get("/api/drones")["drones"] if x["drone"] == d))
+
+    def states(self) -> list[str]:
+        """The agent state of every drone of the plan, as the OCU hears it."""
+        return [
+            ((x["airframe"] or {}).get("agent") or {}).get("state", "none")
+            for x in self.get("/api/drones")["drones"]
+        ]
+
     def agent_heard(self, sysid: int) -> bool:
         af = self.airframe(sysid)
         return af is not None and af["agent"]["state"] != "unknown"
@@ -121,13 +134,15 @@ def mission_file(config: Path, work: Path, **service: object) -> Path:
 
 @contextmanager
 def ocu_on(
-    instances: list[ardupilot.Instance], plan: Plan, config: Path, work: Path
+    instances: list[ardupilot.Instance], plan: Plan, config: Path, work: Path, **service: object
 ) -> Iterator[Stack]:
     """``ocu serve`` on every instance's SERIAL0 (ArduCopter opens SERIAL1/2 only once a client
     is on SERIAL0). It runs *without* ``MAVLINK20`` in its environment, as an operator's does:
     its tcp links must speak MAVLink 2 on their own."""
     ocu = ServiceProcess(
-        mission_file(config, work), work / "ocu.sqlite", mavlink=[i.url(0) for i in instances]
+        mission_file(config, work, **service),
+        work / "ocu.sqlite",
+        mavlink=[i.url(0) for i in instances],
     )
     with ExitStack() as stack:
         saved = os.environ.pop("MAVLINK20", None)

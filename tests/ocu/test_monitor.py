@@ -221,3 +221,29 @@ def test_edit_keeps_a_drone_on_its_old_leg_until_it_reports_a_new_one() -> None:
     new_b = moved.plan.cells[0].high_point(1)
     want = segment_distance(mid, _v(new_b), _v(c.low_point(4 % c.n)))
     assert math.isclose(mon.cross_track()[1] or 0.0, want, abs_tol=1e-9)
+
+
+def test_a_corridor_alarm_that_ends_without_coming_back_says_why() -> None:
+    """Landing (or an emergency leg with no planned path) ends a corridor alarm: it is not
+    'back within', and the figure is the last one measured, not the worst."""
+    table = waypoint_table(PLAN)
+    c = PLAN.cells[0]
+    a, b = c.low_point(0), c.high_point(1)
+    frm, to = table.low_seq(0, 0), table.high_seq(0, 1)
+    normal = np.cross(b - a, [0.0, 0.0, 1.0])
+    normal /= np.linalg.norm(normal)
+    mid = (a + b) / 2
+    for why_case in ("landed", "left"):
+        mon = Monitor(PLAN)
+        (up,) = mon.update_enu(1, _v(mid + 6.0 * normal), leg_from=frm, leg_to=to)
+        assert up.raised and up.kind == "corridor"
+        mon.update_enu(1, _v(mid + 3.0 * normal), leg_from=frm, leg_to=to)  # still outside
+        if why_case == "landed":
+            (end,) = mon.remove(1, why="it landed")
+            assert end.ended == "it landed"
+        else:  # land-now: the agent reports the way down as no planned leg (table seq 0)
+            (end,) = mon.update_enu(1, _v(mid + 3.0 * normal), leg_from=frm, leg_to=0)
+            assert end.ended is not None and "left its planned legs" in end.ended
+            assert mon.update_enu(1, _v(mid + 9.0 * normal), leg_from=frm, leg_to=0) == []
+        assert not end.raised and math.isclose(end.value_m, 3.0, abs_tol=1e-6)
+        assert mon.active_alarms() == []
