@@ -184,3 +184,35 @@ def test_conflicting_launches_never_overlap(tmp_path: Path) -> None:
         assert ocu.controller._pending[waiting].due > time.time()
     finally:
         ocu.stop()
+
+
+def test_a_launch_that_crashes_is_reported_not_left_pending(
+    db_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A bug in the launch path (here: a TypeError from the preparation, as the MAVLink 1
+    codec once raised on tcp links) fails the launch row and raises an alarm; the thread pool
+    used to swallow it and leave the row pending forever."""
+    ocu = _service(db_path)
+
+    def broken(drone: int) -> float:
+        raise TypeError("mission_item_int_encode() takes 15 positional arguments but 16 were given")
+
+    monkeypatch.setattr(ocu.controller.agents, "prepare", broken)
+    try:
+        ocu.controller.launch([0])
+        ocu.controller.tick()
+
+        def failed() -> list[str]:
+            rows = [c for c in ocu.db.commands(kind="launch_scheduled") if c.drone == 0]
+            return [c.detail for c in rows if c.status == "failed"]
+
+        deadline = time.monotonic() + 20
+        while not failed() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        (detail,) = failed()
+        assert "internal error TypeError" in detail
+        alarms = [e for e in ocu.db.events(limit=50) if e.kind == "launch_failed"]
+        assert alarms and alarms[0].level == "alarm" and "TypeError" in alarms[0].message
+        assert 0 not in ocu.controller._launching  # it may be launched again
+    finally:
+        ocu.stop()
