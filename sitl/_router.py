@@ -4,7 +4,10 @@ Every message teaches the router that its sender ``(sysid, compid)`` is reachabl
 it came in on. A message is processed locally when it is addressed to this vehicle (its system
 and component, or a broadcast); it is forwarded, raw and unchanged, to every other link on
 which a matching system/component has been seen; broadcasts go to every other link that has
-seen anyone.
+seen anyone. A message for this system that goes to no other link (a component nobody has
+heard from, or one heard only on the link it came in on) is processed locally too: so a
+command for the companion (compid 191) is executed by the autopilot until the companion has
+spoken, as on ArduCopter.
 """
 
 from __future__ import annotations
@@ -57,4 +60,4 @@ class Router(Generic[C]):
                 target_sys == sys_id and (broadcast_comp or target_comp == comp_id or not match_sys)
             ):
                 out.append(ch)
-        return Decision(local, tuple(out))
+        return Decision(local or (match_sys and not out), tuple(out))

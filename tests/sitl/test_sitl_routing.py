@@ -116,3 +116,27 @@ def test_records_describe_every_vehicle(sitl: SitlProcess) -> None:
     homes = {(r["home"]["lat"], r["home"]["lon"]) for r in recs}
     assert len(homes) == 3  # default pads are distinct
     json.dumps(recs)
+
+
+def test_commands_for_a_component_never_heard_are_the_autopilots(sitl: SitlProcess) -> None:
+    """ArduPilot's rule: a message for this system and a component no link has heard from is
+    processed by the autopilot; once that component has spoken, it goes to its link only."""
+    gcs = Gcs(sitl.port(2))
+    try:
+        assert gcs.command(2, M.MAV_CMD_DO_SET_MODE, 1, 5, comp=COMPANION) == 0  # LOITER
+        ack = gcs.history("COMMAND_ACK", src=2)[-1]
+        assert ack.get_srcComponent() == 1
+        assert gcs.wait_mode(2, 5) is not None
+        gcs.mav.mission_request_list_send(2, COMPANION, 0)
+        assert gcs.recv("MISSION_COUNT", src=2) is not None  # the autopilot's mission server
+        agent = Gcs(sitl.port(2, "companion"), sysid=2, compid=COMPANION)  # it speaks
+        try:
+            assert gcs.recv("HEARTBEAT", src=2, src_comp=COMPANION, timeout=3) is not None
+            gcs.mav.command_long_send(2, COMPANION, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0)
+            assert agent.recv("COMMAND_LONG", timeout=3) is not None  # forwarded ...
+            assert gcs.recv("COMMAND_ACK", src=2, timeout=0.5) is None  # ... not executed
+            assert gcs.recv("HEARTBEAT", src=2, src_comp=1).custom_mode == 5
+        finally:
+            agent.close()
+    finally:
+        gcs.close()
