@@ -1,12 +1,21 @@
 """Mission storage and the mission protocol server (upload, download, clear, partial write).
 
-Follows the MAVLink mission protocol as ArduPilot serves it: the vehicle requests items one by
-one with MISSION_REQUEST_INT, re-requests after 1 s of silence, cancels the upload after 8 s
-(MAV_MISSION_OPERATION_CANCELLED), and answers items out of sequence with
-MAV_MISSION_INVALID_SEQUENCE (a duplicate of the previous item is just re-requested, as PX4
-does). Mission, fence and rally plans are stored separately. For ``MAV_MISSION_TYPE_MISSION``
-item 0 is home: a download returns the vehicle's current home there, as ArduPilot does.
-Protocol timeouts run on wall-clock time, not simulated time.
+Follows the MAVLink mission protocol as ArduCopter 4.5.5 serves it (MissionItemProtocol):
+
+- upload: the vehicle asks for each item with MISSION_REQUEST (not _INT; MISSION_ITEM_INT
+  answers are fine), asks again after 1 s of silence and cancels after 8 s without an item
+  (MAV_MISSION_OPERATION_CANCELLED, "Mission upload timeout"); these are *simulated* seconds,
+  as ArduPilot's clock is in SITL. An item out of sequence (a duplicate too) is answered with
+  MAV_MISSION_INVALID_SEQUENCE and the upload goes on; a bad item ends it with the item's
+  error (:func:`sitl._mission_items.stored_item`). A mission upload is not atomic: MISSION_COUNT
+  truncates the stored mission to the new count and each accepted item replaces the stored
+  one at once, so an aborted upload leaves a mix. MISSION_COUNT 0 clears the mission.
+- download: MISSION_COUNT is the number of stored items (0 for a cleared or never-uploaded
+  mission); item 0 of the mission always reads back as the current home (zeros before the EKF
+  has set it), even when the count is 0; a request past the end gets MAV_MISSION_ERROR.
+- items read back as ArduPilot stores them (frames, parameters: :mod:`sitl._mission_items`).
+
+Mission, fence and rally plans are stored separately (fence and rally uploads are atomic).
 """
 
 from __future__ import annotations
@@ -20,73 +29,17 @@ from dataclasses import dataclass, replace
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl._link import Channel
+from sitl._mission_items import FENCE, MISSION, RALLY, MissionItem, item_from_message, stored_item
 
 log = logging.getLogger("sitl.mission")
 
-MISSION = mavlink.MAV_MISSION_TYPE_MISSION
-FENCE = mavlink.MAV_MISSION_TYPE_FENCE
-RALLY = mavlink.MAV_MISSION_TYPE_RALLY
-MAX_ITEMS = {MISSION: 2000, FENCE: 200, RALLY: 50}
+__all__ = ["FENCE", "MISSION", "RALLY", "MissionItem", "MissionServer", "plan_id"]
+
+MAX_ITEMS = {MISSION: 650, FENCE: 200, RALLY: 50}  # ArduCopter SITL: "Only 650 items ..."
 REQUEST_RETRY_S = 1.0
 UPLOAD_TIMEOUT_S = 8.0
-
-GLOBAL_FRAMES = {0, 3, 5, 6, 10, 11}  # GLOBAL, RELATIVE_ALT, *_INT, TERRAIN_ALT(_INT)
-OK_FRAMES = GLOBAL_FRAMES | {2}  # MAV_FRAME_MISSION for DO_/CONDITION_ items
-FENCE_COMMANDS = {5000, 5001, 5002, 5003, 5004}
-RALLY_COMMANDS = {5100}
-MISSION_COMMANDS = {
-    16, 17, 18, 19, 20, 21, 22, 30, 31, 82, 83, 92, 93, 94, 112, 113, 114, 115, 159,
-    177, 178, 179, 181, 183, 184, 189, 191, 193, 194, 195, 196, 197, 200, 201, 202,
-    203, 205, 206, 207, 208, 211, 212, 214, 215, 216, 217, 218, 219, 220, 222, 223,
-    2000, 2001, 2500, 2501, 3000, 42600,
-}  # fmt: skip
-NAV_WITH_POSITION = {16, 17, 18, 19, 21, 22, 31, 82}
-
-
-@dataclass(frozen=True, slots=True)
-class MissionItem:
-    """One stored item (MISSION_ITEM_INT fields; x/y are degE7 for global frames)."""
-
-    seq: int
-    frame: int
-    command: int
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = 0.0
-    x: int = 0
-    y: int = 0
-    z: float = 0.0
-    autocontinue: int = 1
-    mission_type: int = MISSION
-
-    def message(self, target: tuple[int, int], current: bool) -> mavlink.MAVLink_message:
-        return mavlink.MAVLink_mission_item_int_message(
-            target[0], target[1], self.seq, self.frame, self.command, int(current),
-            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
-            self.x, self.y, self.z, self.mission_type,
-        )  # fmt: skip
-
-    def float_message(self, target: tuple[int, int], current: bool) -> mavlink.MAVLink_message:
-        scale = 1e-7 if self.frame in GLOBAL_FRAMES else 1.0
-        return mavlink.MAVLink_mission_item_message(
-            target[0], target[1], self.seq, self.frame, self.command, int(current),
-            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
-            self.x * scale, self.y * scale, self.z, self.mission_type,
-        )  # fmt: skip
-
-
-def item_from_message(msg: mavlink.MAVLink_message) -> MissionItem:
-    """MISSION_ITEM_INT or MISSION_ITEM (float lat/lon) → :class:`MissionItem`."""
-    x, y = msg.x, msg.y
-    if msg.get_type() == "MISSION_ITEM":
-        scale = 1e7 if msg.frame in GLOBAL_FRAMES else 1.0
-        x, y = round(x * scale), round(y * scale)
-    return MissionItem(
-        seq=msg.seq, frame=msg.frame, command=msg.command, param1=msg.param1,
-        param2=msg.param2, param3=msg.param3, param4=msg.param4, x=int(x), y=int(y),
-        z=msg.z, autocontinue=msg.autocontinue, mission_type=msg.mission_type,
-    )  # fmt: skip
+INFO = mavlink.MAV_SEVERITY_INFO
+WARNING = mavlink.MAV_SEVERITY_WARNING
 
 
 def plan_id(items: list[MissionItem]) -> int:
@@ -101,38 +54,25 @@ def plan_id(items: list[MissionItem]) -> int:
     return crc if items else 0
 
 
-def check_item(item: MissionItem, mission_type: int) -> int:
-    """MAV_MISSION_RESULT for storing ``item`` in a plan of ``mission_type``."""
-    allowed = {FENCE: FENCE_COMMANDS, RALLY: RALLY_COMMANDS}.get(mission_type, MISSION_COMMANDS)
-    if item.mission_type != mission_type:
-        return int(mavlink.MAV_MISSION_INVALID)
-    if item.command not in allowed:
-        return int(mavlink.MAV_MISSION_UNSUPPORTED)
-    if item.frame not in OK_FRAMES:
-        return int(mavlink.MAV_MISSION_UNSUPPORTED_FRAME)
-    if item.frame in GLOBAL_FRAMES and (item.command in NAV_WITH_POSITION or mission_type != 0):
-        if not -900_000_000 <= item.x <= 900_000_000:
-            return int(mavlink.MAV_MISSION_INVALID_PARAM5_X)
-        if not -1_800_000_000 <= item.y <= 1_800_000_000:
-            return int(mavlink.MAV_MISSION_INVALID_PARAM6_Y)
-    return int(mavlink.MAV_MISSION_ACCEPTED)
-
-
 @dataclass(slots=True)
 class _Upload:
     mission_type: int
     source: tuple[int, int]
     channel: Channel
-    first: int
-    last: int
     expected: int
-    items: list[MissionItem]
+    last: int
+    items: list[MissionItem]  # atomic uploads (fence, rally): held until the last item
     partial: bool
     last_rx: float
     last_request: float
 
+    @property
+    def atomic(self) -> bool:
+        return bool(self.mission_type != MISSION)
+
 
 Reply = Callable[[mavlink.MAVLink_message, Channel], None]
+Text = Callable[[int, str], None]
 
 
 class MissionServer:
@@ -147,6 +87,8 @@ class MissionServer:
         current_seq: Callable[[], int],
         on_change: Callable[[int], None],
         running: Callable[[], bool],
+        text: Text | None = None,
+        on_busy: Callable[[MissionServer, bool], None] | None = None,
     ) -> None:
         self.plans: dict[int, list[MissionItem]] = {MISSION: [], FENCE: [], RALLY: []}
         self._reply = reply
@@ -155,8 +97,9 @@ class MissionServer:
         self._current_seq = current_seq
         self._on_change = on_change
         self._running = running
+        self._text = text
+        self._on_busy = on_busy
         self._upload: _Upload | None = None
-        self._done: tuple[int, tuple[int, int], int, float] | None = None  # type, src, last, t
 
     def items(self, mission_type: int = MISSION) -> list[MissionItem]:
         return list(self.plans[mission_type])
@@ -167,6 +110,16 @@ class MissionServer:
     @property
     def receiving(self) -> bool:
         return self._upload is not None
+
+    def _set_upload(self, up: _Upload | None) -> None:
+        busy = self._upload is not None
+        self._upload = up
+        if self._on_busy is not None and busy != (up is not None):
+            self._on_busy(self, up is not None)
+
+    def _say(self, severity: int, text: str) -> None:
+        if self._text is not None:
+            self._text(severity, text)
 
     # ------------------------------------------------------------------------ dispatch
     def handle(self, msg: mavlink.MAVLink_message, ch: Channel) -> bool:
@@ -195,16 +148,19 @@ class MissionServer:
             self._ack(ch, src, mt, mavlink.MAV_MISSION_DENIED)
             return
         if msg.count > MAX_ITEMS[mt]:
-            self._upload = None
+            self._set_upload(None)
             self._ack(ch, src, mt, mavlink.MAV_MISSION_NO_SPACE)
+            self._say(WARNING, f"Only {MAX_ITEMS[mt]} items are supported")
             return
+        if mt == MISSION and len(self.plans[mt]) > msg.count:
+            self._commit(mt, self.plans[mt][: msg.count])  # ArduPilot truncates at once
         if msg.count == 0:
-            self._upload = None
+            self._set_upload(None)
             self._commit(mt, [])
-            self._ack(ch, src, mt, mavlink.MAV_MISSION_ACCEPTED)
+            self._complete(ch, src, mt)
             return
         now = self._clock()
-        self._upload = _Upload(mt, src, ch, 0, msg.count - 1, 0, [], False, now, now)
+        self._set_upload(_Upload(mt, src, ch, 0, msg.count - 1, [], False, now, now))
         self._request_next()
 
     def _partial(
@@ -212,16 +168,15 @@ class MissionServer:
     ) -> None:
         count = len(self.plans[mt])
         start, end = msg.start_index, msg.end_index
-        if end == -1:
-            end = count - 1
         if self._upload is not None and self._upload.source != src:
             self._ack(ch, src, mt, mavlink.MAV_MISSION_DENIED)
             return
-        if not (0 <= start <= end < count):
+        if not (0 <= start <= end and end <= count):
+            self._say(WARNING, "Flight plan update rejected")
             self._ack(ch, src, mt, mavlink.MAV_MISSION_ERROR)
             return
         now = self._clock()
-        self._upload = _Upload(mt, src, ch, start, end, start, [], True, now, now)
+        self._set_upload(_Upload(mt, src, ch, start, end, [], True, now, now))
         self._request_next()
 
     def _request_next(self) -> None:
@@ -229,7 +184,7 @@ class MissionServer:
         assert up is not None
         up.last_request = self._clock()
         self._reply(
-            mavlink.MAVLink_mission_request_int_message(
+            mavlink.MAVLink_mission_request_message(
                 up.source[0], up.source[1], up.expected, up.mission_type
             ),
             up.channel,
@@ -240,42 +195,52 @@ class MissionServer:
     ) -> None:
         up = self._upload
         if up is None or up.mission_type != mt:
-            done = self._done
-            if done and done[0] == mt and done[1] == src and done[2] == msg.seq:
-                self._ack(ch, src, mt, mavlink.MAV_MISSION_ACCEPTED)  # our ACK was lost
-            else:
-                self._ack(ch, src, mt, mavlink.MAV_MISSION_ERROR)
+            self._ack(ch, src, mt, mavlink.MAV_MISSION_ERROR)
+            return
+        if msg.seq != up.expected:
+            self._ack(ch, src, mt, mavlink.MAV_MISSION_INVALID_SEQUENCE)
             return
         if src != up.source:
             self._ack(ch, src, mt, mavlink.MAV_MISSION_DENIED)
             return
-        if msg.seq != up.expected:
-            if msg.seq == up.expected - 1:
-                self._request_next()  # duplicate of the previous item
-            else:
-                self._ack(ch, src, mt, mavlink.MAV_MISSION_INVALID_SEQUENCE)
-            return
-        item = item_from_message(msg)
-        result = check_item(item, mt)
-        if result != mavlink.MAV_MISSION_ACCEPTED:
-            self._upload = None
+        result, item = stored_item(item_from_message(msg), mt)
+        if item is None:
+            self._set_upload(None)
+            if not up.atomic:
+                self._on_change(mt)  # what was stored so far stays
             self._ack(ch, src, mt, result)
             return
-        up.items.append(item)
         up.last_rx = self._clock()
+        if up.atomic:
+            up.items.append(item)
+        else:
+            self._store(mt, item)
         up.expected += 1
         if up.expected <= up.last:
             self._request_next()
             return
-        self._upload = None
-        if up.partial:
-            merged = list(self.plans[mt])
+        self._set_upload(None)
+        if up.atomic:
+            merged = list(self.plans[mt]) if up.partial else []
             for it in up.items:
-                merged[it.seq] = it
+                if it.seq < len(merged):
+                    merged[it.seq] = it
+                else:
+                    merged.append(it)
             self._commit(mt, merged)
+        self._complete(ch, src, mt)
+
+    def _store(self, mt: int, item: MissionItem) -> None:
+        plan = self.plans[mt]
+        if item.seq < len(plan):
+            plan[item.seq] = item
         else:
-            self._commit(mt, up.items)
-        self._done = (mt, src, up.last, self._clock())
+            plan.append(replace(item, seq=len(plan)))
+
+    def _complete(self, ch: Channel, src: tuple[int, int], mt: int) -> None:
+        self._on_change(mt)
+        if mt == MISSION:
+            self._say(INFO, "Flight plan received")
         self._ack(ch, src, mt, mavlink.MAV_MISSION_ACCEPTED)
 
     def _commit(self, mt: int, items: list[MissionItem]) -> None:
@@ -289,8 +254,11 @@ class MissionServer:
             return
         now = self._clock()
         if now - up.last_rx > UPLOAD_TIMEOUT_S:
-            self._upload = None
+            self._set_upload(None)
             log.info("mission upload from %s timed out", up.source)
+            if not up.atomic:
+                self._on_change(up.mission_type)
+            self._say(WARNING, "Mission upload timeout")
             self._ack(
                 up.channel, up.source, up.mission_type, mavlink.MAV_MISSION_OPERATION_CANCELLED
             )
@@ -305,8 +273,6 @@ class MissionServer:
             self._ack(ch, src, mt, mavlink.MAV_MISSION_DENIED)
             return
         count = len(self.plans[mt])
-        if mt == MISSION:
-            count = max(count, 1)  # item 0, home, is always there
         self._reply(mavlink.MAVLink_mission_count_message(src[0], src[1], count, mt), ch)
 
     def _request(
@@ -321,9 +287,10 @@ class MissionServer:
         elif 0 <= msg.seq < len(plan):
             item = plan[msg.seq]
         else:
-            self._ack(ch, src, mt, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+            past_end = mavlink.MAV_MISSION_ERROR if mt == MISSION else None
+            self._ack(ch, src, mt, past_end or mavlink.MAV_MISSION_INVALID_SEQUENCE)
             return
-        current = mt == MISSION and msg.seq == self._current_seq()
+        current = mt == MISSION and self._running() and msg.seq == self._current_seq()
         if msg.get_type() == "MISSION_REQUEST":
             self._reply(item.float_message(src, current), ch)
         else:
