@@ -2,8 +2,12 @@
 
 N ArduCopter-like vehicles in one process, each a MAVLink 2 system (ArduPilot dialect,
 autopilot compid 1, HEARTBEAT QUADROTOR / ARDUPILOTMEGA, ArduCopter custom modes) with two
-UDP links on 127.0.0.1, routed as ArduPilot routes them. Depends on pymavlink, numpy and the
-standard library only.
+UDP links on 127.0.0.1, routed as ArduPilot routes them. As a client sees it, a vehicle
+behaves like ArduCopter 4.5.5 SITL (``tests/ardupilot/test_parity.py`` checks it side by
+side): it streams nothing but HEARTBEAT until asked (message intervals per link), its EKF uses
+GPS only ~41 simulated seconds after boot (arming waits; ``ekf_delay`` in the config makes
+it shorter), and missions read back as ArduPilot stores them. Depends on pymavlink, numpy
+and the standard library only.
 
 Command line::
 

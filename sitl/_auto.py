@@ -219,6 +219,7 @@ class MissionRunner:
             hold = max(item.param1, 0.0)
         if item.command == NAV_LOITER_UNLIM:
             fl.fly_to_local(n, e, u)
+            fl.reports_target = True
             return
 
         def arrived() -> None:
@@ -228,6 +229,7 @@ class MissionRunner:
                 self._reached(seq)
 
         fl.fly_to_local(n, e, u, radius=radius, arrive=arrived)
+        fl.reports_target = True  # POSITION_TARGET_GLOBAL_INT: the waypoint
 
     def _landed(self, seq: int) -> None:
         fl = self.v.flight

@@ -2,7 +2,9 @@
 
 As in ArduPilot, a COMMAND_LONG that carries a location (DO_REPOSITION, DO_SET_HOME) is read
 as a COMMAND_INT with latitude/longitude in param5/param6 (degrees) and a relative altitude
-(DO_SET_HOME: AMSL). Anything not listed gets MAV_RESULT_UNSUPPORTED.
+(DO_SET_HOME: AMSL). Anything not listed gets MAV_RESULT_UNSUPPORTED. Message intervals are
+per link: SET_MESSAGE_INTERVAL changes, and GET_MESSAGE_INTERVAL reports, the link the
+command came in on (:mod:`sitl._streams`).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from typing import TYPE_CHECKING
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl._flight import FORCE_MAGIC, Mode
-from sitl._telemetry import BUILDERS, STREAM_INDEX
+from sitl._telemetry import BUILDERS
 
 if TYPE_CHECKING:
     from sitl._link import Channel
@@ -109,7 +111,7 @@ def _rtl(v: Vehicle, cmd: Command) -> int:
 
 def _do_set_mode(v: Vehicle, cmd: Command) -> int:
     if not int(cmd.p1) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        return UNSUPPORTED
+        return DENIED
     return ACCEPTED if v.flight.set_mode(int(cmd.p2)) else FAILED
 
 
@@ -133,13 +135,12 @@ def _reposition(v: Vehicle, cmd: Command) -> int:
 
 
 def _mission_start(v: Vehicle, cmd: Command) -> int:
-    if not v.flight.armed:
-        return FAILED
+    """ArduCopter switches to AUTO (accepted disarmed too: the mission waits for arming)."""
     first = int(cmd.p1)
     if first > 0:
         v.runner.current = first
     if v.flight.mode == Mode.AUTO:
-        if not v.runner.running:
+        if not v.runner.running and v.flight.armed:
             v.runner.start()
         return ACCEPTED
     return ACCEPTED if v.flight.set_mode(Mode.AUTO) else FAILED
@@ -153,28 +154,29 @@ def _set_message_interval(v: Vehicle, cmd: Command) -> int:
         seconds = math.inf
     else:
         seconds = micros / 1e6
-    return ACCEPTED if v.streams.set_interval(v.i, msgid, seconds, v.now) else DENIED
+    if not v.streams.set_interval(cmd.channel.stream_row, msgid, seconds, v.now):
+        v.statustext(M.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({msgid})")
+        return DENIED
+    return ACCEPTED
 
 
 def _get_message_interval(v: Vehicle, cmd: Command) -> int:
-    k = STREAM_INDEX.get(int(cmd.p1))
-    if k is None:
-        interval = 0
-    else:
-        s = float(v.streams.interval[v.i, k])
-        interval = -1 if not math.isfinite(s) else int(s * 1e6)
+    s = v.streams.interval_of(cmd.channel.stream_row, int(cmd.p1))
+    if s is None:
+        return FAILED
+    interval = -1 if not math.isfinite(s) else int(s * 1e6)
     v.send(M.MAVLink_message_interval_message(int(cmd.p1), interval), cmd.channel)
     return ACCEPTED
 
 
 def _request_message(v: Vehicle, cmd: Command) -> int:
     msgid = int(cmd.p1)
-    if msgid == M.MAVLINK_MSG_ID_MISSION_CURRENT or msgid in BUILDERS:
+    if msgid in BUILDERS:
         v.send_built(msgid, cmd.channel)
         return ACCEPTED
     if msgid == M.MAVLINK_MSG_ID_PARAM_VALUE:
-        return UNSUPPORTED
-    return DENIED
+        return ACCEPTED  # ArduCopter accepts it and sends nothing (use PARAM_REQUEST_READ)
+    return FAILED
 
 
 def _request_capabilities(v: Vehicle, cmd: Command) -> int:
@@ -192,7 +194,7 @@ def _get_home(v: Vehicle, cmd: Command) -> int:
 def _set_home(v: Vehicle, cmd: Command) -> int:
     fl = v.flight
     if cmd.p1 == 1.0:
-        if not fl.has_fix:
+        if not fl.ekf_origin:
             return FAILED
         fl.home = fl.estimated_position()
     else:
@@ -226,6 +228,11 @@ def _reboot(v: Vehicle, cmd: Command) -> int:
     return ACCEPTED
 
 
+def _set_servo(v: Vehicle, cmd: Command) -> int:
+    """Accepted (there are no servos to move), as ArduCopter accepts it."""
+    return ACCEPTED
+
+
 def _terminate(v: Vehicle, cmd: Command) -> int:
     if cmd.p1 > 0.5:
         v.flight.disarm(force=True, reason="flight termination")
@@ -250,6 +257,7 @@ HANDLERS: dict[int, Callable[[Vehicle, Command], int]] = {
     M.MAV_CMD_DO_SET_MISSION_CURRENT: _set_mission_current,
     M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: _reboot,
     M.MAV_CMD_DO_FLIGHTTERMINATION: _terminate,
+    M.MAV_CMD_DO_SET_SERVO: _set_servo,
 }
 
 

@@ -39,6 +39,12 @@ class VehicleConfig:
 
     Speeds in m/s, acceleration in m/s², energy in Wh, power in W, times in simulated seconds,
     wind direction in degrees the wind blows *from*, GPS noise as a 1-sigma error in metres.
+
+    Start-up, in simulated seconds after each boot (defaults measured on ArduCopter 4.5.5
+    SITL): a 3-D GPS fix after ``gps_fix_delay``; the EKF sets its origin and home after
+    ``ekf_origin_delay`` (HOME_POSITION; arming in STABILIZE allowed) and uses GPS after
+    ``ekf_delay`` ("EKF3 IMU0 is using GPS"; position modes may arm). Neither comes before the
+    fix, and an ``ekf_delay`` below ``ekf_origin_delay`` brings the origin forward to it.
     """
 
     sysid: int
@@ -57,7 +63,9 @@ class VehicleConfig:
     wind_dir: float = 0.0
     wind_gust: float = 0.0
     gps_noise_m: float = 0.0
-    gps_fix_delay: float = 4.0
+    gps_fix_delay: float = 10.0
+    ekf_origin_delay: float = 20.0
+    ekf_delay: float = 41.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -77,8 +85,10 @@ class VehicleConfig:
                 raise ConfigError(f"{name} must be >= 0, got {value!r}")
         if not (math.isfinite(self.gps_noise_m) and self.gps_noise_m >= 0):
             raise ConfigError(f"gps_noise_m must be >= 0, got {self.gps_noise_m!r}")
-        if not (math.isfinite(self.gps_fix_delay) and self.gps_fix_delay >= 0):
-            raise ConfigError(f"gps_fix_delay must be >= 0, got {self.gps_fix_delay!r}")
+        for name in ("gps_fix_delay", "ekf_origin_delay", "ekf_delay"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name} must be >= 0, got {value!r}")
         if not 1 <= self.battery_cells <= 14:
             raise ConfigError(f"battery_cells {self.battery_cells} outside 1..14")
         if self.signing_key is not None and len(self.signing_key) != 32:
@@ -171,6 +181,13 @@ def _coerce(name: str, value: Any) -> Any:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"{name} must be a number, got {value!r}")
     return float(value)
+
+
+def startup_times(c: VehicleConfig) -> tuple[float, float, float]:
+    """Seconds after boot of the GPS fix, the EKF origin (home) and the EKF using GPS."""
+    fix = c.gps_fix_delay
+    ready = max(fix, c.ekf_delay)
+    return fix, min(max(fix, c.ekf_origin_delay), ready), ready
 
 
 def _entry(where: str, raw: Any, allow_sysid: bool) -> dict[str, Any]:

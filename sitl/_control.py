@@ -12,7 +12,7 @@ sysids repeat beyond 254 vehicles; ``link`` is "gcs", "companion" or "shared"; p
 are 0..100):
 
 - ``ping`` → ``{"sim_time", "vehicles", "speedup", "real_time_factor"}``
-- ``state`` {sysid} → the vehicle's true state (position, mode, battery, faults ...)
+- ``state`` {sysid} → the vehicle's true state (position, mode, EKF start-up, battery, faults)
 - ``kill`` {sysid}: the vehicle goes silent and loses thrust; ``revive`` {sysid} reboots it
 - ``link`` {sysid, link, cut?, drop?, duplicate?, reorder?, corrupt?}: set link faults
   (fields not given are kept)
@@ -164,6 +164,8 @@ class Controls:
             "mode": mode.name if isinstance(mode, Mode) else str(mode),
             "custom_mode": int(mode),
             "gps_fix": v.flight.has_fix,
+            "ekf_origin": v.flight.ekf_origin,
+            "ekf_ready": v.flight.position_ok,
             "lat": lat,
             "lon": lon,
             "alt": alt,

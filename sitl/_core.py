@@ -2,8 +2,9 @@
 
 Everything runs on one thread: UDP input is handled as it arrives (so commands are answered
 at once), the physics steps on the simulated-time schedule of :class:`~sitl._clock.SimClock`,
-telemetry is sent when due, and protocol timers run on wall time. Other threads talk to the
-loop only through :meth:`SwarmCore.call`.
+telemetry is sent when due on each link, and the mission protocol's retries and timeouts run
+on simulated time (as ArduPilot's do in SITL). Other threads talk to the loop only through
+:meth:`SwarmCore.call`.
 """
 
 from __future__ import annotations
@@ -31,14 +32,13 @@ from sitl._errors import ConfigError, SitlError
 from sitl._fleet import Fleet
 from sitl._link import Addr, Channel, Endpoint, split_frames
 from sitl._record import Recorder
-from sitl._telemetry import Streams
+from sitl._streams import Streams
 from sitl._vehicle import Vehicle
 
 log = logging.getLogger("sitl")
 T = TypeVar("T")
 
 LINK_NAMES = ("gcs", "companion", "shared")
-MISSION_POLL_S = 0.1
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,7 +84,10 @@ class SwarmCore:
         self.opts = opts
         self.clock = SimClock(speedup=opts.speedup, dt=1.0 / opts.step_hz)
         self.fleet = Fleet(opts.configs, seed=opts.seed)
-        self.streams = Streams(n, seed=opts.seed)
+        links = 2 * n + (n if opts.shared_gcs_port is not None else 0)
+        self.streams = Streams(links, seed=opts.seed)
+        self.stream_links: list[tuple[Vehicle, Channel]] = []  # by stream row
+        self._uploads: set[Vehicle] = set()  # vehicles receiving a mission upload
         self.vehicles: list[Vehicle] = []
         self.by_sysid: dict[int, list[Vehicle]] = {}
         self.endpoints: list[Endpoint] = []
@@ -118,8 +121,9 @@ class SwarmCore:
         o = self.opts
         for i, cfg in enumerate(o.configs):
             v = Vehicle(
-                i, cfg, fleet=self.fleet, streams=self.streams, clock=self.clock, speedup=o.speedup
-            )
+                i, cfg, fleet=self.fleet, streams=self.streams, clock=self.clock,
+                speedup=o.speedup, on_mission_busy=self._mission_busy,
+            )  # fmt: skip
             self.vehicles.append(v)
             self.by_sysid.setdefault(v.sysid, []).append(v)
             for j, name in enumerate(("gcs", "companion")):
@@ -159,9 +163,17 @@ class SwarmCore:
             seed=v.config.seed * 7 + link_id,
         )  # fmt: skip
         ch.deliver = v.on_message
+        ch.stream_row = len(self.stream_links)
+        self.stream_links.append((v, ch))
         v.channels.append(ch)
         self.links[(v.i, name)] = ch
         return ch
+
+    def _mission_busy(self, v: Vehicle, busy: bool) -> None:
+        if busy:
+            self._uploads.add(v)
+        else:
+            self._uploads.discard(v)
 
     @staticmethod
     def _direct_handler(ep: Endpoint, ch: Channel) -> Callable[[bytes, Addr], None]:
@@ -213,7 +225,6 @@ class SwarmCore:
         self._thread = threading.current_thread()
         clock = self.clock
         clock.restart()
-        next_poll = time.monotonic()
         while not self._stop.is_set():
             now = time.monotonic()
             wake = clock.next_due_wall()
@@ -230,13 +241,6 @@ class SwarmCore:
                     self._read_input(0.0)  # catching up: still take commands between steps
                 self.step()
                 steps += 1
-            if now >= next_poll:
-                next_poll = now + MISSION_POLL_S
-                for v in self.vehicles:
-                    try:
-                        v.mission.poll()
-                    except Exception:
-                        log.exception("vehicle %d: mission poll failed", v.sysid)
         self._run_calls()
 
     def _read_input(self, timeout: float) -> None:
@@ -275,6 +279,9 @@ class SwarmCore:
         vs = self.vehicles
         events: list[tuple[Any, str]] = [
             (ev.gps_fix, "on_gps_fix"),
+            (ev.ekf_origin, "on_ekf_origin"),
+            (ev.ekf_ready, "on_ekf_ready"),
+            (ev.prearm_report, "on_prearm_report"),
             (ev.crashed, "on_crashed"),
             (ev.touchdown, "on_touchdown"),
             (ev.battery_empty, "on_battery_empty"),
@@ -288,16 +295,22 @@ class SwarmCore:
                     getattr(vs[i].flight, name)()
                 except Exception:
                     log.exception("vehicle %d: %s failed", vs[i].sysid, name)
-        vi, si = self.streams.due(t)
-        if vi.size:
+        ri, si = self.streams.due(t)
+        if ri.size:
             alive = self.fleet.alive
-            for i, k in zip(vi.tolist(), si.tolist(), strict=True):
-                v = vs[i]
-                if alive[i] and v.linked:
+            links = self.stream_links
+            for r, k in zip(ri.tolist(), si.tolist(), strict=True):
+                v, ch = links[r]
+                if alive[v.i] and ch.has_destinations:
                     try:
-                        v.send_stream(k)
+                        v.send_stream(k, ch)
                     except Exception:
                         log.exception("vehicle %d: telemetry %d failed", v.sysid, k)
+        for v in list(self._uploads):
+            try:
+                v.mission.poll()
+            except Exception:
+                log.exception("vehicle %d: mission poll failed", v.sysid)
         if self.recorder is not None:
             self.recorder.sample(t, self.fleet)
         self.steps_run += 1

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sitl._battery import Batteries
-from sitl._config import VehicleConfig
+from sitl._config import VehicleConfig, startup_times
 from sitl._physics import BoolArr, FloatArr, IntArr, Kinematics
 
 
@@ -24,11 +24,15 @@ class FleetEvents:
     crashed: IntArr
     battery_empty: IntArr
     gps_fix: IntArr
+    ekf_origin: IntArr
+    ekf_ready: IntArr
+    prearm_report: IntArr
     timer: IntArr
     auto_disarm: IntArr
 
 
 _EMPTY: IntArr = np.zeros(0, dtype=np.intp)
+PREARM_REPORT_S = 30.0  #: ArduPilot reports failing pre-arm checks every 30 s (disarmed)
 
 
 class Fleet:
@@ -45,8 +49,14 @@ class Fleet:
         self.alive: BoolArr = np.ones(n, dtype=bool)
         self.armed: BoolArr = np.zeros(n, dtype=bool)
         self.boot_time: FloatArr = np.zeros(n)
-        self.fix_delay: FloatArr = np.array([c.gps_fix_delay for c in configs], dtype=float)
+        startup = np.array([startup_times(c) for c in configs], dtype=float).reshape(n, 3)
+        self.fix_delay: FloatArr = startup[:, 0].copy()
+        self.origin_delay: FloatArr = startup[:, 1].copy()
+        self.ekf_delay: FloatArr = startup[:, 2].copy()
         self.has_fix: BoolArr = np.zeros(n, dtype=bool)
+        self.ekf_origin: BoolArr = np.zeros(n, dtype=bool)  #: EKF origin and home set
+        self.ekf_ready: BoolArr = np.zeros(n, dtype=bool)  #: EKF uses GPS (position ok)
+        self.next_prearm: FloatArr = np.full(n, PREARM_REPORT_S)
         self.timer_at: FloatArr = np.full(n, math.inf)
         self.landed_since: FloatArr = np.zeros(n)
         self.disarm_delay: FloatArr = np.full(n, 10.0)
@@ -75,6 +85,19 @@ class Fleet:
         self.kin.wind[i] = (speed * math.cos(to), speed * math.sin(to))
         self.kin.gust_sigma[i] = gust
 
+    def boot(self, i: int, t: float) -> None:
+        """Vehicle ``i`` (re)boots at ``t``: no GPS fix, no EKF, pre-arm reports from scratch."""
+        self.boot_time[i] = t
+        self.has_fix[i] = self.ekf_origin[i] = self.ekf_ready[i] = False
+        self.next_prearm[i] = t + PREARM_REPORT_S
+
+    def _reached(self, flag: BoolArr, due: BoolArr) -> IntArr:
+        """Vehicles (alive) whose start-up stage ``flag`` is due now; the flag is set."""
+        rows = np.flatnonzero(~flag & due & self.alive)
+        if rows.size:
+            flag[rows] = True
+        return rows
+
     def step(self, dt: float, t: float) -> FleetEvents:
         """Advance physics and batteries by ``dt``; ``t`` is the simulated time after it."""
         k, b = self.kin, self.batt
@@ -84,9 +107,12 @@ class Fleet:
             dt, airborne=k.airborne, motors=k.motors, powered=self.alive, vel=k.vel, wind=k.wind
         )
         since_boot = t - self.boot_time
-        fix = np.flatnonzero(~self.has_fix & (since_boot >= self.fix_delay) & self.alive)
-        if fix.size:
-            self.has_fix[fix] = True
+        fix = self._reached(self.has_fix, since_boot >= self.fix_delay)
+        origin = self._reached(self.ekf_origin, since_boot >= self.origin_delay)
+        ready = self._reached(self.ekf_ready, since_boot >= self.ekf_delay)
+        prearm = np.flatnonzero(self.alive & ~self.armed & (t >= self.next_prearm))
+        if prearm.size:
+            self.next_prearm[prearm] = t + PREARM_REPORT_S
         timer = np.flatnonzero(self.timer_at <= t)
         if timer.size:
             self.timer_at[timer] = math.inf
@@ -101,6 +127,9 @@ class Fleet:
             crashed=ev.crashed,
             battery_empty=empty,
             gps_fix=fix,
+            ekf_origin=origin,
+            ekf_ready=ready,
+            prearm_report=prearm,
             timer=timer,
             auto_disarm=disarm,
         )

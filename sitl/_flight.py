@@ -1,9 +1,14 @@
 """Flight modes, arming, takeoff, landing and RTL of one vehicle (ArduCopter rules).
 
-Custom mode numbers are ArduCopter's. Modes that need a position (GUIDED, AUTO, LOITER, RTL,
-POSHOLD, BRAKE) are refused before the GPS has a 3-D fix; arming is refused before the fix
-(unless ARMING_CHECK is 0 or the arm is forced) and in modes that do not allow arming. A
-vehicle landed by LAND, RTL or a mission's NAV_LAND disarms on touchdown; one left armed on
+Custom mode numbers are ArduCopter's, and so are the start-up rules (ArduCopter 4.5.5): the
+EKF sets its origin and home some seconds after the GPS fix and uses GPS later still
+(:class:`~sitl._config.VehicleConfig` ``ekf_origin_delay``, ``ekf_delay``). Disarmed, every
+mode change is accepted (the arming checks guard the rest); armed, modes that need a position
+(GUIDED, AUTO, LOITER, RTL, POSHOLD, BRAKE) are refused until the EKF uses GPS. Arming is
+refused before the EKF has its origin ("Arm: AHRS: waiting for home"), in a position mode
+before it uses GPS ("Arm: Need Position Estimate") and in modes that do not allow arming
+(unless forced); while disarmed the failing check is reported every 30 s ("PreArm: ...").
+A vehicle landed by LAND, RTL or a mission's NAV_LAND disarms on touchdown; one left armed on
 the ground disarms after DISARM_DELAY seconds.
 """
 
@@ -48,9 +53,12 @@ class Mode(IntEnum):
 
 NEEDS_POSITION = {Mode.AUTO, Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.POSHOLD, Mode.BRAKE}
 ALLOWS_ARMING = {Mode.STABILIZE, Mode.ALT_HOLD, Mode.GUIDED, Mode.LOITER, Mode.POSHOLD}
+AUTO_ALLOW_ARMING = 1 << 0  # AUTO_OPTIONS
 USER_TAKEOFF = {Mode.GUIDED, Mode.LOITER, Mode.POSHOLD}
 GUIDED_LIKE = {Mode.GUIDED}
 GUID_WPNAV = 1 << 6  # GUID_OPTIONS: position targets fly waypoint legs
+SPOOL_UP_S = 1.0  # ArduCopter leaves the ground about 1 s after NAV_TAKEOFF (motor spool-up)
+SINK_TARGET_M = 10_000.0  # below ground: where a terrain target without terrain data leads
 
 Callback = Callable[[], None]
 
@@ -62,6 +70,8 @@ class Flight:
         self.v = v
         self.mode = Mode.STABILIZE
         self.home: tuple[float, float, float] | None = None
+        self.origin: tuple[float, float, float] | None = None  # the EKF origin (GPS_GLOBAL_ORIGIN)
+        self.reports_target = False  # flying to a position: POSITION_TARGET_GLOBAL_INT
         self.taking_off = False
         self._on_arrive: Callback | None = None
         self._on_touchdown: Callback | None = None
@@ -110,6 +120,16 @@ class Flight:
     def has_fix(self) -> bool:
         return bool(self.v.fleet.has_fix[self.i])
 
+    @property
+    def ekf_origin(self) -> bool:
+        """The EKF has its origin: a position estimate (home can be set), not yet GPS-fused."""
+        return bool(self.v.fleet.ekf_origin[self.i])
+
+    @property
+    def position_ok(self) -> bool:
+        """The EKF uses GPS (ArduCopter's ``position_ok``)."""
+        return bool(self.v.fleet.ekf_ready[self.i])
+
     # ------------------------------------------------------------------------- motion
     def _motion(
         self,
@@ -119,6 +139,7 @@ class Flight:
     ) -> None:
         self._on_arrive, self._on_touchdown, self._on_timer = arrive, touchdown, timer
         self.v.fleet.timer_at[self.i] = math.inf
+        self.reports_target = False
 
     def fly_to_local(
         self, n: float, e: float, u: float, *, radius: float = -1.0,
@@ -189,26 +210,46 @@ class Flight:
         self.disarm(force=True, reason="auto disarm")
 
     def on_gps_fix(self) -> None:
+        self.v.statustext(mavlink.MAV_SEVERITY_INFO, "GPS 1: detected as u-blox at 230400 baud")
+
+    def on_ekf_origin(self) -> None:
+        """NavEKF3 sets its origin where the vehicle is; home is set there too."""
+        self.origin = self.estimated_position()
+        self.v.send_built(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
         if self.home is None:
-            self.home = self.estimated_position()
-            self.v.statustext(mavlink.MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS")
+            self.home = self.origin
             self.v.send_home()
+        info = mavlink.MAV_SEVERITY_INFO
+        self.v.statustext(info, "EKF3 IMU0 origin set")
+        self.v.statustext(info, f"Field Elevation Set: {self.origin[2]:.0f}m")
+        self.v.statustext(info, "EKF3 IMU1 origin set")  # SITL runs two EKF3 cores
+
+    def on_ekf_ready(self) -> None:
+        self.v.statustext(mavlink.MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS")
+        self.v.statustext(mavlink.MAV_SEVERITY_INFO, "EKF3 IMU1 is using GPS")
+
+    def on_prearm_report(self) -> None:
+        """Every 30 s while disarmed, ArduPilot reports the first failing pre-arm check."""
+        reason = self.prearm_failure()
+        if reason is not None:
+            self.v.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"PreArm: {reason}")
 
     # -------------------------------------------------------------------------- modes
     def set_mode(self, number: int) -> bool:
-        """Change mode as ArduCopter would; False (with a STATUSTEXT) when refused."""
+        """Change mode as ArduCopter would; False (with a STATUSTEXT) when refused. Disarmed,
+        any mode is accepted (ArduCopter leaves the checks to arming)."""
         try:
             mode = Mode(number)
         except ValueError:
-            self.v.statustext(mavlink.MAV_SEVERITY_WARNING, f"Mode change to {number} failed")
+            self.v.statustext(mavlink.MAV_SEVERITY_WARNING, f"No such mode {number}")
             return False
-        if mode in NEEDS_POSITION and not self.has_fix:
+        if self.armed and mode in NEEDS_POSITION and not self.position_ok:
             self.v.statustext(
                 mavlink.MAV_SEVERITY_WARNING,
                 f"Mode change to {mode.name} failed: requires position",
             )
             return False
-        if mode == Mode.AUTO and not self.v.runner.can_start():
+        if self.armed and mode == Mode.AUTO and not self.v.runner.can_start():
             return False
         self.mode = mode
         self.v.fleet.kin.speed_cmd[self.i] = 0.0
@@ -229,25 +270,43 @@ class Flight:
         return True
 
     # ------------------------------------------------------------------------- arming
+    def prearm_failure(self, mode: Mode | None = None) -> str | None:
+        """The first pre-arm check that fails for arming in ``mode`` (default: the current
+        one), as ArduCopter words it; None if all pass."""
+        mode = self.mode if mode is None else mode
+        if self.v.fleet.batt.empty(self.i):
+            return "Battery below minimum"
+        if not self.ekf_origin and self.v.params["ARMING_CHECK"] != 0:
+            return "AHRS: waiting for home"
+        if mode in NEEDS_POSITION and not self.position_ok:
+            return "Need Position Estimate"  # a mandatory check, even with ARMING_CHECK 0
+        return None
+
+    def _mode_refuses_arming(self) -> str | None:
+        mode = self.mode
+        if mode == Mode.AUTO:
+            if len(self.v.runner.items) <= 1:
+                return "Mode requires mission"
+            if int(self.v.params["AUTO_OPTIONS"]) & AUTO_ALLOW_ARMING:
+                return None
+        if mode not in ALLOWS_ARMING:
+            return f"{mode.name} mode not armable"
+        return None
+
     def arm(self, *, force: bool = False) -> int:
         if self.armed:
             return RESULT_ACCEPTED
-        checks = force or self.v.params["ARMING_CHECK"] == 0
-        batt = self.v.fleet.batt
-        if not force and batt.empty(self.i):
-            self.v.statustext(mavlink.MAV_SEVERITY_CRITICAL, "PreArm: Battery below minimum")
-            return RESULT_FAILED
-        if not checks and not self.has_fix:
-            self.v.statustext(mavlink.MAV_SEVERITY_CRITICAL, "PreArm: GPS 1: Bad fix")
-            return RESULT_FAILED
-        if not force and self.mode not in ALLOWS_ARMING:
-            self.v.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Arm: Mode not armable")
-            return RESULT_FAILED
+        if not force:
+            reason = self.prearm_failure() or self._mode_refuses_arming()
+            if reason is not None:
+                self.v.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"Arm: {reason}")
+                return RESULT_FAILED
         f = self.v.fleet
+        batt = f.batt
         f.armed[self.i] = True
         f.kin.motors[self.i] = not batt.empty(self.i)
         f.landed_since[self.i] = self.v.now
-        if self.has_fix and not self.airborne:
+        if self.ekf_origin and not self.airborne:
             self.home = self.estimated_position()  # ArduCopter resets home on arming
             self.v.send_home()
         self.v.statustext(mavlink.MAV_SEVERITY_INFO, "Arming motors")
@@ -281,17 +340,19 @@ class Flight:
             return RESULT_FAILED
         if not self.v.fleet.kin.motors[self.i]:
             return RESULT_FAILED
-        n, e, _ = self.here()
-        self.v.fleet.kin.airborne[self.i] = True
-        self.fly_to_local(
-            n,
-            e,
-            self.relative_to_local_up(rel_alt),
-            radius=0.3,
-            arrive=done or self._takeoff_done,
-            vertical=True,
-        )  # fmt: skip  (NAV_TAKEOFF climbs straight up)
+        target_up = self.relative_to_local_up(rel_alt)
+        arrive = done or self._takeoff_done
+
+        def lift() -> None:
+            n, e, _ = self.here()
+            self.v.fleet.kin.airborne[self.i] = True
+            self.fly_to_local(n, e, target_up, radius=0.3, arrive=arrive, vertical=True)
+            self.taking_off = True  # NAV_TAKEOFF climbs straight up
+
+        self._motion()
+        self.v.fleet.landed_since[self.i] = self.v.now
         self.taking_off = True
+        self.start_timer(SPOOL_UP_S, lift)  # still on the ground (ON_GROUND) meanwhile
         return RESULT_ACCEPTED
 
     def _takeoff_done(self) -> None:
@@ -310,6 +371,20 @@ class Flight:
             self._motion()
             self.taking_off = False
             self.v.fleet.kin.goto(self.i, n, e, max(u, 0.0))
+        self.reports_target = True
+        return True
+
+    def guided_terrain_target(self) -> bool:
+        """A GUIDED position target above terrain, without terrain data (ArduCopter 4.5.5
+        SITL has none): the vehicle stops horizontally and sinks at WPNAV_SPEED_DN until it
+        lands (then DISARM_DELAY disarms it), reporting no target."""
+        if self.mode not in GUIDED_LIKE or not self.armed or not self.airborne:
+            return False
+        self._motion()
+        self.taking_off = False
+        k = self.v.fleet.kin
+        n, e, _ = (float(x) for x in k.stopping_point(self.i))
+        k.goto(self.i, n, e, -SINK_TARGET_M)
         return True
 
     def guided_posvel(

@@ -176,6 +176,7 @@ class Channel:
         self.injector = FaultInjector(self.faults, seed)
         self._schedule = schedule
         self.deliver: Deliver | None = None
+        self.stream_row = -1  #: this link's row in :class:`sitl._streams.Streams`
         self.rx_messages = 0
         self.rx_errors = 0
 

@@ -1,8 +1,10 @@
-"""Telemetry: which messages each vehicle streams at what rate, and how each is built.
+"""Telemetry: how each message a vehicle sends is built (which ones stream, and how often,
+is :mod:`sitl._streams`).
 
-Rates are in simulated time. Defaults follow ArduCopter's usual stream rates; a client changes
-them with MAV_CMD_SET_MESSAGE_INTERVAL (or the legacy REQUEST_DATA_STREAM) and asks for a
-single message with MAV_CMD_REQUEST_MESSAGE. Intervals are per vehicle (all its links).
+Field values follow ArduCopter 4.5.5 SITL as a client sees them: SYS_STATUS's sensor bits,
+the EKF's start-up in EKF_STATUS_REPORT flags and the pre-arm bit, HEARTBEAT STANDBY on the
+ground (armed or not), GPS_RAW_INT's fix type 6 with 10 satellites, POSITION_TARGET_GLOBAL_INT
+only for a position target (frame GLOBAL, AMSL), HOME_POSITION without attitude (NaN).
 """
 
 from __future__ import annotations
@@ -12,11 +14,10 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl._geo import latlon_from_ne
-from sitl._physics import FloatArr
+from sitl._streams import STREAM_IDS
 
 if TYPE_CHECKING:
     from sitl._vehicle import Vehicle
@@ -24,102 +25,54 @@ if TYPE_CHECKING:
 M = mavlink
 Builder = Callable[["Vehicle"], "mavlink.MAVLink_message | None"]
 
-# (message id, default rate Hz in simulated time; 0 = only on request)
-STREAM_RATES: list[tuple[int, float]] = [
-    (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0),
-    (M.MAVLINK_MSG_ID_SYS_STATUS, 2.0),
-    (M.MAVLINK_MSG_ID_GPS_RAW_INT, 2.0),
-    (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 4.0),
-    (M.MAVLINK_MSG_ID_MISSION_CURRENT, 2.0),
-    (M.MAVLINK_MSG_ID_BATTERY_STATUS, 2.0),
-    (M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
-    (M.MAVLINK_MSG_ID_HOME_POSITION, 0.5),
-    (M.MAVLINK_MSG_ID_ATTITUDE, 0.0),
-    (M.MAVLINK_MSG_ID_VFR_HUD, 0.0),
-    (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0.0),
-    (M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT, 0.0),
-    (M.MAVLINK_MSG_ID_SYSTEM_TIME, 0.0),
-    (M.MAVLINK_MSG_ID_WIND, 0.0),
-]
-STREAM_INDEX = {msgid: k for k, (msgid, _) in enumerate(STREAM_RATES)}
-DATA_STREAMS: dict[int, list[int]] = {
-    M.MAV_DATA_STREAM_EXTENDED_STATUS: [1, 2, 4, 11],
-    M.MAV_DATA_STREAM_POSITION: [3, 10],
-    M.MAV_DATA_STREAM_EXTRA1: [8],
-    M.MAV_DATA_STREAM_EXTRA2: [9],
-    M.MAV_DATA_STREAM_EXTRA3: [5, 6, 12, STREAM_INDEX[M.MAVLINK_MSG_ID_WIND]],
-}
-DATA_STREAMS[M.MAV_DATA_STREAM_ALL] = sorted({k for v in DATA_STREAMS.values() for k in v})
-
-
-class Streams:
-    """Per-vehicle, per-message intervals and due times (arrays ``(n, messages)``)."""
-
-    def __init__(self, n: int, seed: int = 0) -> None:
-        rates = np.array([hz for _, hz in STREAM_RATES])
-        self.default: FloatArr = np.where(rates > 0, 1.0 / np.maximum(rates, 1e-12), np.inf)
-        self.interval: FloatArr = np.tile(self.default, (n, 1))
-        self._rng = np.random.default_rng(seed)
-        self.next_due: FloatArr = np.full((n, len(STREAM_RATES)), np.inf)
-        for i in range(n):
-            self.reset(i, 0.0)
-
-    def reset(self, i: int, t: float) -> None:
-        """Back to default rates (boot), with a random phase so vehicles do not burst together."""
-        self.interval[i] = self.default
-        self._rephase(i, t)
-
-    def _rephase(self, i: int, t: float) -> None:
-        iv = self.interval[i]
-        phase = self._rng.random(len(iv)) * np.where(np.isfinite(iv), iv, 0.0)
-        self.next_due[i] = np.where(np.isfinite(iv), t + phase, np.inf)
-
-    def set_interval(self, i: int, msgid: int, seconds: float | None, t: float) -> bool:
-        """``seconds`` None = default, inf = off. False if the message cannot be streamed."""
-        k = STREAM_INDEX.get(msgid)
-        if k is None:
-            return False
-        value = self.default[k] if seconds is None else seconds
-        self.interval[i, k] = value
-        self.next_due[i, k] = t if math.isfinite(value) else np.inf
-        return True
-
-    def set_data_stream(self, i: int, stream_id: int, hz: float, t: float) -> None:
-        for k in DATA_STREAMS.get(stream_id, []):
-            self.interval[i, k] = 1.0 / hz if hz > 0 else np.inf
-            self.next_due[i, k] = t if hz > 0 else np.inf
-
-    def due(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Vehicle and message indices due at ``t``; their next due time is advanced."""
-        mask = self.next_due <= t
-        if not mask.any():
-            return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
-        vi, si = np.nonzero(mask)
-        nd = self.next_due[vi, si] + self.interval[vi, si]
-        self.next_due[vi, si] = np.where(nd <= t, t + self.interval[vi, si], nd)
-        return vi, si
-
-
 # ------------------------------------------------------------------------------ builders
-_SENSORS = (
-    M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS
-    | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
+S = M
+#: MAV_SYS_STATUS_* bits, as ArduCopter 4.5.5 SITL sets them
+PRESENT = (
+    S.MAV_SYS_STATUS_SENSOR_3D_GYRO | S.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | S.MAV_SYS_STATUS_SENSOR_3D_MAG | S.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | S.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | S.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    | S.MAV_SYS_STATUS_GEOFENCE | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_TERRAIN
+    | S.MAV_SYS_STATUS_LOGGING | S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK
+    | S.MAV_SYS_STATUS_SENSOR_PROPULSION
 )  # fmt: skip
+HEALTHY = PRESENT | S.MAV_SYS_STATUS_SENSOR_PROXIMITY  # ArduPilot: absent sensors are healthy
+EKF_STARTING = (
+    M.EKF_ATTITUDE
+    | M.EKF_VELOCITY_HORIZ
+    | M.EKF_VELOCITY_VERT
+    | M.EKF_POS_VERT_ABS
+    | M.EKF_CONST_POS_MODE
+)  # 167: no absolute horizontal position yet
+EKF_USING_GPS = (
+    M.EKF_ATTITUDE
+    | M.EKF_VELOCITY_HORIZ
+    | M.EKF_VELOCITY_VERT
+    | M.EKF_POS_HORIZ_REL
+    | M.EKF_POS_HORIZ_ABS
+    | M.EKF_POS_VERT_ABS
+    | M.EKF_PRED_POS_HORIZ_REL
+    | M.EKF_PRED_POS_HORIZ_ABS
+)  # 831
+TARGET_MASK = 0xFDF8  # POSITION_TARGET_GLOBAL_INT: position only (ArduCopter's TYPE_MASK)
+GPS_FIX = M.GPS_FIX_TYPE_RTK_FIXED  # what ArduCopter SITL's simulated u-blox reports
+GPS_SATELLITES = 10
 _POSITION_MODES = {3, 4, 5, 6, 16, 17}
-FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (5 << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
 CAPABILITIES = (
-    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-    | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
-)  # fmt: skip
+    | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)  # ArduCopter's, less FTP, attitude/local targets, terrain, compass calibration
 
 
 def _i16(x: float) -> int:
@@ -155,26 +108,44 @@ def heartbeat(v: Vehicle) -> mavlink.MAVLink_message:
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED
     if v.fleet.batt.empty(v.i):
         status = M.MAV_STATE_CRITICAL
-    else:
-        status = M.MAV_STATE_ACTIVE if fl.armed else M.MAV_STATE_STANDBY
+    else:  # ArduCopter: STANDBY while landed (armed or not), ACTIVE in flight
+        status = M.MAV_STATE_ACTIVE if fl.airborne else M.MAV_STATE_STANDBY
     return M.MAVLink_heartbeat_message(
         M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(fl.mode), status, 3
     )
 
 
 def sys_status(v: Vehicle) -> mavlink.MAVLink_message:
+    """Sensor bits as ArduCopter SITL's: GPS once it has a fix, the AHRS enabled and healthy
+    once the EKF has its origin, the pre-arm bit healthy once the EKF uses GPS."""
     f, i = v.fleet, v.i
     b = f.batt
-    healthy = _SENSORS
+    present, healthy = PRESENT, HEALTHY
     if not f.has_fix[i]:
-        healthy &= ~(M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK)
+        present &= ~S.MAV_SYS_STATUS_SENSOR_GPS
+        healthy &= ~S.MAV_SYS_STATUS_SENSOR_GPS
+    enabled = present
+    if v.params["FENCE_ENABLE"] == 0:
+        enabled &= ~S.MAV_SYS_STATUS_GEOFENCE
+    if not f.ekf_origin[i]:
+        enabled &= ~S.MAV_SYS_STATUS_AHRS
+        healthy &= ~S.MAV_SYS_STATUS_AHRS
+    if not f.ekf_ready[i]:
+        healthy &= ~S.MAV_SYS_STATUS_PREARM_CHECK
     if b.empty(i):
-        healthy &= ~(M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK)
+        healthy &= ~(S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK)
     volts = b.voltage_of(i)
     return M.MAVLink_sys_status_message(
-        _SENSORS, _SENSORS, healthy, 150, min(int(volts * 1000), 65535), _i16(b.current_a[i] * 100),
+        present, enabled, healthy, 150, min(int(volts * 1000), 65535), _i16(b.current_a[i] * 100),
         battery_remaining(v), 0, 0, 0, 0, 0, 0, 0, 0, 0,
     )  # fmt: skip
+
+
+def ekf_status_report(v: Vehicle) -> mavlink.MAVLink_message:
+    """NavEKF3's flags: 167 (constant position mode) until it uses GPS, then 831."""
+    if v.fleet.ekf_ready[v.i]:
+        return M.MAVLink_ekf_status_report_message(EKF_USING_GPS, 0.003, 0.0004, 0.00006, 0.008, 0)
+    return M.MAVLink_ekf_status_report_message(EKF_STARTING, 0.0, 0.00002, 0.006, 0.00001, 0)
 
 
 def battery_remaining(v: Vehicle) -> int:
@@ -186,7 +157,7 @@ def gps_raw_int(v: Vehicle) -> mavlink.MAVLink_message:
     usec = int((v.now - float(f.boot_time[i])) * 1e6)
     if not f.has_fix[i]:
         return M.MAVLink_gps_raw_int_message(
-            usec, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 9999, 9999, 0, 0, 3, 0, 0, 0, 0, 0, 0
+            usec, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 9999, 9999, 0, 0, 0, 0, 0, 0, 0, 0, 0
         )
     lat, lon, alt = reported_position(v)
     vel = f.kin.vel[i]
@@ -194,9 +165,9 @@ def gps_raw_int(v: Vehicle) -> mavlink.MAVLink_message:
     cog = (math.degrees(math.atan2(vel[1], vel[0])) % 360.0) if speed > 0.2 else 0.0
     h_acc = int(max(300.0, 1000.0 * 2.0 * float(f.kin.gps_sigma[i])))
     return M.MAVLink_gps_raw_int_message(
-        usec, M.GPS_FIX_TYPE_3D_FIX, round(lat * 1e7), round(lon * 1e7),
-        int(alt * 1000), 80, 120, min(int(speed * 100), 65535), int(cog * 100) % 36000, 14,
-        int(alt * 1000), h_acc, int(h_acc * 1.5), 150, 0, 0,
+        usec, GPS_FIX, round(lat * 1e7), round(lon * 1e7), int(alt * 1000), 121, 200,
+        min(int(speed * 100), 65535), int(cog * 100) % 36000, GPS_SATELLITES,
+        int(alt * 1000), h_acc, h_acc, 40, 0, 0,
     )  # fmt: skip
 
 
@@ -216,8 +187,7 @@ def global_position_int(v: Vehicle) -> mavlink.MAVLink_message:
 
 def mission_current(v: Vehicle) -> mavlink.MAVLink_message:
     r = v.runner
-    count = len(r.items)
-    total = count - 1 if count > 1 else 0xFFFF
+    total = max(len(r.items) - 1, 0)
     return M.MAVLink_mission_current_message(
         r.current, total, r.state(), 1 if int(v.flight.mode) == 3 else 0
     )
@@ -259,7 +229,7 @@ def extended_sys_state(v: Vehicle) -> mavlink.MAVLink_message:
         landed = M.MAV_LANDED_STATE_TAKEOFF
     else:
         landed = M.MAV_LANDED_STATE_IN_AIR
-    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
+    return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_MC, landed)
 
 
 def home_position(v: Vehicle) -> mavlink.MAVLink_message | None:
@@ -267,9 +237,20 @@ def home_position(v: Vehicle) -> mavlink.MAVLink_message | None:
     if home is None:
         return None
     n, e, u = v.flight.local_of(*home)
+    nan = math.nan
     return M.MAVLink_home_position_message(
         round(home[0] * 1e7), round(home[1] * 1e7), int(home[2] * 1000),
-        n, e, -u, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+        n, e, -u, [nan, nan, nan, nan], 0.0, 0.0, 0.0,
+        int((v.now - float(v.fleet.boot_time[v.i])) * 1e6),
+    )  # fmt: skip
+
+
+def gps_global_origin(v: Vehicle) -> mavlink.MAVLink_message | None:
+    origin = v.flight.origin
+    if origin is None:
+        return None
+    return M.MAVLink_gps_global_origin_message(
+        round(origin[0] * 1e7), round(origin[1] * 1e7), int(origin[2] * 1000),
         int((v.now - float(v.fleet.boot_time[v.i])) * 1e6),
     )  # fmt: skip
 
@@ -302,12 +283,17 @@ def local_position_ned(v: Vehicle) -> mavlink.MAVLink_message:
     )  # fmt: skip
 
 
-def position_target_global_int(v: Vehicle) -> mavlink.MAVLink_message:
+def position_target_global_int(v: Vehicle) -> mavlink.MAVLink_message | None:
+    """Only while flying to a position (ArduCopter's ``get_wp``: a GUIDED position target, an
+    AUTO waypoint): frame GLOBAL, altitude AMSL. Velocity targets, takeoff and landing have
+    none, so the message is not sent."""
+    if not v.flight.reports_target:
+        return None
     f, i = v.fleet, v.i
     t = f.kin.target[i]
     lat, lon = latlon_from_ne(float(f.lat0[i]), float(f.lon0[i]), float(t[0]), float(t[1]))
     return M.MAVLink_position_target_global_int_message(
-        time_boot_ms(v), M.MAV_FRAME_GLOBAL_INT, 0x0DF8, round(float(lat) * 1e7),
+        time_boot_ms(v), M.MAV_FRAME_GLOBAL, TARGET_MASK, round(float(lat) * 1e7),
         round(float(lon) * 1e7), float(f.alt0[i] + t[2]), 0, 0, 0, 0, 0, 0, 0, 0,
     )  # fmt: skip
 
@@ -323,6 +309,11 @@ def wind(v: Vehicle) -> mavlink.MAVLink_message:
     return M.MAVLink_wind_message(math.degrees(math.atan2(-we, -wn)), math.hypot(wn, we), 0.0)
 
 
+def timesync(v: Vehicle) -> mavlink.MAVLink_message:
+    """ArduPilot's own time-sync request (every 10 s): tc1 0, ts1 its time since boot in ns."""
+    return M.MAVLink_timesync_message(0, int((v.now - float(v.fleet.boot_time[v.i])) * 1e9))
+
+
 def system_time(v: Vehicle) -> mavlink.MAVLink_message:
     return M.MAVLink_system_time_message(int(time.time() * 1e6), time_boot_ms(v))
 
@@ -336,6 +327,7 @@ def autopilot_version(v: Vehicle) -> mavlink.MAVLink_message:
 
 BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
+    M.MAVLINK_MSG_ID_TIMESYNC: timesync,
     M.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw_int,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int,
@@ -343,12 +335,14 @@ BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
     M.MAVLINK_MSG_ID_HOME_POSITION: home_position,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: gps_global_origin,
     M.MAVLINK_MSG_ID_ATTITUDE: attitude,
     M.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned,
     M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: position_target_global_int,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
     M.MAVLINK_MSG_ID_WIND: wind,
+    M.MAVLINK_MSG_ID_EKF_STATUS_REPORT: ekf_status_report,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
 }
-STREAM_BUILDERS: list[Builder] = [BUILDERS[msgid] for msgid, _ in STREAM_RATES]
+STREAM_BUILDERS: list[Builder] = [BUILDERS[msgid] for msgid in STREAM_IDS]

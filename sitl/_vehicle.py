@@ -3,14 +3,15 @@
 The numeric state lives in the shared :class:`~sitl._fleet.Fleet` arrays at row ``i``; this
 object holds the discrete state (mode, home, parameters, plans) and speaks MAVLink. Messages
 addressed elsewhere are forwarded between its links as ArduPilot routes them; messages for
-its autopilot (compid 1) are handled here; replies go back on the link the request came in.
+its autopilot (compid 1), broadcasts, and messages for a component of this system that no
+link has heard from are handled here (:mod:`sitl._router`); replies go back on the link the
+request came in.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import time
 from collections.abc import Callable
 from typing import Protocol
 
@@ -25,7 +26,8 @@ from sitl._link import Channel
 from sitl._mission import MISSION, MissionItem, MissionServer
 from sitl._params import Params, default_specs, param_name
 from sitl._router import Router
-from sitl._telemetry import BUILDERS, STREAM_BUILDERS, Streams
+from sitl._streams import Streams
+from sitl._telemetry import BUILDERS, STREAM_BUILDERS
 
 M = mavlink
 AUTOPILOT_COMPID = 1
@@ -53,7 +55,7 @@ class Vehicle:
         streams: Streams,
         clock: Clock,
         speedup: float,
-        wall: Callable[[], float] = time.monotonic,
+        on_mission_busy: Callable[[Vehicle, bool], None] | None = None,
     ) -> None:
         self.i = i
         self.config = config
@@ -69,11 +71,13 @@ class Vehicle:
         self.runner = MissionRunner(self)
         self.mission = MissionServer(
             reply=self.send,
-            clock=wall,
+            clock=lambda: self._clock.now,
             home_item=self._home_item,
             current_seq=lambda: self.runner.current,
             on_change=self._plan_changed,
             running=lambda: self.runner.running,
+            text=self.statustext,
+            on_busy=None if on_mission_busy is None else lambda _, on: on_mission_busy(self, on),
         )
         self._reboot_pending = False
         self.forwarded = 0
@@ -102,10 +106,6 @@ class Vehicle:
     def alive(self) -> bool:
         return bool(self.fleet.alive[self.i])
 
-    @property
-    def linked(self) -> bool:
-        return any(ch.endpoint.has_destinations for ch in self.channels)
-
     # ------------------------------------------------------------------------- output
     def send(self, msg: mavlink.MAVLink_message, ch: Channel | None = None) -> None:
         if not self.fleet.alive[self.i]:
@@ -122,10 +122,11 @@ class Vehicle:
         if msg is not None:
             self.send(msg, ch)
 
-    def send_stream(self, k: int) -> None:
+    def send_stream(self, k: int, ch: Channel) -> None:
+        """Stream message ``k`` (:data:`sitl._streams.STREAM_IDS`) on one link."""
         msg = STREAM_BUILDERS[k](self)
         if msg is not None:
-            self.send(msg)
+            self.send(msg, ch)
 
     def send_heartbeat(self) -> None:
         self.send_built(M.MAVLINK_MSG_ID_HEARTBEAT)
@@ -174,7 +175,7 @@ class Vehicle:
             ok = self.flight.set_mode(msg.custom_mode)
             result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
         else:
-            result = M.MAV_RESULT_UNSUPPORTED
+            result = M.MAV_RESULT_DENIED
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         self.send(M.MAVLink_command_ack_message(M.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, *src), ch)
 
@@ -183,7 +184,10 @@ class Vehicle:
         from the stopping point), position + velocity ("posvel": the position advances at the
         velocity until the next message or GUID_TIMEOUT), velocity only (posvel from the
         current target), position + velocity + acceleration (the same, the velocity changing
-        at the acceleration); acceleration-only targets are ignored, invalid mixes stop."""
+        at the acceleration); acceleration-only targets are ignored, invalid mixes stop.
+        No COMMAND_ACK either way. Above-terrain frames: a position is sunk below (no terrain
+        data, as on ArduCopter SITL: :meth:`Flight.guided_terrain_target`), a position with a
+        velocity is refused; a velocity alone ignores the frame."""
         mask = int(msg.type_mask)
         use_pos = mask & 0b111 != 0b111
         use_vel = mask & 0b111_000 != 0b111_000
@@ -197,6 +201,9 @@ class Vehicle:
                 fl.hold()  # nothing usable: ArduCopter re-initialises GUIDED (stops)
             return  # acceleration-only targets are not simulated
         frame = msg.coordinate_frame
+        if frame in _TERRAIN and not use_vel and not use_acc:
+            fl.guided_terrain_target()
+            return
         if frame in _RELATIVE and not (use_vel and frame in _TERRAIN):
             amsl = fl.home_alt() + msg.alt
         elif frame in _ABSOLUTE:
@@ -235,7 +242,7 @@ class Vehicle:
 
     def _data_stream(self, msg: mavlink.MAVLink_message, ch: Channel) -> None:
         hz = float(msg.req_message_rate) if msg.start_stop else 0.0
-        self.streams.set_data_stream(self.i, msg.req_stream_id, hz, self.now)
+        self.streams.set_data_stream(ch.stream_row, msg.req_stream_id, hz, self.now)
 
     def _mission_set_current(self, msg: mavlink.MAVLink_message, ch: Channel) -> None:
         self.runner.set_current(msg.seq)
@@ -243,7 +250,8 @@ class Vehicle:
 
     # --------------------------------------------------------------------- internals
     def _home_item(self) -> MissionItem:
-        home = self.flight.home or self.flight.estimated_position()
+        """Item 0 always reads back as home (zeros before the EKF has set it)."""
+        home = self.flight.home or (0.0, 0.0, 0.0)
         return MissionItem(
             seq=0, frame=M.MAV_FRAME_GLOBAL, command=M.MAV_CMD_NAV_WAYPOINT,
             x=round(home[0] * 1e7), y=round(home[1] * 1e7), z=home[2],
@@ -309,14 +317,13 @@ class Vehicle:
         f.kin.motors[i] = False
         f.kin.place_on_ground(i)
         f.kin.speed_cmd[i] = 0.0
-        f.has_fix[i] = False
-        f.boot_time[i] = self.now
+        f.boot(i, self.now)
         f.timer_at[i] = float("inf")
         self.flight = Flight(self)
         self.flight.mode = Mode.STABILIZE
         self.runner = MissionRunner(self)
-        self.streams.reset(i, self.now)
         for ch in self.channels:
+            self.streams.reset(ch.stream_row, self.now)
             ch.mav.seq = 0
 
 

@@ -25,10 +25,36 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 REPO = Path(__file__).resolve().parents[2]
 HOME = "47.397742,8.545594,488"
+#: a start-up in 2 simulated seconds instead of ArduCopter's ~41 (for tests about other things)
+FAST_START = {"gps_fix_delay": 1.0, "ekf_origin_delay": 1.5, "ekf_delay": 2.0}
+#: what the tests' ground station asks a vehicle for the first time it waits for one of these
+#: (like ArduCopter, the stand-in streams nothing but HEARTBEAT until asked): Hz, simulated
+ASKED_RATES = {
+    "SYS_STATUS": 2.0,
+    "GPS_RAW_INT": 2.0,
+    "GLOBAL_POSITION_INT": 4.0,
+    "MISSION_CURRENT": 2.0,
+    "BATTERY_STATUS": 2.0,
+    "EXTENDED_SYS_STATE": 2.0,
+    "HOME_POSITION": 0.5,
+    "EKF_STATUS_REPORT": 2.0,
+}
+
+
+def fast_config(path: Path, vehicles: Sequence[dict[str, Any]] = ()) -> Path:
+    """A JSON config at ``path``: :data:`FAST_START` for every vehicle, plus per-vehicle
+    entries; returns ``path``."""
+    path.write_text(json.dumps({"defaults": FAST_START, "vehicle": list(vehicles)}))
+    return path
 
 
 class Gcs:
-    """A pymavlink ground station talking to one UDP port (``udpout``)."""
+    """A pymavlink ground station talking to one UDP port (``udpout``).
+
+    As a real client of ArduCopter must, it asks for the telemetry it waits for: the first
+    :meth:`recv` of a message of :data:`ASKED_RATES` from a vehicle (``src``) sends that vehicle
+    MAV_CMD_SET_MESSAGE_INTERVAL on this link first (``ask=False`` to leave it alone).
+    """
 
     def __init__(
         self,
@@ -49,6 +75,7 @@ class Gcs:
         if key is not None:
             self.m.setup_signing(key, sign_outgoing=True)
         self.seen: collections.deque[Any] = collections.deque(maxlen=2000)
+        self.asked: set[tuple[int, str]] = set()
         self.heartbeat()
 
     def close(self) -> None:
@@ -65,10 +92,14 @@ class Gcs:
         cond: Callable[[Any], bool] | None = None,
         src: int | None = None,
         src_comp: int | None = None,
+        ask: bool = True,
     ) -> Any:
         """Next message of ``kind`` (and matching ``cond``/source) within ``timeout`` s."""
-        deadline = time.monotonic() + timeout
         kinds = {kind} if isinstance(kind, str) else (set(kind) if kind is not None else None)
+        if ask and src is not None and kinds:
+            for k in sorted(kinds):
+                self.ask(src, k)
+        deadline = time.monotonic() + timeout
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
@@ -85,6 +116,25 @@ class Gcs:
                 continue
             if cond is None or cond(msg):
                 return msg
+
+    def ask(self, target: int, kind: str, hz: float | None = None) -> None:
+        """Ask ``target`` to stream ``kind`` on this link (once, unless ``hz`` is given)."""
+        if hz is None and ((target, kind) in self.asked or kind not in ASKED_RATES):
+            return
+        rate = ASKED_RATES[kind] if hz is None else hz
+        msgid = getattr(M, f"MAVLINK_MSG_ID_{kind}")
+        interval = 1e6 / rate if rate > 0 else -1
+        self.asked.add((target, kind))
+        result = self.command(target, M.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, interval)
+        assert result == M.MAV_RESULT_ACCEPTED, f"{kind} refused ({result})"
+
+    def wait_ready(self, target: int, timeout: float = 10.0) -> Any:
+        """Wait until the EKF uses GPS (EKF_STATUS_REPORT: absolute horizontal position, no
+        constant-position mode): what arming in GUIDED needs."""
+        return self.recv(
+            "EKF_STATUS_REPORT", src=target, timeout=timeout,
+            cond=lambda e: e.flags & M.EKF_POS_HORIZ_ABS and not e.flags & M.EKF_CONST_POS_MODE,
+        )  # fmt: skip
 
     def history(self, kind: str, src: int | None = None) -> list[Any]:
         """Messages of ``kind`` read so far (by any recv), oldest first."""

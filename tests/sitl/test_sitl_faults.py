@@ -7,15 +7,19 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from sitl_helpers import HOME, Gcs, M, SitlProcess, control_raw, sitl_process
+from sitl_helpers import HOME, Gcs, M, SitlProcess, control_raw, fast_config, sitl_process
 
 GUIDED = 4
+#: vehicle 1 starts up slower, so a reboot can be watched going through it
+SLOW = {"gps_fix_delay": 6.0, "ekf_origin_delay": 8.0, "ekf_delay": 10.0}
 
 
 @pytest.fixture(scope="module")
-def sitl() -> Iterator[SitlProcess]:
+def sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SitlProcess]:
+    cfg = fast_config(tmp_path_factory.mktemp("cfg") / "swarm.json", [SLOW])
     args = ["--vehicles", "6", "--home", HOME, "--base-port", "0", "--speedup", "5"]
-    with sitl_process(*args, "--control-port", "0", "--seed", "11", vehicles=6) as p:
+    with sitl_process(*args, "--config", str(cfg), "--control-port", "0", "--seed", "11",
+                      vehicles=6) as p:  # fmt: skip
         yield p
 
 
@@ -31,7 +35,7 @@ def _count(gcs: Gcs, seconds: float, src: int) -> list[int]:
 
 
 def _fly(gcs: Gcs, sysid: int, alt: float) -> None:
-    assert gcs.wait_gps(sysid) is not None
+    assert gcs.wait_ready(sysid) is not None
     assert gcs.set_mode(sysid, GUIDED) == M.MAV_RESULT_ACCEPTED
     assert gcs.command(sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
     assert gcs.command(sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt) == 0
@@ -59,9 +63,21 @@ def test_kill_silences_and_revive_reboots(sitl: SitlProcess) -> None:
         hb = gcs.recv("HEARTBEAT", src=1, src_comp=1, timeout=2)
         assert hb is not None and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
         assert hb.custom_mode == 0  # rebooted into STABILIZE
+        # a reboot forgets the link's message intervals, as ArduCopter does: ask again
+        assert gcs.recv("GLOBAL_POSITION_INT", src=1, timeout=0.3, ask=False) is None
+        gcs.ask(1, "GLOBAL_POSITION_INT", hz=4)
+        gcs.ask(1, "EKF_STATUS_REPORT", hz=2)
         pos = gcs.position(1)
-        assert pos.time_boot_ms < 3000 and pos.lat == 0  # fresh boot, no fix yet
-        assert gcs.wait_gps(1) is not None
+        assert pos.time_boot_ms < 5000 and pos.lat == 0  # fresh boot, no fix yet
+        # ... and the EKF starts up again: arming refused until it uses GPS
+        ekf = gcs.recv("EKF_STATUS_REPORT", src=1)
+        assert ekf.flags & M.EKF_CONST_POS_MODE and not ekf.flags & M.EKF_POS_HORIZ_ABS
+        assert gcs.set_mode(1, GUIDED) == M.MAV_RESULT_ACCEPTED
+        assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
+        ready = gcs.wait_ready(1)
+        assert ready is not None
+        assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
     finally:
         gcs.close()
 
@@ -87,8 +103,10 @@ def test_drop_duplicate_reorder_corrupt(sitl: SitlProcess) -> None:
     gcs = Gcs(sitl.port(3))
     try:
         assert gcs.recv("HEARTBEAT", src=3) is not None
+        gcs.ask(3, "GLOBAL_POSITION_INT", hz=20)
+        gcs.drain(0.2)
         base = len(_count(gcs, 1.5, 3))
-        assert base > 80  # ~15.5 msg/s simulated at x5
+        assert base > 120  # 21 msg/s simulated at x5
         sitl.control(cmd="link", sysid=3, link="gcs", drop=50.0)
         dropped = len(_count(gcs, 1.5, 3))
         assert 0.3 * base < dropped < 0.7 * base

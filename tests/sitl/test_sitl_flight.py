@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from sitl_helpers import HOME, Gcs, M, SitlProcess, sitl_process
+from sitl_helpers import FAST_START, HOME, Gcs, M, SitlProcess, fast_config, sitl_process
 
 GUIDED, LAND, RTL, LOITER, AUTO = 4, 9, 6, 5, 3
 SPEEDUP = 10.0
@@ -16,9 +15,9 @@ SPEEDUP = 10.0
 
 @pytest.fixture(scope="module")
 def sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SitlProcess]:
-    cfg = tmp_path_factory.mktemp("cfg") / "swarm.json"
-    # vehicle 0 gets a slow GPS so the "refused before fix" checks have time to run
-    cfg.write_text(json.dumps({"vehicle": [{"gps_fix_delay": 40.0}]}))
+    # vehicle 0 starts up slowly (no GPS fix for 40 s) so the "refused before" checks have time
+    slow = {k: 40.0 for k in FAST_START}
+    cfg = fast_config(tmp_path_factory.mktemp("cfg") / "swarm.json", [slow])
     args = ["--vehicles", "4", "--home", HOME, "--base-port", "0", "--speedup", str(SPEEDUP)]
     with sitl_process(*args, "--config", str(cfg), "--control-port", "0", vehicles=4) as p:
         yield p
@@ -30,7 +29,7 @@ def _dist_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
     return math.hypot(dn, de)
 
 
-def test_identifies_as_arducopter_and_refuses_before_gps_fix(sitl: SitlProcess) -> None:
+def test_identifies_as_arducopter_and_refuses_to_arm_before_the_ekf(sitl: SitlProcess) -> None:
     gcs = Gcs(sitl.port(1))
     try:
         hb = gcs.recv("HEARTBEAT", src=1, src_comp=1)
@@ -43,15 +42,17 @@ def test_identifies_as_arducopter_and_refuses_before_gps_fix(sitl: SitlProcess) 
         assert gps.fix_type < 3
         pos = gcs.position(1)
         assert pos.lat == 0 and pos.lon == 0
-        assert gcs.set_mode(1, GUIDED) == M.MAV_RESULT_FAILED
+        # disarmed, ArduCopter takes any mode; arming is where it refuses
+        assert gcs.set_mode(1, GUIDED) == M.MAV_RESULT_ACCEPTED
         assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
+        texts = [t.text for t in gcs.history("STATUSTEXT", src=1)]
+        assert "Arm: AHRS: waiting for home" in texts
         hb = gcs.recv("HEARTBEAT", src=1, src_comp=1)
-        assert hb.custom_mode == 0 and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
-        # STABILIZE needs no position, so it is accepted
+        assert hb.custom_mode == GUIDED and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
         assert gcs.set_mode(1, 0) == M.MAV_RESULT_ACCEPTED
         # unknown modes and unsupported commands get honest answers
         assert gcs.set_mode(1, 99) == M.MAV_RESULT_FAILED
-        assert gcs.command(1, M.MAV_CMD_DO_SET_SERVO, 1, 1500) == M.MAV_RESULT_UNSUPPORTED
+        assert gcs.command(1, 31000) == M.MAV_RESULT_UNSUPPORTED  # MAV_CMD_USER_1
     finally:
         gcs.close()
 
@@ -59,7 +60,7 @@ def test_identifies_as_arducopter_and_refuses_before_gps_fix(sitl: SitlProcess) 
 def test_guided_arm_takeoff_fly_straight_and_land(sitl: SitlProcess) -> None:
     gcs = Gcs(sitl.port(2))
     try:
-        assert gcs.wait_gps(2) is not None
+        assert gcs.wait_ready(2) is not None
         pos = gcs.recv("GLOBAL_POSITION_INT", src=2, cond=lambda p: p.lat != 0)
         lat0, lon0 = pos.lat / 1e7, pos.lon / 1e7
         # takeoff is refused unless GUIDED and armed
@@ -155,7 +156,7 @@ def test_guided_arm_takeoff_fly_straight_and_land(sitl: SitlProcess) -> None:
 def test_reposition_rtl_and_disarm_rules(sitl: SitlProcess) -> None:
     gcs = Gcs(sitl.port(3))
     try:
-        assert gcs.wait_gps(3) is not None
+        assert gcs.wait_ready(3) is not None
         home = gcs.recv("HOME_POSITION", src=3, timeout=5)
         assert home is not None
         assert gcs.set_mode(3, GUIDED) == M.MAV_RESULT_ACCEPTED
@@ -229,7 +230,7 @@ def test_reposition_rtl_and_disarm_rules(sitl: SitlProcess) -> None:
 def test_arm_without_takeoff_auto_disarms(sitl: SitlProcess) -> None:
     gcs = Gcs(sitl.port(4))
     try:
-        assert gcs.wait_gps(4) is not None
+        assert gcs.wait_ready(4) is not None
         assert gcs.set_mode(4, LOITER) == M.MAV_RESULT_ACCEPTED
         assert gcs.command(4, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
         # DISARM_DELAY is 10 simulated seconds: 1 s of wall time at x10
@@ -246,6 +247,7 @@ def test_arm_without_takeoff_auto_disarms(sitl: SitlProcess) -> None:
         # arming in a mode that does not allow it is refused
         assert gcs.set_mode(4, RTL) == M.MAV_RESULT_ACCEPTED
         assert gcs.command(4, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
+        assert any(t.text == "Arm: RTL mode not armable" for t in gcs.history("STATUSTEXT"))
     finally:
         gcs.close()
 

@@ -12,7 +12,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from sitl_helpers import Gcs, M
+from sitl_helpers import FAST_START, Gcs, M
 
 from sitl import Swarm, VehicleConfig
 
@@ -26,11 +26,13 @@ M_PER_DEG = 111_320.0
 @pytest.fixture(scope="module")
 def swarm() -> Iterator[Swarm]:
     configs = [
-        VehicleConfig(sysid=1, home=HOME, gps_fix_delay=1.0),
-        VehicleConfig(sysid=2, home=(47.3980, 8.5460, 490.0), wind_speed=5.0, wind_dir=90.0),
-        VehicleConfig(sysid=3, home=(47.3983, 8.5464, 490.0), wind_speed=4.0, wind_dir=225.0),
-        VehicleConfig(sysid=4, home=(47.3986, 8.5468, 490.0)),
-    ]
+        VehicleConfig(sysid=1, home=HOME, **FAST_START),
+        VehicleConfig(sysid=2, home=(47.3980, 8.5460, 490.0), wind_speed=5.0, wind_dir=90.0,
+                      **FAST_START),
+        VehicleConfig(sysid=3, home=(47.3983, 8.5464, 490.0), wind_speed=4.0, wind_dir=225.0,
+                      **FAST_START),
+        VehicleConfig(sysid=4, home=(47.3986, 8.5468, 490.0), **FAST_START),
+    ]  # fmt: skip
     with Swarm(vehicle_configs=configs, base_port=0, speedup=SPEEDUP) as s:
         yield s
 
@@ -40,7 +42,7 @@ def _ne(lat0: float, lon0: float, lat: float, lon: float) -> tuple[float, float]
 
 
 def _take_off(gcs: Gcs, sysid: int, alt: float) -> None:
-    assert gcs.wait_gps(sysid) is not None
+    assert gcs.wait_ready(sysid) is not None
     assert gcs.set_mode(sysid, GUIDED) == M.MAV_RESULT_ACCEPTED
     assert gcs.command(sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
     takeoff = gcs.command(sysid, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt)
@@ -183,7 +185,8 @@ def test_wind_is_sent_only_when_asked_and_estimated_only_with_drag_fusion(swarm:
     gcs = Gcs(swarm.vehicles[1].gcs_port)
     try:
         assert gcs.wait_gps(2) is not None
-        end = time.monotonic() + 8.0 / SPEEDUP  # 8 simulated seconds of default streams
+        gcs.ask(2, "GLOBAL_POSITION_INT")
+        end = time.monotonic() + 8.0 / SPEEDUP  # 8 simulated seconds of other streams
         while time.monotonic() < end:
             gcs.recv(timeout=0.1)
         assert not gcs.history("WIND", src=2) and gcs.history("GLOBAL_POSITION_INT", src=2)

@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
-from sitl_helpers import HOME, SitlProcess, sitl_process
+from sitl_helpers import HOME, SitlProcess, fast_config, sitl_process
 
 mavsdk = pytest.importorskip("mavsdk")
 from mavsdk.plugins.action import Action  # noqa: E402
@@ -27,9 +27,10 @@ def _until(pred: Callable[[], Any], timeout: float, what: str) -> Any:
 
 
 @pytest.fixture(scope="module")
-def sitl() -> Iterator[SitlProcess]:
+def sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SitlProcess]:
+    cfg = fast_config(tmp_path_factory.mktemp("cfg") / "swarm.json")
     args = ["--vehicles", "2", "--home", HOME, "--base-port", "0", "--speedup", "5"]
-    with sitl_process(*args, "--shared-gcs-port", "0", vehicles=2) as p:
+    with sitl_process(*args, "--config", str(cfg), "--shared-gcs-port", "0", vehicles=2) as p:
         yield p
 
 
@@ -51,7 +52,14 @@ def systems(sitl: SitlProcess) -> Iterator[dict[int, Any]]:
             }
             return found if set(found) == {1, 2} else None
 
-        yield _until(both, 15, "two autopilots")
+        found = _until(both, 15, "two autopilots")
+        for system in found.values():  # ArduCopter streams nothing until asked: ask
+            tel = Telemetry(system)
+            for set_rate in (tel.set_rate_position, tel.set_rate_home, tel.set_rate_in_air,
+                             tel.set_rate_landed_state, tel.set_rate_battery,
+                             tel.set_rate_health, tel.set_rate_gps_info):  # fmt: skip
+                set_rate(2.0)
+        yield found
     finally:
         sdk.destroy()
 

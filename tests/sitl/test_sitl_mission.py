@@ -3,18 +3,32 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Any
 
 import pytest
-from sitl_helpers import HOME, Gcs, M, SitlProcess, download, item, sitl_process, upload
+from sitl_helpers import (
+    FAST_START,
+    HOME,
+    Gcs,
+    M,
+    SitlProcess,
+    download,
+    fast_config,
+    item,
+    sitl_process,
+    upload,
+)
 
 GUIDED, AUTO = 4, 3
 LAT, LON = 47.3978, 8.5456
 
 
 @pytest.fixture(scope="module")
-def sitl() -> Iterator[SitlProcess]:
+def sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[SitlProcess]:
+    cfg = fast_config(tmp_path_factory.mktemp("cfg") / "swarm.json")
     args = ["--vehicles", "4", "--home", HOME, "--base-port", "0", "--speedup", "10"]
-    with sitl_process(*args, "--control-port", "0", "--seed", "3", vehicles=4) as p:
+    with sitl_process(*args, "--config", str(cfg), "--control-port", "0", "--seed", "3",
+                      vehicles=4) as p:  # fmt: skip
         yield p
 
 
@@ -31,15 +45,20 @@ def _to(target: int, msg: object) -> object:
     return msg
 
 
-def _same(a: object, b: object) -> bool:
-    fields = ("seq", "frame", "command", "param1", "param2", "x", "y", "z", "mission_type")
-    return all(getattr(a, f) == getattr(b, f) for f in fields)
+READ_BACK_FRAME = {6: 3, 5: 0, 11: 10}  # ArduPilot returns the frames it stores
+
+
+def _same(a: Any, b: Any) -> bool:
+    """``b`` (downloaded) is ``a`` (uploaded) as ArduPilot reads it back."""
+    fields = ("seq", "command", "param1", "param2", "x", "y", "z", "mission_type")
+    frame = READ_BACK_FRAME.get(a.frame, a.frame) if a.mission_type == 0 else a.frame
+    return bool(frame == b.frame and all(getattr(a, f) == getattr(b, f) for f in fields))
 
 
 def test_upload_download_round_trip_with_home_at_seq0(sitl: SitlProcess) -> None:
     gcs = Gcs(sitl.port(1))
     try:
-        assert gcs.wait_gps(1) is not None
+        assert gcs.wait_ready(1) is not None
         home = gcs.recv("HOME_POSITION", src=1, timeout=5)
         plan = _plan(30)
         assert upload(gcs, 1, plan) == M.MAV_MISSION_ACCEPTED
@@ -101,7 +120,7 @@ def test_protocol_errors_are_acked(sitl: SitlProcess) -> None:
     try:
         mav = gcs.mav
         mav.mission_count_send(3, 1, 3, 0)
-        req = gcs.recv("MISSION_REQUEST_INT", src=3)
+        req = gcs.recv("MISSION_REQUEST", src=3)  # ArduPilot asks with MISSION_REQUEST
         assert req.seq == 0
         mav.send(_to(3, item(2, 16, LAT, LON, 5.0)))  # out of sequence
         ack = gcs.recv("MISSION_ACK", src=3)
@@ -111,21 +130,23 @@ def test_protocol_errors_are_acked(sitl: SitlProcess) -> None:
         other.mav.mission_count_send(3, 1, 2, 0)
         assert other.recv("MISSION_ACK", src=3).type == M.MAV_MISSION_DENIED
         other.close()
-        # the vehicle re-requests after its 1 s timeout
-        again = gcs.recv("MISSION_REQUEST_INT", src=3, timeout=2.5)
+        # the vehicle re-requests after its 1 s (simulated) timeout
+        again = gcs.recv("MISSION_REQUEST", src=3, timeout=2.5)
         assert again is not None and again.seq == 0
         mav.send(_to(3, item(0, 16, LAT, LON, 0.0, frame=0)))
-        assert gcs.recv("MISSION_REQUEST_INT", src=3).seq == 1
+        assert gcs.recv("MISSION_REQUEST", src=3).seq == 1
+        mav.send(_to(3, item(0, 16, LAT, LON, 0.0, frame=0)))  # a duplicate: refused, not fatal
+        assert gcs.recv("MISSION_ACK", src=3).type == M.MAV_MISSION_INVALID_SEQUENCE
         bad = item(1, 16, 95.0, LON, 5.0)  # latitude out of range
         mav.send(_to(3, bad))
         assert gcs.recv("MISSION_ACK", src=3).type == M.MAV_MISSION_INVALID_PARAM5_X
         mav.mission_count_send(3, 1, 9999, 0)
         assert gcs.recv("MISSION_ACK", src=3).type == M.MAV_MISSION_NO_SPACE
         mav.mission_request_int_send(3, 1, 57, 0)
-        assert gcs.recv("MISSION_ACK", src=3).type == M.MAV_MISSION_INVALID_SEQUENCE
+        assert gcs.recv("MISSION_ACK", src=3).type == M.MAV_MISSION_ERROR
         unsupported = item(0, 31000, LAT, LON, 5.0)  # MAV_CMD_USER_1
         mav.mission_count_send(3, 1, 1, 0)
-        gcs.recv("MISSION_REQUEST_INT", src=3)
+        gcs.recv("MISSION_REQUEST", src=3)
         mav.send(_to(3, unsupported))
         assert gcs.recv("MISSION_ACK", src=3).type == M.MAV_MISSION_UNSUPPORTED
         # partial write replaces a slice in place
@@ -133,7 +154,7 @@ def test_protocol_errors_are_acked(sitl: SitlProcess) -> None:
         assert upload(gcs, 3, plan) == M.MAV_MISSION_ACCEPTED
         mav.mission_write_partial_list_send(3, 1, 2, 3, 0)
         for seq in (2, 3):
-            req = gcs.recv("MISSION_REQUEST_INT", src=3)
+            req = gcs.recv("MISSION_REQUEST", src=3)
             assert req.seq == seq
             mav.send(_to(3, item(seq, 16, LAT, LON, 99.0)))
         assert gcs.recv("MISSION_ACK", src=3).type == M.MAV_MISSION_ACCEPTED
@@ -148,7 +169,7 @@ def test_protocol_errors_are_acked(sitl: SitlProcess) -> None:
 def test_auto_flies_mission_with_do_jump_and_lands(sitl: SitlProcess) -> None:
     gcs = Gcs(sitl.port(4))
     try:
-        assert gcs.wait_gps(4) is not None
+        assert gcs.wait_ready(4) is not None
         plan = [
             item(0, 16, LAT, LON, 0.0, frame=0),
             item(1, 22, alt=8.0),
@@ -189,13 +210,19 @@ def test_auto_flies_mission_with_do_jump_and_lands(sitl: SitlProcess) -> None:
 def test_auto_refused_without_mission_and_armed_without_takeoff(sitl: SitlProcess) -> None:
     gcs = Gcs(sitl.port(3))
     try:
-        assert gcs.wait_gps(3) is not None
+        assert gcs.wait_ready(3) is not None
         gcs.mav.mission_clear_all_send(3, 1, 0)
         assert gcs.recv("MISSION_ACK", src=3).type == M.MAV_MISSION_ACCEPTED
-        assert gcs.set_mode(3, AUTO) == M.MAV_RESULT_FAILED
+        assert download(gcs, 3) == []  # a cleared mission holds nothing (item 0 still reads)
+        assert gcs.set_mode(3, AUTO) == M.MAV_RESULT_ACCEPTED  # disarmed: any mode
+        assert gcs.command(3, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
+        assert any(t.text == "Arm: Mode requires mission" for t in gcs.history("STATUSTEXT"))
+        assert gcs.set_mode(3, GUIDED) == M.MAV_RESULT_ACCEPTED
+        assert gcs.command(3, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        assert gcs.set_mode(3, AUTO) == M.MAV_RESULT_FAILED  # armed: no mission
+        assert gcs.command(3, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
         plan = [item(0, 16, LAT, LON, 0.0, frame=0), item(1, 16, LAT, LON, 10.0)]
         assert upload(gcs, 3, plan) == M.MAV_MISSION_ACCEPTED
-        assert gcs.set_mode(3, GUIDED) == M.MAV_RESULT_ACCEPTED
         assert gcs.command(3, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
         assert gcs.set_mode(3, AUTO) == M.MAV_RESULT_FAILED  # "Auto: Missing Takeoff Cmd"
         assert any("Missing Takeoff" in t.text for t in gcs.history("STATUSTEXT", src=3))
@@ -208,10 +235,11 @@ def test_auto_refused_without_mission_and_armed_without_takeoff(sitl: SitlProces
 def test_do_jump_forever_loops_until_the_mode_changes() -> None:
     from sitl import Swarm
 
-    with Swarm(vehicles=1, home=HOME, base_port=0, speedup=40.0) as s:
+    with Swarm(vehicles=1, home=HOME, base_port=0, speedup=40.0,
+               config={"defaults": FAST_START}) as s:  # fmt: skip
         gcs = Gcs(s.vehicles[0].gcs_port)
         try:
-            assert gcs.wait_gps(1) is not None
+            assert gcs.wait_ready(1) is not None
             plan = [
                 item(0, 16, LAT, LON, 0.0, frame=0),
                 item(1, 22, alt=5.0),

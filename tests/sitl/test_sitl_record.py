@@ -6,7 +6,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from sitl_helpers import HOME, Gcs, M, sitl_process
+from sitl_helpers import HOME, Gcs, M, fast_config, sitl_process
 
 from sitl._record import COLUMNS
 
@@ -19,13 +19,15 @@ def _rows(path: Path) -> np.ndarray:
 
 def test_recording_holds_true_positions_on_simulated_time(tmp_path: Path) -> None:
     rec = tmp_path / "truth.f8"
+    cfg = fast_config(tmp_path / "swarm.json")
     args = ["--vehicles", "2", "--home", HOME, "--base-port", "0", "--speedup", "10"]
     with sitl_process(
-        *args, "--control-port", "0", "--record", str(rec), "--record-every", "0.5", vehicles=2
-    ) as sitl:
+        *args, "--config", str(cfg), "--control-port", "0", "--record", str(rec),
+        "--record-every", "0.5", vehicles=2,
+    ) as sitl:  # fmt: skip
         gcs = Gcs(sitl.port(1))
         try:
-            assert gcs.wait_gps(1) is not None
+            assert gcs.wait_ready(1) is not None
             assert gcs.set_mode(1, GUIDED) == M.MAV_RESULT_ACCEPTED
             assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
             assert gcs.command(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 12.0) == 0

@@ -8,19 +8,22 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from sitl_helpers import HOME, Gcs, M
+from sitl_helpers import FAST_START, HOME, Gcs, M
 
 from sitl import ConfigError, ControlError, Swarm, VehicleConfig
 
 SPEEDUP = 5.0
+#: what a vehicle sends unasked: its heartbeat and time-sync request, texts, and the EKF
+#: origin and home once, when they are set
+UNASKED = {"HEARTBEAT", "TIMESYNC", "STATUSTEXT", "GPS_GLOBAL_ORIGIN", "HOME_POSITION"}
 
 
 @pytest.fixture(scope="module")
 def swarm() -> Iterator[Swarm]:
     configs = [
-        VehicleConfig(sysid=1, home=(47.3977, 8.5456, 488.0)),
-        VehicleConfig(sysid=2, home=(47.3980, 8.5460, 490.0), speed_h=6.0, gps_fix_delay=1.0),
-        VehicleConfig(sysid=7, home=(-35.3632, 149.1652, 584.0), battery_wh=40.0),
+        VehicleConfig(sysid=1, home=(47.3977, 8.5456, 488.0), **FAST_START),
+        VehicleConfig(sysid=2, home=(47.3980, 8.5460, 490.0), speed_h=6.0, **FAST_START),
+        VehicleConfig(sysid=7, home=(-35.3632, 149.1652, 584.0), battery_wh=40.0, **FAST_START),
     ]
     with Swarm(vehicle_configs=configs, base_port=0, speedup=SPEEDUP) as s:
         yield s
@@ -36,29 +39,40 @@ def _count(gcs: Gcs, seconds: float, src: int) -> dict[str, int]:
     return counts
 
 
-def test_default_rates_are_in_simulated_time(swarm: Swarm) -> None:
+def test_only_heartbeats_until_asked_then_rates_in_simulated_time_per_link(swarm: Swarm) -> None:
+    """As ArduCopter with SRn_* 0: HEARTBEAT (1 Hz) and TIMESYNC (every 10 s) until a client
+    asks; what one link asks for streams on that link only."""
     gcs = Gcs(swarm.vehicles[0].gcs_port)
+    other = Gcs(swarm.vehicles[0].companion_port, sysid=250)
     try:
-        first = gcs.recv("GLOBAL_POSITION_INT", src=1)
+        assert gcs.recv("HEARTBEAT", src=1, ask=False) is not None
+        counts = _count(gcs, 12.0 / SPEEDUP, 1)
+        assert set(counts) <= UNASKED, counts
+        assert counts["HEARTBEAT"] == pytest.approx(12, abs=2)
+        # REQUEST_DATA_STREAM: a group at its rate (simulated time) on this link
+        gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_EXTENDED_STATUS, 2, 1)
+        gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_POSITION, 4, 1)
+        first = gcs.recv("GLOBAL_POSITION_INT", src=1, ask=False)
         t0 = time.monotonic()
+        other.drain(0.05)
         counts = _count(gcs, 2.0, 1)
-        last = gcs.recv("GLOBAL_POSITION_INT", src=1)
+        last = gcs.recv("GLOBAL_POSITION_INT", src=1, ask=False)
         sim = 2.0 * SPEEDUP
         for kind, hz in [
-            ("HEARTBEAT", 1),
-            ("GLOBAL_POSITION_INT", 4),
-            ("SYS_STATUS", 2),
-            ("GPS_RAW_INT", 2),
-            ("BATTERY_STATUS", 2),
-            ("MISSION_CURRENT", 2),
-            ("EXTENDED_SYS_STATE", 2),
-            ("HOME_POSITION", 0.5),
-        ]:
+            ("HEARTBEAT", 1), ("GLOBAL_POSITION_INT", 4), ("LOCAL_POSITION_NED", 4),
+            ("SYS_STATUS", 2), ("GPS_RAW_INT", 2), ("MISSION_CURRENT", 2),
+        ]:  # fmt: skip
             assert counts.get(kind, 0) == pytest.approx(hz * sim, rel=0.3), kind
+        assert "BATTERY_STATUS" not in counts and "EXTENDED_SYS_STATE" not in counts
         boot_rate = (last.time_boot_ms - first.time_boot_ms) / 1000 / (time.monotonic() - t0)
         assert boot_rate == pytest.approx(SPEEDUP, rel=0.3)
+        assert set(_count(other, 1.0, 1)) <= UNASKED
+        gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_ALL, 0, 0)
+        gcs.drain(0.3)
+        assert set(_count(gcs, 1.0, 1)) <= UNASKED
     finally:
         gcs.close()
+        other.close()
 
 
 def test_set_message_interval_and_request_message(swarm: Swarm) -> None:
@@ -68,16 +82,23 @@ def test_set_message_interval_and_request_message(swarm: Swarm) -> None:
         assert gcs.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 50_000) == 0  # 20 Hz
         gcs.drain(0.2)
         assert _count(gcs, 1.0, 1)["GLOBAL_POSITION_INT"] == pytest.approx(20 * SPEEDUP, rel=0.25)
+        assert gcs.command(1, M.MAV_CMD_GET_MESSAGE_INTERVAL, gpi) == 0
+        assert gcs.history("MESSAGE_INTERVAL", src=1)[-1].interval_us == 50_000
         assert gcs.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, -1) == 0
         gcs.drain(0.2)
         assert "GLOBAL_POSITION_INT" not in _count(gcs, 0.6, 1)
-        assert gcs.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 0) == 0  # back to default
+        assert gcs.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 50_000) == 0
+        assert gcs.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 0) == 0  # default: off
         gcs.drain(0.2)
-        assert _count(gcs, 1.0, 1)["GLOBAL_POSITION_INT"] == pytest.approx(4 * SPEEDUP, rel=0.3)
+        assert "GLOBAL_POSITION_INT" not in _count(gcs, 0.6, 1)
+        assert gcs.command(1, M.MAV_CMD_GET_MESSAGE_INTERVAL, gpi) == 0
+        assert gcs.history("MESSAGE_INTERVAL", src=1)[-1].interval_us == -1
         att = M.MAVLINK_MSG_ID_ATTITUDE
         assert gcs.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, att, 250_000) == 0
         assert gcs.recv("ATTITUDE", src=1) is not None
+        assert gcs.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, att, -1) == 0
         assert gcs.command(1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000) == M.MAV_RESULT_DENIED
+        assert gcs.command(1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 9999) == M.MAV_RESULT_FAILED
         assert gcs.command(1, M.MAV_CMD_REQUEST_MESSAGE, 148) == 0
         av = gcs.history("AUTOPILOT_VERSION", src=1)[-1]
         caps = av.capabilities
@@ -86,14 +107,14 @@ def test_set_message_interval_and_request_message(swarm: Swarm) -> None:
             M.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
             M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
             M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
-            M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,
         ):
             assert caps & bit
-        assert av.flight_sw_version >> 16 == (4 << 8) | 5  # ArduCopter 4.5
+        assert av.flight_sw_version >> 8 == (4 << 16) | (5 << 8) | 5  # ArduCopter 4.5.5
+        assert gcs.wait_ready(1) is not None
         assert gcs.command(1, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) == 0
         home = gcs.history("HOME_POSITION", src=1)[-1]
         assert (home.latitude, home.longitude) == (473977000, 85456000)
-        assert gcs.command(1, M.MAV_CMD_REQUEST_MESSAGE, 9999) == M.MAV_RESULT_DENIED
+        assert gcs.command(1, M.MAV_CMD_REQUEST_MESSAGE, 9999) == M.MAV_RESULT_FAILED
     finally:
         gcs.close()
 
@@ -126,7 +147,7 @@ def test_parameters_list_read_set(swarm: Swarm) -> None:
             == 2
         )
         # the new WPNAV_SPEED limits the flight
-        assert gcs.wait_gps(2) is not None
+        assert gcs.wait_ready(2) is not None
         assert gcs.set_mode(2, 4) == 0
         assert gcs.command(2, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
         assert gcs.command(2, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5) == 0

@@ -4,15 +4,20 @@ test_sitl_physics.py)."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
 
-from sitl import ConfigError, ControlError, build_vehicle_configs, load_config_file
+from sitl import ConfigError, ControlError, VehicleConfig, build_vehicle_configs, load_config_file
 from sitl._battery import Batteries
+from sitl._config import startup_times
 from sitl._faults import FaultInjector, LinkFaults
 from sitl._link import split_frames
-from sitl._router import Router
+from sitl._mission_items import MissionItem, stored_item
+from sitl._router import Decision, Router
+from sitl._streams import STREAM_INDEX, Streams
 
 HOME = (47.0, 8.0, 400.0)
 
@@ -68,6 +73,81 @@ def test_router_follows_ardupilot_rules() -> None:
     d = r.decide(255, 190, "companion")
     assert not d.local and d.forward == ("gcs",)
     assert r.decide(42, 1, "gcs").forward == ()  # unknown system: dropped
+    assert not r.decide(42, 1, "gcs").local
+
+
+def test_router_processes_messages_for_a_component_nobody_has_heard() -> None:
+    """ArduPilot: a message for this system that goes to no other link is processed here."""
+    r: Router[str] = Router(sysid=1, compid=1)
+    r.learn(255, 190, "gcs")
+    d = r.decide(1, 191, "gcs")
+    assert d.local and d.forward == ()  # 191 never heard: the autopilot handles it
+    r.learn(1, 191, "companion")
+    assert r.decide(1, 191, "gcs") == Decision(False, ("companion",))  # heard: forwarded
+    assert r.decide(1, 191, "companion").local  # heard only on the link it came in on
+
+
+def test_startup_times_follow_the_gps_fix_and_each_other() -> None:
+    c = VehicleConfig(sysid=1, home=HOME)
+    assert startup_times(c) == (10.0, 20.0, 41.0)  # ArduCopter 4.5.5 SITL, measured
+    assert startup_times(VehicleConfig(sysid=1, home=HOME, ekf_delay=2.0)) == (10.0, 10.0, 10.0)
+    fast = VehicleConfig(sysid=1, home=HOME, gps_fix_delay=1, ekf_origin_delay=5, ekf_delay=2)
+    assert startup_times(fast) == (1.0, 2.0, 2.0)
+    with pytest.raises(ConfigError, match="ekf_delay"):
+        VehicleConfig(sysid=1, home=HOME, ekf_delay=-1.0)
+
+
+def _mi(
+    cmd: int, frame: int = 6, p: tuple[float, ...] = (0, 0, 0, 0), mission_type: int = 0
+) -> MissionItem:
+    """An uploaded item at seq 1 (autocontinue 0: it reads back 1)."""
+    return MissionItem(
+        seq=1, frame=frame, command=cmd, param1=p[0], param2=p[1], param3=p[2], param4=p[3],
+        x=473_977_000, y=85_456_000, z=12.0, autocontinue=0, mission_type=mission_type,
+    )  # fmt: skip
+
+
+def test_mission_items_read_back_as_arducopter_stores_them() -> None:
+    ok = M.MAV_MISSION_ACCEPTED
+    result, wp = stored_item(_mi(16, 6, (2.5, 3, 4, 5)), 0)
+    assert result == ok and wp is not None
+    assert (wp.frame, wp.param1, wp.param2, wp.param3, wp.param4) == (3, 2.0, 0.0, 0.0, 0.0)
+    assert wp.autocontinue == 1
+    assert stored_item(_mi(16, 5), 0)[1].frame == 0  # type: ignore[union-attr]
+    assert stored_item(_mi(16, 11), 0)[1].frame == 10  # type: ignore[union-attr]
+    _, speed = stored_item(_mi(178, 2, (1, 5, -1, 0)), 0)
+    assert speed is not None and (speed.frame, speed.x, speed.z, speed.param2) == (0, 0, 0.0, 5)
+    _, land = stored_item(_mi(21), 0)
+    assert land is not None and land.param4 == 1.0
+    _, loiter = stored_item(_mi(19, 6, (5, 2, -3, 4)), 0)
+    assert loiter is not None and (loiter.param1, loiter.param3, loiter.param4) == (5, -1, 1)
+    assert stored_item(_mi(16, 6, (math.nan, 0, 0, 0)), 0)[0] == M.MAV_MISSION_INVALID_PARAM1
+    assert stored_item(_mi(16, 6, (0, 0, 0, math.nan)), 0)[0] == ok  # yaw may be NaN
+    assert stored_item(_mi(16, 1), 0)[0] == M.MAV_MISSION_UNSUPPORTED_FRAME
+    assert stored_item(_mi(178, 1), 0)[0] == ok  # no location: the frame does not matter
+    assert stored_item(_mi(0), 0)[0] == M.MAV_MISSION_INVALID
+    assert stored_item(_mi(31000), 0)[0] == M.MAV_MISSION_UNSUPPORTED
+    assert stored_item(_mi(16, 6, mission_type=1), 0)[0] == M.MAV_MISSION_INVALID
+
+
+def test_streams_are_per_link_and_off_until_asked() -> None:
+    s = Streams(rows=2, seed=1)
+    hb = STREAM_INDEX[M.MAVLINK_MSG_ID_HEARTBEAT]
+    gpi = STREAM_INDEX[M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT]
+    sent: set[tuple[int, int]] = set()
+    for step in range(1, 60):
+        rows, kinds = s.due(step * 0.05)
+        sent |= set(zip(rows.tolist(), kinds.tolist(), strict=True))
+    assert {k for _, k in sent} == {hb} and {r for r, _ in sent} == {0, 1}
+    assert s.set_interval(0, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 0.2, 3.0)
+    assert s.interval_of(0, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT) == 0.2
+    assert s.interval_of(1, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT) == math.inf
+    rows, kinds = s.due(3.0)
+    assert (0, gpi) in set(zip(rows.tolist(), kinds.tolist(), strict=True))
+    assert not s.set_interval(0, 9999, 1.0, 3.0)
+    assert s.interval_of(0, 9999) is None
+    s.set_interval(0, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, None, 3.0)  # default: off
+    assert s.interval_of(0, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT) == math.inf
 
 
 def test_fault_injector_rates_and_clear() -> None:
