@@ -26,6 +26,7 @@ from firmware_rules._energy import (
 from firmware_rules._errors import AgentConfigError, FirmwareError, LinkError, RuleError
 from firmware_rules._params import SPECS as PARAMETERS
 from firmware_rules._params import ParamSpec
+from firmware_rules._report import TEXT_BYTES as STATUSTEXT_BYTES
 from firmware_rules._report import Status
 from firmware_rules._rules import (
     Rule,
@@ -45,6 +46,7 @@ from firmware_rules._waypoint import Level, Waypoint, maintenance
 
 __all__ = [
     "PARAMETERS",
+    "STATUSTEXT_BYTES",
     "Agent",
     "AgentConfigError",
     "AgentState",

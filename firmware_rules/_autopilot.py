@@ -188,10 +188,12 @@ class Autopilot:
     def alive(self, now: float) -> bool:
         return self.t.heartbeat_at is not None and now - self.t.heartbeat_at < HEARTBEAT_TIMEOUT_S
 
-    def not_ready(self) -> str | None:
+    def not_ready(self, since: float = -math.inf) -> str | None:
         """What the autopilot still lacks before it will arm (None: ready). ArduCopter gives a
         3-D fix within a second of boot, but refuses to arm ("Arm: Need Position Estimate",
-        "AHRS: waiting for home") until its EKF fuses GPS, about 40 s later."""
+        "AHRS: waiting for home") until its EKF fuses GPS, about 40 s later. The EKF's report
+        must be newer than ``since`` (the launch): one from before a reboot (a battery swap)
+        says nothing about the EKF now."""
         t = self.t
         if t.fix_type < FIX_3D:
             return f"a 3-D GPS fix (fix type {t.fix_type})"
@@ -199,7 +201,8 @@ class Autopilot:
             return "a position"
         if self.profile.ekf_report:
             flags = t.ekf_flags
-            if flags is None:
+            heard = t.seen.get(M.MAVLINK_MSG_ID_EKF_STATUS_REPORT)
+            if flags is None or heard is None or heard <= since:
                 return "the EKF's status (EKF_STATUS_REPORT)"
             if not flags & EKF_POSITION or flags & EKF_NO_POSITION:
                 return f"the EKF's position estimate (EKF flags {flags:#x})"

@@ -38,6 +38,9 @@ S = AgentState
 log = logging.getLogger("firmware_rules.flight")
 #: autopilot seconds a drone may hold at a leg's end trying to come within SWARM_ACC_RAD
 SETTLE_S = 5.0
+#: land-now's braking ends by this many wall seconds after twice the reference's stopping
+#: time, whatever happens to the position stream (NAV_LAND needs none)
+BRAKE_SLACK_S = SETTLE_S + 5.0
 
 
 class Flight(Procedures):
@@ -113,11 +116,22 @@ class Flight(Procedures):
                 track.brake()
                 self._end_clock = None
                 self.reason, self._braking = "land_now", True
+                self._brake_until = now + BRAKE_SLACK_S + 2.0 * track.duration_left()
                 self._emit("braking", length=round(track.length, 2), s=round(track.s, 2))
                 self._set(S.LANDING, now)
             else:
-                self._begin_landing(now, "land_now")
+                self._land_here(now)
         return ACCEPTED, "landing"
+
+    def _land_here(self, now: float) -> None:
+        """NAV_LAND where the drone is. The way down is no planned leg: the agent reports it as
+        one ending at table seq 0, so the OCU judges no corridor against the leg left behind."""
+        here, leg = self.ap.t.position, self.leg
+        if here is not None:
+            from_seq = leg.from_seq if leg is not None else 0
+            self.leg = Leg("land_now", from_seq, 0, None, here, 0, here)
+            self._emit("leg", kind="land_now", from_seq=from_seq, to_seq=0, rule=0)
+        self._begin_landing(now, "land_now")
 
     def offer_table(self, table: Table | None, now: float) -> None:
         """A newly accepted table: in force at once on the ground, else at the next leg."""
@@ -199,23 +213,29 @@ class Flight(Procedures):
 
     def _brake_to_rest(self, now: float) -> None:
         """Land-now on a leg: follow the braking reference, then land where it rests."""
-        track, t, leg = self.track, self.ap.t, self.leg
-        assert track is not None and leg is not None
-        if not self.ap.in_guided:  # someone else has the autopilot: land at once
-            self._begin_landing(now, "land_now")
+        track, t, ap = self.track, self.ap.t, self.ap
+        assert track is not None
+        if ap.alive(now) and not t.armed:
+            self._braking = False
+            self._override(now, "disarmed in flight")
+            return
+        if not ap.in_guided:
+            self._braking = False
+            if ap.in_land:  # LAND already (a failsafe, or the pilot): let it land
+                self._begin_landing(now, "land_now")
+            else:  # someone else flies it: hands off, as on any leg
+                self._override(now, f"autopilot left the agent's mode (mode {t.custom_mode})")
             return
         self._follow(now)
-        if not track.done or t.position is None or self._end_clock is None:
-            return
-        assert t.position_clock is not None
-        near = distance_m(t.position, track.end) <= self.params["SWARM_ACC_RAD"]
-        if not near and t.position_clock - self._end_clock < SETTLE_S:
-            return
+        if now < self._brake_until:  # (no positions for long: land without resting first)
+            if not track.done or t.position is None or self._end_clock is None:
+                return
+            assert t.position_clock is not None
+            near = distance_m(t.position, track.end) <= self.params["SWARM_ACC_RAD"]
+            if not near and t.position_clock - self._end_clock < SETTLE_S:
+                return
         self._braking = False
-        # the way down is no planned leg: say so (table seq 0), so no corridor is judged
-        self.leg = Leg("land_now", leg.from_seq, 0, None, t.position, 0, t.position)
-        self._emit("leg", kind="land_now", from_seq=leg.from_seq, to_seq=0, rule=0)
-        self._begin_landing(now, "land_now")
+        self._land_here(now)
 
     def _at_end(self) -> bool:
         """Arrived: the reference rests at the end and the drone is there (or has tried to be

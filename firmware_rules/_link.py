@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import select
+import socket
 import time
 from collections.abc import Iterable
 
@@ -26,6 +27,7 @@ from firmware_rules._errors import LinkError
 
 COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 RECONNECT_S = 1.0  #: seconds between two attempts to reopen a dropped TCP link
+CONNECT_S = 0.5  #: longest one attempt may block the agent's loop
 log = logging.getLogger("firmware_rules.link")
 
 
@@ -77,11 +79,6 @@ class Link:
     def sysid(self, value: int) -> None:
         self.mav.srcSystem = value
 
-    @property
-    def down(self) -> bool:
-        """A TCP link that dropped and is not open again yet."""
-        return self._down_at is not None
-
     def _dropped(self) -> None:
         if self._down_at is None:
             log.warning("autopilot link %s closed; reconnecting", self.url)
@@ -94,12 +91,15 @@ class Link:
         if now - self._tried_at < RECONNECT_S:
             return
         self._tried_at = now
-        try:
-            self._conn.do_connect()
+        try:  # our own connect, bounded: pymavlink's blocks without a timeout
+            sock = socket.create_connection(self._conn.destination_addr, timeout=CONNECT_S)
         except OSError as exc:
             log.debug("reconnect to %s failed: %s", self.url, exc)
             return
-        self._conn.fd = self._conn.port.fileno()
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._conn.port = sock
+        self._conn.fd = sock.fileno()
         self._reset_parser()
         log.warning("autopilot link %s open again", self.url)
         self._down_at = None

@@ -44,7 +44,6 @@ ACCEPTED = M.MAV_RESULT_ACCEPTED
 RETRY_S = 1.0
 MODE_TRIES, ARM_TRIES, TAKEOFF_TRIES, LAND_TRIES = 10, 15, 5, 10
 ARMED_WAIT_S = 3.0  #: an accepted arm must show in HEARTBEAT within this, or is re-sent
-WAIT_SAY_S = 2.0  #: a launch waiting this long for the autopilot says what it waits for
 
 Emit = Callable[..., None]
 Notify = Callable[[int, str], None]
@@ -91,6 +90,7 @@ class Procedures:
         self._want_guided = False
         self._land_confirmed = False
         self._braking = False  #: land-now: braking along the leg before NAV_LAND
+        self._brake_until = math.inf  #: when braking gives up resting first (wall clock)
         self.track: Track | None = None  #: the reference on the leg flown (not the takeoff)
         self._clock_seen: float | None = None  #: autopilot clock of the last position used
         self._sent_clock = -math.inf  #: autopilot clock of the last setpoint sent
@@ -162,10 +162,11 @@ class Procedures:
     # ------------------------------------------------------------------------- launch
     def _waiting(self, now: float) -> None:
         ap = self.ap
-        missing = ap.not_ready()
+        missing = ap.not_ready(since=self._launched_at)
         if missing is not None:
-            if self._waiting_for != missing and now - self._launched_at >= WAIT_SAY_S:
-                self._waiting_for = missing  # said once per cause, not every tick
+            cause = missing.split(" (", 1)[0]
+            if self._waiting_for != cause:
+                self._waiting_for = cause  # said once per cause, not every tick
                 self._notify(M.MAV_SEVERITY_INFO, f"launch waits for {missing}")
             return
         fresh = ap.t.battery_at is not None and ap.t.battery_at > self._launched_at

@@ -127,12 +127,14 @@ MAX_CHUNKS = 6
 def statustext(
     severity: int, swarm_id: int, text: str, text_id: int = 0
 ) -> list[mavlink.MAVLink_message]:
-    """``text`` as STATUSTEXT chunks, cut on a character boundary (``text_id``: nonzero and
-    new for every multi-chunk text; a text that fits is one message with id 0)."""
-    body = f"swarm {swarm_id}: {text}".encode()
+    """``text`` as STATUSTEXT chunks, in printable ASCII (``?`` for anything else, so every
+    byte is a character, no chunk ends inside one and no NUL ends a text early); ``text_id``:
+    nonzero and new for every multi-chunk text; a text that fits is one message with id 0."""
+    raw = f"swarm {swarm_id}: {text}".encode("ascii", "replace")
+    body = bytes(b if 32 <= b < 127 else 63 for b in raw)
     limit = TEXT_BYTES * MAX_CHUNKS - 1
     if len(body) > limit:
-        body = body[: limit - 3].decode("utf-8", "ignore").encode() + b"..."
+        body = body[: limit - 3] + b"..."
     if len(body) <= TEXT_BYTES:
         return [M.MAVLink_statustext_message(severity, body, 0, 0)]
     chunks = [body[i : i + TEXT_BYTES] for i in range(0, len(body), TEXT_BYTES)]

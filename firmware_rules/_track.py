@@ -133,6 +133,14 @@ class Track:
         u, d = self.unit, self.length
         self.end = offset(self.start, north=u[0] * d, east=u[1] * d, up=u[2] * d)
 
+    def duration_left(self) -> float:
+        """Seconds the reference needs from where it is to the end, unhindered."""
+        if self.done:
+            return 0.0
+        steps = 100
+        ds = (self.length - self.s) / steps
+        return sum(ds / self.profile_speed(self.s + (i + 0.5) * ds) for i in range(steps))
+
     def profile_speed(self, s: float) -> float:
         """The reference's speed at along-track distance ``s``."""
         if s >= self.length:

@@ -11,15 +11,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
-from firmware_rules import AgentState
+from firmware_rules import STATUSTEXT_BYTES, AgentState
 from ocu.fleet.airframe import Airframe
 
 Message = Any
 Reached = Callable[[Airframe, int, float], None]  #: (airframe, table seq, time)
 Said = Callable[[Airframe, int, str], None]  #: (airframe, severity, text)
-TEXT_BYTES = 50  #: STATUSTEXT's text field
+CHUNK_WAIT_S = 2.0  #: a chunked text still incomplete this long after its first chunk is shown
 
 _INTS = {
     "SWARM_ID": "swarm_id",
@@ -44,38 +45,55 @@ def _name(raw: object) -> str:
     return text.split("\x00", 1)[0]
 
 
+@dataclass
+class _Chunks:
+    ident: int
+    severity: int
+    since: float
+    parts: list[str]
+
+
 class AgentDecoder:
     """Updates :class:`Airframe.agent` from agent messages; calls back on reached waypoints."""
 
     def __init__(self, *, reached: Reached | None = None, said: Said | None = None) -> None:
         self._reached = reached
         self._said = said
-        #: sysid -> (text id, chunks so far) of a text arriving in chunks
-        self._chunks: dict[int, tuple[int, list[str]]] = {}
+        #: sysid -> the text arriving in chunks
+        self._chunks: dict[int, _Chunks] = {}
 
-    def _text(self, af: Airframe, msg: Message) -> None:
+    def _text(self, af: Airframe, msg: Message, now: float) -> None:
         assert self._said is not None
+        held = self._chunks.get(af.sysid)
         text = _name(msg.text)
         ident = int(getattr(msg, "id", 0) or 0)
         if ident == 0:
             self._said(af, int(msg.severity), text)
             return
         seq = int(getattr(msg, "chunk_seq", 0) or 0)
-        held = self._chunks.get(af.sysid)
-        if held is None or held[0] != ident or seq != len(held[1]):
-            if held is not None and held[1]:  # a text cut off by a lost chunk: say what came
-                self._said(af, int(msg.severity), "".join(held[1]) + " [...]")
-            held = (ident, []) if seq == 0 else (ident, ["[...] "])
-        held[1].append(text)
-        if len(text.encode()) < TEXT_BYTES:
-            self._chunks.pop(af.sysid, None)
-            self._said(af, int(msg.severity), "".join(held[1]))
-        else:
+        if held is not None and held.ident == ident and seq < len(held.parts):
+            return  # a chunk heard twice (two links to the same drone)
+        if held is None or held.ident != ident or seq != len(held.parts):
+            if held is not None:
+                self._flush(af)
+            held = _Chunks(ident, int(msg.severity), now, [] if seq == 0 else ["[...] "])
             self._chunks[af.sysid] = held
+        held.parts.append(text)
+        if len(text) < STATUSTEXT_BYTES:  # the agent sends ASCII: one byte per character
+            self._chunks.pop(af.sysid, None)
+            self._said(af, held.severity, "".join(held.parts))
+
+    def _flush(self, af: Airframe) -> None:
+        held = self._chunks.pop(af.sysid, None)
+        if held is not None and held.parts and self._said is not None:
+            self._said(af, held.severity, "".join(held.parts) + " [...]")
 
     def __call__(self, af: Airframe, msg: Message, now: float) -> None:
         a = af.agent
         a.last_seen = now
+        held = self._chunks.get(af.sysid)
+        if held is not None and now - held.since > CHUNK_WAIT_S:
+            self._flush(af)  # its last chunk never came (the agent's heartbeats do): say what did
         mtype = msg.get_type()
         if mtype == "HEARTBEAT":
             try:
@@ -101,4 +119,4 @@ class AgentDecoder:
             if self._reached is not None:
                 self._reached(af, int(msg.seq), now)
         elif mtype == "STATUSTEXT" and self._said is not None:
-            self._text(af, msg)
+            self._text(af, msg, now)

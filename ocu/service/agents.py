@@ -9,7 +9,9 @@ has never heard to the autopilot itself, so to a drone without a live agent the 
 would make the autopilot LAND, a table upload would replace the autopilot's own mission,
 MISSION_START would put it in AUTO and return-now in RTL — while the OCU waited for an agent
 that never answers. If the autopilot answers a command meant for the agent anyway (the agent
-fell silent in between), the error says what the autopilot did.
+fell silent in between), the error says what the autopilot did. One exception, deliberate and
+said so: land-now for an armed airframe whose agent is silent goes to the autopilot itself
+(NAV_LAND where it is; a drone whose agent died hovers in GUIDED in everyone's way).
 """
 
 from __future__ import annotations
@@ -79,11 +81,16 @@ class AgentLink:
             raise AgentSilent(f"{who} is not heard: nothing was sent")
         silent = time.time() - af.agent.last_seen
         if af.agent.last_seen <= 0.0 or silent > self.fleet.lost_after_s:
-            since = "never heard" if af.agent.last_seen <= 0.0 else f"silent for {silent:.0f} s"
+            since = (
+                "has never been heard"
+                if af.agent.last_seen <= 0.0
+                else f"silent for {silent:.0f} s"
+            )
             raise AgentSilent(
-                f"{who}: its onboard agent (component {AGENT}) is {since}, so nothing was "
-                "sent (ArduPilot would carry out a message for a silent component itself); "
-                "restart the agent, or fly the airframe from its autopilot"
+                f"{who}: its onboard agent (component {AGENT}) {since}, so nothing was sent "
+                "(ArduPilot would carry out a message for a silent component itself); restart "
+                "the agent on its companion computer — land-now still reaches an armed airframe "
+                "through its autopilot"
             )
 
     def push_table(self, sysid: int) -> float:
@@ -93,8 +100,9 @@ class AgentLink:
         with self._push_lock(sysid):
             return push_and_verify(self.hub, sysid, AGENT, self._table_items())
 
-    def prepare(self, drone: int) -> float:
-        """Give the agent of ``drone`` its identity (parameters) and the table, verified."""
+    def prepare(self, drone: int, *, quiet: bool = False) -> float:
+        """Give the agent of ``drone`` its identity (parameters) and the table, verified
+        (``quiet``: an early try, retried at launch; a failure raises no alarm)."""
         plan = self.planbook.mission.plan
         cell, swarm_id = plan.cell_of(drone)
         sysid = self._sysid_of(drone)
@@ -114,6 +122,8 @@ class AgentLink:
                 set_param(self.hub, sysid, AGENT, name, float(value))
             self.push_table(sysid)
         except (CommandError, MissionPushError, CommandRefused) as exc:
+            if quiet:
+                raise
             self.events.emit(
                 "alarm",
                 "prepare_failed",
@@ -158,6 +168,9 @@ class AgentLink:
         try:
             self.require_agent(sysid, drone)
         except AgentSilent as exc:
+            af = self.fleet.get(sysid)
+            if command == mavlink.MAV_CMD_NAV_LAND and af is not None and af.armed and not af.lost:
+                return self._land_by_autopilot(drone, sysid, rec.id)
             self.db.finish_command(rec.id, "failed", str(exc))
             raise
         autopilot = self.hub.waiter(sysid, AUTOPILOT, "COMMAND_ACK")
@@ -182,6 +195,27 @@ class AgentLink:
             drone=drone,
             sysid=sysid,
         )
+        return name
+
+    def _land_by_autopilot(self, drone: int, sysid: int, row: int) -> str:
+        """Land-now with the agent silent: NAV_LAND to the autopilot itself, said plainly."""
+        who = f"drone {drone} (airframe {sysid})"
+        try:
+            result = command_long(self.hub, sysid, AUTOPILOT, mavlink.MAV_CMD_NAV_LAND)
+        except CommandError as exc:
+            self.db.finish_command(row, "failed", f"agent silent; autopilot: {exc}")
+            raise CommandRefused(f"{who}: agent silent, and the autopilot: {exc}") from None
+        name = result_name(result)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            self.db.finish_command(row, "failed", f"agent silent; autopilot answered {name}")
+            raise CommandRefused(f"{who}: agent silent, and the autopilot answered {name}")
+        self.db.finish_command(row, "accepted", f"{name} by the autopilot (agent silent)")
+        self.events.emit(
+            "alarm", "land_now",
+            f"{who}: its agent is silent, so its autopilot was told to LAND where it is "
+            "(the way down is on no certified path)",
+            drone=drone, sysid=sysid,
+        )  # fmt: skip
         return name
 
     def _autopilot_did(self, waiter: Any, sysid: int, command: int) -> str | None:

@@ -185,7 +185,7 @@ class Controller:
 
     def _prepare_quietly(self, drone: int) -> None:
         try:
-            self.agents.prepare(drone)
+            self.agents.prepare(drone, quiet=True)
         except OcuError as exc:
             log.info("early preparation of drone %d failed (%s); retried at launch", drone, exc)
         except Exception:

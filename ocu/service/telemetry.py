@@ -5,9 +5,11 @@ HEARTBEAT until a client asks (the stand-in does the same). The OCU asks every a
 for the messages it needs — positions for the map and the live safety monitor, GPS, battery,
 landed state — with SET_MESSAGE_INTERVAL on its own link (ArduPilot keeps intervals per link,
 so the onboard agent's requests on its link do not serve the OCU). It asks again whenever a
-message goes stale (an autopilot reboot forgets every interval), at most once per
-``ASK_EVERY_S`` per airframe and message. Intervals are in the autopilot's time (simulated
-seconds on a sped-up simulator).
+message goes stale (an autopilot reboot forgets every interval): after ``ASK_EVERY_S``, then
+backing off (doubling, up to ``ASK_MAX_S``) while it still does not come — an autopilot without
+a battery monitor never sends BATTERY_STATUS, and a radio shared by a swarm should not carry
+the same request every few seconds. Intervals are in the autopilot's time (simulated seconds
+on a sped-up simulator).
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 
 M = mavlink
-ASK_EVERY_S = 3.0  #: wall seconds between two asks for one message of one airframe
+ASK_EVERY_S = 3.0  #: wall seconds between the first two asks for one message of one airframe
+ASK_MAX_S = 60.0  #: ... doubling up to this while the message still does not come
 STALE_S = 3.0  #: a message not heard for this many wall seconds is asked for again
 
 #: what the OCU needs from every autopilot: message id -> interval (s of autopilot time)
@@ -45,7 +48,8 @@ class TelemetryRates:
         self.hub, self.fleet = hub, fleet
         self.streams = dict(streams)
         self._clock = clock
-        self._asked: dict[tuple[int, int], float] = {}  #: (sysid, msgid) -> when
+        #: (sysid, msgid) -> (when last asked, the wait before asking again)
+        self._asked: dict[tuple[int, int], tuple[float, float]] = {}
 
     def tick(self) -> int:
         """Ask for every stale stream; returns how many requests were sent."""
@@ -55,13 +59,15 @@ class TelemetryRates:
             if af.lost:
                 continue
             for msgid, interval in self.streams.items():
+                key = (af.sysid, msgid)
                 heard = af.seen.get(msgid)
                 if heard is not None and now - heard < STALE_S:
+                    self._asked.pop(key, None)  # it comes: ask at once when it stops
                     continue
-                key = (af.sysid, msgid)
-                if now - self._asked.get(key, -math.inf) < ASK_EVERY_S:
+                asked, wait = self._asked.get(key, (-math.inf, ASK_EVERY_S / 2))
+                if now - asked < wait:
                     continue
-                self._asked[key] = now
+                self._asked[key] = (now, min(2.0 * wait, ASK_MAX_S))
                 self.hub.send(
                     self.hub.encode(
                         "command_long", af.sysid, M.MAV_COMP_ID_AUTOPILOT1,

@@ -18,6 +18,7 @@ import pytest
 from ocu import ardupilot
 
 HERE = Path(__file__).parent
+TRIO = HERE.parents[1] / "configs" / "trio.toml"  #: three drones, 150 m radius (ArduCopter's site)
 #: simulated seconds per wall second: 5 is what stays reliable here with four instances, the
 #: OCU and four agents on two cores (ArduCopter's README: measure before going higher)
 SPEEDUP = float(os.environ.get("ARDUPILOT_SPEEDUP", "5"))

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
@@ -15,9 +14,10 @@ from ocu.config import load_mission
 from ocu.planning.plan import build_plan
 from ocu.planning.waypoint_table import WaypointTable, waypoint_table
 from tests.ardupilot.ap_stack import Stack, ocu_on
-from tests.ardupilot.conftest import arducopters
+from tests.ardupilot.conftest import TRIO, arducopters
 
-TRIO = Path(__file__).resolve().parents[2] / "configs" / "trio.toml"
+#: the fixture flies longer than one test's default timeout (its waits are bounded)
+pytestmark = pytest.mark.timeout(900)
 #: the battery, in the simulator and as the agent reads it: enough for one round of the trio
 #: mission with the reserve, not two (ArduCopter SITL's default one sends it home at once)
 #: (measured here: a round of the trio mission takes 1.28 Ah, the way home 0.44 Ah; the

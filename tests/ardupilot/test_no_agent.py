@@ -7,18 +7,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as M
 
 from ocu.config import load_mission
+from ocu.link.command import command_long
 from ocu.link.hub import LinkHub
 from ocu.link.mission import download
 from ocu.planning.plan import build_plan
 from tests.ardupilot.ap_stack import Stack, ocu_on
-from tests.ardupilot.conftest import arducopters
+from tests.ardupilot.conftest import TRIO, arducopters
 
-TRIO = Path(__file__).resolve().parents[2] / "configs" / "trio.toml"
+#: the fixture flies longer than one test's default timeout (its waits are bounded)
+pytestmark = pytest.mark.timeout(900)
 STABILIZE = 0
 
 
@@ -41,11 +43,11 @@ def test_commands_for_a_silent_agent_are_refused_and_the_autopilot_left_alone(
     for path in ("/api/commands/land-now", "/api/commands/return-now", "/api/commands/stop"):
         r = lone.post(path, {"drones": [0]})
         result = r.json()["results"]["0"]
-        assert result.startswith("failed") and "never heard" in result, (path, result)
+        assert result.startswith("failed") and "never been heard" in result, (path, result)
     r = lone.post("/api/commands/launch", {"drones": [0]})
     assert r.status_code == 200, r.text
     lone.wait("the launch to fail", lambda: lone.events("launch_failed"), 30)
-    assert "never heard" in lone.events("launch_failed")[-1]["message"]
+    assert "never been heard" in lone.events("launch_failed")[-1]["message"]
     time.sleep(1.0)  # what the autopilot would have done takes effect at once: look again
     af = lone.airframe(1)
     assert af is not None and af["mode"] == "STABILIZE" and not af["armed"], af
@@ -55,5 +57,38 @@ def test_commands_for_a_silent_agent_are_refused_and_the_autopilot_left_alone(
         while 1 not in hub.systems() and time.monotonic() < deadline:
             time.sleep(0.1)
         assert len(download(hub, 1, 1)) <= 1  # its own mission: home at most, nothing uploaded
+    finally:
+        hub.close()
+
+
+def test_land_now_for_an_armed_drone_without_its_agent_goes_to_the_autopilot(
+    lone: Stack,
+) -> None:
+    """A drone whose agent died hovers in everyone's way: land-now is the one command the OCU
+    then sends to the autopilot itself (NAV_LAND), and it says so."""
+    hub = LinkHub([lone.instances[0].url(1)], sysid=254).start()  # a pilot's ground station
+    try:
+        lone.wait("the link", lambda: 1 in hub.systems(), 30)
+        guided = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 0)
+
+        def flying() -> bool:
+            for cmd, params in (
+                (M.MAV_CMD_DO_SET_MODE, guided),
+                (M.MAV_CMD_COMPONENT_ARM_DISARM, (1,)),
+                (M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 10)),
+            ):
+                if command_long(hub, 1, 1, cmd, tuple(map(float, params))) != 0:
+                    return False  # the EKF is not ready yet: try again
+            return True
+
+        lone.wait("the drone in the air (the EKF ready first)", flying, 120)
+        lone.wait("above 5 m", lambda: (lone.airframe(1) or {}).get("alt_rel_m", 0) > 5.0, 60)
+        r = lone.post("/api/commands/land-now", {"drones": [0]})
+        assert r.json()["results"]["0"] == "MAV_RESULT_ACCEPTED", r.text
+        lone.wait(
+            "the autopilot in LAND", lambda: (lone.airframe(1) or {}).get("mode") == "LAND", 30
+        )
+        said = [e["message"] for e in lone.events("land_now")]
+        assert any("its agent is silent" in m for m in said), said
     finally:
         hub.close()

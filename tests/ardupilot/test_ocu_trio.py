@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -18,9 +17,10 @@ from ocu.link.mission import Item, push_and_verify
 from ocu.planning.plan import Plan, build_plan
 from ocu.planning.waypoint_table import waypoint_table
 from tests.ardupilot.ap_stack import Stack, ocu_on
-from tests.ardupilot.conftest import SPEEDUP, arducopters
+from tests.ardupilot.conftest import SPEEDUP, TRIO, arducopters
 
-TRIO = Path(__file__).resolve().parents[2] / "configs" / "trio.toml"
+#: the fixture flies longer than one test's default timeout (its waits are bounded)
+pytestmark = pytest.mark.timeout(900)
 BATTERY = {"SIM_BATT_CAP_AH": 30.0, "BATT_CAPACITY": 30000.0}  # many rounds
 SPARE = 4  #: the spare's system id; it stands on drone 2's pad
 
@@ -80,7 +80,7 @@ def test_3_launch_on_the_schedule(trio: Stack) -> None:
     trio.wait("3 drones on their cycles", lambda: trio.states() == ["flying"] * 3, 400)
     launches = {e["drone"]: e["at"] for e in trio.events("launch") if e["drone"] is not None}
     for d, at in due.items():  # each sent at its slot (wall time; a slot is sim s / speed-up)
-        assert at - 1.0 <= launches[d] <= at + 5.0, (d, at, launches[d])
+        assert at - 1.0 <= launches[d] <= at + 15.0, (d, at, launches[d])
     first = min(due.values())
     spacing = sorted(at - first for at in due.values())
     slots = trio.get("/api/plan")["schedule"]

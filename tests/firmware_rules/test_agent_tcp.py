@@ -66,7 +66,7 @@ def test_tcp_agent_reconnects_and_stops_on_sigterm_with_its_autopilot_gone(
         time.sleep(1.0)  # it is trying to reconnect now
         agent.proc.send_signal(signal.SIGTERM)
         try:
-            rc = agent.proc.wait(timeout=10.0)
+            rc = agent.proc.wait(timeout=5.0)
         except Exception:
             raise AssertionError("the agent ignored SIGTERM with its tcp autopilot gone") from None
         assert rc == 0, (tmp_path / "agent.err").read_text()

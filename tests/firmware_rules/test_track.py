@@ -136,18 +136,16 @@ def test_braking_rests_on_the_line_within_the_limits(
         clock += dt
     v0, s0, planned = track.speed, track.s, track.length
     track.brake()
-    # it rests as soon as its limits allow: one stopping distance on, or the end if nearer
-    assert math.isclose(
-        track.length, min(planned, s0 + track.stopping_distance(v0)), abs_tol=1e-6
-    )
-    assert track.stopping_distance(v0) <= v0 * v0 / (2 * lim.accel) + math.sqrt(v0**3 / lim.jerk)
+    assert track.length <= planned + 1e-9
+    remaining = planned - s0
     last = track.speed
     steps = 0
     while not track.done:
         sp = track.advance(clock, drone)
         drone = sp.position
         assert track.cross_track(sp.position) < 1e-3  # still on the planned segment
-        assert track.speed <= max(last, MIN_SPEED) + 1e-6  # it only slows down
+        assert track.speed <= max(last, MIN_SPEED) + 1e-6  # it only slows down ...
+        assert last - track.speed <= lim.accel * dt * 1.1 + MIN_SPEED + 1e-6  # ... within limits
         last = track.speed
         clock += dt
         steps += 1
@@ -156,3 +154,9 @@ def test_braking_rests_on_the_line_within_the_limits(
     assert rest.velocity_ned == (0.0, 0.0, 0.0)
     assert distance_m(rest.position, track.end) < 1e-3
     assert track.progress(track.end) <= planned + 1e-6
+    # it rested no later than a stop at the acceleration limit alone would (jerk aside: the
+    # square root and cube root limits meet), and short of the planned end when there was room
+    shed = (track.length - s0) - max(v0 * v0 / (2 * lim.accel), math.sqrt(v0**3 / lim.jerk))
+    assert shed <= 1e-6
+    if remaining > 2 * max(v0 * v0 / lim.accel, math.sqrt(v0**3 / lim.jerk)) + 1e-3:
+        assert track.length < planned - 1e-3, "it did not brake: it flew on to the planned end"
