@@ -23,7 +23,6 @@ import select
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -692,10 +691,10 @@ def _reboot_standin(control_port: int) -> None:
 
 
 @pytest.fixture(scope="module")
-def runs() -> Iterator[dict[str, Observation]]:
+def runs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Observation]]:
     """The client script against ArduCopter ("ardupilot") and the stand-in ("sitl"), in
     parallel (a thread each)."""
-    work = Path(tempfile.mkdtemp(prefix="parity-"))
+    work = tmp_path_factory.mktemp("parity")
     idx = ardupilot.free_instances(1, start=20)
     inst = ardupilot.start_instances([(LAT0, LON0)], work, speedup=SPEEDUP, first_instance=idx)
     proc, rec = _start_standin(work)
