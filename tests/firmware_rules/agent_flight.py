@@ -4,7 +4,6 @@ their own flight logs."""
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,14 +36,6 @@ def positions(heard: Sequence[Heard]) -> list[Sample]:
         for h in heard
         if h.msg.get_type() == "GLOBAL_POSITION_INT" and h.msg.get_srcComponent() == 1
         and h.msg.lat != 0
-    ]  # fmt: skip
-
-
-def targets(heard: Sequence[Heard]) -> list[Sample]:
-    return [
-        Sample(h.t, h.msg.lat_int * 1e-7, h.msg.lon_int * 1e-7, float(h.msg.alt))
-        for h in heard
-        if h.msg.get_type() == "POSITION_TARGET_GLOBAL_INT" and h.msg.get_srcComponent() == 1
     ]  # fmt: skip
 
 
@@ -81,12 +72,3 @@ def visits(
 def is_subsequence(part: Sequence[int], whole: Sequence[int]) -> bool:
     it = iter(whole)
     return all(x in it for x in part)
-
-
-def target_changes(tg: Sequence[Sample]) -> list[tuple[Sample, Sample]]:
-    """Consecutive distinct targets (old, new) the autopilot reported."""
-    out = []
-    for a, b in itertools.pairwise(tg):
-        if dist((a.lat, a.lon, a.alt), (b.lat, b.lon, b.alt)) > 0.5:
-            out.append((a, b))
-    return out

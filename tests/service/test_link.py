@@ -14,11 +14,15 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.demo import free_block, free_udp_ports
+from ocu.fleet.airframe import Airframe
+from ocu.fleet.fleet import Fleet
 from ocu.link.command import CommandError, command_long, result_name
 from ocu.link.endpoint import Endpoint
 from ocu.link.hub import LinkHub
 from ocu.link.mission import Item, MissionPushError, download, push_and_verify
+from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
 from sitl import Swarm
+from tests.service.ocu_process import wait_for
 
 KEY = bytes(range(32))
 
@@ -49,6 +53,15 @@ def swarm_and_hub(tmp_path: Path) -> Iterator[tuple[Swarm, LinkHub, Path]]:
 
 def test_one_endpoint_serves_every_vehicle(swarm_and_hub: tuple[Swarm, LinkHub, Path]) -> None:
     _, hub, tlog = swarm_and_hub
+    fleet = Fleet(lost_after_s=60.0)
+    hub.add_listener(fleet.handle)
+    rates = TelemetryRates(hub=hub, fleet=fleet, streams=STATUS_STREAMS)
+
+    def positions() -> bool:  # streamed only because we ask, as the OCU does
+        rates.tick()
+        return all((fleet.get(s) or Airframe(s, 0.0)).lat is not None for s in (1, 2, 3))
+
+    wait_for("positions from every vehicle", positions, 20.0)
     items = [
         Item(seq=i, lat=40.0 + i * 1e-5, lon=-74.0 + i * 2e-5, alt=30.0 + i) for i in range(25)
     ]

@@ -27,6 +27,7 @@ from ocu.planning.plan import Plan, build_plan
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.service.events import EventLog
 from ocu.service.safety import SafetyWatch
+from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
 from ocu.store import Database
 from sitl import Swarm
 from tests.service.ocu_process import OcuProcess, free_udp_port, wait_for
@@ -275,18 +276,23 @@ def test_two_sitl_vehicles_taking_off_side_by_side_raise_a_separation_alarm(
     (out,) = free_udp_ports(1)
     base = free_block(10)
     homes = [_latlon(plan, 0.0, 30.0), _latlon(plan, 3.0, 30.0)]
-    cfg = {"vehicle": [{"home": [lat, lon, 0.0]} for lat, lon in homes]}
+    # (a quick EKF start: this is about the monitor, not the autopilot's start-up)
+    fast = {"gps_fix_delay": 1.0, "ekf_origin_delay": 1.5, "ekf_delay": 2.0}
+    cfg = {"defaults": fast, "vehicle": [{"home": [lat, lon, 0.0]} for lat, lon in homes]}
     feed = _Feed(plan, tmp_path / "ocu.sqlite")
     with Swarm(config=cfg, base_port=base, speedup=5.0, out=[f"127.0.0.1:{out}"]):
         hub = LinkHub([f"udpin:127.0.0.1:{out}"]).start()
         hub.add_listener(feed.fleet.handle)
+        rates = TelemetryRates(hub=hub, fleet=feed.fleet, streams=STATUS_STREAMS)
+
+        def fixed() -> bool:  # the telemetry comes because it is asked for, as in the OCU
+            rates.tick()
+            airframes = feed.fleet.airframes.values()
+            return len(airframes) == 2 and all(af.gps_fix >= 3 for af in airframes)
+
         try:
             wait_for("both vehicles", lambda: len(hub.systems()) >= 2, 10.0)
-            wait_for(
-                "a 3-D fix on both",
-                lambda: all((af.gps_fix >= 3) for af in feed.fleet.airframes.values()),
-                15.0,
-            )
+            wait_for("a 3-D fix on both", fixed, 15.0)
             for sysid in (1, 2):
                 guided = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
                 assert command_long(hub, sysid, 1, mavlink.MAV_CMD_DO_SET_MODE, guided) == 0

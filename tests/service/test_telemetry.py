@@ -4,6 +4,7 @@ In-process over real UDP: a real link hub and fleet, an autopilot played by a py
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from typing import Any
 
@@ -27,15 +28,13 @@ class Rig:
         self.rates = TelemetryRates(
             hub=self.hub, fleet=self.fleet, streams=STATUS_STREAMS, clock=lambda: self.clock[0]
         )
-        self.vehicle: Any = mavutil.mavlink_connection(
-            f"udpout:127.0.0.1:{port}", source_system=3
-        )
+        self.vehicle: Any = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=3)
         self.vehicle.mav = mavlink.MAVLink(self.vehicle, srcSystem=3, srcComponent=1)
 
     def asks(self) -> dict[int, float]:
         """Every SET_MESSAGE_INTERVAL the vehicle got since the last call: msgid -> interval."""
         out: dict[int, float] = {}
-        while (m := self.vehicle.recv_match(type="COMMAND_LONG", blocking=True, timeout=0.3)):
+        while m := self.vehicle.recv_match(type="COMMAND_LONG", blocking=True, timeout=0.3):
             assert m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and m.target_system == 3
             assert m.target_component == mavlink.MAV_COMP_ID_AUTOPILOT1
             out[int(m.param1)] = m.param2
@@ -90,7 +89,7 @@ def test_a_stream_that_never_comes_is_asked_for_less_and_less_often(rig: Rig) ->
         if rig.rates.tick():
             times.append(rig.clock[0])
         rig.clock[0] += 1.0
-    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(times)]
     assert gaps[0] == pytest.approx(ASK_EVERY_S, abs=1.0)
-    assert all(b >= a for a, b in zip(gaps, gaps[1:], strict=False))  # never more often
+    assert all(b >= a for a, b in itertools.pairwise(gaps))  # never more often
     assert max(gaps) == pytest.approx(ASK_MAX_S, abs=1.0)
