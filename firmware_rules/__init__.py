@@ -41,6 +41,7 @@ from firmware_rules._rules import (
 from firmware_rules._signing import advance as advance_signing
 from firmware_rules._signing import check_signatures, load_signing_key, signing_now
 from firmware_rules._state import AgentState
+from firmware_rules._table import Item as TableItem
 from firmware_rules._table import Layout, Table, table_crc
 from firmware_rules._waypoint import Level, Waypoint, maintenance
 
@@ -66,6 +67,7 @@ __all__ = [
     "Status",
     "Step",
     "Table",
+    "TableItem",
     "Waypoint",
     "advance_signing",
     "another_round",

@@ -297,7 +297,7 @@ class Flight(Procedures):
         """Start the leg rules 1-5 choose from waypoint ``at`` (a leg boundary)."""
         layout = self.layout
         assert layout is not None
-        self._adopt_pending()
+        self._adopt_pending(at)
         step = next_step(
             drone_id=layout.drone_id, at=at, k=layout.k, n=layout.n, another_round=another
         )
@@ -335,15 +335,26 @@ class Flight(Procedures):
         self.ap.setpoint(self.track.setpoint(), now)
         self._sent_clock = self.ap.t.position_clock or -math.inf
 
-    def _adopt_pending(self) -> None:
+    def _adopt_pending(self, at: Waypoint) -> None:
+        """A pending table comes into force at this leg boundary (waypoint ``at``), unless it
+        moves ``at`` itself: the next leg would then start where the drone is not, and it
+        would hop from the old place to the new one on no leg of either table. It stays on the
+        table it flies one more leg (the edit moves one vertex, never the next one too)."""
         table, layout = self.pending, self.layout
         if table is None or layout is None:
             return
-        self.pending = None
         problem = layout.table_problem(table)
         if problem is not None:
+            self.pending = None
             self._notify(M.MAV_SEVERITY_WARNING, f"new table not adopted: {problem}")
             return
+        if self.table is not None:
+            seq = layout.seq(at)
+            moved = distance_m(self.table.position(seq), table.position(seq))
+            if moved > self.params["SWARM_ACC_RAD"]:
+                self._emit("table_deferred", seq=seq, moved_m=round(moved, 2))
+                return
+        self.pending = None
         self.table = table
         self._emit("table_adopted", crc=table.crc)
 

@@ -21,8 +21,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from firmware_rules import TableItem as AgentItem
+from firmware_rules import table_crc
 from ocu.planning.plan import Plan
+
+FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT  #: every item's frame on the wire
+NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,6 +57,18 @@ class WaypointTable:
 
     def pad_seq(self, drone: int) -> int:
         return 1 + 2 * self.vertices + drone
+
+    @property
+    def crc(self) -> int:
+        """The CRC-32 the onboard agent reports for this table once it holds it (TABLE_CRC):
+        over the items as they travel (MISSION_ITEM_INT, frame 6, lat/lon in 1e-7 degrees)."""
+        return table_crc(
+            tuple(
+                AgentItem(it.seq, FRAME, NAV_WAYPOINT, round(it.lat * 1e7), round(it.lon * 1e7),
+                          float(it.alt))
+                for it in self.items
+            )
+        )  # fmt: skip
 
 
 def waypoint_table(plan: Plan) -> WaypointTable:

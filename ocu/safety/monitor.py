@@ -8,7 +8,11 @@ Fed one position at a time (each GLOBAL_POSITION_INT of an airborne drone), it k
 - for every pair within reach, its current distance and the smallest distance it ever had;
 - the overall all-time minimum, with its pair and time;
 - each drone's cross-track error: the 3-D distance to the path of the leg its agent reports
-  (``leg_from`` -> ``leg_to``, waypoint-table seqs), and corridor alarms.
+  (``leg_from`` -> ``leg_to``, waypoint-table seqs), and corridor alarms. The leg is read in the
+  table the agent reports it flies (``table_crc``: after an edit, a drone keeps the old table
+  until a leg boundary, and longer where it stands on the vertex that moved); the last few
+  plan versions are kept for that. Without a CRC, a drone keeps the table of the plan in force
+  when its leg began.
 
 Alarms have hysteresis: a separation alarm fires below ``separation_m`` and clears above
 ``separation_m·(1 + hysteresis)``; a corridor alarm fires above ``corridor_m`` and clears below
@@ -25,12 +29,14 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from ocu.planning.plan import Plan
+from ocu.planning.waypoint_table import waypoint_table
 from ocu.safety.projection import Projection
 from ocu.safety.route import Route, Routes
 
 Pair = tuple[int, int]
 Vec = tuple[float, float, float]
 
+VERSIONS = 4  #: plan versions (tables) kept to judge drones that still fly an older one
 _NEIGHBOURS = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)]
 
 
@@ -96,6 +102,11 @@ class Monitor:
         self.cell_m = self.reach_m
         self.routes = Routes.of(plan)
         self.projection = Projection.fit(plan.frame, self.routes.points)
+        versions = getattr(self, "_versions", {})
+        versions[waypoint_table(plan).crc] = self.routes
+        while len(versions) > VERSIONS:
+            del versions[next(iter(versions))]  # the oldest
+        self._versions: dict[int, Routes] = versions
 
     def replan(self, plan: Plan) -> None:
         """A new or edited plan. Same frame: positions and pair figures carry over, and a drone
@@ -129,11 +140,15 @@ class Monitor:
         leg_from: int | None = None,
         leg_to: int | None = None,
         leg_rule: int | None = None,
+        table_crc: int | None = None,
         now: float = 0.0,
     ) -> list[Alarm]:
         """One position of one airborne drone (relative altitude); returns alarm transitions."""
         p = self.projection.to_enu(lat, lon, alt)
-        return self.update_enu(key, p, leg_from=leg_from, leg_to=leg_to, leg_rule=leg_rule, now=now)
+        return self.update_enu(
+            key, p, leg_from=leg_from, leg_to=leg_to, leg_rule=leg_rule, table_crc=table_crc,
+            now=now,
+        )  # fmt: skip
 
     def update_enu(
         self,
@@ -143,6 +158,7 @@ class Monitor:
         leg_from: int | None = None,
         leg_to: int | None = None,
         leg_rule: int | None = None,
+        table_crc: int | None = None,
         now: float = 0.0,
     ) -> list[Alarm]:
         """:meth:`update` with the position already in the plan's ENU frame."""
@@ -151,7 +167,7 @@ class Monitor:
         self._pos[key] = p
         self._place(key, p)
         self._separation(key, p, now, out)
-        self._cross_track(key, p, (leg_from, leg_to), leg_rule, now, out)
+        self._cross_track(key, p, (leg_from, leg_to), leg_rule, table_crc, now, out)
         return out
 
     def remove(self, key: int, *, now: float = 0.0, why: str = "no longer airborne") -> list[Alarm]:
@@ -248,13 +264,18 @@ class Monitor:
         p: Vec,
         leg: tuple[int | None, int | None],
         rule: int | None,
+        table_crc: int | None,
         now: float,
         out: list[Alarm],
     ) -> None:
         self._leg[key] = leg
         routes = self.routes
         held = self._held.get(key)
-        if held is not None:
+        flown = self._versions.get(table_crc) if table_crc is not None else None
+        if flown is not None:  # the table the agent says it flies
+            routes = flown
+            self._held.pop(key, None)
+        elif held is not None:
             if held[0] == leg:
                 routes = held[1]
             else:

@@ -81,7 +81,8 @@ class SafetyWatch:
             with self._lock:
                 alarms = self.monitor.update(
                     af.sysid, af.lat, af.lon, af.alt_rel_m,
-                    leg_from=a.leg_from, leg_to=a.leg_to, leg_rule=a.leg_rule, now=now,
+                    leg_from=a.leg_from, leg_to=a.leg_to, leg_rule=a.leg_rule,
+                    table_crc=a.table_crc, now=now,
                 )  # fmt: skip
             self._emit(alarms)
 

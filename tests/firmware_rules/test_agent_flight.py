@@ -168,10 +168,15 @@ def test_a_table_pushed_mid_leg_is_adopted_at_the_next_leg_boundary(flown: Flown
     assert leg["target"][:2] == pytest.approx([old_p.lat, old_p.lon], abs=1e-7)
     events = agent.events()
     i = next(k for k, e in enumerate(events) if e["event"] == "leg" and e == leg)
-    after = [
-        e["event"] for e in events[i + 1 :] if e["event"] in ("arrived", "table_adopted", "leg")
-    ]
-    assert after[:3] == ["arrived", "table_adopted", "leg"]  # flew to the old point first
+    kinds = ("arrived", "table_adopted", "table_deferred", "leg")
+    after = [e for e in events[i + 1 :] if e["event"] in kinds]
+    # it flew to the old point first; standing on the vertex that moved, it kept the old table
+    # one more leg (adopting there would hop it to the new point on no leg), then adopted it
+    assert [e["event"] for e in after[:5]] == [
+        "arrived", "table_deferred", "leg", "arrived", "table_adopted",
+    ]  # fmt: skip
+    assert after[1]["seq"] == seq and after[1]["moved_m"] > 8.0
+    assert after[2]["start"][:2] == pytest.approx([old_p.lat, old_p.lon], abs=1e-7)
     legs_to = [e for e in events[i + 1 :] if e["event"] == "leg" and e["to_seq"] == seq]
     assert legs_to and all(
         e["target"][:2] == pytest.approx([new_p.lat, new_p.lon], abs=1e-7) for e in legs_to
@@ -229,35 +234,14 @@ def test_the_flown_track_stays_on_the_planned_legs(flown: Flown) -> None:
     within the mission's corridor of one of the drone's planned legs, old table or new."""
     corridor = mission().corridor_m
     for i in range(3):
-        hop = _hop(flown, i)
         pad = flown.old.items[flown.old.pad_seq(i)]
         low = flown.old.items[flown.old.low_seq(0, i)].alt - pad.alt
         legs = _planned_legs(flown.old, i) + _planned_legs(flown.new, i)
-        seen = [
-            _local(p.lat, p.lon, p.alt, (pad.lat, pad.lon))
-            for p in positions(flown.heard[i])
-            if not hop[0] <= p.t <= hop[1]
-        ]
+        seen = [_local(p.lat, p.lon, p.alt, (pad.lat, pad.lon)) for p in positions(flown.heard[i])]
         flying = [p for p in seen if p[2] > low - 0.5]  # not the climb or the landing
         assert len(flying) > 100, f"drone {i}: too few positions heard"
         worst = max(_off_line(p, legs) for p in flying)
         assert worst <= corridor, f"drone {i}: {worst:.2f} m off its planned legs"
-
-
-def _hop(flown: Flown, drone: int) -> tuple[float, float]:
-    """When the drone adopts the edited table standing on the moved vertex itself (drone 0
-    here), its first new leg starts at the vertex's new place: it hops there from the old one
-    (9.6 m), on neither table's legs. Known gap, left for the edit check to certify; the
-    window is that first leg (empty for a drone that adopts elsewhere)."""
-    events = flown.agents[drone].events()
-    at = next((k for k, e in enumerate(events) if e["event"] == "table_adopted"), None)
-    if at is None or events[at - 1].get("seq") not in (
-        flown.old.low_seq(0, MOVED_VERTEX),
-        flown.old.high_seq(0, MOVED_VERTEX),
-    ):
-        return (0.0, -1.0)
-    end = next(e["t"] for e in events[at:] if e["event"] == "arrived")
-    return (float(events[at]["t"]), float(end))
 
 
 def test_an_ocu_link_cut_changes_nothing_in_the_flight(flown: Flown) -> None:

@@ -247,3 +247,27 @@ def test_a_corridor_alarm_that_ends_without_coming_back_says_why() -> None:
             assert mon.update_enu(1, _v(mid + 9.0 * normal), leg_from=frm, leg_to=0) == []
         assert not end.raised and math.isclose(end.value_m, 3.0, abs_tol=1e-6)
         assert mon.active_alarms() == []
+
+
+def test_each_drone_is_judged_on_the_table_it_reports_flying() -> None:
+    """After an edit a drone may fly the old table a while (it adopts at a leg boundary, and
+    later when it stands on the vertex that moved): its leg is read in the table whose CRC it
+    reports, so flying the old leg raises nothing, and the same position on the new table's
+    leg does."""
+    table = waypoint_table(PLAN)
+    c = PLAN.cells[0]
+    lat, lon = PLAN.vertex_latlon(0)[1]
+    edited = PLAN.with_vertex(0, 1, float(lat) + 9e-5, float(lon))  # vertex 1 moves 10 m north
+    new_table = waypoint_table(edited)
+    assert table.crc != new_table.crc
+    mon = Monitor(PLAN)
+    frm, to = table.low_seq(0, 0), table.high_seq(0, 1)  # drone 0's leg 0^1 -> 1^2 (1 moves)
+    on_old = _v((c.low_point(0) + c.high_point(1)) / 2)
+    assert mon.update_enu(1, on_old, leg_from=frm, leg_to=to, table_crc=table.crc) == []
+    mon.remove(1)
+    mon.replan(edited)
+    assert mon.update_enu(2, on_old, leg_from=frm, leg_to=to, table_crc=table.crc) == []
+    assert (mon.cross_track()[2] or 0.0) < 1e-6  # on the old leg, exactly
+    mon.remove(2)
+    (alarm,) = mon.update_enu(3, on_old, leg_from=frm, leg_to=to, table_crc=new_table.crc)
+    assert alarm.kind == "corridor" and alarm.raised and alarm.value_m > 3.0
