@@ -1,13 +1,15 @@
-"""SITL scale benchmark: N vehicles in one ``python -m sitl`` process, telemetry at default
-rates streamed to a connected client; prints real-time factor, CPU and memory.
+"""SITL scale benchmark: N vehicles in one ``python -m sitl`` process, telemetry at the rates
+the OCU asks for streamed to a connected client; prints real-time factor, CPU and memory.
 
     .venv/bin/python bench/sitl_scale.py --vehicles 1000 --speedup 1 --runs 3
     .venv/bin/python bench/sitl_scale.py --vehicles 20 --speedup 50 --runs 3
 
 The client (this script, on its own core) sends a HEARTBEAT to every vehicle's GCS port once
-a second from one UDP socket and counts every MAVLink frame it receives. Figures per run:
-real-time factor (simulated / wall seconds, from the control channel), CPU of the sitl
-process in cores (from /proc), its RSS, and the telemetry rate received. Not a test.
+a second from one UDP socket, asks every vehicle once for the OCU's streams
+(``ocu.service.telemetry.STATUS_STREAMS``, SET_MESSAGE_INTERVAL: like ArduCopter, the stand-in
+streams nothing but its HEARTBEAT until asked) and counts every MAVLink frame it receives.
+Figures per run: real-time factor (simulated / wall seconds, from the control channel), CPU of
+the sitl process in cores (from /proc), its RSS, and the telemetry rate received. Not a test.
 """
 
 from __future__ import annotations
@@ -55,6 +57,22 @@ def _heartbeat() -> bytes:
 
     mav = m.MAVLink(None, 255, 190)
     return bytes(m.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav))
+
+
+def _ask_streams(sysid: int) -> list[bytes]:
+    """SET_MESSAGE_INTERVAL for every stream the OCU asks each vehicle for."""
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    sys.path.insert(0, str(REPO))
+    from ocu.service.telemetry import STATUS_STREAMS
+
+    mav = m.MAVLink(None, 255, 190)
+    return [
+        bytes(m.MAVLink_command_long_message(
+            sysid, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msgid, interval * 1e6, 0, 0, 0, 0, 0,
+        ).pack(mav))
+        for msgid, interval in STATUS_STREAMS.items()
+    ]  # fmt: skip
 
 
 def _count_frames(data: bytes) -> int:
@@ -111,6 +129,12 @@ def run_once(vehicles: int, speedup: float, seconds: float, warmup: float) -> di
         def beat() -> None:
             for p in ports:
                 sock.sendto(hb, ("127.0.0.1", p))
+
+        beat()  # the vehicles learn where their ground station is, then it asks for streams
+        time.sleep(0.2)
+        for r in records:
+            for pkt in _ask_streams(int(r["sysid"])):
+                sock.sendto(pkt, ("127.0.0.1", int(r["gcs_port"])))
 
         def pump(until: float) -> tuple[int, int]:
             frames = nbytes = 0

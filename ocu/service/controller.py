@@ -29,7 +29,7 @@ from ocu.errors import Conflict, OcuError
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 from ocu.safety.launch_path import LaunchPath, launch_path, pad_tolerance_m
-from ocu.service.agents import AgentLink, CommandRefused
+from ocu.service.agents import AgentLink, AgentSilent, CommandRefused
 from ocu.service.events import EventLog
 from ocu.service.maintenance import Recharger
 from ocu.service.planbook import PlanBook
@@ -46,6 +46,7 @@ AIRBORNE = {s.label for s in AgentState if s.airborne} | {
     AgentState.ARMING.label,
 }
 RECHARGE_RETRY_S = 30.0  #: ask the maintenance site again if the battery has not filled
+AGENT_WAIT_S = 30.0  #: wall seconds a due launch waits for a drone's agent to be heard
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +93,7 @@ class Controller:
         )
         self._pending: dict[int, Scheduled] = {}
         self._launching: set[int] = set()
+        self._agent_wait: dict[int, float] = {}  #: drone -> since when its launch waits
         self._generation: dict[int, int] = {}  #: bumped by stop: cancels launches in flight
         self._recharging: dict[int, float] = {}
         self._launched_at: dict[int, float] = {}
@@ -228,6 +230,9 @@ class Controller:
             due.sort(key=lambda x: x.due)
             started: list[Scheduled] = []
             for s in due:
+                if self._agent_not_heard_yet(s, now):
+                    self._pending[s.drone] = Scheduled(s.drone, now + 0.5, s.row)
+                    continue
                 if self._access_busy(s.drone, started):
                     # a drone whose launch/landing legs conflict is on them: wait (time division)
                     self._pending[s.drone] = Scheduled(s.drone, now + 1.0, s.row)
@@ -241,6 +246,27 @@ class Controller:
         self._settle_launching()
         if self.persistent and not self.stopping and not held:
             self._relaunch_landed(now)
+
+    def _agent_not_heard_yet(self, s: Scheduled, now: float) -> bool:
+        """A launch due for a drone whose agent is not heard (yet: it starts after its
+        autopilot, or was just restarted) waits for it up to AGENT_WAIT_S, said once; then it
+        is tried, and fails saying why."""
+        try:
+            self.agents.require_agent(self._bindings[s.drone], s.drone)
+        except AgentSilent as exc:
+            since = self._agent_wait.setdefault(s.drone, now)
+            if now - since >= AGENT_WAIT_S:
+                self._agent_wait.pop(s.drone, None)
+                return False
+            if since == now:
+                self.events.emit(
+                    "warning", "launch_waits",
+                    f"launch of drone {s.drone} waits up to {AGENT_WAIT_S:g} s for its agent: "
+                    f"{exc}", drone=s.drone,
+                )  # fmt: skip
+            return True
+        self._agent_wait.pop(s.drone, None)
+        return False
 
     def _conflicts(self) -> dict[int, set[int]]:
         """Drone -> drones whose launch/landing legs conflict with its own (this plan)."""

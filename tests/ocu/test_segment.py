@@ -47,10 +47,13 @@ def test_exact_distance_is_attained_and_minimal(pair: tuple[np.ndarray, ...]) ->
     b = q0 + t * (q1 - q0)
     # the figure is a real distance between points on the two segments ...
     assert abs(float(np.linalg.norm(a - b)) - float(d)) <= 1e-9 * (1 + float(d))
-    # ... and no sampled pair of points is closer
-    assert float(d) <= _sampled_min(p0, p1, q0, q1) + 1e-9
+    # ... and no sampled pair of points is closer. Near-parallel segments are ill-conditioned:
+    # the answer is good to about 1e-8 of the coordinates' size (a micrometre at 100 m), which
+    # is what the tolerance allows; a wrong branch errs by metres.
+    tol = 1e-8 * (1.0 + float(max(np.abs(np.concatenate([p0, p1, q0, q1])).max(), d)))
+    assert float(d) <= _sampled_min(p0, p1, q0, q1) + tol
     # symmetric in the order of the segments and of their ends
-    assert abs(float(segment_distance(q1, q0, p1, p0)[0]) - float(d)) <= 1e-7
+    assert abs(float(segment_distance(q1, q0, p1, p0)[0]) - float(d)) <= tol
 
 
 @settings(max_examples=300)

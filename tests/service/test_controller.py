@@ -29,6 +29,15 @@ def _service(db: Path) -> OcuService:
     return OcuService(settings, load_mission(EXAMPLE))  # not started: no ticks, no threads
 
 
+def _agents_heard(ocu: OcuService, *sysids: int) -> None:
+    """Airframes whose autopilot and agent were just heard (as the fleet records them)."""
+    now = time.time()
+    for s in sysids:
+        af = Airframe(sysid=s, first_seen=now, last_seen=now)
+        af.agent.last_seen = now
+        ocu.fleet.airframes[s] = af
+
+
 @pytest.fixture
 def db_path(tmp_path: Path) -> Iterator[Path]:
     yield tmp_path / "state.sqlite"
@@ -173,6 +182,7 @@ def test_conflicting_launches_never_overlap(tmp_path: Path) -> None:
     try:
         conflicts = ocu.planbook.mission.clearance.access_conflicts()
         a, b = conflicts[0]
+        _agents_heard(ocu, a + 1, b + 1)
         ocu.controller._schedule(a, time.time(), "test")
         ocu.controller._schedule(b, time.time(), "test")
         ocu.controller.tick()
@@ -198,6 +208,7 @@ def test_a_launch_that_crashes_is_reported_not_left_pending(
         raise TypeError("mission_item_int_encode() takes 15 positional arguments but 16 were given")
 
     monkeypatch.setattr(ocu.controller.agents, "prepare", broken)
+    _agents_heard(ocu, 1)
     try:
         ocu.controller.launch([0])
         ocu.controller.tick()
@@ -214,5 +225,27 @@ def test_a_launch_that_crashes_is_reported_not_left_pending(
         alarms = [e for e in ocu.db.events(limit=50) if e.kind == "launch_failed"]
         assert alarms and alarms[0].level == "alarm" and "TypeError" in alarms[0].message
         assert 0 not in ocu.controller._launching  # it may be launched again
+    finally:
+        ocu.stop()
+
+
+def test_a_launch_waits_for_an_agent_not_heard_yet(db_path: Path) -> None:
+    """Agents start after their autopilots: a launch due before drone 0's agent is heard waits
+    for it (said once) instead of failing, and goes as soon as it is heard."""
+    ocu = _service(db_path)
+    try:
+        ocu.controller.launch([0])
+        ocu.controller.tick()
+        assert 0 in ocu.controller._pending and 0 not in ocu.controller._launching
+        waits = [e for e in ocu.db.events(limit=20) if e.kind == "launch_waits"]
+        assert len(waits) == 1 and "is not heard" in waits[0].message
+        ocu.controller.tick()
+        assert len([e for e in ocu.db.events(limit=20) if e.kind == "launch_waits"]) == 1
+        _agents_heard(ocu, 1)
+        ocu.controller._pending[0] = ocu.controller._pending[0].__class__(
+            0, time.time(), ocu.controller._pending[0].row
+        )  # due now (it was put back by half a second)
+        ocu.controller.tick()
+        assert 0 in ocu.controller._launching or 0 not in ocu.controller._pending
     finally:
         ocu.stop()
