@@ -94,6 +94,7 @@ class Controller:
         self._pending: dict[int, Scheduled] = {}
         self._launching: set[int] = set()
         self._agent_wait: dict[int, float] = {}  #: drone -> since when its launch waits
+        self._closed = False
         self._generation: dict[int, int] = {}  #: bumped by stop: cancels launches in flight
         self._recharging: dict[int, float] = {}
         self._launched_at: dict[int, float] = {}
@@ -317,6 +318,8 @@ class Controller:
             self._launched_at[drone] = time.time()  # on its launch legs for its access time
             self.db.finish_command(s.row, "accepted", "launched")
         except Exception as exc:  # a thread pool swallows what is not caught here
+            if self._closed:
+                return  # the service stopped under it (its database is closed)
             if isinstance(exc, OcuError):
                 reason = str(exc)
             else:
@@ -483,5 +486,6 @@ class Controller:
         return path
 
     def close(self) -> None:
+        self._closed = True  # a launch still running in the pool ends quietly
         self._prep_pool.shutdown(wait=False, cancel_futures=True)
         self._cmd_pool.shutdown(wait=False, cancel_futures=True)
