@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from ocu.api.routes import commands, fleet, page, plan, safety, stream, system
@@ -27,7 +32,24 @@ def create_app(ocu: OcuService, token: str) -> FastAPI:
             code = 422 if isinstance(exc, ConfigError) else 400
         return JSONResponse({"detail": str(exc)}, status_code=code)
 
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        """422 with the reasons, as valid JSON: the rejected input may hold NaN or Infinity
+        (JSON has neither), which made FastAPI's own handler answer 500."""
+        return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))}, 422)
+
     for module in (system, plan, fleet, safety, commands, stream):
         app.include_router(module.router)
     page.install(app)
     return app
+
+
+def _json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float written as text ("nan", "inf", "-inf")."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -183,3 +184,42 @@ def test_every_changing_route_refuses_a_request_without_the_token(ocu: OcuProces
             assert r.json()["detail"]
     after = httpx.get(ocu.url + "/api/events", params={"after": 0, "limit": 5000}).json()
     assert after == before  # nothing happened
+
+
+def _strict_json(text: str) -> object:
+    """JSON as the standard has it: NaN and Infinity are not JSON."""
+
+    def refuse(name: str) -> object:
+        raise ValueError(f"{name} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_non_finite_numbers_are_422_with_a_valid_json_body(ocu: OcuProcess) -> None:
+    """NaN or Infinity in an edit (Python clients send them) was a 500 whose body was not JSON."""
+    url = ocu.url + "/api/plan/cells/0/vertices/1"
+    headers = {**ocu.auth(), "Content-Type": "application/json"}
+    for raw in ('{"lat": NaN, "lon": 1.0}', '{"lat": 40.0, "lon": Infinity}', '{"lat": -Infinity}'):
+        r = httpx.post(url, content=raw, headers=headers)
+        assert r.status_code == 422, (raw, r.status_code, r.text)
+        body = _strict_json(r.text)
+        assert isinstance(body, dict) and body["detail"][0]["msg"], body
+    assert httpx.get(ocu.url + "/api/plan").json()["edits"] == []  # nothing changed
+
+
+def test_a_polygon_over_rest_is_geojson_never_a_server_path(
+    ocu: OcuProcess, tmp_path: Path
+) -> None:
+    """A REST plan whose area polygon is a path used to make the server open that file."""
+    secret = tmp_path / "secret.geojson"
+    secret.write_text(
+        '{"type": "Polygon", "coordinates": [[[-74, 40], [-74, 40.01], [-73.99, 40]]]}'
+    )
+    cfg = {
+        "k": 3, "n": 6, "site": {"lat": 40.0, "lon": -74.0}, "low_m": 30.0, "high_m": 110.0,
+        "area": {"polygon_geojson": str(secret)},
+    }  # fmt: skip
+    before = httpx.get(ocu.url + "/api/plan").json()["plan_id"]
+    r = httpx.post(ocu.url + "/api/plan", json=cfg, headers=ocu.auth())
+    assert r.status_code == 422 and "not a path" in r.json()["detail"], r.text
+    assert httpx.get(ocu.url + "/api/plan").json()["plan_id"] == before

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
+from pathlib import PurePath
 from typing import Any
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter, HTTPException, Path
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -94,6 +95,13 @@ def move_vertex(
 
 @router.post("", dependencies=[Token], responses={409: {"description": "drones are flying"}})
 def new_plan(ocu: Ocu, config: MissionConfig) -> dict[str, Any]:
-    """Replace the plan (only while nothing flies; a failing plan is refused)."""
+    """Replace the plan (only while nothing flies; a failing plan is refused). Over REST an
+    area polygon is GeoJSON in the body, never a path: a path would let a client make the
+    server open any file it can read."""
+    if isinstance(config.area.polygon_geojson, PurePath):
+        raise HTTPException(
+            422, "area.polygon_geojson must be a GeoJSON object in the request body, not a path "
+            "to a file on the OCU's machine",
+        )  # fmt: skip
     ocu.new_plan(config)
     return read_plan(ocu)
