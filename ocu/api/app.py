@@ -10,6 +10,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
+from ocu.api.guard import Guard
 from ocu.api.routes import commands, fleet, page, plan, safety, stream, system
 from ocu.errors import ConfigError, Conflict, OcuError, PlanError
 from ocu.service.ocu import OcuService
@@ -24,6 +25,7 @@ def create_app(ocu: OcuService, token: str) -> FastAPI:
     )
     app.state.ocu = ocu
     app.state.token = token
+    app.add_middleware(Guard, token=token)  # the token and the body size, before any body
 
     @app.exception_handler(OcuError)
     async def _ocu_error(request: Request, exc: OcuError) -> JSONResponse:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import hmac
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from ocu.api.guard import token_problem
 from ocu.service.ocu import OcuService
 
 _bearer = HTTPBearer(auto_error=False, description="the OCU API token")
@@ -25,18 +25,10 @@ def require_token(
     """Every request that changes something carries ``Authorization: Bearer <token>``."""
     expected: str = request.app.state.token
     given = creds.credentials if creds is not None else request.headers.get("x-ocu-token")
-    if not given:
+    problem = token_problem(given, expected)  # (the Guard middleware has checked it already)
+    if problem is not None:
         raise HTTPException(
-            status.HTTP_401_UNAUTHORIZED,
-            "this request changes the mission: send the API token as "
-            "'Authorization: Bearer <token>'",
-            headers={"WWW-Authenticate": "Bearer"},
-        )
-    if not hmac.compare_digest(given.encode(), expected.encode()):
-        raise HTTPException(
-            status.HTTP_401_UNAUTHORIZED,
-            "the API token is wrong",
-            headers={"WWW-Authenticate": "Bearer"},
+            status.HTTP_401_UNAUTHORIZED, problem, headers={"WWW-Authenticate": "Bearer"}
         )
 
 

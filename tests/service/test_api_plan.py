@@ -223,3 +223,25 @@ def test_a_polygon_over_rest_is_geojson_never_a_server_path(
     r = httpx.post(ocu.url + "/api/plan", json=cfg, headers=ocu.auth())
     assert r.status_code == 422 and "not a path" in r.json()["detail"], r.text
     assert httpx.get(ocu.url + "/api/plan").json()["plan_id"] == before
+
+
+def test_the_token_is_checked_before_the_body_and_bodies_are_capped(ocu: OcuProcess) -> None:
+    """A client without the token gets 401 before its body is read; with the token, a body
+    over the cap is 413, whether it declares its length or streams in chunks."""
+    url = ocu.url + "/api/plan"
+    big = b'{"k": 3, "pad": "' + b"x" * (3 << 20) + b'"}'
+    r = httpx.post(url, content=big, headers={"Content-Type": "application/json"})
+    assert r.status_code == 401 and "token" in r.json()["detail"]
+    headers = {**ocu.auth(), "Content-Type": "application/json"}
+    r = httpx.post(url, content=big, headers=headers)
+    assert r.status_code == 413 and "larger than" in r.json()["detail"]
+
+    def chunks() -> Iterator[bytes]:
+        for _ in range(48):
+            yield b"x" * 65536
+
+    r = httpx.post(url, content=chunks(), headers=headers)  # no Content-Length: chunked
+    assert r.status_code == 413
+    assert httpx.get(ocu.url + "/api/health").json()["status"] == "ok"  # still serving
+    small = httpx.post(url, json={"k": "three"}, headers=ocu.auth())  # under the cap: parsed
+    assert small.status_code == 422
