@@ -25,11 +25,6 @@ pytestmark = pytest.mark.timeout(900)
 CAPACITY_AH = 3.8
 
 
-def _north_east(lat0: float, lon0: float, lat: float, lon: float) -> tuple[float, float]:
-    r = 6_378_137.0
-    return math.radians(lat - lat0) * r, math.radians(lon - lon0) * r * math.cos(math.radians(lat0))
-
-
 def expected_arrivals(table: WaypointTable, drone: int, k: int, n: int, rounds: int) -> list[int]:
     """Table seqs reached by rules 1-5: i^1, ``rounds`` cycles back to i^1, then the pad."""
     route = cycle(drone_id=drone, k=k, n=n)
@@ -81,7 +76,9 @@ def test_it_touched_down_on_its_pad(flown: Stack) -> None:
     af = flown.airframe(1)
     assert af is not None and not af["armed"]
     pad = flown.plan.pads_geodetic()[0]
-    n, e = _north_east(float(pad[0]), float(pad[1]), af["lat"], af["lon"])
+    frame = flown.plan.frame
+    here = frame.to_enu(af["lat"], af["lon"]) - frame.to_enu(float(pad[0]), float(pad[1]))
+    n, e = float(here[1]), float(here[0])
     assert math.hypot(n, e) < 1.5, f"landed {math.hypot(n, e):.2f} m from its pad"
 
 

@@ -53,9 +53,7 @@ def test_commands_for_a_silent_agent_are_refused_and_the_autopilot_left_alone(
     assert af is not None and af["mode"] == "STABILIZE" and not af["armed"], af
     hub = LinkHub([lone.instances[0].url(1)], sysid=254).start()  # the agent's port is free
     try:
-        deadline = time.monotonic() + 30
-        while 1 not in hub.systems() and time.monotonic() < deadline:
-            time.sleep(0.1)
+        lone.wait("the link", lambda: 1 in hub.systems(), 30)
         assert len(download(hub, 1, 1)) <= 1  # its own mission: home at most, nothing uploaded
     finally:
         hub.close()

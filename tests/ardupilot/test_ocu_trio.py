@@ -53,9 +53,15 @@ def _legs(stack: Stack, sysid: int) -> list[dict[str, Any]]:
 
 def test_1_the_ocu_asked_for_the_telemetry_it_shows(trio: Stack) -> None:
     """ArduCopter's SRn_ rates are 0: nothing but HEARTBEAT comes unless the OCU asks."""
-    for af in trio.fleet():
-        assert af["lat"] is not None and af["gps_fix"] >= 3, af
-        assert af["battery_pct"] is not None and af["landed_state"] == 1, af
+
+    def shown() -> bool:  # (the GPS fix itself comes ~10 simulated s after boot)
+        return all(
+            af["lat"] is not None and af["gps_fix"] >= 3 and af["battery_pct"] is not None
+            and af["landed_state"] == 1
+            for af in trio.fleet()
+        )  # fmt: skip
+
+    trio.wait("positions, fix, battery and landed state of every airframe", shown, 60)
 
 
 def test_2_the_table_reads_back_from_the_autopilot_itself(trio: Stack) -> None:
@@ -64,9 +70,7 @@ def test_2_the_table_reads_back_from_the_autopilot_itself(trio: Stack) -> None:
     items = [Item(t.seq, t.lat, t.lon, t.alt) for t in waypoint_table(trio.plan).items]
     hub = LinkHub([trio.instances[0].url(2)], sysid=254).start()
     try:
-        deadline = time.monotonic() + 30
-        while 1 not in hub.systems() and time.monotonic() < deadline:
-            time.sleep(0.1)
+        trio.wait("the link", lambda: 1 in hub.systems(), 30)
         assert push_and_verify(hub, 1, 1, items, home_replaced=True) > 0
     finally:
         hub.close()
@@ -139,9 +143,9 @@ def test_6_land_now_brakes_on_its_leg(trio: Stack) -> None:
     assert r.status_code == 200 and r.json()["results"]["0"] == "MAV_RESULT_ACCEPTED", r.text
     trio.wait("drone 0 landed", lambda: "landed" in trio.agents[1].states(), 300)
     agent = trio.agents[1]
-    assert agent.events("braking")
+    assert agent.events("braking"), agent.events("leg")[-3:]
     landed = [e for e in agent.events("state") if e["state"] == "landed"]
-    assert landed[-1]["reason"] == "land_now"
+    assert landed[-1]["reason"] == "land_now", landed
     raised = [
         e for e in trio.events("corridor")
         if e["sysid"] == 1 and e["at"] >= since and e["data"]["raised"]
@@ -164,5 +168,4 @@ def _mid_leg(stack: Stack, sysid: int) -> bool:
     legs = _legs(stack, sysid)
     if not legs or legs[-1]["kind"] != "cycle":
         return False
-    since = [e for e in stack.agents[sysid].events() if e["event"] == "leg"]
-    return bool(since) and time.time() - float(since[-1]["t"]) > 8.0 / SPEEDUP
+    return time.time() - float(legs[-1]["t"]) > 8.0 / SPEEDUP
