@@ -36,8 +36,11 @@ def new_mavlink(source_system: int, source_component: int) -> Any:
 
 
 def _refuse_unsigned(mav: Any, msg_id: int) -> bool:
-    """With a key configured, unsigned input is ignored; RADIO_STATUS (from a local radio,
-    which cannot sign) is the spec's usual exception."""
+    """With a key configured, unsigned input is refused by the parser except RADIO_STATUS
+    (a local radio cannot sign: the spec's usual exception). Even that one is then only
+    counted (:attr:`Endpoint.rx_unsigned`), never delivered: anyone can forge it, so it may
+    change no route and no state (a forged one carrying a flying drone's system id used to
+    send that drone's LAND NOW to the forger)."""
     return bool(msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS)
 
 
@@ -74,6 +77,7 @@ class Endpoint:
         self._stop = threading.Event()
         self.rx_packets = 0
         self.rx_bad = 0
+        self.rx_unsigned = 0  #: unsigned frames a signed link let through the parser, dropped
         scheme, _, rest = url.partition(":")
         if scheme in ("udpin", "udp", "udpout"):
             host, _, port = rest.rpartition(":")
@@ -121,6 +125,11 @@ class Endpoint:
         signing.allow_unsigned_callback = _refuse_unsigned
         check_signatures(self.mav)  # a forged far-future frame must not lock a vehicle out
         self._signing = True
+
+    @property
+    def signed(self) -> bool:
+        """True when only correctly signed input is taken (see :meth:`setup_signing`)."""
+        return self._signing
 
     @property
     def signing_timestamp(self) -> int:
@@ -196,6 +205,9 @@ class Endpoint:
                 continue
             if self._signing and isinstance(msg, mavlink.MAVLink_unknown):
                 self.rx_bad += 1  # pymavlink skips the signature check of unknown ids
+                continue
+            if self._signing and not msg.get_signed():
+                self.rx_unsigned += 1  # RADIO_STATUS: no route, no state, no tlog
                 continue
             self.rx_packets += 1
             sysid = msg.get_srcSystem()

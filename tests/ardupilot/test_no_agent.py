@@ -42,6 +42,7 @@ def test_commands_for_a_silent_agent_are_refused_and_the_autopilot_left_alone(
 ) -> None:
     for path in ("/api/commands/land-now", "/api/commands/return-now", "/api/commands/stop"):
         r = lone.post(path, {"drones": [0]})
+        assert r.status_code == 502, r.text  # not carried out: never a 200
         result = r.json()["results"]["0"]
         assert result.startswith("failed") and "never been heard" in result, (path, result)
     r = lone.post("/api/commands/launch", {"drones": [0]})

@@ -8,6 +8,7 @@ import contextlib
 import secrets
 import socket
 import stat
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -93,3 +94,35 @@ def test_a_signed_demo_swarm_launches_and_flies(signed: tuple[DemoStack, OcuProc
     # the spare (sysid 5) signs what it sends and ignores an unsigned command
     all_signed, answered = _unsigned_request_is_ignored(demo.base_port + 40, 5)
     assert all_signed and not answered
+    # a forger floods the OCU's port with unsigned RADIO_STATUS (the one id a signed link lets
+    # through) in drone 0's airframe's name: LAND NOW still reaches the drone, not the forger
+    sysid = next(d["airframe"]["sysid"] for d in get("/api/drones")["drones"] if d["drone"] == 0)
+    forged = M.MAVLink_radio_status_message(200, 200, 100, 0, 0, 0, 0).pack(
+        M.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    )
+    stop = threading.Event()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as forger:
+        forger.bind(("127.0.0.1", 0))
+
+        def flood() -> None:  # bounded: until the command is answered, 20 s at most
+            deadline = time.monotonic() + 20.0
+            while not stop.is_set() and time.monotonic() < deadline:
+                forger.sendto(forged, ("127.0.0.1", demo.mavlink_port))
+                time.sleep(0.001)
+
+        flooder = threading.Thread(target=flood, daemon=True)
+        flooder.start()
+        try:
+            time.sleep(0.5)
+            r = httpx.post(
+                ocu.url + "/api/commands/land-now", json={"drones": [0]}, headers=ocu.auth(),
+                timeout=30,
+            )  # fmt: skip
+        finally:
+            stop.set()
+            flooder.join()
+        assert r.status_code == 200 and r.json()["results"]["0"] == "MAV_RESULT_ACCEPTED", r.text
+        wait_for("drone 0 landing", lambda: states()[0] in ("landing", "landed") or None, 30)
+        forger.settimeout(0.5)
+        with pytest.raises(TimeoutError):
+            forger.recv(65536)  # not one byte of the OCU's traffic came to the forger

@@ -192,3 +192,45 @@ def test_signed_endpoint_follows_the_clock_and_resists_a_forged_future_frame() -
     finally:
         vehicle.close()
         ep.close()
+
+
+def test_unsigned_radio_status_on_a_signed_link_changes_no_route() -> None:
+    """The spec lets an unsigned RADIO_STATUS through a signed link (a local radio cannot
+    sign). A flood of forged ones carrying a flying drone's system id used to move that
+    drone's route to the forger, who then swallowed its LAND NOW: now they reach no listener
+    and no route, and the drone's commands still go where its signed frames come from."""
+    from firmware_rules import signing_now
+
+    (port,) = free_udp_ports(1)
+    hub = LinkHub([f"udpin:127.0.0.1:{port}"], heartbeat_hz=0.1)
+    hub.endpoints[0].setup_signing(KEY, link_id=0, timestamp=signing_now())
+    heard: list[str] = []
+    hub.add_listener(lambda m: heard.append(m.get_type()))
+    hub.start()
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for s in (vehicle, forger):
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(0.5)
+    forged = bytes(
+        mavlink.MAVLink_radio_status_message(200, 200, 100, 0, 0, 0, 0).pack(
+            mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        )
+    )
+    try:
+        vehicle.sendto(_signed_heartbeat(KEY, signing_now()), ("127.0.0.1", port))
+        wait_for("the signed heartbeat", lambda: heard == ["HEARTBEAT"], 5)
+        for _ in range(20):
+            forger.sendto(forged, ("127.0.0.1", port))
+        wait_for("the forged frames counted", lambda: hub.endpoints[0].rx_unsigned == 20, 5)
+        assert heard == ["HEARTBEAT"]  # no listener saw them
+        cmd = hub.encode("command_long", 1, 1, mavlink.MAV_CMD_NAV_LAND, 0, *[0.0] * 7)
+        assert hub.send(cmd, 1)
+        data, _ = vehicle.recvfrom(65535)
+        assert data[7:10] == mavlink.MAVLINK_MSG_ID_COMMAND_LONG.to_bytes(3, "little")
+        with pytest.raises(TimeoutError):
+            forger.recvfrom(65535)  # the forger hears nothing of it
+    finally:
+        vehicle.close()
+        forger.close()
+        hub.close()

@@ -1,10 +1,17 @@
-"""Operator commands (token required): launch, stop, land now, return now, replace."""
+"""Operator commands (token required): launch, stop, land now, return now, replace.
+
+A command to drones answers 200 only when every drone it went to accepted it. If any drone
+refused it or did not acknowledge it, the answer is **502** (the drones, behind the OCU, did
+not do it) with ``detail`` naming them and ``results`` per drone as with a 200: an emergency
+command that was not carried out must never look like one that was.
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
 from fastapi import APIRouter, HTTPException
+from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from ocu.api.deps import Ocu, Token
@@ -42,22 +49,40 @@ def launch(ocu: Ocu, target: Target) -> dict[str, Any]:
     return {"scheduled": [{"drone": s.drone, "at": s.due} for s in scheduled]}
 
 
-@router.post("/stop")
-def stop(ocu: Ocu, target: Target) -> dict[str, Any]:
+def _answer(what: str, results: dict[int, str]) -> Any:
+    """200 with ``results`` when every drone accepted; else 502 saying which did not."""
+    failed = {d: r for d, r in results.items() if not r.startswith("MAV_RESULT_ACCEPTED")}
+    body: dict[str, Any] = {"results": results}
+    if not failed:
+        return body
+    body["failed"] = sorted(failed)
+    body["detail"] = f"{what} was not carried out by drones {sorted(failed)}: " + "; ".join(
+        f"{d}: {r.removeprefix('failed: ')}" for d, r in sorted(failed.items())
+    )
+    return JSONResponse(body, status_code=502)
+
+
+_FAILED: dict[int | str, dict[str, Any]] = {
+    502: {"description": "some drone refused the command or did not acknowledge it"}
+}
+
+
+@router.post("/stop", responses=_FAILED)
+def stop(ocu: Ocu, target: Target) -> Any:
     """Step 9: land at the pad on the next pass home (the paper's STOP); no relaunch."""
-    return {"results": ocu.controller.stop(_check(ocu, target.drones))}
+    return _answer("STOP", ocu.controller.stop(_check(ocu, target.drones)))
 
 
-@router.post("/land-now")
-def land_now(ocu: Ocu, target: Target) -> dict[str, Any]:
+@router.post("/land-now", responses=_FAILED)
+def land_now(ocu: Ocu, target: Target) -> Any:
     """Emergency: land where it is."""
-    return {"results": ocu.controller.land_now(_check(ocu, target.drones))}
+    return _answer("LAND NOW", ocu.controller.land_now(_check(ocu, target.drones)))
 
 
-@router.post("/return-now")
-def return_now(ocu: Ocu, target: Target) -> dict[str, Any]:
+@router.post("/return-now", responses=_FAILED)
+def return_now(ocu: Ocu, target: Target) -> Any:
     """Emergency: fly straight back to the pad and land (not deconflicted)."""
-    return {"results": ocu.controller.return_now(_check(ocu, target.drones))}
+    return _answer("RETURN NOW", ocu.controller.return_now(_check(ocu, target.drones)))
 
 
 @router.post("/replace")
