@@ -27,7 +27,24 @@ class ServiceSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="OCU_", extra="forbid", frozen=True)
 
     host: str = Field(default="127.0.0.1", description="bind address; loopback unless told")
+    allowed_hosts: list[str] = Field(
+        default_factory=list,
+        description="host names the web page and API answer to, besides the loopback names "
+        "and the bind address (e.g. the laptop's name on a field network); '*' allows any "
+        "(not advised: a DNS-rebinding page could then read the API)",
+    )
     port: int = Field(default=8080, ge=0, le=65535)
+    http_header_timeout_s: float = Field(
+        default=10.0, gt=0.0, le=300.0,
+        description="a client must send a whole request head (and its body) within this",
+    )  # fmt: skip
+    http_limit_concurrency: int = Field(
+        default=200, ge=8, le=10_000,
+        description="open connections or running requests past which a request gets 503",
+    )  # fmt: skip
+    max_streams: int = Field(
+        default=32, ge=1, le=1000, description="live streams (/api/stream) open at once"
+    )
     db_path: Path = Field(default=Path("ocu-state.sqlite"), description="SQLite state file")
     api_token: SecretStr | None = Field(default=None, description="token for changing requests")
     api_token_file: Path | None = Field(default=None, description="file holding the token")
@@ -75,6 +92,11 @@ class ServiceSettings(BaseSettings):
                     "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial device)"
                 )
         return conns
+
+    def host_names(self) -> list[str]:
+        """Every host name requests may carry: loopback, the bind address, ``allowed_hosts``."""
+        bind = [] if self.host in ("0.0.0.0", "::", "") else [self.host]
+        return sorted({"127.0.0.1", "localhost", "::1", *bind, *self.allowed_hosts})
 
     def token(self) -> str:
         """The API token: configured, read from its file, or made once and kept beside the db."""

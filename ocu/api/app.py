@@ -11,7 +11,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from ocu.api.guard import Guard
-from ocu.api.routes import commands, fleet, page, plan, safety, stream, system
+from ocu.api.routes import commands, fleet, page, plan, safety, session, stream, system
 from ocu.errors import ConfigError, Conflict, OcuError, PlanError
 from ocu.service.ocu import OcuService
 
@@ -22,10 +22,18 @@ def create_app(ocu: OcuService, token: str) -> FastAPI:
         description="Ground station for k drones flying a circulant digraph G_n(1, k-1). "
         "Changing requests need `Authorization: Bearer <token>`.",
         version="0.1.0",
+        docs_url=None,  # served from the package by routes/page.py, not from a CDN
+        redoc_url=None,
     )
     app.state.ocu = ocu
     app.state.token = token
-    app.add_middleware(Guard, token=token)  # the token and the body size, before any body
+    # the host name, the token and the body size before any body is read; security headers
+    app.add_middleware(
+        Guard,
+        token=token,
+        allowed_hosts=ocu.settings.host_names(),
+        body_timeout_s=ocu.settings.http_header_timeout_s,
+    )
 
     @app.exception_handler(OcuError)
     async def _ocu_error(request: Request, exc: OcuError) -> JSONResponse:
@@ -40,7 +48,7 @@ def create_app(ocu: OcuService, token: str) -> FastAPI:
         (JSON has neither), which made FastAPI's own handler answer 500."""
         return JSONResponse({"detail": _json_safe(jsonable_encoder(exc.errors()))}, 422)
 
-    for module in (system, plan, fleet, safety, commands, stream):
+    for module in (system, session, plan, fleet, safety, commands, stream):
         app.include_router(module.router)
     page.install(app)
     return app

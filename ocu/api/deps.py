@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from ocu.api.guard import token_problem
+from ocu.api.guard import credentials_problem
 from ocu.service.ocu import OcuService
 
 _bearer = HTTPBearer(auto_error=False, description="the OCU API token")
@@ -22,10 +22,12 @@ def require_token(
     request: Request,
     creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
-    """Every request that changes something carries ``Authorization: Bearer <token>``."""
+    """Every request that changes something carries ``Authorization: Bearer <token>`` (or
+    comes from the OCU's own page with its session cookie)."""
     expected: str = request.app.state.token
-    given = creds.credentials if creds is not None else request.headers.get("x-ocu-token")
-    problem = token_problem(given, expected)  # (the Guard middleware has checked it already)
+    headers = {k.lower(): v for k, v in request.headers.items()}
+    # (the Guard middleware has checked it already: this is the route's own lock)
+    problem = credentials_problem(headers, expected, request.url.scheme)
     if problem is not None:
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED, problem, headers={"WWW-Authenticate": "Bearer"}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import secrets
 import threading
 import time
 from pathlib import Path
@@ -12,6 +13,7 @@ import typer
 import uvicorn
 
 from ocu.api import create_app
+from ocu.api.server import server_config
 from ocu.config import load_mission
 from ocu.demo import DemoStack
 from ocu.service.ocu import OcuService
@@ -34,13 +36,24 @@ def demo_command(
             "--signing-key",
             metavar="FILE",
             help="MAVLink 2 signing key file (64 hex digits, or a passphrase): every link of "
-            "the demo is signed with it",
+            "the demo is signed with it (default: a fresh random key for this demo)",
         ),
     ] = None,
+    signing: Annotated[
+        bool,
+        typer.Option(
+            help="sign every MAVLink link (--no-signing: unsigned, anyone who can reach a "
+            "port can command a drone or forge its position)"
+        ),
+    ] = True,
 ) -> None:
     """Start simulated drones (sitl), their onboard agents and the OCU, all on 127.0.0.1."""
+    if signing_key is not None and not signing:
+        raise typer.BadParameter("--signing-key and --no-signing contradict each other: give one")
     mission = load_mission(config)
-    key = read_signing_key(signing_key) if signing_key is not None else None
+    key: bytes | None = None
+    if signing:
+        key = read_signing_key(signing_key) if signing_key is not None else secrets.token_bytes(32)
     logging.basicConfig(level="WARNING", format="%(asctime)s %(name)s %(message)s")
     stack = DemoStack(
         mission=mission, workdir=workdir, spares=spares, speedup=speedup, signing_key=key
@@ -54,8 +67,12 @@ def demo_command(
         ocu = OcuService(settings, mission).start()
         app = create_app(ocu, settings.token())
         server = uvicorn.Server(
-            uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
-        )
+            server_config(
+                app, host="127.0.0.1", port=port, log_level="warning",
+                header_timeout_s=settings.http_header_timeout_s,
+                limit_concurrency=settings.http_limit_concurrency,
+            )
+        )  # fmt: skip
         thread = threading.Thread(target=server.run, daemon=True)
         thread.start()
         typer.echo(f"OCU: http://127.0.0.1:{port}/  API docs: http://127.0.0.1:{port}/docs")
@@ -63,6 +80,9 @@ def demo_command(
         typer.echo(f"{stack.vehicles} simulated vehicles at x{speedup:g}; logs in {workdir}")
         if key is not None:
             typer.echo(f"every link MAVLink 2 signed (key in {stack.signing_key_file})")
+        else:
+            typer.echo("WARNING: MAVLink links unsigned (--no-signing): anyone on this machine "
+                       "can command the drones", err=True)  # fmt: skip
         if launch:
             deadline = time.monotonic() + 30.0
             while len(ocu.fleet.airframes) < stack.vehicles and time.monotonic() < deadline:

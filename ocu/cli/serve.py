@@ -10,6 +10,7 @@ import typer
 import uvicorn
 
 from ocu.api import create_app
+from ocu.api.server import server_config
 from ocu.config import load_mission
 from ocu.service.ocu import OcuService
 from ocu.settings import load_service
@@ -39,12 +40,15 @@ def serve_command(
         err=True,
     )
     try:
-        uvicorn.run(
-            app,
-            host=settings.host,
-            port=settings.port,
-            log_level=log_level.lower(),
-            access_log=False,
-        )
+        uvicorn.Server(
+            server_config(
+                app,
+                host=settings.host,
+                port=settings.port,
+                log_level=log_level.lower(),
+                header_timeout_s=settings.http_header_timeout_s,
+                limit_concurrency=settings.http_limit_concurrency,
+            )
+        ).run()
     finally:
         ocu.stop()

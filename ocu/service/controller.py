@@ -22,6 +22,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_rules import AgentState
@@ -47,6 +48,7 @@ AIRBORNE = {s.label for s in AgentState if s.airborne} | {
 }
 RECHARGE_RETRY_S = 30.0  #: ask the maintenance site again if the battery has not filled
 AGENT_WAIT_S = 30.0  #: wall seconds a due launch waits for a drone's agent to be heard
+FIX_WAIT_S = 120.0  #: wall seconds a due launch waits for its airframe's 3-D GPS fix
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +95,8 @@ class Controller:
         )
         self._pending: dict[int, Scheduled] = {}
         self._launching: set[int] = set()
-        self._agent_wait: dict[int, float] = {}  #: drone -> since when its launch waits
+        self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
+        self._off_pad_said: set[int] = set()  #: drones held off their pads, alarm raised
         self._closed = False
         self._generation: dict[int, int] = {}  #: bumped by stop: cancels launches in flight
         self._recharging: dict[int, float] = {}
@@ -231,7 +234,7 @@ class Controller:
             due.sort(key=lambda x: x.due)
             started: list[Scheduled] = []
             for s in due:
-                if self._agent_not_heard_yet(s, now):
+                if self._launch_waits(s, now):
                     self._pending[s.drone] = Scheduled(s.drone, now + 0.5, s.row)
                     continue
                 if self._access_busy(s.drone, started):
@@ -248,26 +251,68 @@ class Controller:
         if self.persistent and not self.stopping and not held:
             self._relaunch_landed(now)
 
-    def _agent_not_heard_yet(self, s: Scheduled, now: float) -> bool:
-        """A launch due for a drone whose agent is not heard (yet: it starts after its
-        autopilot, or was just restarted) waits for it up to AGENT_WAIT_S, said once; then it
-        is tried, and fails saying why."""
+    def _launch_waits(self, s: Scheduled, now: float) -> bool:
+        """A due launch waits, said once per cause, for what it needs first: the drone's agent
+        heard (it starts after its autopilot, or was just restarted: up to AGENT_WAIT_S) and
+        its airframe's 3-D GPS fix (its launch path is judged from where it stands: up to
+        FIX_WAIT_S). Then it is tried, and fails saying why."""
+        sysid = self._bindings[s.drone]
+        cause, limit = None, 0.0
         try:
-            self.agents.require_agent(self._bindings[s.drone], s.drone)
+            self.agents.require_agent(sysid, s.drone)
         except AgentSilent as exc:
-            since = self._agent_wait.setdefault(s.drone, now)
-            if now - since >= AGENT_WAIT_S:
-                self._agent_wait.pop(s.drone, None)
-                return False
-            if since == now:
-                self.events.emit(
-                    "warning", "launch_waits",
-                    f"launch of drone {s.drone} waits up to {AGENT_WAIT_S:g} s for its agent: "
-                    f"{exc}", drone=s.drone,
-                )  # fmt: skip
-            return True
-        self._agent_wait.pop(s.drone, None)
-        return False
+            cause, limit = f"for its agent: {exc}", AGENT_WAIT_S
+        if cause is None and self._position(s.drone) is None:
+            cause = f"for airframe {sysid}'s 3-D GPS fix (its launch path is judged from it)"
+            limit = FIX_WAIT_S
+        if cause is None:
+            self._waits.pop(s.drone, None)
+            return False
+        since, said = self._waits.get(s.drone, (now, ""))
+        if now - since >= limit:
+            self._waits.pop(s.drone, None)
+            return False
+        if said != cause:
+            self.events.emit(
+                "warning", "launch_waits",
+                f"launch of drone {s.drone} waits up to {limit:g} s {cause}", drone=s.drone,
+            )  # fmt: skip
+        self._waits[s.drone] = (since, cause)
+        return True
+
+    def _position(self, drone: int) -> tuple[float, float, float] | None:
+        """ENU of drone's airframe now, if it has a 3-D fix (else None)."""
+        af = self.fleet.get(self._bindings[drone])
+        if af is None or af.lost or af.lat is None or af.lon is None or af.gps_fix < 3:
+            return None
+        e, n, u = self.planbook.mission.plan.frame.to_enu(
+            af.lat, af.lon, max(0.0, af.alt_rel_m or 0.0)
+        )
+        return float(e), float(n), float(u)
+
+    def _pad_text(self, drone: int) -> str:
+        plan = self.planbook.mission.plan
+        lat, lon, _ = (float(x) for x in plan.pads_geodetic()[drone])
+        return f"lat {lat:.7f}, lon {lon:.7f}, within {pad_tolerance_m(plan):g} m"
+
+    def _check_launch_path(self, drone: int) -> LaunchPath:
+        """Refuse a launch whose path from where the airframe stands is not certified: from
+        its pad it flies the certified access legs; from elsewhere (a spare) the path must
+        clear every other drone's legs by the plan's requirement."""
+        sysid = self._bindings[drone]
+        start = self._position(drone)
+        if start is None:
+            raise Conflict(
+                f"drone {drone} (airframe {sysid}) has no 3-D GPS fix: its launch path cannot "
+                "be checked, so it is not launched"
+            )
+        path = launch_path(self.planbook.mission.plan, drone, np.array(start))
+        if not path.ok:
+            raise Conflict(
+                f"drone {drone} (airframe {sysid}) is not launched from where it stands: its "
+                f"{path.describe()}. Carry it to its pad ({self._pad_text(drone)}) and launch it"
+            )
+        return path
 
     def _conflicts(self) -> dict[int, set[int]]:
         """Drone -> drones whose launch/landing legs conflict with its own (this plan)."""
@@ -308,6 +353,7 @@ class Controller:
             if self.airborne(drone):
                 self.db.finish_command(s.row, "cancelled", "already airborne")
                 return
+            self._check_launch_path(drone)
             self.agents.prepare(drone)
             with self._lock:  # a STOP during the preparation wins
                 if self.stopping or self._generation.get(drone, 0) != generation:
@@ -345,6 +391,8 @@ class Controller:
             with self._lock:
                 if d in self._pending or d in self._launching or d in self._hold:
                     continue
+            if not self._landed_on_its_pad(d, sysid):
+                continue
             asked = self._recharging.get(d)
             if asked is None or now - asked > RECHARGE_RETRY_S / self.time_scale:
                 self._recharging[d] = now
@@ -361,6 +409,32 @@ class Controller:
                         drone=d,
                         sysid=sysid,
                     )
+
+    def _landed_on_its_pad(self, drone: int, sysid: int) -> bool:
+        """Persistent flying relaunches a drone only from its certified pad. One that landed
+        anywhere else (land-now, a failsafe, a pilot, a forged command) is held, said once,
+        until the operator launches it again (its path is then checked)."""
+        start = self._position(drone)
+        if start is None:
+            return False  # not known yet: asked again next tick
+        plan = self.planbook.mission.plan
+        if launch_path(plan, drone, np.array(start)).from_pad:
+            self._off_pad_said.discard(drone)
+            return True
+        with self._lock:
+            self._hold.add(drone)
+            self._save_hold()
+        if drone not in self._off_pad_said:
+            self._off_pad_said.add(drone)
+            pad = plan.pads[drone]
+            away = float(np.hypot(start[0] - pad[0], start[1] - pad[1]))
+            self.events.emit(
+                "alarm", "landed_off_pad",
+                f"drone {drone} (airframe {sysid}) landed {away:.0f} m from its pad: it is not "
+                f"relaunched from there (no certified path). Carry it to its pad "
+                f"({self._pad_text(drone)}) and launch it", drone=drone, sysid=sysid,
+            )  # fmt: skip
+        return False
 
     def _recharge(self, drone: int, sysid: int) -> None:
         try:
@@ -471,17 +545,16 @@ class Controller:
         other drone's legs by the plan's requirement (from the lost drone's pad it is the
         certified access path)."""
         af = self.fleet.get(sysid)
-        if af is None or af.lat is None or af.lon is None:
+        if af is None or af.lat is None or af.lon is None or af.gps_fix < 3:
             raise Conflict(f"airframe {sysid} has reported no position yet: wait for its GPS fix")
         plan = self.planbook.mission.plan
         start = plan.frame.to_enu(af.lat, af.lon, max(0.0, af.alt_rel_m or 0.0))
         path = launch_path(plan, drone, start)
         if not path.ok:
-            lat, lon, _ = (float(x) for x in plan.pads_geodetic()[drone])
             raise Conflict(
                 f"airframe {sysid} cannot replace drone {drone} from where it stands: its "
-                f"{path.describe()}. Carry it to drone {drone}'s pad (lat {lat:.7f}, lon "
-                f"{lon:.7f}, within {pad_tolerance_m(plan):g} m) and ask again"
+                f"{path.describe()}. Carry it to drone {drone}'s pad ({self._pad_text(drone)}) "
+                "and ask again"
             )
         return path
 

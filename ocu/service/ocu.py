@@ -104,6 +104,9 @@ class OcuService:
         self._thread = threading.Thread(target=self._watch, name="ocu watch", daemon=True)
         self._thread.start()
         self.events.emit("info", "start", "OCU started")
+        warning = self.link_auth()["warning"]
+        if warning is not None:
+            self.events.emit("warning", "unsigned_link", warning)
         return self
 
     def stop(self) -> None:
@@ -184,6 +187,21 @@ class OcuService:
             "links": [ep.url for ep in self.hub.endpoints],
             "messages": self.fleet.messages,
             "telemetry_hz": self.telemetry.json(),
+            "link": self.link_auth(),
+        }
+
+    def link_auth(self) -> dict[str, Any]:
+        """Is every MAVLink link signed; if not, the warning the operator must see."""
+        unsigned = [ep.url for ep in self.hub.endpoints if not ep.signed]
+        return {
+            "signed": not unsigned,
+            "warning": (
+                f"MAVLink link {', '.join(unsigned)} is unauthenticated (no signing key): anyone "
+                "who reaches it can command the drones and forge their positions, so alarms "
+                "and figures here may be false; set [service] signing_key_file"
+            )
+            if unsigned
+            else None,
         }
 
     def _initial_bindings(self) -> dict[int, int]:
@@ -243,6 +261,7 @@ class OcuService:
             "airframes": self.fleet.snapshot(),
             "spares": sorted(spares),
             "safety": self.safety.json(),
+            "link": self.link_auth(),
         }
 
     def flying(self) -> list[int]:

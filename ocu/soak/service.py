@@ -34,9 +34,16 @@ class ServiceProcess:
     """One ``ocu serve`` process; ``start`` waits until its API answers."""
 
     def __init__(
-        self, config: Path, db: Path, *, mavlink: list[str] | None = None, port: int | None = None
+        self,
+        config: Path,
+        db: Path,
+        *,
+        mavlink: list[str] | None = None,
+        port: int | None = None,
+        env: dict[str, str] | None = None,
     ) -> None:
         self.config, self.db = config, db
+        self.env = env or {}  #: more environment (``OCU_*`` settings)
         self.port = port or free_tcp_port()
         self.mavlink = mavlink or [f"udpin:127.0.0.1:{free_udp_port()}"]
         self.proc: subprocess.Popen[bytes] | None = None
@@ -72,7 +79,7 @@ class ServiceProcess:
                 args,
                 stdout=out,
                 stderr=subprocess.STDOUT,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                env={**os.environ, "PYTHONUNBUFFERED": "1", **self.env},
             )
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

@@ -46,8 +46,12 @@ def operations(server: OcuProcess) -> list[Any]:
 
 
 def problem(response: Any, what: str) -> str | None:
-    """Why a response breaks the rules (no 5xx; a 4xx carries a JSON reason), or None."""
+    """Why a response breaks the rules (no 5xx but a command's documented 502 "not carried
+    out", which names the drones; a 4xx carries a JSON reason), or None."""
     code = response.status_code
+    if code == 502 and "/api/commands/" in what:
+        body = json.loads(response.text)
+        return None if body.get("failed") and body.get("detail") else f"{what}: bare 502"
     if code >= 500:
         return f"{what}: server error {code}: {response.text[:300]}"
     if 400 <= code < 500:

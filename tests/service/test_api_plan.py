@@ -172,9 +172,11 @@ def test_every_changing_route_refuses_a_request_without_the_token(ocu: OcuProces
         (method, path)
         for path, ops in schema["paths"].items()
         for method in ops
-        if method.upper() not in ("GET", "HEAD", "OPTIONS")
-    ]
+        if method.upper() not in ("GET", "HEAD", "OPTIONS") and path != "/api/session"
+    ]  # the page's login checks the token itself, and its logout only ends the caller's session
     assert len(changing) >= 7  # the plan, the edit and five commands
+    r = httpx.post(ocu.url + "/api/session", json={"token": "not-the-token"})
+    assert r.status_code == 401 and "set-cookie" not in r.headers
     before = httpx.get(ocu.url + "/api/events", params={"after": 0, "limit": 5000}).json()
     for method, path in changing:
         url = ocu.url + path.replace("{cell}", "0").replace("{vertex}", "1")

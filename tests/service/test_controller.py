@@ -9,6 +9,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ocu.config import MissionConfig, load_mission
@@ -29,12 +30,18 @@ def _service(db: Path) -> OcuService:
     return OcuService(settings, load_mission(EXAMPLE))  # not started: no ticks, no threads
 
 
-def _agents_heard(ocu: OcuService, *sysids: int) -> None:
-    """Airframes whose autopilot and agent were just heard (as the fleet records them)."""
+def _agents_heard(ocu: OcuService, *sysids: int, fix: bool = True) -> None:
+    """Airframes whose autopilot and agent were just heard (as the fleet records them), each
+    standing on the pad of the drone it is bound to with a 3-D fix (``fix``)."""
     now = time.time()
+    pads = ocu.planbook.mission.plan.pads_geodetic()
     for s in sysids:
         af = Airframe(sysid=s, first_seen=now, last_seen=now)
         af.agent.last_seen = now
+        drone = ocu.controller.drone_of(s)
+        if fix and drone is not None:
+            af.lat, af.lon, af.alt_rel_m = float(pads[drone, 0]), float(pads[drone, 1]), 0.0
+            af.gps_fix = 3
         ocu.fleet.airframes[s] = af
 
 
@@ -142,6 +149,9 @@ def test_replace_refuses_while_the_old_airframe_flies(db_path: Path) -> None:
             ocu.controller.replace(1, 5)
         pad = ocu.planbook.mission.plan.pads_geodetic()[1]
         spare.lat, spare.lon, spare.alt_rel_m = float(pad[0]) + 1e-5, float(pad[1]), 0.0
+        with pytest.raises(Conflict, match="no position yet"):  # a position, but no 3-D fix
+            ocu.controller.replace(1, 5)
+        spare.gps_fix = 3
         ocu.controller.replace(1, 5)
         assert ocu.controller.bindings()[1] == 5
         assert sorted(ocu.controller._pending) == [1]
@@ -242,10 +252,92 @@ def test_a_launch_waits_for_an_agent_not_heard_yet(db_path: Path) -> None:
         ocu.controller.tick()
         assert len([e for e in ocu.db.events(limit=20) if e.kind == "launch_waits"]) == 1
         _agents_heard(ocu, 1)
-        ocu.controller._pending[0] = ocu.controller._pending[0].__class__(
-            0, time.time(), ocu.controller._pending[0].row
-        )  # due now (it was put back by half a second)
+        _due_now(ocu, 0)
         ocu.controller.tick()
         assert 0 in ocu.controller._launching or 0 not in ocu.controller._pending
+    finally:
+        ocu.stop()
+
+
+def _due_now(ocu: OcuService, drone: int) -> None:
+    """Put a launch the controller re-queued (by half a second) back to due now."""
+    s = ocu.controller._pending[drone]
+    ocu.controller._pending[drone] = s.__class__(drone, time.time(), s.row)
+
+
+def test_a_launch_waits_for_the_gps_fix_of_its_airframe(db_path: Path) -> None:
+    """The launch path is judged from where the airframe stands: a launch due before its
+    3-D fix waits for it (said once), and goes once the fix is there."""
+    ocu = _service(db_path)
+    try:
+        _agents_heard(ocu, 1, fix=False)
+        ocu.controller.launch([0])
+        ocu.controller.tick()
+        ocu.controller.tick()
+        assert 0 in ocu.controller._pending and 0 not in ocu.controller._launching
+        waits = [e.message for e in ocu.db.events(limit=20) if e.kind == "launch_waits"]
+        assert len(waits) == 1 and "GPS fix" in waits[0], waits
+        _agents_heard(ocu, 1)
+        _due_now(ocu, 0)
+        ocu.controller.tick()
+        assert 0 in ocu.controller._launching or 0 not in ocu.controller._pending
+    finally:
+        ocu.stop()
+
+
+def _landed_at(ocu: OcuService, sysid: int, east_m: float, below: int | None = None) -> None:
+    """Airframe ``sysid`` landed (agent state) ``east_m`` east of its drone's pad, or right
+    below vertex ``below`` of cell 0."""
+    _agents_heard(ocu, sysid)
+    af = ocu.fleet.airframes[sysid]
+    plan = ocu.planbook.mission.plan
+    drone = ocu.controller.drone_of(sysid)
+    assert drone is not None
+    at = plan.pads[drone] + [east_m, 0.0, 0.0]
+    if below is not None:
+        at = np.array([*plan.cells[0].xy[below], 0.0])
+    af.lat, af.lon, _ = (float(x) for x in plan.frame.to_geodetic(at))
+    af.battery_pct = 100
+    af.agent.state = "landed"
+
+
+def test_a_drone_landed_off_its_pad_is_never_relaunched_from_there(db_path: Path) -> None:
+    """A forged LAND once put a drone down 280 m from its pad and persistent flying relaunched
+    it from there, on no certified path. Now it is held, with one alarm saying where its pad
+    is; a drone landed on its pad relaunches as before."""
+    ocu = _service(db_path)
+    try:
+        _landed_at(ocu, 1, east_m=280.0)
+        _landed_at(ocu, 2, east_m=0.0)
+        ocu.controller._recharging = {0: time.time(), 1: time.time()}  # recharge asked
+        for _ in range(3):
+            ocu.controller.tick()
+        assert 1 in ocu.controller._pending  # on its pad: relaunches at its phase
+        assert 0 not in ocu.controller._pending and 0 in ocu.controller._hold
+        alarms = [e for e in ocu.db.events(limit=50) if e.kind == "landed_off_pad"]
+        assert len(alarms) == 1 and alarms[0].level == "alarm" and alarms[0].drone == 0
+        assert "280 m from its pad" in alarms[0].message and "lat " in alarms[0].message
+    finally:
+        ocu.stop()
+
+
+def test_a_launch_from_off_its_pad_is_refused_saying_where_the_pad_is(db_path: Path) -> None:
+    """The operator may launch a held drone again, but a launch from a place whose path up and
+    over to its first waypoint is not certified fails, and says why."""
+    ocu = _service(db_path)
+    try:
+        _landed_at(ocu, 1, east_m=0.0, below=3)  # its climb meets vertex 3's legs
+        ocu.controller.launch([0])
+        ocu.controller.tick()
+
+        def failed() -> list[str]:
+            rows = [c for c in ocu.db.commands(kind="launch_scheduled") if c.drone == 0]
+            return [c.detail for c in rows if c.status == "failed"]
+
+        deadline = time.monotonic() + 20
+        while not failed() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        (detail,) = failed()
+        assert "not launched from where it stands" in detail and "Carry it to its pad" in detail
     finally:
         ocu.stop()

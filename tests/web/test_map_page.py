@@ -10,6 +10,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import httpx
 import pytest
@@ -186,15 +187,79 @@ def test_page_loads_with_the_plan_and_no_console_errors(page: Page) -> None:
     flown = page.d.find_elements(By.CSS_SELECTOR, "path.leg-a1, path.leg-a2")
     assert len(flown) == 2 * N
     wait_for("events listed", lambda: page.d.find_elements(By.CSS_SELECTOR, "#events li"), 5)
+    # this demo's MAVLink is unsigned: the page says what that means, in plain sight
+    warning = page.el("#link-warning")
+    wait_for("the unsigned-link warning", lambda: warning.is_displayed(), 5)
+    assert "unauthenticated" in warning.text and "signing_key_file" in warning.text
     errors = [e for e in page.browser_log() if e["level"] in ("SEVERE", "WARNING")]
     assert errors == [], errors
+
+
+def _in_new_tab(page: Page, path: str) -> str:
+    """Open ``path`` in a new tab (the map keeps running in its own); return the map's tab."""
+    home = page.d.current_window_handle
+    page.d.switch_to.new_window("tab")
+    page.d.get(page.ocu.url + path)
+    return str(home)
+
+
+def _back_to(page: Page, home: str) -> None:
+    page.d.close()
+    page.d.switch_to.window(home)
+
+
+def test_a_crafted_link_puts_no_markup_and_no_script_on_the_page(page: Page) -> None:
+    """Leaflet renders a tile layer's attribution as HTML: ?attribution=<img onerror=...> ran
+    script on the OCU's origin. It is text now, and the policy refuses inline script anyway."""
+    evil = '<img id="evil" src="x" onerror="window.pwned=1">'
+    home = _in_new_tab(
+        page, "/?tiles=/static/none/{z}/{x}/{y}.png&attribution=" + quote(evil, safe="")
+    )
+    try:
+        wait_for("the map", lambda: page.d.find_elements(By.CSS_SELECTOR, ".vtx"), 10)
+        credit = page.el(".leaflet-control-attribution")
+        wait_for("the attribution", lambda: evil in credit.text, 5)  # shown as the text it is
+        assert not page.d.find_elements(By.ID, "evil")
+        assert page.js("return window.pwned") is None
+        # script injected into the DOM by other means is refused by the policy
+        page.js(
+            "const s = document.createElement('script');"
+            "s.textContent = 'window.inlined = 1'; document.body.appendChild(s);"
+        )
+        assert page.js("return window.inlined") is None
+        refused = [e for e in page.browser_log() if "Content Security Policy" in e["message"]]
+        assert refused, "the policy did not refuse the inline script"
+    finally:
+        _back_to(page, home)
+
+
+def test_the_api_docs_render_from_the_package(page: Page) -> None:
+    """/docs came from a CDN: blank on a laptop without internet, and foreign script beside
+    the page's session. The vendored Swagger UI renders every operation, within the policy."""
+    page.browser_log()  # drain
+    home = _in_new_tab(page, "/docs")
+    try:
+        wait_for(
+            "the operations listed",
+            lambda: len(page.d.find_elements(By.CSS_SELECTOR, ".opblock")) >= 10,
+            20,
+        )
+        assert "/api/commands/land-now" in page.el("#swagger-ui").text
+        refused = [e for e in page.browser_log() if "Content Security Policy" in e["message"]]
+        assert refused == [], refused
+    finally:
+        _back_to(page, home)
 
 
 def test_launch_button_launches_and_k_drones_move(page: Page) -> None:
     page.el("#token").send_keys(page.ocu.token)
     page.el("#token-save").click()
-    assert page.el("#token-state").text == "token set"
-    assert page.js("return localStorage.getItem('ocu.token')") == page.ocu.token
+    wait_for("token accepted", lambda: page.el("#token-state").text == "token set", 5)
+    # the page keeps no token: an HttpOnly session cookie that no script can read
+    assert page.js("return localStorage.getItem('ocu.token')") is None
+    assert "ocu_session" not in page.js("return document.cookie")
+    assert page.ocu.token not in page.js("return document.documentElement.outerHTML")
+    assert [c["httpOnly"] for c in page.d.get_cookies() if c["name"] == "ocu_session"] == [True]
     page.el("#btn-launch-all").click()
     wait_for("launch ok", lambda: page.el("#cmd-msg").get_attribute("data-result") == "ok", 10)
     assert page.all_moved(timeout=30)
@@ -291,3 +356,29 @@ def test_page_survives_an_ocu_restart(page: Page) -> None:
     # only the refused connections while the OCU was down; no script errors
     script_errors = [e for e in page.browser_log() + page.logs if e.get("source") == "javascript"]
     assert script_errors == [], script_errors
+
+
+def test_a_land_now_not_carried_out_is_never_shown_as_ok(page: Page) -> None:
+    """The API answered 200 "failed: ..." for a LAND NOW no drone acknowledged, and the page
+    showed a green "LAND NOW: ok". A drone whose link is gone cannot carry it out: 502, red."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(2)
+        s.sendto(
+            json.dumps({"id": 2, "cmd": "kill", "sysid": 3}).encode(),
+            ("127.0.0.1", page.demo.control_port),
+        )
+        assert json.loads(s.recv(65535))["ok"]
+    wait_for(
+        "drone 2 shown lost",
+        lambda: page.js(
+            "return !!document.querySelector('#drones tbody tr.lost[data-drone=\"2\"]')"
+        ),
+        15,
+    )
+    page.js("document.getElementById('cmd-msg').dataset.result = ''")
+    page.el("#btn-land-now").click()
+    msg = page.el("#cmd-msg")
+    wait_for("LAND NOW answered", lambda: msg.get_attribute("data-result"), 30)
+    assert msg.get_attribute("data-result") == "failed", msg.text
+    assert "NOT carried out" in msg.text and "drones [2]" in msg.text and ": ok" not in msg.text
+    assert "bad" in msg.get_attribute("class")

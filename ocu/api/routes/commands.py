@@ -12,7 +12,7 @@ from typing import Any
 
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import JSONResponse
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
 from ocu.api.deps import Ocu, Token
 
@@ -23,13 +23,13 @@ class Target(BaseModel):
     """Which drones: ``drones`` omitted or null means all of them."""
 
     model_config = ConfigDict(extra="forbid")
-    drones: list[int] | None = Field(default=None, description="global drone indices")
+    drones: list[StrictInt] | None = Field(default=None, description="global drone indices")
 
 
 class Replacement(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    drone: int = Field(ge=0, description="the lost drone's global index (its swarm ID)")
-    sysid: int = Field(ge=1, le=255, description="the spare airframe's MAVLink system id")
+    drone: StrictInt = Field(ge=0, description="the lost drone's global index (its swarm ID)")
+    sysid: StrictInt = Field(ge=1, le=255, description="the spare airframe's MAVLink system id")
 
 
 def _check(ocu: Ocu, drones: list[int] | None) -> list[int] | None:

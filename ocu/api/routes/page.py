@@ -1,4 +1,6 @@
-"""The operator's map: one page at ``/`` and its static files at ``/static`` (no CDN)."""
+"""The operator's map at ``/``, the API docs at ``/docs`` and their files at ``/static``: all
+served from the package (no CDN: a field laptop has no internet, and no other origin's script
+may run beside the page's session)."""
 
 from __future__ import annotations
 
@@ -17,6 +19,12 @@ router = APIRouter(tags=["page"])
 def index() -> FileResponse:
     """The map page. ``?tiles=<url template>`` adds a background tile layer (off by default)."""
     return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+
+@router.get("/docs", include_in_schema=False)
+def docs() -> FileResponse:
+    """Swagger UI over ``/openapi.json``, from the vendored swagger-ui-dist."""
+    return FileResponse(STATIC / "docs.html", headers={"Cache-Control": "no-cache"})
 
 
 def install(app: FastAPI) -> None:

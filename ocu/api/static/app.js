@@ -1,7 +1,13 @@
 /* The operator's map. Plain JS + vendored Leaflet; talks only to this OCU (no CDN).
  *
  * Query parameters: ?tiles=<url template with {z}/{x}/{y}> adds a background tile layer (off by
- * default: the field laptop usually has no internet); ?period=<s> sets the stream period.
+ * default: the field laptop usually has no internet), ?attribution=<text> credits it (shown as
+ * text, never as HTML: a crafted link must not put markup on this page); ?period=<s> sets the
+ * stream period.
+ *
+ * The API token is never kept by the page: it is sent once to /api/session, which answers with
+ * an HttpOnly session cookie that no script can read (the Content-Security-Policy forbids inline
+ * script besides). Requests that change something carry that cookie.
  *
  * window.ocuMap is a small read-only hook for tests and debugging: the Leaflet map, the last plan
  * and drones, and moveVertex(cell, vertex, lat, lon) — the very function a vertex drag calls. */
@@ -21,7 +27,7 @@
   const map = L.map("map", { zoomSnap: 0.25, preferCanvas: false }).setView([0, 0], 2);
   L.control.scale({ metric: true, imperial: false, maxWidth: 160 }).addTo(map);
   if (params.get("tiles")) {
-    L.tileLayer(params.get("tiles"), { maxZoom: 21, attribution: params.get("attribution") || "" }).addTo(map);
+    L.tileLayer(params.get("tiles"), { maxZoom: 21, attribution: esc(params.get("attribution") || "") }).addTo(map);
   }
   map.createPane("grid").style.zIndex = 250;
   map.getPane("grid").style.pointerEvents = "none";
@@ -50,25 +56,40 @@
   }
   map.on("moveend zoomend resize", drawGrid);
 
-  // ---- token and authenticated requests ------------------------------------------------------
-  const TOKEN_KEY = "ocu.token";
-  const token = () => localStorage.getItem(TOKEN_KEY) || "";
-  function showTokenState() { $("token-state").textContent = token() ? "token set" : "no token"; }
-  $("token-form").addEventListener("submit", (e) => {
+  // ---- the session (an HttpOnly cookie: the page never holds the token) -----------------------
+  localStorage.removeItem("ocu.token");  // where pages before the session cookie kept it
+  let signedIn = false;
+  const token = () => signedIn;
+  function showTokenState(text) {
+    const el = $("token-state");
+    el.textContent = text || (signedIn ? "token set" : "no token");
+    el.dataset.state = signedIn ? "set" : "none";
+  }
+  async function checkSession() {
+    try { signedIn = !!(await getJson("/api/session")).authenticated; } catch (_) { /* OCU away */ }
+    showTokenState();
+  }
+  $("token-form").addEventListener("submit", async (e) => {
     e.preventDefault();
     const t = $("token").value.trim();
-    if (t) localStorage.setItem(TOKEN_KEY, t); else localStorage.removeItem(TOKEN_KEY);
     $("token").value = "";
-    showTokenState();
+    const r = t ? await send("POST", "/api/session", { token: t }) : await send("DELETE", "/api/session");
+    signedIn = !!t && r.ok;
+    showTokenState(t && !r.ok ? `token refused: ${detail(r.doc) || "HTTP " + r.status}` : "");
   });
-  showTokenState();
+  checkSession();
 
-  async function post(path, body) {
-    const r = await fetch(path, { method: "POST", body: JSON.stringify(body || {}),
-      headers: { "Content-Type": "application/json", Authorization: "Bearer " + token() } });
+  async function send(method, path, body) {
+    const r = await fetch(path, { method, body: body === undefined ? undefined : JSON.stringify(body),
+      credentials: "same-origin", headers: { "Content-Type": "application/json" } });
     let doc = null;
     try { doc = await r.json(); } catch (_) { doc = null; }
     return { status: r.status, ok: r.ok, doc };
+  }
+  async function post(path, body) {
+    const r = await send("POST", path, body || {});
+    if (r.status === 401) { signedIn = false; showTokenState("session ended: enter the token"); }
+    return r;
   }
   async function getJson(path) {
     const r = await fetch(path, { cache: "no-store" });
@@ -147,7 +168,7 @@
         .bindTooltip(`minimum clearance ${c.min_m.toFixed(2)} m (${good ? "PASS" : "FAIL"})<br>${esc(c.closest.legs.join("<br>"))}`);
       planLayer.addLayer(m);
       planLayer.addLayer(L.marker([w.lat, w.lon], { interactive: false,
-        icon: L.divIcon({ className: "cert-mark", html: `<span id="cert-marker" style="color:${good ? "#1f8f4e" : "#b3261e"}">min ${c.min_m.toFixed(1)} m</span>`, iconSize: null, iconAnchor: [-10, 6] }) }));
+        icon: L.divIcon({ className: "cert-mark", html: `<span id="cert-marker" class="${good ? "good" : "bad"}">min ${c.min_m.toFixed(1)} m</span>`, iconSize: null, iconAnchor: [-10, 6] }) }));
     }
     for (const cell of state.plan.cells) {
       for (const v of cell.vertices) addVertex(cell, v);
@@ -230,7 +251,7 @@
       const ag = (a && a.agent) || {};
       const leg = ag.leg_from != null ? `${ag.leg_from}→${ag.leg_to}` : "–";
       rows.push(`<tr class="${a && a.lost ? "lost" : ""}" data-drone="${d.drone}" data-lat="${a ? a.lat : ""}" data-lon="${a ? a.lon : ""}">` +
-        `<td><span class="swatch" style="background:${color(d.drone)}"></span>${d.swarm_id}</td><td>${d.sysid ?? "–"}</td>` +
+        `<td><span class="swatch sw${((d.drone % COLORS.length) + COLORS.length) % COLORS.length}"></span>${d.swarm_id}</td><td>${d.sysid ?? "–"}</td>` +
         `<td class="st">${a ? (a.lost ? "LOST" : esc(ag.state || a.mode || "–")) : "no airframe"}</td>` +
         `<td>${a && a.battery_pct != null ? a.battery_pct + "%" : "–"}</td><td>${esc(leg)}</td>` +
         `<td>${a && a.alt_rel_m != null ? a.alt_rel_m.toFixed(0) + " m" : "–"}</td>` +
@@ -258,6 +279,9 @@
     }
     $("drones").tBodies[0].innerHTML = rows.join("");
     fillSpares(doc.spares || []);
+    const warn = $("link-warning"), text = (doc.link && doc.link.warning) || "";
+    warn.hidden = !text;
+    if (warn.textContent !== text) warn.textContent = text ? "⚠ " + text : "";
   }
 
   // ---- coverage freshness ----------------------------------------------------------------------
@@ -336,9 +360,17 @@
     if (!token()) { message(msg, "enter the API token first", true); return; }
     try {
       const r = await post(path, body);
-      message(msg, r.ok ? `${label}: ok` : `${label} refused: ${detail(r.doc) || "HTTP " + r.status}`, !r.ok);
-      msg.dataset.result = r.ok ? "ok" : "refused";
+      message(msg, r.ok ? `${label}: ${done(r.doc)}` : r.status === 502
+        ? `${label} NOT carried out: ${detail(r.doc)}`
+        : `${label} refused: ${detail(r.doc) || "HTTP " + r.status}`, !r.ok);
+      msg.dataset.result = r.ok ? "ok" : r.status === 502 ? "failed" : "refused";
     } catch (e) { message(msg, `${label}: not sent (${e})`, true); }
+  }
+  function done(doc) {  // what a 200 says was done
+    const res = doc && doc.results;
+    if (!res) return "ok";
+    const ids = Object.keys(res);
+    return ids.length ? `accepted by drone${ids.length > 1 ? "s" : ""} ${ids.join(", ")}` : "no drone was in the air";
   }
   $("btn-launch-all").onclick = () => command("launch all", "/api/commands/launch", { drones: null });
   $("btn-launch-one").onclick = () => {
