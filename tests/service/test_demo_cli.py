@@ -1,0 +1,56 @@
+"""``ocu demo`` as the operator runs it (a real process with its sitl and agent processes):
+its MAVLink is signed unless told otherwise, and an unsigned one says so on the API."""
+
+from __future__ import annotations
+
+import signal
+import stat
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.service.ocu_process import OCU, free_port, wait_for
+
+
+def _demo(workdir: Path, *flags: str) -> tuple[subprocess.Popen[bytes], str]:
+    port = free_port()
+    proc = subprocess.Popen(
+        [OCU, "demo", "--workdir", str(workdir), "--port", str(port), "--no-launch",
+         "--spares", "0", "--duration", "120", *flags],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    return proc, f"http://127.0.0.1:{port}"
+
+
+def _health(url: str) -> Any:
+    try:
+        r = httpx.get(url + "/api/health", timeout=2)
+    except httpx.HTTPError:
+        return None
+    return r.json() if r.status_code == 200 and r.json()["airframes"] == 4 else None
+
+
+def _end(proc: subprocess.Popen[bytes]) -> str:
+    proc.send_signal(signal.SIGINT)  # Ctrl-C: the demo ends its children itself
+    out, _ = proc.communicate(timeout=60)
+    return out.decode(errors="replace")
+
+
+@pytest.mark.parametrize("flags", [(), ("--no-signing",)], ids=["default", "no-signing"])
+def test_the_demo_signs_its_mavlink_unless_told_not_to(tmp_path: Path, flags: tuple[str]) -> None:
+    proc, url = _demo(tmp_path, *flags)
+    try:
+        health = wait_for("the demo's OCU and its 4 airframes", lambda: _health(url), 60)
+    finally:
+        out = _end(proc)
+    key = tmp_path / "signing.key"
+    if not flags:
+        assert health["link"] == {"signed": True, "warning": None}, health
+        assert stat.S_IMODE(key.stat().st_mode) == 0o600 and len(key.read_text().strip()) == 64
+        assert "every link MAVLink 2 signed" in out, out
+    else:
+        assert health["link"]["signed"] is False and "unauthenticated" in health["link"]["warning"]
+        assert not key.exists() and "unsigned (--no-signing)" in out, out
