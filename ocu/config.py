@@ -14,6 +14,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from ocu.errors import ConfigError
 
+#: the most drones one plan holds: its certificate is checked in about a second (k = 1000,
+#: n = 2000 on one core), and one circulant cell of more has sub-millimetre clearance anyway
+K_MAX = 1000
+#: the most vertices: a table of 2n + k + 1 waypoints each drone holds, checked as quickly
+N_MAX = 2000
+#: the farthest the plan's local frame (a tangent plane at the site) is used for
+REACH_MAX_M = 20_000.0
+
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
@@ -47,12 +55,22 @@ class AreaConfig(_Model):
     """Area of interest: a centre + radius, or a GeoJSON polygon (largest inscribed circle)."""
 
     center: LatLon | None = None
-    radius_m: float | None = Field(default=None, gt=0.0)
+    radius_m: float | None = Field(
+        default=None,
+        gt=0.0,
+        json_schema_extra={"maximum": REACH_MAX_M},
+        description=f"metres; at most {REACH_MAX_M:g} (the site's local frame holds that far)",
+    )
     polygon_geojson: Path | dict[str, Any] | None = None
-    inset_m: float = Field(default=0.0, ge=0.0)
+    inset_m: float = Field(default=0.0, ge=0.0, le=REACH_MAX_M)
 
     @model_validator(mode="after")
     def _one_shape(self) -> Self:
+        if self.radius_m is not None and self.radius_m > REACH_MAX_M:
+            raise ValueError(
+                f"radius_m = {self.radius_m:g} is more than {REACH_MAX_M:g} m: no drone flies "
+                "that far, and the plan's local frame (a plane at the site) holds only that far"
+            )
         circle = self.center is not None or self.radius_m is not None
         if circle and self.polygon_geojson is not None:
             raise ValueError("give either center + radius_m or polygon_geojson, not both")
@@ -71,29 +89,49 @@ class PadConfig(_Model):
     """
 
     layout: Literal["radial", "site"] = "radial"
-    offset_m: float = Field(default=20.0, gt=0.0)
-    spacing_m: float = Field(default=6.0, gt=0.0)
-    altitude_m: float = 0.0
+    offset_m: float = Field(default=20.0, gt=0.0, le=2000.0)
+    spacing_m: float = Field(default=6.0, gt=0.0, le=500.0)
+    altitude_m: float = Field(default=0.0, ge=-500.0, le=1000.0)
 
 
 class MissionConfig(_Model):
     """Everything a plan is built from. Altitudes are metres relative to home (the site)."""
 
-    k: int = Field(ge=3, description="number of drones (swarm IDs 0..k-1)")
-    n: int = Field(description="vertices of G_n(1, k-1); a multiple of k greater than k")
+    k: int = Field(
+        ge=3,
+        json_schema_extra={"maximum": K_MAX},
+        description="number of drones (swarm IDs 0..k-1)",
+    )
+    n: int = Field(
+        json_schema_extra={"maximum": N_MAX},
+        description="vertices of G_n(1, k-1); a multiple of k greater than k",
+    )
     site: LatLon = Field(description="maintenance site: home of every drone")
     area: AreaConfig
-    low_m: float = Field(description="low altitude L of waypoints j^1")
-    high_m: float = Field(description="high altitude H of waypoints j^2")
-    ceiling_m: float = Field(default=120.0, gt=0.0, description="legal ceiling for the advisor")
-    bearing_deg: float = Field(default=0.0, description="compass bearing of vertex 0 from centre")
-    separation_m: float = Field(default=5.0, gt=0.0, description="minimum drone separation")
-    corridor_m: float = Field(default=2.0, ge=0.0, description="GPS + tracking allowance per drone")
-    cruise_speed_mps: float = Field(default=8.0, gt=0.0)
-    climb_speed_mps: float = Field(default=2.5, gt=0.0)
-    descent_speed_mps: float = Field(default=1.5, gt=0.0)
+    low_m: float = Field(le=1000.0, description="low altitude L of waypoints j^1")
+    high_m: float = Field(le=1000.0, description="high altitude H of waypoints j^2")
+    ceiling_m: float = Field(
+        default=120.0, gt=0.0, le=1000.0, description="legal ceiling for the advisor"
+    )
+    bearing_deg: float = Field(
+        default=0.0, ge=-360.0, le=360.0, description="compass bearing of vertex 0 from centre"
+    )
+    separation_m: float = Field(
+        default=5.0, gt=0.0, le=1000.0, description="minimum drone separation"
+    )
+    corridor_m: float = Field(
+        default=2.0, ge=0.0, le=500.0, description="GPS + tracking allowance per drone"
+    )
+    reach_m: float = Field(
+        default=5000.0, gt=0.0, le=REACH_MAX_M,
+        description="the farthest from the maintenance site a drone may fly: the far edge of "
+        "the area must be within it",
+    )  # fmt: skip
+    cruise_speed_mps: float = Field(default=8.0, gt=0.0, le=40.0)
+    climb_speed_mps: float = Field(default=2.5, gt=0.0, le=20.0)
+    descent_speed_mps: float = Field(default=1.5, gt=0.0, le=20.0)
     wind_limit_mps: float = Field(
-        default=8.0, ge=0.0,
+        default=8.0, ge=0.0, le=50.0,
         description="strongest steady wind the mission flies in: the corridor must have been "
         "measured up to it (ocu envelope), and above it the OCU acts (wind_action)",
     )  # fmt: skip
@@ -106,6 +144,18 @@ class MissionConfig(_Model):
 
     @model_validator(mode="after")
     def _method_constraints(self) -> Self:
+        if self.k > K_MAX:
+            raise ValueError(
+                f"k = {self.k} is more than {K_MAX}, the most drones one plan holds (its "
+                "certificate must be checked in about a second, and one cell of more drones "
+                "clears its legs by less than a millimetre)"
+            )
+        if self.n > N_MAX:
+            raise ValueError(
+                f"n = {self.n} is more than {N_MAX}, the most vertices one plan holds (every "
+                "drone carries a table of 2n + k + 1 waypoints, and the certificate checks them "
+                "all)"
+            )
         if self.n <= self.k:
             raise ValueError(
                 f"n = {self.n} must be greater than k = {self.k} (try n = {2 * self.k})"

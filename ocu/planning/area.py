@@ -65,8 +65,8 @@ def _polygon_geometry(data: dict[str, Any]) -> dict[str, Any]:
     raise PlanError(f"the area GeoJSON must be a Polygon (got {kind!r})")
 
 
-def polygon_area(source: Path | dict[str, Any], frame: LocalFrame, *, inset_m: float) -> Area:
-    """Largest inscribed circle of a GeoJSON polygon (lon/lat degrees), minus ``inset_m``."""
+def _lonlat_polygon(source: Path | dict[str, Any]) -> Polygon:
+    """The area's GeoJSON polygon in lon/lat degrees, checked."""
     geom = _polygon_geometry(_load_geojson(source))
     try:
         poly_ll = shape(geom)
@@ -79,6 +79,18 @@ def polygon_area(source: Path | dict[str, Any], frame: LocalFrame, *, inset_m: f
         raise PlanError("the area polygon has non-finite coordinates")
     if np.any(np.abs(ring[:, 1]) > 90) or np.any(np.abs(ring[:, 0]) > 180):
         raise PlanError("the area polygon has coordinates out of range (GeoJSON is [lon, lat])")
+    return poly_ll
+
+
+def polygon_ring(source: Path | dict[str, Any]) -> FloatArray:
+    """(m, 2) lon, lat degrees of the area polygon's outer ring, checked."""
+    return np.asarray(_lonlat_polygon(source).exterior.coords, dtype=float)
+
+
+def polygon_area(source: Path | dict[str, Any], frame: LocalFrame, *, inset_m: float) -> Area:
+    """Largest inscribed circle of a GeoJSON polygon (lon/lat degrees), minus ``inset_m``."""
+    poly_ll = _lonlat_polygon(source)
+    ring = np.asarray(poly_ll.exterior.coords, dtype=float)
     enu = frame.to_enu(ring[:, 1], ring[:, 0])[:, :2]
     holes = [
         frame.to_enu(np.asarray(h.coords)[:, 1], np.asarray(h.coords)[:, 0])[:, :2]

@@ -11,11 +11,12 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
+from pymap3d.haversine import anglesep
 
 from firmware_rules import RuleError, check_swarm
 from ocu.config import MissionConfig
 from ocu.errors import PlanError
-from ocu.planning.area import Area, resolve_area
+from ocu.planning.area import Area, polygon_ring, resolve_area
 from ocu.planning.cell import Cell
 from ocu.planning.geodesy import FloatArray, LocalFrame
 from ocu.planning.leg import IntArray, LegKind, LegSet
@@ -197,6 +198,24 @@ class Plan:
         return self.frame.to_geodetic(self.pads)
 
 
+EARTH_RADIUS_M = 6_371_008.8  #: mean radius: the reach check needs no better
+
+
+def _site_to_area_m(cfg: MissionConfig) -> float:
+    """Great-circle distance from the site to the area's farthest corner (or circle edge):
+    judged before the area is put in the site's local frame, which holds near the site only
+    (an area on the other side of the Earth has no place in it)."""
+    area = cfg.area
+    if area.polygon_geojson is None:
+        assert area.center is not None and area.radius_m is not None
+        lon, lat, extra = np.array([area.center.lon]), np.array([area.center.lat]), area.radius_m
+    else:
+        ring = polygon_ring(area.polygon_geojson)
+        lon, lat, extra = ring[:, 0], ring[:, 1], 0.0
+    angle = np.radians(anglesep(cfg.site.lon, cfg.site.lat, lon, lat))
+    return float(np.max(angle)) * EARTH_RADIUS_M + extra
+
+
 def build_plan(cfg: MissionConfig) -> Plan:
     """Algorithm 1 steps 1-3 for a mission configuration (one cell)."""
     try:
@@ -204,6 +223,13 @@ def build_plan(cfg: MissionConfig) -> Plan:
     except RuleError as exc:
         raise PlanError(str(exc)) from None
     frame = LocalFrame(cfg.site.lat, cfg.site.lon, 0.0)
+    far_m = _site_to_area_m(cfg)
+    if far_m > cfg.reach_m:
+        raise PlanError(
+            f"the area reaches {far_m / 1000:.1f} km from the maintenance site, beyond reach_m "
+            f"= {cfg.reach_m:g} m: put the site beside the area (or raise reach_m to what your "
+            "drones fly out and back on one battery)"
+        )
     area = resolve_area(cfg.area, frame)
     circle = area.circle
     xy = place_on_circle(

@@ -36,6 +36,7 @@ class PlanBook:
         self._events = events
         self.envelope = envelope  #: the measured corridor every plan's corridor_m must cover
         self._lock = threading.RLock()
+        self._checking = threading.Lock()  #: one new plan is checked at a time
         record = db.current_plan()
         if record is None:
             record = db.add_plan(default.model_dump(mode="json"))
@@ -96,9 +97,16 @@ class PlanBook:
 
     def replace_plan(self, config: MissionConfig) -> PlannedMission:
         """Make a new plan (the caller has checked that nothing flies). Refuses failing plans,
-        and a corridor narrower than the measured envelope."""
+        and a corridor narrower than the measured envelope. One new plan is checked at a
+        time: a second one meanwhile is refused at once (a client cannot stack up checks)."""
         self.check_corridor(config)
-        mission = PlannedMission.of(build_plan(config))
+        if not self._checking.acquire(blocking=False):
+            raise Conflict("another new plan is being checked right now: send this one when "
+                           "that one is answered")  # fmt: skip
+        try:
+            mission = PlannedMission.of(build_plan(config))
+        finally:
+            self._checking.release()
         if not mission.report.ok:
             raise PlanError(f"the new plan fails its certificate: {mission.report.verdict()}")
         with self._lock:

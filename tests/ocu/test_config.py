@@ -384,3 +384,57 @@ def test_polygon_flag_replaces_the_files_circle(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["plan", "-c", str(EXAMPLE), "--polygon", str(poly), "--json"])
     assert res.exception is None, res.exception
     assert 250.0 < json.loads(res.stdout)["radius_m"] < 260.0
+
+
+# -- bounds: what can be flown and checked --------------------------------------------------------
+@pytest.mark.parametrize(
+    ("overrides", "says"),
+    [
+        ({"k": 100_000_000, "n": 200_000_000}, "k = 100000000 is more than 1000, the most"),
+        ({"k": 4, "n": 4000}, "n = 4000 is more than 2000, the most vertices"),
+        ({"area.radius_m": 1e9}, "radius_m = 1e+09 is more than 20000 m"),
+        ({"cruise_speed_mps": 500.0}, "cruise_speed_mps: Input should be less than or equal"),
+        ({"high_m": 5000.0, "ceiling_m": 9000.0}, "less than or equal to 1000"),
+    ],
+)
+def test_fields_beyond_what_can_be_flown_or_checked_are_refused_saying_why(
+    overrides: dict[str, Any], says: str
+) -> None:
+    """k = 10^8 took 3 GB before it was refused, a radius of 1e9 m became the live plan."""
+    assert says in refused(EXAMPLE, **{k.replace(".", "__"): v for k, v in overrides.items()})
+
+
+def test_the_largest_mission_allowed_is_checked_quickly_enough_to_stay_allowed() -> None:
+    """K_MAX and N_MAX are what the certificate checks in about a second; they must build."""
+    from ocu.config import K_MAX, N_MAX
+    from ocu.planning.plan import build_plan
+
+    cfg = load_mission(EXAMPLE, {"k": K_MAX, "n": N_MAX, "separation_m": 1e-4, "corridor_m": 0.0})
+    assert build_plan(cfg).drones == K_MAX
+
+
+@pytest.mark.parametrize("site", ["-40,100", "40.1,-74"])
+def test_a_site_farther_than_the_drones_reach_is_refused(site: str) -> None:
+    """`--site -40,100 --center 40,-74` (the other side of the Earth) planned happily. The
+    distance said is the site to the area's far edge (WGS-84 geodesic + radius, within 0.5 %)."""
+    from pymap3d.vincenty import vdist
+
+    msg = str(cli_error(["-c", str(EXAMPLE), "--site", site, "--center", "40.004,-74"]))
+    assert "beyond reach_m = 5000 m" in msg, msg
+    said = re.search(r"reaches ([\d.]+) km from the maintenance site", msg)
+    assert said, msg
+    lat, lon = (float(x) for x in site.split(","))
+    geodesic_m, _ = vdist(lat, lon, 40.004, -74.0)
+    assert float(said[1]) * 1000 == pytest.approx(float(geodesic_m) + 250.0, rel=5e-3)
+
+
+def test_a_polygon_reaching_beyond_the_site_reach_is_refused(tmp_path: Path) -> None:
+    from ocu.planning.plan import build_plan
+
+    far = {"type": "Polygon", "coordinates": [[[-74, 40], [-73.9, 40], [-73.9, 40.1], [-74, 40]]]}
+    cfg = MissionConfig.model_validate(
+        {"k": 4, "n": 8, "site": {"lat": 40.0, "lon": -74.0}, "low_m": 30.0, "high_m": 110.0,
+         "area": {"polygon_geojson": far}}
+    )  # fmt: skip
+    with pytest.raises(OcuError, match=r"reaches 1[45]\.\d km from the maintenance site"):
+        build_plan(cfg)

@@ -145,6 +145,28 @@ def test_new_plan_only_when_it_passes(ocu: OcuProcess) -> None:
     assert r.status_code == 422 and "divide" in r.text
 
 
+def test_a_plan_beyond_what_can_be_flown_is_refused_and_the_service_stays_whole(
+    ocu: OcuProcess,
+) -> None:
+    """A radius of 1e9 m became the live plan (vertex 0 on another continent), and then
+    /api/drones and /api/safety answered 500; k = 10^4 took 2.7 GB and no answer in 90 s."""
+    before = httpx.get(ocu.url + "/api/plan").json()
+    cfg = {
+        "k": 4, "n": 8, "site": {"lat": 40.0, "lon": -74.0}, "low_m": 30.0, "high_m": 110.0,
+        "area": {"center": {"lat": 40.004, "lon": -74.0}, "radius_m": 250.0},
+    }  # fmt: skip
+    for change, code, says in (
+        ({"area": {**cfg["area"], "radius_m": 1e9}}, 422, "no drone flies that far"),
+        ({"k": 10_000, "n": 20_000}, 422, "the most drones one plan holds"),
+        ({"site": {"lat": -40.0, "lon": 100.0}}, 400, "beyond reach_m"),
+    ):
+        r = httpx.post(ocu.url + "/api/plan", json={**cfg, **change}, headers=ocu.auth())
+        assert r.status_code == code and says in r.text, r.text
+    assert httpx.get(ocu.url + "/api/plan").json()["plan_id"] == before["plan_id"]
+    for path in ("/api/drones", "/api/safety", "/api/coverage"):
+        assert httpx.get(ocu.url + path).status_code == 200, path
+
+
 def _listening(port: int) -> set[str]:
     """Local addresses (hex, as /proc/net/tcp writes them) listening on ``port``."""
     out = set()

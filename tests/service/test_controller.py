@@ -341,3 +341,19 @@ def test_a_launch_from_off_its_pad_is_refused_saying_where_the_pad_is(db_path: P
         assert "not launched from where it stands" in detail and "Carry it to its pad" in detail
     finally:
         ocu.stop()
+
+
+def test_a_new_plan_sent_while_another_is_checked_is_refused_at_once(db_path: Path) -> None:
+    """Checks cannot stack up (each takes up to about a second of CPU at the largest k)."""
+    ocu = _service(db_path)
+    try:
+        mission = load_mission(EXAMPLE, {"k": 3, "n": 6})
+        assert ocu.planbook._checking.acquire(blocking=False)  # one is being checked
+        try:
+            with pytest.raises(Conflict, match="another new plan is being checked"):
+                ocu.planbook.replace_plan(mission)
+        finally:
+            ocu.planbook._checking.release()
+        assert ocu.planbook.replace_plan(mission).plan.drones == 3
+    finally:
+        ocu.stop()
