@@ -389,3 +389,38 @@ def test_a_truncated_datagram_does_not_swallow_the_next(leftover: bytes) -> None
         assert wired.endpoint.rx_bad == 1
     finally:
         wired.close()
+
+
+RADIO_STATUS = st.builds(
+    lambda sysid, f: bytes(mavlink.MAVLink_radio_status_message(*f).pack(_mav(sysid, 68))),
+    SYSIDS,
+    st.tuples(U8, U8, U8, U8, U8, U16, U16),
+)
+
+
+@FUZZ
+@given(st.lists(st.one_of(valid_packet().map(lambda p: p[0]), RADIO_STATUS), min_size=1))
+def test_a_signed_link_takes_nothing_unsigned(packets: list[bytes]) -> None:
+    """With a key, no unsigned frame — of any kind, the RADIO_STATUS the spec lets through
+    included — reaches the fleet or moves a system's route; the signed systems still do."""
+    from firmware_rules import signing_now
+
+    key = bytes(range(32))
+    wired = Wired()
+    try:
+        wired.endpoint.setup_signing(key, link_id=0, timestamp=signing_now())
+        signer = _mav(3, 1)
+        signer.signing.secret_key, signer.signing.sign_outgoing = key, True
+        signer.signing.link_id, signer.signing.timestamp = 0, signing_now()
+        real = ("127.0.0.1", 14550)
+        hb = mavlink.MAVLink_heartbeat_message(2, 3, 0, 4, 4, 3)
+        wired.endpoint.feed(bytes(hb.pack(signer)), real)
+        before = wired.fleet.snapshot()
+        for data in packets:
+            wired.endpoint.feed(data, ("127.0.0.1", 40000))  # the forger
+        assert wired.fleet.snapshot() == before
+        assert wired.endpoint._peers == {3: real}
+        wired.endpoint.feed(bytes(hb.pack(signer)), real)
+        assert wired.fleet.airframes[3].last_seen >= before[0]["last_seen"]
+    finally:
+        wired.close()
