@@ -44,6 +44,9 @@ def plan_command(
     bearing: Annotated[float | None, typer.Option(help="bearing of vertex 0 (deg)")] = None,
     separation: Annotated[float | None, typer.Option(help="minimum separation (m)")] = None,
     corridor: Annotated[float | None, typer.Option(help="corridor allowance per drone (m)")] = None,
+    reach: Annotated[
+        float | None, typer.Option(help="farthest from the site a drone may fly (m)")
+    ] = None,
     speed: Annotated[float | None, typer.Option(help="cruise speed (m/s)")] = None,
     pads: Annotated[str | None, typer.Option(help="pad layout: radial or site")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
@@ -73,6 +76,7 @@ def plan_command(
         "bearing_deg": bearing,
         "separation_m": separation,
         "corridor_m": corridor,
+        "reach_m": reach,
         "cruise_speed_mps": speed,
         "area.radius_m": radius,
         "area.center": _latlon(center, "center"),

@@ -274,7 +274,8 @@ def test_geojson_area_is_the_circle_the_plan_sits_on(exported: Export) -> None:
 
 def test_geojson_altitudes_are_relative_to_home_far_from_the_site(tmp_path: Path) -> None:
     out = tmp_path / "far"
-    args = ["plan", "-c", str(EXAMPLE), "--center", "40.09,-74.0", "--export", str(out)]
+    args = ["plan", "-c", str(EXAMPLE), "--center", "40.09,-74.0", "--reach", "12000"]
+    args += ["--export", str(out)]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.exception
     gj = json.loads((out / "plan.geojson").read_text())

@@ -179,7 +179,7 @@ def test_segment_distance_matches_dense_sampling(
 
 def test_fast_projection_is_within_a_centimetre_of_pymap3d(make_plan: MakePlan) -> None:
     for radius in (250.0, 5000.0):
-        plan = make_plan(area__radius_m=radius)
+        plan = make_plan(area__radius_m=radius, reach_m=12_000.0)
         proj = Monitor(plan).projection
         assert proj.fast and proj.max_error_m < MAX_ERROR_M
         rng = np.random.default_rng(7)

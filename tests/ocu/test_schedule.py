@@ -26,9 +26,7 @@ def test_stagger_brings_each_vertex_near_half_a_round(make_plan: MakePlan, k: in
 
 
 def test_round_time_follows_leg_lengths(make_plan: MakePlan) -> None:
-    plan = make_plan(
-        k=4, n=8, cruise_speed_mps=10.0, climb_speed_mps=100.0, descent_speed_mps=100.0
-    )
+    plan = make_plan(k=4, n=8, cruise_speed_mps=10.0, climb_speed_mps=20.0, descent_speed_mps=20.0)
     s = launch_schedule(plan)
     c = plan.cells[0]
     chord1 = float(np.linalg.norm(c.xy[1] - c.xy[0]))
