@@ -129,7 +129,9 @@ def test_a_body_that_does_not_come_is_a_408(ocu: OcuProcess) -> None:
             b"POST /api/plan HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
             + f"Authorization: Bearer {ocu.token}\r\nContent-Length: 50\r\n\r\n{{".encode()
         )
-        answer = s.recv(4096)
+        answer = b""
+        while chunk := s.recv(4096):  # the server closes after its answer
+            answer += chunk
     assert answer.startswith(b"HTTP/1.1 408"), answer
     assert b"did not arrive" in answer
 
