@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from ocu.cli.soak import DEFAULT_CONFIG
+from ocu.cli.soak import DEFAULT_CONFIG, need_soak_extra
 from ocu.config import load_mission
 from ocu.errors import OcuError
 from ocu.planning.plan import build_plan
@@ -37,7 +37,8 @@ def envelope_command(
     """Fly the mission's legs on the stand-in through winds from 0 to --wind-max (gusts, GPS
     error) and write the cross-track envelope: p99, p99.9 and max per wind speed. Give the file
     to `ocu plan --envelope` or `[service] envelope` to hold every corridor to it."""
-    from ocu.soak.envelope import EnvelopeOptions, measure, wind_steps  # httpx: see ocu soak
+    need_soak_extra("ocu envelope")
+    from ocu.soak.envelope import EnvelopeOptions, measure, wind_steps
 
     numbers = [wind_max, wind_step, gust, gps_noise, rounds, speedup]
     if not all(math.isfinite(x) for x in numbers):

@@ -16,6 +16,18 @@ from ocu.errors import OcuError
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
 
 
+def need_soak_extra(command: str) -> None:
+    """The soak harness drives ``ocu serve`` over HTTP with httpx, which the operator's install
+    (the service alone) does not carry: say how to get it rather than fail with a traceback."""
+    try:
+        import httpx  # noqa: F401
+    except ModuleNotFoundError:
+        raise OcuError(
+            f"{command} needs the soak extra (httpx): pip install 'circulant-swarm-ocu[soak]' "
+            "(or the whole repo with bash scripts/bootstrap)"
+        ) from None
+
+
 def soak_command(
     config: Annotated[Path, typer.Option("--config", "-c", help="mission TOML")] = DEFAULT_CONFIG,
     workdir: Annotated[Path, typer.Option(help="recording, logs, database, report")] = Path(
@@ -62,7 +74,7 @@ def soak_command(
         )
     if not 0 < battery_wh[0] <= battery_wh[1]:
         raise OcuError(f"--battery-wh needs 0 < MIN <= MAX, got {battery_wh[0]} {battery_wh[1]}")
-    # the harness needs httpx (a dev extra): imported here, so a plain install's `ocu` starts
+    need_soak_extra("ocu soak")  # imported below, so a plain install's `ocu` starts
     from ocu.soak.faults import FaultRates
     from ocu.soak.harness import SoakOptions
     from ocu.soak.report import render, run_soak
