@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import logging
 import secrets
+import signal
 import threading
 import time
 from pathlib import Path
+from types import FrameType
 from typing import Annotated
 
 import typer
@@ -20,6 +22,10 @@ from ocu.service.ocu import OcuService
 from ocu.settings import load_service, read_signing_key
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
 
 
 def demo_command(
@@ -48,6 +54,10 @@ def demo_command(
     ] = True,
 ) -> None:
     """Start simulated drones (sitl), their onboard agents and the OCU, all on 127.0.0.1."""
+    # SIGTERM (a service manager, `kill`) and SIGHUP (the terminal closed) end the demo as
+    # Ctrl-C does: every child is stopped; on kill -9 the kernel ends them (die_with_parent)
+    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGHUP, _interrupt)
     if signing_key is not None and not signing:
         raise typer.BadParameter("--signing-key and --no-signing contradict each other: give one")
     mission = load_mission(config)

@@ -3,6 +3,7 @@ its MAVLink is signed unless told otherwise, and an unsigned one says so on the 
 
 from __future__ import annotations
 
+import os
 import signal
 import stat
 import subprocess
@@ -54,3 +55,46 @@ def test_the_demo_signs_its_mavlink_unless_told_not_to(tmp_path: Path, flags: tu
     else:
         assert health["link"]["signed"] is False and "unauthenticated" in health["link"]["warning"]
         assert not key.exists() and "unsigned (--no-signing)" in out, out
+
+
+def _children(pid: int) -> set[int]:
+    """The processes ``pid`` started (every thread's children, from /proc)."""
+    out: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text()
+        out |= {int(x) for x in text.split()}
+    return out
+
+
+def _alive(pids: set[int]) -> set[int]:
+    alive = set()
+    for p in pids:
+        try:
+            state = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        if state != "Z":  # a zombie has ended; it waits only for its parent to reap it
+            alive.add(p)
+    return alive
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+def test_nothing_outlives_the_demo(tmp_path: Path, sig: signal.Signals) -> None:
+    """SIGTERM used to end only the demo itself: sitl and every agent kept running (only Ctrl-C
+    was handled), and after kill -9 too. Now SIGTERM stops them in order, and on kill -9 the
+    kernel ends them (PR_SET_PDEATHSIG)."""
+    proc, url = _demo(tmp_path)
+    children: set[int] = set()
+    try:
+        wait_for("the demo's OCU and its 4 airframes", lambda: _health(url), 60)
+        children = _children(proc.pid)
+        assert len(children) == 5, children  # sitl + one agent per drone
+        proc.send_signal(sig)
+        proc.communicate(timeout=60)
+        wait_for("every child of the demo to end", lambda: not _alive(children), 30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        for pid in _alive(children):  # what a broken demo left: ours to end, by PID
+            os.kill(pid, signal.SIGKILL)
