@@ -24,17 +24,31 @@ class SimClock:
         self._anchor_wall = time.monotonic()
         self._anchor_step = 0
         self.started_wall = self._anchor_wall
+        self.paused = False  #: simulated time stands still (links and protocols still run)
 
     def restart(self, wall: float | None = None) -> None:
         self._anchor_wall = time.monotonic() if wall is None else wall
         self._anchor_step = self.steps
         self.started_wall = self._anchor_wall
 
+    def pause(self) -> None:
+        self.paused = True
+
+    def resume(self) -> None:
+        """Simulated time goes on from where it stood (no catching up on the pause)."""
+        if self.paused:
+            self.paused = False
+            self._anchor_wall, self._anchor_step = time.monotonic(), self.steps
+
     def next_due_wall(self) -> float:
+        if self.paused:
+            return time.monotonic() + 0.1  # nothing is due: wake only for input and timers
         return self._anchor_wall + (self.steps + 1 - self._anchor_step) * self.dt / self.speedup
 
     def due(self, wall: float) -> bool:
         """True when the next step should run now (re-anchoring if far behind)."""
+        if self.paused:
+            return False
         due_at = self.next_due_wall()
         if wall < due_at:
             return False

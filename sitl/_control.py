@@ -22,6 +22,9 @@ are 0..100):
 - ``place`` {sysid, lat, lon}: carry a vehicle disarmed on the ground to another spot (a person
   moving a spare to a lost drone's pad)
 - ``clear`` {sysid?, link?}: clear faults (of one link, one vehicle, or every vehicle)
+- ``pause`` {paused}: stop simulated time (true) or let it go on (false); links, routing and
+  the mission protocol still run, so a test can do something "before the drone gets there"
+  on simulated time instead of racing the wall clock
 """
 
 from __future__ import annotations
@@ -138,6 +141,14 @@ class Controls:
             "speedup": c.clock.speedup,
             "real_time_factor": c.clock.real_time_factor(),
         }
+
+    def pause(self, paused: object) -> dict[str, Any]:
+        """Stop or restart simulated time; the links keep running."""
+        if not isinstance(paused, bool):
+            raise ControlError("paused must be true or false")
+        clock = self.core.clock
+        clock.pause() if paused else clock.resume()
+        return {"sim_time": clock.now, "paused": clock.paused}
 
     def state(self, v: Vehicle) -> dict[str, Any]:
         f, i = v.fleet, v.i
@@ -261,6 +272,8 @@ class ControlServer:
             return c.recharge(need())
         if cmd == "place":
             return c.place(need(), request.pop("lat", None), request.pop("lon", None))
+        if cmd == "pause":
+            return c.pause(request.pop("paused", True))
         if cmd == "clear":
             link = request.pop("link", None)
             if link is not None:

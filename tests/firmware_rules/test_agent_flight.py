@@ -105,9 +105,13 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flown]:
         assert wait_until(
             lambda: (_last_leg(agents[0]) or {}).get("to_seq") == target_seq, 30, 0.005
         )
+        # simulated time stands still for the push: on a busy machine drone 0 could otherwise
+        # finish its leg first (this once raced the wall clock)
+        sitl.control(cmd="pause", paused=True)
         push_leg = _last_leg(agents[0])
         assert links[0].upload(table_items(new, links[0].target)) == M.MAV_MISSION_ACCEPTED
         assert _last_leg(agents[0]) == push_leg, "drone 0 finished the leg before the push"
+        sitl.control(cmd="pause", paused=False)
         for o in links[1:]:
             assert o.upload(table_items(new, o.target)) == M.MAV_MISSION_ACCEPTED
         # cut one drone's OCU link for more than a round (its arrivals say when: not the clock)

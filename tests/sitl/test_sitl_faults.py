@@ -211,3 +211,21 @@ def test_place_carries_a_vehicle_on_the_ground_only(sitl: SitlProcess) -> None:
             sitl.control(cmd="place", sysid=6, lat=lat, lon=lon)
     finally:
         gcs.close()
+
+
+def test_pause_stops_simulated_time_and_the_links_still_answer(sitl: SitlProcess) -> None:
+    """What tests use to act "before the drone gets there" on simulated time, not wall luck."""
+    assert control_raw(sitl.control_port, b'{"cmd": "pause", "paused": "yes"}')["ok"] is False
+    stood = sitl.control(cmd="pause", paused=True)["sim_time"]
+    gcs = Gcs(sitl.port(2))
+    try:
+        assert gcs.command(2, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == 0
+        assert sitl.control(cmd="ping")["sim_time"] == stood  # it answered; time stood still
+    finally:
+        gcs.close()
+        went_on = sitl.control(cmd="pause", paused=False)
+    assert not went_on["paused"]
+    wait_for_sim = time.monotonic() + 10
+    while sitl.control(cmd="ping")["sim_time"] <= stood and time.monotonic() < wait_for_sim:
+        time.sleep(0.02)
+    assert sitl.control(cmd="ping")["sim_time"] > stood
