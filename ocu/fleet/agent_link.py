@@ -61,6 +61,8 @@ class AgentDecoder:
         self._said = said
         #: sysid -> the text arriving in chunks
         self._chunks: dict[int, _Chunks] = {}
+        #: sysid -> id of the last chunked text completed (its chunks heard again are dropped)
+        self._done: dict[int, int] = {}
 
     def _text(self, af: Airframe, msg: Message, now: float) -> None:
         assert self._said is not None
@@ -73,6 +75,8 @@ class AgentDecoder:
         seq = int(getattr(msg, "chunk_seq", 0) or 0)
         if held is not None and held.ident == ident and seq < len(held.parts):
             return  # a chunk heard twice (two links to the same drone)
+        if held is None and self._done.get(af.sysid) == ident:
+            return  # a chunk of the text just completed, heard again on the other link
         if held is None or held.ident != ident or seq != len(held.parts):
             if held is not None:
                 self._flush(af)
@@ -81,6 +85,7 @@ class AgentDecoder:
         held.parts.append(text)
         if len(text) < STATUSTEXT_BYTES:  # the agent sends ASCII: one byte per character
             self._chunks.pop(af.sysid, None)
+            self._done[af.sysid] = ident
             self._said(af, held.severity, "".join(held.parts))
 
     def _flush(self, af: Airframe) -> None:

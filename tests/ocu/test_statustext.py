@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
@@ -31,6 +31,7 @@ def _decoder() -> tuple[AgentDecoder, Airframe, list[tuple[int, str]]]:
 
 @settings(max_examples=80, deadline=None)
 @given(text=any_text, text_id=st.integers(1, 0xFFFF), twice=st.booleans())
+@example(text="0" * 42, text_id=5, twice=True)  # the last chunk heard again made "[...] 0"
 def test_a_long_text_arrives_whole_once(text: str, text_id: int, twice: bool) -> None:
     """Any text (non-ASCII becomes '?'); a chunked one heard on two links at once (every
     chunk twice) still makes one event, not fragments."""
