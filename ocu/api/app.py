@@ -12,7 +12,7 @@ from fastapi.responses import JSONResponse
 
 from ocu.api.guard import Guard
 from ocu.api.routes import commands, fleet, page, plan, safety, session, stream, system
-from ocu.errors import ConfigError, Conflict, OcuError, PlanError
+from ocu.errors import OcuError
 from ocu.service.ocu import OcuService
 
 
@@ -37,10 +37,8 @@ def create_app(ocu: OcuService, token: str) -> FastAPI:
 
     @app.exception_handler(OcuError)
     async def _ocu_error(request: Request, exc: OcuError) -> JSONResponse:
-        code = 409 if isinstance(exc, Conflict) else 400
-        if isinstance(exc, ConfigError | PlanError):
-            code = 422 if isinstance(exc, ConfigError) else 400
-        return JSONResponse({"detail": str(exc)}, status_code=code)
+        """Each error its own status (the tree in :mod:`ocu.errors`), its message the reason."""
+        return JSONResponse({"detail": str(exc)}, status_code=exc.status)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -7,12 +7,8 @@ import struct
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ocu.errors import OcuError
+from ocu.errors import CommandError
 from ocu.link.hub import LinkHub
-
-
-class CommandError(OcuError):
-    """A command or parameter was refused or not answered."""
 
 
 def command_long(

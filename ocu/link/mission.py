@@ -15,24 +15,13 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ocu.errors import OcuError
+from ocu.errors import MissionPushError
 from ocu.link.endpoint import Message
 from ocu.link.hub import LinkHub
 
 TIMEOUT_S = 1.5
 ITEM_TIMEOUT_S = 0.25
 RETRIES = 5
-
-
-class MissionPushError(OcuError):
-    """A table push failed: names the system, component and item."""
-
-    def __init__(self, sysid: int, compid: int, item: int | None, reason: str) -> None:
-        where = f"item {item}" if item is not None else "the table"
-        super().__init__(
-            f"pushing the waypoint table to system {sysid} component {compid}: {where}: {reason}"
-        )
-        self.sysid, self.compid, self.item, self.reason = sysid, compid, item, reason
 
 
 #: frames that mean the same thing: the ``_INT`` variant only says how lat/lon travel.

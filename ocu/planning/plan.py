@@ -15,7 +15,7 @@ from pymap3d.haversine import anglesep
 
 from firmware_rules import RuleError, check_swarm
 from ocu.config import MissionConfig
-from ocu.errors import PlanError
+from ocu.errors import NotInPlan, PlanError
 from ocu.planning.area import Area, polygon_ring, resolve_area
 from ocu.planning.cell import Cell
 from ocu.planning.geodesy import FloatArray, LocalFrame
@@ -154,10 +154,10 @@ class Plan:
     ) -> tuple[Plan, IntArray]:
         """:meth:`with_vertex`, also returning the indices of the legs that moved."""
         if not 0 <= cell_index < len(self.cells):
-            raise PlanError(f"cell {cell_index} does not exist (0..{len(self.cells) - 1})")
+            raise NotInPlan(f"cell {cell_index} does not exist (0..{len(self.cells) - 1})")
         c = self.cells[cell_index]
         if not 0 <= j < c.n:
-            raise PlanError(f"vertex {j} does not exist (0..{c.n - 1})")
+            raise NotInPlan(f"vertex {j} does not exist (0..{c.n - 1})")
         xy = self.frame.to_enu(lat, lon)
         cells = list(self.cells)
         moved = c.with_vertex(j, (float(xy[0]), float(xy[1])))

@@ -18,7 +18,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from ocu.errors import ConfigError, Conflict
+from ocu.errors import ConfigError, CorridorError
 
 KIND: Literal["circulant-swarm corridor envelope"] = "circulant-swarm corridor envelope"
 
@@ -67,10 +67,6 @@ class Envelope(_Model):
         rows = [r for r in self.winds if r.wind_mps <= wind_limit_mps + 1e-9]
         worst = max(rows, key=lambda r: r.max_m)
         return worst.max_m, worst
-
-
-class CorridorError(Conflict):
-    """A mission's corridor is narrower than the flight measured (CLI exit 2, HTTP 409)."""
 
 
 def load_envelope(path: Path) -> Envelope:

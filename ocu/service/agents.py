@@ -24,23 +24,15 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ocu.errors import OcuError
+from ocu.errors import AgentSilent, CommandError, CommandRefused, MissionPushError
 from ocu.fleet.fleet import AGENT, AUTOPILOT, Fleet
-from ocu.link.command import CommandError, command_long, result_name, set_param
+from ocu.link.command import command_long, result_name, set_param
 from ocu.link.hub import LinkHub
-from ocu.link.mission import Item, MissionPushError, push_and_verify
+from ocu.link.mission import Item, push_and_verify
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.service.events import EventLog
 from ocu.service.planbook import PlanBook
 from ocu.store import Database
-
-
-class CommandRefused(OcuError):
-    """A drone refused or did not answer a command (the reason says which and why)."""
-
-
-class AgentSilent(CommandRefused):
-    """The drone's onboard agent is not heard: nothing was sent to it."""
 
 
 class AgentLink:

@@ -26,11 +26,11 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_rules import AgentState
-from ocu.errors import Conflict, OcuError
+from ocu.errors import AgentSilent, CommandRefused, Conflict, OcuError
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 from ocu.safety.launch_path import LaunchPath, launch_path, pad_tolerance_m
-from ocu.service.agents import AgentLink, AgentSilent, CommandRefused
+from ocu.service.agents import AgentLink
 from ocu.service.events import EventLog
 from ocu.service.maintenance import Recharger
 from ocu.service.planbook import PlanBook

@@ -15,6 +15,7 @@ from typing import Any
 
 from firmware_rules import signing_now
 from ocu.config import MissionConfig
+from ocu.errors import PlanConflict
 from ocu.fleet.agent_link import AgentDecoder
 from ocu.fleet.airframe import Airframe
 from ocu.fleet.coverage import Coverage
@@ -25,7 +26,7 @@ from ocu.safety.envelope import load_envelope
 from ocu.service.controller import Controller
 from ocu.service.events import EventLog
 from ocu.service.maintenance import Recharger, SitlRecharger
-from ocu.service.planbook import PlanBook, PlanConflict
+from ocu.service.planbook import PlanBook
 from ocu.service.safety import SafetyWatch
 from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
 from ocu.service.wind import WindWatch

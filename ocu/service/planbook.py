@@ -11,7 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ocu.config import MissionConfig
-from ocu.errors import Conflict, PlanError
+from ocu.errors import CertificateError, Conflict
 from ocu.planning.plan import build_plan
 from ocu.safety.clearance import Clearance
 from ocu.safety.edit import EditVerdict, check_move
@@ -19,10 +19,6 @@ from ocu.safety.envelope import Envelope, check_corridor
 from ocu.service.events import EventLog
 from ocu.store import Database
 from ocu.summary import PlannedMission
-
-
-class PlanConflict(Conflict):
-    """A plan change that cannot be made now (e.g. a new plan while drones fly)."""
 
 
 class PlanBook:
@@ -108,7 +104,9 @@ class PlanBook:
         finally:
             self._checking.release()
         if not mission.report.ok:
-            raise PlanError(f"the new plan fails its certificate: {mission.report.verdict()}")
+            raise CertificateError(
+                f"the new plan fails its certificate: {mission.report.verdict()}"
+            )
         with self._lock:
             record = self._db.add_plan(config.model_dump(mode="json"))
             self._db.clear_flight_state()

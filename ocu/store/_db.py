@@ -15,7 +15,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from ocu.errors import OcuError
+from ocu.errors import StoreError
 from ocu.store._records import Binding, CommandRecord, EditRecord, Event, PlanRecord
 
 SCHEMA_VERSION = 1
@@ -51,10 +51,6 @@ CREATE TABLE IF NOT EXISTS coverage_gaps (
     PRIMARY KEY (cell, vertex)
 );
 """
-
-
-class StoreError(OcuError):
-    """The database file cannot be used."""
 
 
 class Database:

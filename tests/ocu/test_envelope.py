@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ocu.errors import ConfigError
-from ocu.safety.envelope import CorridorError, Envelope, check_corridor, load_envelope
+from ocu.errors import ConfigError, CorridorError
+from ocu.safety.envelope import Envelope, check_corridor, load_envelope
 from ocu.soak.envelope import wind_steps
 from tests.ocu.test_cli_plan import EXAMPLE, run_ocu
 from tests.service.ocu_process import OcuProcess

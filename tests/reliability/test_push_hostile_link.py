@@ -11,8 +11,9 @@ from collections.abc import Iterator
 import pytest
 
 from ocu.demo import free_udp_ports
+from ocu.errors import MissionPushError
 from ocu.link.hub import LinkHub
-from ocu.link.mission import Item, MissionPushError, download, push_and_verify
+from ocu.link.mission import Item, download, push_and_verify
 from sitl import Swarm
 
 PUSHES = 6

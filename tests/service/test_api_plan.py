@@ -61,7 +61,7 @@ def test_malformed_bodies_are_422_with_reasons(ocu: OcuProcess) -> None:
         json={"lat": 40.0, "lon": -74.0},
         headers=ocu.auth(),
     )
-    assert r.status_code == 400 and "vertex 99 does not exist" in r.json()["detail"]
+    assert r.status_code == 404 and "vertex 99 does not exist" in r.json()["detail"]
 
 
 def test_edit_accepted_and_rejected_then_survive_a_restart(ocu: OcuProcess) -> None:
@@ -138,7 +138,7 @@ def test_new_plan_only_when_it_passes(ocu: OcuProcess) -> None:
     assert r.json()["k"] == 3 and r.json()["plan_id"] == doc["plan_id"] + 1
     failing = {**cfg, "k": 10, "n": 20}
     r = httpx.post(ocu.url + "/api/plan", json=failing, headers=ocu.auth())
-    assert r.status_code == 400 and "fails its certificate" in r.json()["detail"]
+    assert r.status_code == 422 and "fails its certificate" in r.json()["detail"]
     assert httpx.get(ocu.url + "/api/plan").json()["k"] == 3
     bad = {**cfg, "n": 7}
     r = httpx.post(ocu.url + "/api/plan", json=bad, headers=ocu.auth())
@@ -158,7 +158,7 @@ def test_a_plan_beyond_what_can_be_flown_is_refused_and_the_service_stays_whole(
     for change, code, says in (
         ({"area": {**cfg["area"], "radius_m": 1e9}}, 422, "no drone flies that far"),
         ({"k": 10_000, "n": 20_000}, 422, "the most drones one plan holds"),
-        ({"site": {"lat": -40.0, "lon": 100.0}}, 400, "beyond reach_m"),
+        ({"site": {"lat": -40.0, "lon": 100.0}}, 422, "beyond reach_m"),
     ):
         r = httpx.post(ocu.url + "/api/plan", json={**cfg, **change}, headers=ocu.auth())
         assert r.status_code == code and says in r.text, r.text

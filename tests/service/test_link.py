@@ -14,12 +14,13 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.demo import free_block, free_udp_ports
+from ocu.errors import CommandError, MissionPushError
 from ocu.fleet.airframe import Airframe
 from ocu.fleet.fleet import Fleet
-from ocu.link.command import CommandError, command_long, result_name
+from ocu.link.command import command_long, result_name
 from ocu.link.endpoint import Endpoint
 from ocu.link.hub import LinkHub
-from ocu.link.mission import Item, MissionPushError, download, push_and_verify
+from ocu.link.mission import Item, download, push_and_verify
 from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
 from sitl import Swarm
 from tests.service.ocu_process import wait_for
