@@ -28,6 +28,7 @@ from ocu.service.events import EventLog
 from ocu.service.maintenance import Recharger, SitlRecharger
 from ocu.service.planbook import PlanBook
 from ocu.service.safety import SafetyWatch
+from ocu.service.snapshot import Snapshot
 from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
 from ocu.service.wind import WindWatch
 from ocu.settings import ServiceSettings
@@ -91,6 +92,9 @@ class OcuService:
         self.telemetry = TelemetryRates(hub=self.hub, fleet=self.fleet, streams=STATUS_STREAMS)
         self.safety = SafetyWatch(self.planbook.mission.plan, self.events, self.controller.bindings)
         self.fleet.on_position = self.safety.on_position
+        self.snapshot = Snapshot(
+            drones=self.drones_json, coverage=lambda: self.coverage.json(time.time())
+        )
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -104,6 +108,7 @@ class OcuService:
         self.hub.start()
         self._thread = threading.Thread(target=self._watch, name="ocu watch", daemon=True)
         self._thread.start()
+        self.snapshot.start()
         self.events.emit("info", "start", "OCU started")
         warning = self.link_auth()["warning"]
         if warning is not None:
@@ -111,6 +116,7 @@ class OcuService:
         return self
 
     def stop(self) -> None:
+        self.snapshot.stop()
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=3.0)
@@ -300,3 +306,4 @@ class OcuService:
         self.coverage = Coverage(
             self.db, self._vertex_keys(), time_scale=self.settings.time_scale, since=time.time()
         )
+        self.snapshot.refresh()  # no read may see the old plan's drones

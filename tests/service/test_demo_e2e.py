@@ -152,8 +152,12 @@ def test_fly_edit_restart_lose_replace_stop(stack: Stack) -> None:
     r = stack.post("/api/commands/replace", {"drone": 2, "sysid": 5})
     assert r.status_code == 200, r.text
     wait_for("the spare flying as drone 2", lambda: stack.states()[2] == "flying", 40)
-    spare = next(a for a in stack.get("/api/drones")["airframes"] if a["sysid"] == 5)
-    assert spare["agent"]["swarm_id"] == 2
+
+    def spare_id() -> int | None:  # its agent says its swarm ID in its own time
+        spare = next(a for a in stack.get("/api/drones")["airframes"] if a["sysid"] == 5)
+        return spare["agent"]["swarm_id"]  # type: ignore[no-any-return]
+
+    wait_for("the spare reporting swarm ID 2", lambda: spare_id() == 2, 10)
     replaced = [e for e in stack.get("/api/events?limit=1000") if e["kind"] == "replace"]
     assert "certified access legs" in replaced[-1]["message"]
 

@@ -1,11 +1,10 @@
-"""Drones (per airframe and per swarm ID) and coverage."""
+"""Drones (per airframe and per swarm ID) and coverage, from the read model (at most 0.25 s
+old: :mod:`ocu.service.snapshot`), never built per request."""
 
 from __future__ import annotations
 
-import time
-
 from fastapi import APIRouter
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 
 from ocu.api.deps import Ocu
 
@@ -13,12 +12,12 @@ router = APIRouter(prefix="/api", tags=["fleet"])
 
 
 @router.get("/drones", response_class=JSONResponse)
-def drones(ocu: Ocu) -> JSONResponse:
+def drones(ocu: Ocu) -> Response:
     """Every airframe heard, and every swarm ID of the plan with the airframe flying it."""
-    return JSONResponse(ocu.drones_json())
+    return Response(ocu.snapshot.get("drones"), media_type="application/json")
 
 
 @router.get("/coverage", response_class=JSONResponse)
-def coverage(ocu: Ocu) -> JSONResponse:
+def coverage(ocu: Ocu) -> Response:
     """Per vertex: last visit, by which drone, time since, largest gap."""
-    return JSONResponse(ocu.coverage.json(time.time()))
+    return Response(ocu.snapshot.get("coverage"), media_type="application/json")

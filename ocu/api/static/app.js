@@ -250,7 +250,7 @@
       seen.add(key);
       const ag = (a && a.agent) || {};
       const leg = ag.leg_from != null ? `${ag.leg_from}→${ag.leg_to}` : "–";
-      rows.push(`<tr class="${a && a.lost ? "lost" : ""}" data-drone="${d.drone}" data-lat="${a ? a.lat : ""}" data-lon="${a ? a.lon : ""}">` +
+      rows.push(`<tr class="${a && a.lost ? "lost" : ""}" data-drone="${d.drone}" data-lat="${a && a.lat != null ? a.lat : ""}" data-lon="${a && a.lon != null ? a.lon : ""}">` +
         `<td><span class="swatch sw${((d.drone % COLORS.length) + COLORS.length) % COLORS.length}"></span>${d.swarm_id}</td><td>${d.sysid ?? "–"}</td>` +
         `<td class="st">${a ? (a.lost ? "LOST" : esc(ag.state || a.mode || "–")) : "no airframe"}</td>` +
         `<td>${a && a.battery_pct != null ? a.battery_pct + "%" : "–"}</td><td>${esc(leg)}</td>` +
