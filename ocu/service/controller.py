@@ -22,16 +22,15 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_rules import AgentState
 from ocu.errors import AgentSilent, CommandRefused, Conflict, OcuError
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
-from ocu.safety.launch_path import LaunchPath, launch_path, pad_tolerance_m
 from ocu.service.agents import AgentLink
 from ocu.service.events import EventLog
+from ocu.service.launch_site import LaunchSite
 from ocu.service.maintenance import Recharger
 from ocu.service.planbook import PlanBook
 from ocu.store import Database
@@ -93,6 +92,7 @@ class Controller:
             bindings=self.bindings,
             pool=self._prep_pool,
         )
+        self.site = LaunchSite(fleet=fleet, planbook=planbook)
         self._pending: dict[int, Scheduled] = {}
         self._launching: set[int] = set()
         self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
@@ -262,7 +262,7 @@ class Controller:
             self.agents.require_agent(sysid, s.drone)
         except AgentSilent as exc:
             cause, limit = f"for its agent: {exc}", AGENT_WAIT_S
-        if cause is None and self._position(s.drone) is None:
+        if cause is None and self.site.position(sysid) is None:
             cause = f"for airframe {sysid}'s 3-D GPS fix (its launch path is judged from it)"
             limit = FIX_WAIT_S
         if cause is None:
@@ -279,40 +279,6 @@ class Controller:
             )  # fmt: skip
         self._waits[s.drone] = (since, cause)
         return True
-
-    def _position(self, drone: int) -> tuple[float, float, float] | None:
-        """ENU of drone's airframe now, if it has a 3-D fix (else None)."""
-        af = self.fleet.get(self._bindings[drone])
-        if af is None or af.lost or af.lat is None or af.lon is None or af.gps_fix < 3:
-            return None
-        e, n, u = self.planbook.mission.plan.frame.to_enu(
-            af.lat, af.lon, max(0.0, af.alt_rel_m or 0.0)
-        )
-        return float(e), float(n), float(u)
-
-    def _pad_text(self, drone: int) -> str:
-        plan = self.planbook.mission.plan
-        lat, lon, _ = (float(x) for x in plan.pads_geodetic()[drone])
-        return f"lat {lat:.7f}, lon {lon:.7f}, within {pad_tolerance_m(plan):g} m"
-
-    def _check_launch_path(self, drone: int) -> LaunchPath:
-        """Refuse a launch whose path from where the airframe stands is not certified: from
-        its pad it flies the certified access legs; from elsewhere (a spare) the path must
-        clear every other drone's legs by the plan's requirement."""
-        sysid = self._bindings[drone]
-        start = self._position(drone)
-        if start is None:
-            raise Conflict(
-                f"drone {drone} (airframe {sysid}) has no 3-D GPS fix: its launch path cannot "
-                "be checked, so it is not launched"
-            )
-        path = launch_path(self.planbook.mission.plan, drone, np.array(start))
-        if not path.ok:
-            raise Conflict(
-                f"drone {drone} (airframe {sysid}) is not launched from where it stands: its "
-                f"{path.describe()}. Carry it to its pad ({self._pad_text(drone)}) and launch it"
-            )
-        return path
 
     def _conflicts(self) -> dict[int, set[int]]:
         """Drone -> drones whose launch/landing legs conflict with its own (this plan)."""
@@ -353,7 +319,7 @@ class Controller:
             if self.airborne(drone):
                 self.db.finish_command(s.row, "cancelled", "already airborne")
                 return
-            self._check_launch_path(drone)
+            self.site.check(drone, self._bindings[drone])
             self.agents.prepare(drone)
             with self._lock:  # a STOP during the preparation wins
                 if self.stopping or self._generation.get(drone, 0) != generation:
@@ -414,11 +380,10 @@ class Controller:
         """Persistent flying relaunches a drone only from its certified pad. One that landed
         anywhere else (land-now, a failsafe, a pilot, a forged command) is held, said once,
         until the operator launches it again (its path is then checked)."""
-        start = self._position(drone)
-        if start is None:
+        away = self.site.away_from_pad_m(drone, sysid)
+        if away is None:
             return False  # not known yet: asked again next tick
-        plan = self.planbook.mission.plan
-        if launch_path(plan, drone, np.array(start)).from_pad:
+        if away == 0.0:
             self._off_pad_said.discard(drone)
             return True
         with self._lock:
@@ -426,13 +391,11 @@ class Controller:
             self._save_hold()
         if drone not in self._off_pad_said:
             self._off_pad_said.add(drone)
-            pad = plan.pads[drone]
-            away = float(np.hypot(start[0] - pad[0], start[1] - pad[1]))
             self.events.emit(
                 "alarm", "landed_off_pad",
                 f"drone {drone} (airframe {sysid}) landed {away:.0f} m from its pad: it is not "
                 f"relaunched from there (no certified path). Carry it to its pad "
-                f"({self._pad_text(drone)}) and launch it", drone=drone, sysid=sysid,
+                f"({self.site.pad_text(drone)}) and launch it", drone=drone, sysid=sysid,
             )  # fmt: skip
         return False
 
@@ -523,7 +486,7 @@ class Controller:
                 f"drone {drone} (airframe {old}) is still flying and heard: land it "
                 "(return-now or land-now) before replacing it"
             )
-        path = self._spare_launch_path(drone, sysid)
+        path = self.site.check(drone, sysid, spare=True)  # a spare launches where it stands
         with self._lock:
             self._cancel_pending("replaced", [drone])
             self._bindings[drone] = sysid
@@ -539,24 +502,6 @@ class Controller:
             data={"launch_path_min_m": None if path.from_pad else round(path.min_m, 3)},
         )
         self._schedule(drone, time.time(), "replacement")
-
-    def _spare_launch_path(self, drone: int, sysid: int) -> LaunchPath:
-        """A spare launches where it stands: refuse one whose path there is not clear of every
-        other drone's legs by the plan's requirement (from the lost drone's pad it is the
-        certified access path)."""
-        af = self.fleet.get(sysid)
-        if af is None or af.lat is None or af.lon is None or af.gps_fix < 3:
-            raise Conflict(f"airframe {sysid} has reported no position yet: wait for its GPS fix")
-        plan = self.planbook.mission.plan
-        start = plan.frame.to_enu(af.lat, af.lon, max(0.0, af.alt_rel_m or 0.0))
-        path = launch_path(plan, drone, start)
-        if not path.ok:
-            raise Conflict(
-                f"airframe {sysid} cannot replace drone {drone} from where it stands: its "
-                f"{path.describe()}. Carry it to drone {drone}'s pad ({self._pad_text(drone)}) "
-                "and ask again"
-            )
-        return path
 
     def close(self) -> None:
         self._closed = True  # a launch still running in the pool ends quietly

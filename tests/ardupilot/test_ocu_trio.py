@@ -131,8 +131,11 @@ def test_5_a_killed_drone_is_replaced_by_the_spare(trio: Stack) -> None:
     assert r.status_code == 200, r.text
     trio.wait("the spare flying as drone 2", lambda: trio.drone(2)["airframe"]["agent"]
               ["state"] == "flying", 300)  # fmt: skip
-    spare = trio.drone(2)["airframe"]
-    assert spare["sysid"] == SPARE and spare["agent"]["swarm_id"] == 2
+    assert trio.drone(2)["airframe"]["sysid"] == SPARE
+    trio.wait(  # its agent says its swarm ID in its own time (a NAMED_VALUE after the state)
+        "the spare reporting swarm ID 2",
+        lambda: trio.drone(2)["airframe"]["agent"]["swarm_id"] == 2, 30,
+    )  # fmt: skip
 
 
 def test_6_land_now_brakes_on_its_leg(trio: Stack) -> None:

@@ -145,11 +145,15 @@ def test_replace_refuses_while_the_old_airframe_flies(db_path: Path) -> None:
         with pytest.raises(Conflict, match="already flies drone 0"):
             ocu.controller.replace(1, 1)
         old.lost = True  # now it is gone: the spare takes drone 1's ID ...
-        with pytest.raises(Conflict, match="no position yet"):  # ... once it knows where it is
+        with pytest.raises(
+            Conflict, match="no position with a 3-D GPS fix yet"
+        ):  # ... once it knows where it is
             ocu.controller.replace(1, 5)
         pad = ocu.planbook.mission.plan.pads_geodetic()[1]
         spare.lat, spare.lon, spare.alt_rel_m = float(pad[0]) + 1e-5, float(pad[1]), 0.0
-        with pytest.raises(Conflict, match="no position yet"):  # a position, but no 3-D fix
+        with pytest.raises(
+            Conflict, match="no position with a 3-D GPS fix yet"
+        ):  # a position, but no 3-D fix
             ocu.controller.replace(1, 5)
         spare.gps_fix = 3
         ocu.controller.replace(1, 5)
@@ -338,7 +342,9 @@ def test_a_launch_from_off_its_pad_is_refused_saying_where_the_pad_is(db_path: P
         while not failed() and time.monotonic() < deadline:
             time.sleep(0.05)
         (detail,) = failed()
-        assert "not launched from where it stands" in detail and "Carry it to its pad" in detail
+        assert (
+            "not launched from where it stands" in detail and "Carry it to drone 0's pad" in detail
+        )
     finally:
         ocu.stop()
 
