@@ -43,7 +43,10 @@ def time_within(d0: FloatArray, d1: FloatArray, r: float) -> FloatArray:
         lo = np.clip((-b - root) / (2.0 * a), 0.0, 1.0)
         hi = np.clip((-b + root) / (2.0 * a), 0.0, 1.0)
     moving = np.where(disc > 0.0, hi - lo, 0.0)
-    return np.asarray(np.where(a > 0.0, moving, (c < 0.0).astype(float)), dtype=np.float64)
+    # a relative motion below a nanometre per metre is no motion: the quadratic is then
+    # ill-conditioned (a distance of exactly r read as "within" all along)
+    still = a <= 1e-18 * (1.0 + np.einsum("...i,...i->...", d0, d0))
+    return np.asarray(np.where(still, (c < 0.0).astype(float), moving), dtype=np.float64)
 
 
 @dataclass(frozen=True, slots=True)

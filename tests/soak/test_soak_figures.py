@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from ocu.config import load_mission
@@ -35,6 +35,7 @@ def test_closest_approach_is_the_minimum_over_the_interval(d0: tuple, d1: tuple)
 
 @settings(max_examples=300, deadline=None)
 @given(vec, vec, st.floats(0.1, 400))
+@example((0.0, 7.158004758210444e-21, 1.0), (0.0, 0.0, 1.0), 1.0)  # at r all along, hardly moving
 def test_time_within_matches_dense_sampling(d0: tuple, d1: tuple, r: float) -> None:
     a, b = np.array([d0]), np.array([d1])
     dense = np.linalg.norm(a + np.linspace(0, 1, 20001)[:, None] * (b - a), axis=1) < r
