@@ -63,8 +63,8 @@ class LaunchSite:
         return path
 
     def away_from_pad_m(self, drone: int, sysid: int) -> float | None:
-        """How far airframe ``sysid`` stands beyond drone ``drone``'s pad tolerance: 0 on the
-        pad, None when its position is not known."""
+        """How far airframe ``sysid`` stands from drone ``drone``'s pad, horizontally: 0 within
+        the pad tolerance (on the pad), None when its position is not known."""
         path = self.path(drone, sysid)
         if path is None:
             return None
