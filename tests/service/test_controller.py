@@ -227,14 +227,7 @@ def test_a_launch_that_crashes_is_reported_not_left_pending(
         ocu.controller.launch([0])
         ocu.controller.tick()
 
-        def failed() -> list[str]:
-            rows = [c for c in ocu.db.commands(kind="launch_scheduled") if c.drone == 0]
-            return [c.detail for c in rows if c.status == "failed"]
-
-        deadline = time.monotonic() + 20
-        while not failed() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        (detail,) = failed()
+        detail = _launch_failure(ocu, 0)
         assert "internal error TypeError" in detail
         alarms = [e for e in ocu.db.events(limit=50) if e.kind == "launch_failed"]
         assert alarms and alarms[0].level == "alarm" and "TypeError" in alarms[0].message
@@ -261,6 +254,20 @@ def test_a_launch_waits_for_an_agent_not_heard_yet(db_path: Path) -> None:
         assert 0 in ocu.controller._launching or 0 not in ocu.controller._pending
     finally:
         ocu.stop()
+
+
+def _launch_failure(ocu: OcuService, drone: int) -> str:
+    """The reason the launch of ``drone`` failed, once its row says so (20 s at most)."""
+
+    def failed() -> list[str]:
+        rows = [c for c in ocu.db.commands(kind="launch_scheduled") if c.drone == drone]
+        return [c.detail for c in rows if c.status == "failed"]
+
+    deadline = time.monotonic() + 20
+    while not failed() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    (detail,) = failed()
+    return detail
 
 
 def _due_now(ocu: OcuService, drone: int) -> None:
@@ -334,14 +341,7 @@ def test_a_launch_from_off_its_pad_is_refused_saying_where_the_pad_is(db_path: P
         ocu.controller.launch([0])
         ocu.controller.tick()
 
-        def failed() -> list[str]:
-            rows = [c for c in ocu.db.commands(kind="launch_scheduled") if c.drone == 0]
-            return [c.detail for c in rows if c.status == "failed"]
-
-        deadline = time.monotonic() + 20
-        while not failed() and time.monotonic() < deadline:
-            time.sleep(0.05)
-        (detail,) = failed()
+        detail = _launch_failure(ocu, 0)
         assert (
             "not launched from where it stands" in detail and "Carry it to drone 0's pad" in detail
         )

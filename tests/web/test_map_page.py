@@ -50,6 +50,16 @@ class Page:
     def js(self, script: str, *args: Any) -> Any:
         return self.d.execute_script(script, *args)
 
+    def kill(self, sysid: int) -> None:
+        """Kill a stand-in vehicle in the air (sitl's control channel)."""
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.settimeout(2)
+            s.sendto(
+                json.dumps({"id": sysid, "cmd": "kill", "sysid": sysid}).encode(),
+                ("127.0.0.1", self.demo.control_port),
+            )
+            assert json.loads(s.recv(65535))["ok"]
+
     def el(self, css: str) -> Any:
         return self.d.find_element(By.CSS_SELECTOR, css)
 
@@ -305,13 +315,7 @@ def test_drag_breaking_convexity_is_rejected_and_snaps_back(page: Page) -> None:
 
 
 def test_lost_drone_is_shown_and_replaced_with_the_spare(page: Page) -> None:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(2)
-        s.sendto(
-            json.dumps({"id": 1, "cmd": "kill", "sysid": 2}).encode(),
-            ("127.0.0.1", page.demo.control_port),
-        )
-        assert json.loads(s.recv(65535))["ok"]
+    page.kill(2)
     lost_row = '#drones tbody tr.lost[data-drone="1"]'
     wait_for(
         "drone 1 shown lost", lambda: page.js(f"return !!document.querySelector('{lost_row}')"), 15
@@ -361,13 +365,7 @@ def test_page_survives_an_ocu_restart(page: Page) -> None:
 def test_a_land_now_not_carried_out_is_never_shown_as_ok(page: Page) -> None:
     """The API answered 200 "failed: ..." for a LAND NOW no drone acknowledged, and the page
     showed a green "LAND NOW: ok". A drone whose link is gone cannot carry it out: 502, red."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(2)
-        s.sendto(
-            json.dumps({"id": 2, "cmd": "kill", "sysid": 3}).encode(),
-            ("127.0.0.1", page.demo.control_port),
-        )
-        assert json.loads(s.recv(65535))["ok"]
+    page.kill(3)
     wait_for(
         "drone 2 shown lost",
         lambda: page.js(
