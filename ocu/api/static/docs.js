@@ -7,6 +7,7 @@ window.ui = SwaggerUIBundle({
   dom_id: "#swagger-ui",
   deepLinking: true,
   persistAuthorization: false,
+  validatorUrl: null,  // its default sends the schema's URL to validator.swagger.io
   presets: [SwaggerUIBundle.presets.apis],
   layout: "BaseLayout",
 });
