@@ -29,11 +29,13 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from ocu.bus import Bus, PositionHeard
 from ocu.fleet.fleet import Fleet
 from ocu.planning.leg import LegKind
 from ocu.planning.plan import Plan
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.safety.monitor import Monitor
+from ocu.service.bindings import Bindings
 from ocu.service.events import EventLog
 from ocu.service.safety import SafetyWatch
 from ocu.store import Database
@@ -91,10 +93,11 @@ def run_fleet(plan: Plan, ll: Any, seqs: list[tuple[int, int]], orders: Any) -> 
     with tempfile.TemporaryDirectory() as tmp:
         db = Database(Path(tmp) / "bench.sqlite")
         events = EventLog(db)
-        fleet = Fleet(lost_after_s=5.0)
-        binds = {g: g + 1 for g in range(plan.drones)}
-        watch = SafetyWatch(plan, events, lambda: binds)
-        fleet.on_position = watch.on_position
+        bus = Bus()
+        fleet = Fleet(lost_after_s=5.0, bus=bus)
+        binds = Bindings(db, drones=plan.drones, configured={})  # drone g: airframe g + 1
+        watch = SafetyWatch(plan, events, binds)
+        bus.subscribe(PositionHeard, watch.on_position)  # as ocu.service.ocu wires it
         parser = mavlink.MAVLink(None)
 
         def decoded(g: int, m: Any) -> Any:

@@ -39,7 +39,13 @@ from firmware_rules._rules import (
     next_waypoint,
 )
 from firmware_rules._signing import advance as advance_signing
-from firmware_rules._signing import check_signatures, load_signing_key, signing_now
+from firmware_rules._signing import (
+    check_signatures,
+    enable_signing,
+    key_from_text,
+    load_signing_key,
+    signing_now,
+)
 from firmware_rules._state import AgentState
 from firmware_rules._table import Item as TableItem
 from firmware_rules._table import Layout, Table, table_crc
@@ -75,8 +81,10 @@ __all__ = [
     "check_signatures",
     "check_swarm",
     "cycle",
+    "enable_signing",
     "estimate",
     "high_owner",
+    "key_from_text",
     "load_config",
     "load_signing_key",
     "low_owner",

@@ -13,6 +13,11 @@
   timestamp is recorded, so a forged frame with a far-future timestamp cannot lock the real
   sender of that (link, system, component) stream out. A stream is new for at most a minute
   behind our own timestamp; after that each frame must be newer than the last (no replay).
+
+This is the one implementation the OCU uses too (``ocu.link.signing``). ``sitl`` may import
+nothing of ours, so it keeps twins: ``sitl/_config.py`` ``signing_key_from_text`` (of
+:func:`key_from_text`) and ``sitl/_link.py`` ``_verified`` (of :func:`_verified`); change them
+together.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -83,16 +89,22 @@ def _verified(mav: Any, msgbuf: bytearray, src_system: int, src_component: int) 
     return True
 
 
-def enable_signing(mav: Any, key: bytes, *, link_id: int = LINK_ID) -> None:
-    """Make the pymavlink codec ``mav`` sign all it sends and accept only signed input."""
+def enable_signing(
+    mav: Any, key: bytes, *, link_id: int = LINK_ID, timestamp: int = 0,
+    allow_unsigned: Callable[[Any, int], bool] = _refuse_unsigned,
+) -> None:  # fmt: skip
+    """Make the pymavlink codec ``mav`` sign all it sends and accept only signed input.
+
+    ``timestamp``: a floor for the outgoing timestamp (one persisted before a restart);
+    ``allow_unsigned(mav, msg_id)``: unsigned ids the parser lets through (default none)."""
     if len(key) != KEY_BYTES:
         raise AgentConfigError(f"the signing key must be {KEY_BYTES} bytes, got {len(key)}")
     signing = mav.signing
     signing.secret_key = bytes(key)
     signing.link_id = link_id
     signing.sign_outgoing = True
-    signing.timestamp = max(int(signing.timestamp or 0), signing_now())
-    signing.allow_unsigned_callback = _refuse_unsigned
+    signing.timestamp = max(int(signing.timestamp or 0), signing_now(), timestamp)
+    signing.allow_unsigned_callback = allow_unsigned
     check_signatures(mav)
 
 

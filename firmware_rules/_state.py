@@ -28,7 +28,15 @@ class AgentState(enum.IntEnum):
         return self in (AgentState.IDLE, AgentState.LANDED, AgentState.ABORTED)
 
     @property
+    def in_flight(self) -> bool:
+        """Launched and not yet down: from a launch accepted (waiting for GPS, arming) to the
+        landing. This is what "flying" means to the OCU (a drone in flight is not relaunched,
+        a new plan waits for it, STOP-all reaches it); see :attr:`airborne` for off the ground."""
+        return self in (AgentState.WAITING_GPS, AgentState.ARMING) or self.airborne
+
+    @property
     def airborne(self) -> bool:
+        """Off the ground: taking off, flying its cycle, returning or landing."""
         return self in (
             AgentState.TAKING_OFF, AgentState.FLYING, AgentState.RETURNING, AgentState.LANDING,
         )  # fmt: skip

@@ -7,7 +7,6 @@ One file configures a deployment: ``[mission]`` (plan inputs, separation) and ``
 
 from __future__ import annotations
 
-import hashlib
 import os
 import secrets
 import tomllib
@@ -19,6 +18,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from ocu.config import _first_error
 from ocu.errors import ConfigError
+from ocu.link.signing import read_signing_key
 
 
 class ServiceSettings(BaseSettings):
@@ -122,24 +122,6 @@ class ServiceSettings(BaseSettings):
         if self.signing_key_file is None:
             return None
         return read_signing_key(self.signing_key_file)
-
-
-def read_signing_key(path: Path) -> bytes:
-    """A MAVLink 2 signing key file, by the rule sitl, the agent and MAVProxy use: 64 hex digits
-    are the 32-byte key itself, anything else is a passphrase whose SHA-256 is the key."""
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"cannot read the signing key {path}: {exc}") from None
-    text = raw.strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (UnicodeDecodeError, ValueError):
-            pass
-    if not text:
-        raise ConfigError(f"the signing key file {path} is empty")
-    return hashlib.sha256(text).digest()
 
 
 def load_service(path: Path | None, overrides: dict[str, Any] | None = None) -> ServiceSettings:

@@ -100,7 +100,9 @@ _TOP_KEYS = {"home", "spacing", "defaults", "vehicle"}
 
 
 def signing_key_from_text(text: str) -> bytes:
-    """64 hex digits are the key itself; anything else is a passphrase hashed with SHA-256."""
+    """64 hex digits are the key itself; anything else is a passphrase hashed with SHA-256.
+    Twin of ``firmware_rules/_signing.py`` ``key_from_text`` (sitl imports none of our
+    packages): change both together."""
     stripped = text.strip()
     if len(stripped) == 64:
         try:

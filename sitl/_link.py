@@ -126,7 +126,9 @@ NEW_STREAM_WINDOW = 6_000_000  # a minute in signing units: how old a new stream
 def _verified(mav: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
     """ArduPilot's order: the signature first, then the stream's timestamp. pymavlink records
     a stream's timestamp before it checks the signature, so one forged frame with a far-future
-    timestamp would lock the real sender of that stream out of the vehicle for good."""
+    timestamp would lock the real sender of that stream out of the vehicle for good.
+    Twin of ``firmware_rules/_signing.py`` ``_verified`` (sitl imports none of our packages):
+    change both together."""
     signing = mav.signing
     digest = hashlib.sha256(bytes(signing.secret_key) + bytes(msgbuf[:-6])).digest()[:6]
     if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):

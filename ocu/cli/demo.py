@@ -18,8 +18,9 @@ from ocu.api import create_app
 from ocu.api.server import server_config
 from ocu.config import load_mission
 from ocu.demo import DemoStack
+from ocu.link.signing import read_signing_key
 from ocu.service.ocu import OcuService
-from ocu.settings import load_service, read_signing_key
+from ocu.settings import load_service
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
 
@@ -97,7 +98,7 @@ def demo_command(
             deadline = time.monotonic() + 30.0
             while len(ocu.fleet.airframes) < stack.vehicles and time.monotonic() < deadline:
                 time.sleep(0.2)
-            scheduled = ocu.controller.launch()
+            scheduled = ocu.operator.launch()
             typer.echo(f"launching {len(scheduled)} drones on the plan's schedule")
         started = time.monotonic()
         try:

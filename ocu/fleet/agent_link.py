@@ -10,16 +10,14 @@ arrives in MAVLink 2 chunks: one ``id``, ``chunk_seq`` 0, 1, ..., the last one s
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from firmware_rules import STATUSTEXT_BYTES, AgentState
+from ocu.bus import AgentSaid, Bus, WaypointReached
 from ocu.fleet.airframe import Airframe
 
 Message = Any
-Reached = Callable[[Airframe, int, float], None]  #: (airframe, table seq, time)
-Said = Callable[[Airframe, int, str], None]  #: (airframe, severity, text)
 CHUNK_WAIT_S = 2.0  #: a chunked text still incomplete this long after its first chunk is shown
 
 _INTS = {
@@ -54,23 +52,22 @@ class _Chunks:
 
 
 class AgentDecoder:
-    """Updates :class:`Airframe.agent` from agent messages; calls back on reached waypoints."""
+    """Updates :class:`Airframe.agent` from agent messages; publishes reached waypoints and
+    texts on the bus."""
 
-    def __init__(self, *, reached: Reached | None = None, said: Said | None = None) -> None:
-        self._reached = reached
-        self._said = said
+    def __init__(self, bus: Bus | None = None) -> None:
+        self._bus = bus  #: hears WaypointReached and AgentSaid (None: decode only)
         #: sysid -> the text arriving in chunks
         self._chunks: dict[int, _Chunks] = {}
         #: sysid -> id of the last chunked text completed (its chunks heard again are dropped)
         self._done: dict[int, int] = {}
 
     def _text(self, af: Airframe, msg: Message, now: float) -> None:
-        assert self._said is not None
         held = self._chunks.get(af.sysid)
         text = _name(msg.text)
         ident = int(getattr(msg, "id", 0) or 0)
         if ident == 0:
-            self._said(af, int(msg.severity), text)
+            self._say(af, int(msg.severity), text)
             return
         seq = int(getattr(msg, "chunk_seq", 0) or 0)
         if held is not None and held.ident == ident and seq < len(held.parts):
@@ -86,12 +83,16 @@ class AgentDecoder:
         if len(text) < STATUSTEXT_BYTES:  # the agent sends ASCII: one byte per character
             self._chunks.pop(af.sysid, None)
             self._done[af.sysid] = ident
-            self._said(af, held.severity, "".join(held.parts))
+            self._say(af, held.severity, "".join(held.parts))
 
     def _flush(self, af: Airframe) -> None:
         held = self._chunks.pop(af.sysid, None)
-        if held is not None and held.parts and self._said is not None:
-            self._said(af, held.severity, "".join(held.parts) + " [...]")
+        if held is not None and held.parts:
+            self._say(af, held.severity, "".join(held.parts) + " [...]")
+
+    def _say(self, af: Airframe, severity: int, text: str) -> None:
+        if self._bus is not None:
+            self._bus.publish(AgentSaid(af, severity, text))
 
     def __call__(self, af: Airframe, msg: Message, now: float) -> None:
         a = af.agent
@@ -101,10 +102,11 @@ class AgentDecoder:
             self._flush(af)  # its last chunk never came (the agent's heartbeats do): say what did
         mtype = msg.get_type()
         if mtype == "HEARTBEAT":
+            a.state_code = int(msg.custom_mode)
             try:
-                a.state = AgentState(msg.custom_mode).label
+                a.state = AgentState(a.state_code)
             except ValueError:
-                a.state = f"state_{msg.custom_mode}"
+                a.state = None
         elif mtype == "NAMED_VALUE_INT":
             attr = _INTS.get(_name(msg.name))
             if attr is not None:
@@ -121,7 +123,7 @@ class AgentDecoder:
                 fvalue = float(msg.value)
                 setattr(a, attr, fvalue if math.isfinite(fvalue) else None)  # JSON has no inf
         elif mtype == "MISSION_ITEM_REACHED":
-            if self._reached is not None:
-                self._reached(af, int(msg.seq), now)
-        elif mtype == "STATUSTEXT" and self._said is not None:
+            if self._bus is not None:
+                self._bus.publish(WaypointReached(af, int(msg.seq), now))
+        elif mtype == "STATUSTEXT" and self._bus is not None:
             self._text(af, msg, now)

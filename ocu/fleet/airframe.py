@@ -7,6 +7,8 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from firmware_rules import AgentState
+
 #: ArduCopter custom modes by number (the HEARTBEAT's custom_mode)
 COPTER_MODES: dict[int, str] = dict(mavutil.mode_mapping_acm)
 
@@ -15,7 +17,8 @@ COPTER_MODES: dict[int, str] = dict(mavutil.mode_mapping_acm)
 class AgentStatus:
     """What the onboard agent (compid 191) reports about itself."""
 
-    state: str = "unknown"  #: AgentState label (idle, flying, returning, landed, ...)
+    state: AgentState | None = None  #: None until the agent's first HEARTBEAT
+    state_code: int | None = None  #: the raw custom_mode, also for a value no AgentState has
     swarm_id: int | None = None
     leg_from: int | None = None  #: waypoint-table seq the current leg started at
     leg_to: int | None = None  #: waypoint-table seq it flies to
@@ -29,6 +32,23 @@ class AgentStatus:
     energy_back: float | None = None  #: cost of the way back and landing, fraction
     energy_need: float | None = None  #: what continuing at i^1 needs, fraction
     last_seen: float = 0.0
+
+    @property
+    def label(self) -> str:
+        """The state as JSON and the event log say it: ``flying``, ``unknown`` (never heard),
+        ``state_<n>`` (a value this OCU does not know)."""
+        if self.state is not None:
+            return self.state.label
+        return "unknown" if self.state_code is None else f"state_{self.state_code}"
+
+    @property
+    def in_flight(self) -> bool:
+        """See :attr:`firmware_rules.AgentState.in_flight`; False while the state is unknown."""
+        return self.state is not None and self.state.in_flight
+
+    def json(self) -> dict[str, Any]:
+        out = {k: v for k, v in self.__dict__.items() if k not in ("state", "state_code")}
+        return {"state": self.label, **out}
 
 
 @dataclass
@@ -80,5 +100,5 @@ class Airframe:
             "landed_state": self.landed_state,
             "wind_mps": self.wind_mps,
             "wind_from_deg": self.wind_from_deg,
-            "agent": dict(self.agent.__dict__),
+            "agent": self.agent.json(),
         }

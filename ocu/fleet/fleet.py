@@ -1,9 +1,10 @@
 """The fleet: airframes by system id, updated from every MAVLink message the OCU receives.
 
 The per-message work is one dict lookup and a few attribute stores: the telemetry ingest
-benchmark runs through :meth:`Fleet.handle`. Each GLOBAL_POSITION_INT is also handed to
-``on_position`` (the service's live safety monitor). Agent messages (compid 191) are decoded by
-:mod:`ocu.fleet.agent_link`.
+benchmark runs through :meth:`Fleet.handle`. Each GLOBAL_POSITION_INT taken is published as
+:class:`~ocu.bus.PositionHeard`, each airframe the sweep marks lost as
+:class:`~ocu.bus.AirframeLost`. Agent messages (compid 191) are decoded by
+:mod:`ocu.fleet.agent_link`, which publishes reached waypoints and texts.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from ocu.bus import AirframeLost, Bus, PositionHeard
+from ocu.fleet.agent_link import AgentDecoder
 from ocu.fleet.airframe import COPTER_MODES, Airframe
 
 AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -24,7 +27,6 @@ GCS_TYPES = {mavlink.MAV_TYPE_GCS}
 
 Message = Any
 AgentHandler = Callable[[Airframe, Message, float], None]
-PositionListener = Callable[[Airframe, float], None]  #: (airframe, time) after each position
 
 
 class Fleet:
@@ -34,14 +36,16 @@ class Fleet:
         self,
         *,
         lost_after_s: float,
+        bus: Bus | None = None,
         agent_handler: AgentHandler | None = None,
-        on_position: PositionListener | None = None,
         clock: Callable[[], float] = time.time,
     ) -> None:
+        """``bus`` hears what the fleet publishes (None: nobody); ``agent_handler`` decodes
+        agent messages (default: an :class:`AgentDecoder` publishing on the same bus)."""
         self.lost_after_s = lost_after_s
         self._clock = clock
-        self._agent_handler = agent_handler
-        self.on_position = on_position
+        self._bus = bus if bus is not None else Bus()
+        self._agent_handler = agent_handler if agent_handler is not None else AgentDecoder(bus)
         self.airframes: dict[int, Airframe] = {}
         self._expected: dict[int, float] = {}  #: sysid -> since when, for airframes not yet heard
         self.lock = threading.Lock()
@@ -83,8 +87,8 @@ class Fleet:
             if fn is _position and (abs(msg.lat) > 900_000_000 or abs(msg.lon) > 1_800_000_000):
                 return  # an impossible fix (beyond +-90 / +-180 degrees): keep the last good one
             fn(af, msg, now)
-            if fn is _position and self.on_position is not None:
-                self.on_position(af, now)
+            if fn is _position:
+                self._bus.publish(PositionHeard(af, now))
 
     def expect(self, sysids: list[int]) -> None:
         """Airframes that should be out there (bound to drones, from the database after a
@@ -96,7 +100,8 @@ class Fleet:
                 self._expected.setdefault(s, now)
 
     def sweep(self) -> list[Airframe]:
-        """Mark airframes silent for longer than the timeout as lost; return the newly lost."""
+        """Mark airframes silent for longer than the timeout as lost; publish and return the
+        newly lost."""
         now = self._clock()
         newly = []
         for sysid, since in list(self._expected.items()):
@@ -117,6 +122,8 @@ class Fleet:
                 newly.append(af)
             elif not silent and af.lost:
                 af.lost = False
+        for af in newly:
+            self._bus.publish(AirframeLost(af, now, self.lost_after_s))
         return newly
 
     def get(self, sysid: int) -> Airframe | None:

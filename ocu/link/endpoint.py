@@ -19,8 +19,9 @@ from typing import Any
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from firmware_rules import advance_signing, check_signatures
+from firmware_rules import advance_signing
 from ocu.errors import ConfigError
+from ocu.link.signing import Signing
 from ocu.link.tlog import TlogWriter
 
 log = logging.getLogger("ocu.link")
@@ -33,15 +34,6 @@ def new_mavlink(source_system: int, source_component: int) -> Any:
     mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
     mav.robust_parsing = True
     return mav
-
-
-def _refuse_unsigned(mav: Any, msg_id: int) -> bool:
-    """With a key configured, unsigned input is refused by the parser except RADIO_STATUS
-    (a local radio cannot sign: the spec's usual exception). Even that one is then only
-    counted (:attr:`Endpoint.rx_unsigned`), never delivered: anyone can forge it, so it may
-    change no route and no state (a forged one carrying a flying drone's system id used to
-    send that drone's LAND NOW to the forger)."""
-    return bool(msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS)
 
 
 def _reset_parser(mav: Any) -> None:
@@ -112,18 +104,10 @@ class Endpoint:
             self.mav.file = self._conn
 
     def setup_signing(self, key: bytes, *, link_id: int, timestamp: int) -> None:
-        """Sign everything sent; accept only correctly signed messages (MAVLink 2 signing).
-
-        ``timestamp`` is in the spec's units (10 us since 2015-01-01) and must never go back:
-        the service persists the last one it used.
-        """
-        signing = self.mav.signing
-        signing.secret_key = key
-        signing.link_id = link_id
-        signing.sign_outgoing = True
-        signing.timestamp = max(int(signing.timestamp or 0), timestamp)
-        signing.allow_unsigned_callback = _refuse_unsigned
-        check_signatures(self.mav)  # a forged far-future frame must not lock a vehicle out
+        """Sign everything sent; accept only correctly signed messages (see
+        :class:`~ocu.link.signing.Signing`). ``timestamp`` must never go back: the service
+        persists the last one it used."""
+        Signing(key, timestamp).apply(self.mav, link_id=link_id)
         self._signing = True
 
     @property
@@ -207,7 +191,11 @@ class Endpoint:
                 self.rx_bad += 1  # pymavlink skips the signature check of unknown ids
                 continue
             if self._signing and not msg.get_signed():
-                self.rx_unsigned += 1  # RADIO_STATUS: no route, no state, no tlog
+                # an unsigned RADIO_STATUS, which the parser lets through (a local radio
+                # cannot sign): anyone can forge it, so it changes no route and no state (a
+                # forged one carrying a flying drone's system id used to send that drone's
+                # LAND NOW to the forger). Counted, never delivered, not in the tlog.
+                self.rx_unsigned += 1
                 continue
             self.rx_packets += 1
             sysid = msg.get_srcSystem()

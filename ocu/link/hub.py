@@ -18,6 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.link.endpoint import Endpoint, Message
+from ocu.link.signing import Signing
 from ocu.link.tlog import TlogWriter
 
 Listener = Callable[[Message], None]
@@ -48,7 +49,9 @@ class LinkHub:
         compid: int = MAV_COMP_ID_MISSIONPLANNER,
         tlog: Path | None = None,
         heartbeat_hz: float = 1.0,
+        signing: Signing | None = None,
     ) -> None:
+        """``signing``: every endpoint signs with it, link ids 0, 1, ... (None: unsigned)."""
         self.sysid = sysid
         self.compid = compid
         self._tlog = TlogWriter(tlog) if tlog else None
@@ -66,6 +69,9 @@ class LinkHub:
             )
             for u in urls
         ]
+        if signing is not None and signing.key is not None:
+            for link_id, ep in enumerate(self.endpoints):
+                ep.setup_signing(signing.key, link_id=link_id, timestamp=signing.timestamp)
         self._hb_period = 1.0 / heartbeat_hz
         self._stop = threading.Event()
         self._hb_thread: threading.Thread | None = None
@@ -88,6 +94,18 @@ class LinkHub:
             ep.close()
         if self._tlog is not None:
             self._tlog.close()
+
+    def auth(self) -> dict[str, Any]:
+        """Is every link signed; if not, the warning the operator must see."""
+        unsigned = [ep.url for ep in self.endpoints if not ep.signed]
+        warning = None
+        if unsigned:
+            warning = (
+                f"MAVLink link {', '.join(unsigned)} is unauthenticated (no signing key): anyone "
+                "who reaches it can command the drones and forge their positions, so alarms "
+                "and figures here may be false; set [service] signing_key_file"
+            )
+        return {"signed": not unsigned, "warning": warning}
 
     def add_listener(self, fn: Listener) -> None:
         self._listeners.append(fn)

@@ -22,6 +22,7 @@ import numpy as np
 
 from ocu.planning.geodesy import FloatArray
 from ocu.planning.plan import Plan
+from ocu.planning.waypoint_table import agent_layout
 
 Vec = tuple[float, float, float]
 
@@ -57,19 +58,21 @@ class Routes:
 
     @classmethod
     def of(cls, plan: Plan) -> Routes:
-        pts: list[Vec] = [(0.0, 0.0, 0.0)]  # seq 0: home, the frame's origin at ground level
-        for c in plan.cells:
+        """ENU points at the seqs :func:`~ocu.planning.waypoint_table.agent_layout` gives."""
+        layouts = [agent_layout(plan, c.first_drone) for c in plan.cells]
+        pts: dict[int, Vec] = {0: (0.0, 0.0, 0.0)}  # home: the frame's origin at ground level
+        for c, lay in zip(plan.cells, layouts, strict=True):
             for j in range(c.n):
                 x, y = float(c.xy[j, 0]), float(c.xy[j, 1])
-                pts.append((x, y, float(c.low)))
-                pts.append((x, y, float(c.high)))
-        first_pad = len(pts)
+                pts[lay.low_seq(j)] = (x, y, float(c.low))
+                pts[lay.high_seq(j)] = (x, y, float(c.high))
+        first_pad = layouts[0].pad_seq  # drone 0's; drone g's is first_pad + g
         lows = []
         for g in range(plan.drones):
             pad = plan.pads[g]
-            pts.append((float(pad[0]), float(pad[1]), float(pad[2])))
+            pts[first_pad + g] = (float(pad[0]), float(pad[1]), float(pad[2]))
             lows.append(float(plan.cell_of(g)[0].low))
-        return cls(tuple(pts), first_pad, tuple(lows))
+        return cls(tuple(pts[i] for i in range(len(pts))), first_pad, tuple(lows))
 
     @property
     def points(self) -> FloatArray:

@@ -18,21 +18,27 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from ocu.bus import PlanChanged
 from ocu.errors import AgentSilent, CommandError, CommandRefused, MissionPushError
 from ocu.fleet.fleet import AGENT, AUTOPILOT, Fleet
 from ocu.link.command import command_long, result_name, set_param
 from ocu.link.hub import LinkHub
 from ocu.link.mission import Item, push_and_verify
-from ocu.planning.waypoint_table import waypoint_table
+from ocu.planning.waypoint_table import agent_parameters, waypoint_table
+from ocu.service.bindings import Bindings
 from ocu.service.events import EventLog
 from ocu.service.planbook import PlanBook
 from ocu.store import Database
+
+LAUNCH = mavlink.MAV_CMD_MISSION_START  #: the agent's commands (firmware_rules._commands)
+STOP = mavlink.MAV_CMD_DO_LAND_START
+RETURN_NOW = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
+LAND_NOW = mavlink.MAV_CMD_NAV_LAND
 
 
 class AgentLink:
@@ -46,12 +52,10 @@ class AgentLink:
         planbook: PlanBook,
         db: Database,
         events: EventLog,
-        sysid_of: Callable[[int], int],
-        bindings: Callable[[], dict[int, int]],
+        bindings: Bindings,
         pool: ThreadPoolExecutor,
     ) -> None:
         self.hub, self.fleet, self.planbook, self.db, self.events = hub, fleet, planbook, db, events
-        self._sysid_of = sysid_of
         self._bindings = bindings
         self._pool = pool
         self._lock = threading.Lock()
@@ -95,18 +99,8 @@ class AgentLink:
     def prepare(self, drone: int, *, quiet: bool = False) -> float:
         """Give the agent of ``drone`` its identity (parameters) and the table, verified
         (``quiet``: an early try, retried at launch; a failure raises no alarm)."""
-        plan = self.planbook.mission.plan
-        cell, swarm_id = plan.cell_of(drone)
-        sysid = self._sysid_of(drone)
-        base = sum(c.n for c in plan.cells[: cell.index])
-        params = {
-            "SWARM_ID": swarm_id,
-            "SWARM_K": cell.k,
-            "SWARM_N": cell.n,
-            "SWARM_VBASE": base,
-            "SWARM_VTOTAL": sum(c.n for c in plan.cells),
-            "SWARM_DBASE": cell.first_drone,
-        }
+        sysid = self._bindings.sysid_of(drone)
+        params = agent_parameters(self.planbook.mission.plan, drone)
         t0 = time.monotonic()
         try:
             self.require_agent(sysid, drone)
@@ -128,9 +122,16 @@ class AgentLink:
             raise
         return time.monotonic() - t0
 
+    def on_plan(self, event: PlanChanged) -> None:
+        """An accepted edit: the new table goes to every drone (adopted at a leg end), from a
+        thread of its own (the edit's answer does not wait for the pushes). A new plan is
+        pushed to each drone as it is prepared for launch."""
+        if event.cause == "edit":
+            threading.Thread(target=self.push_table_to_all, name="ocu push", daemon=True).start()
+
     def push_table_to_all(self) -> dict[int, str]:
         """Push the current table to every bound airframe heard from (after an edit)."""
-        targets = [(d, s) for d, s in self._bindings().items() if self.fleet.get(s) is not None]
+        targets = [(d, s) for d, s in self._bindings.items() if self.fleet.get(s) is not None]
 
         def push(ds: tuple[int, int]) -> tuple[int, str]:
             d, s = ds
@@ -155,7 +156,7 @@ class AgentLink:
 
     # -- commands ----------------------------------------------------------------------------
     def command(self, drone: int, kind: str, command: int) -> str:
-        sysid = self._sysid_of(drone)
+        sysid = self._bindings.sysid_of(drone)
         rec = self.db.add_command(kind, drone=drone, sysid=sysid)
         try:
             self.require_agent(sysid, drone)

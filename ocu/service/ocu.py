@@ -1,9 +1,12 @@
-"""The OCU service object: owns the database, plan book, links, fleet and Algorithm 1.
+"""The OCU service: builds the parts, wires who hears what, runs the watch loop.
 
-Routes call its methods; its background thread watches the fleet (lost airframes) and runs
-the launch schedule. Everything it decides is written to the event log. After a restart (the
-log holds an earlier run) it says once, as a ``recovered`` event, when every bound drone is
-heard again and how many seconds after the start that was.
+Every flow goes through the :mod:`bus <ocu.bus>`, wired in :meth:`OcuService._wire` and nowhere
+else: a position goes endpoint -> hub -> fleet -> bus -> safety watch (-> event log ->
+stream); an accepted vertex edit goes route -> plan book -> bus -> safety watch and table
+pusher. Its background thread sweeps the fleet for lost airframes, keeps telemetry rates and
+the wind watch, and runs the launch queue and the recharge policy. After a restart (the log
+holds an earlier run) it says once, as a ``recovered`` event, when every bound drone is heard
+again and how many seconds after the start that was.
 """
 
 from __future__ import annotations
@@ -11,25 +14,32 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from firmware_rules import signing_now
+from ocu.bus import AgentSaid, AirframeLost, Bus, PlanChanged, PositionHeard, WaypointReached
 from ocu.config import MissionConfig
 from ocu.errors import PlanConflict
-from ocu.fleet.agent_link import AgentDecoder
-from ocu.fleet.airframe import Airframe
 from ocu.fleet.coverage import Coverage
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
-from ocu.safety.edit import EditVerdict
+from ocu.link.signing import Signing
 from ocu.safety.envelope import load_envelope
-from ocu.service.controller import Controller
+from ocu.service.agents import AgentLink
+from ocu.service.bindings import Bindings
+from ocu.service.drones import Drones
 from ocu.service.events import EventLog
+from ocu.service.journal import Journal
+from ocu.service.launch_queue import LaunchQueue
+from ocu.service.launch_site import LaunchSite
 from ocu.service.maintenance import Recharger, SitlRecharger
+from ocu.service.operator import Operator
 from ocu.service.planbook import PlanBook
+from ocu.service.recharge import RechargePolicy
 from ocu.service.safety import SafetyWatch
 from ocu.service.snapshot import Snapshot
 from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
+from ocu.service.visits import Visits
 from ocu.service.wind import WindWatch
 from ocu.settings import ServiceSettings
 from ocu.store import Database
@@ -43,68 +53,102 @@ class OcuService:
         self.started_at = time.time()
         self.db = Database(settings.db_path)
         self.events = EventLog(self.db)
+        self.bus = Bus()
         self._recovered = not self.db.events(limit=1)  #: a fresh database: nothing to recover
         envelope = load_envelope(settings.envelope) if settings.envelope else None
-        self.planbook = PlanBook(self.db, self.events, mission, envelope)
-        decoder = AgentDecoder(reached=self._reached, said=self._said)
-        self.fleet = Fleet(lost_after_s=settings.lost_after_s, agent_handler=decoder)
-        self.coverage = Coverage(
-            self.db, self._vertex_keys(), time_scale=self.settings.time_scale, since=time.time()
-        )
+        self.planbook = PlanBook(self.db, self.events, mission, envelope, self.bus)
+        plan = self.planbook.mission.plan
+        self.bindings = Bindings(self.db, drones=plan.drones, configured=settings.airframes)
+        self.fleet = Fleet(lost_after_s=settings.lost_after_s, bus=self.bus)
+        self.visits = Visits(self.db, plan, self.bindings, time_scale=settings.time_scale)
+        key = settings.signing_key()
+        stored = int(self.db.get_meta("signing_timestamp") or 0)  # +1 s: never reuse one
+        self.signing = Signing(key, stored + 100_000 if stored else 0)
         self.hub = LinkHub(
-            settings.mavlink,
-            sysid=settings.gcs_sysid,
-            tlog=settings.tlog,
-            heartbeat_hz=settings.heartbeat_hz,
-        )
+            settings.mavlink, sysid=settings.gcs_sysid, tlog=settings.tlog,
+            heartbeat_hz=settings.heartbeat_hz, signing=self.signing,
+        )  # fmt: skip
         self.hub.add_listener(self.fleet.handle)
-        self._signing = settings.signing_key()
         self._signing_saved = 0.0
-        if self._signing is not None:
-            stored = int(self.db.get_meta("signing_timestamp") or 0)
-            stamp = max(stored + 100_000, signing_now())  # +1 s: never reuse a timestamp
-            for link_id, ep in enumerate(self.hub.endpoints):
-                ep.setup_signing(self._signing, link_id=link_id, timestamp=stamp)
+        # preparations can take seconds; emergency commands must never wait behind them
+        self._prep_pool = ThreadPoolExecutor(max_workers=16, thread_name_prefix="ocu-prep")
+        self._cmd_pool = ThreadPoolExecutor(max_workers=16, thread_name_prefix="ocu-cmd")
+        self.drones = Drones(self.fleet, self.bindings)
+        self.agents = AgentLink(
+            hub=self.hub, fleet=self.fleet, planbook=self.planbook, db=self.db,
+            events=self.events, bindings=self.bindings, pool=self._prep_pool,
+        )  # fmt: skip
+        self.site = LaunchSite(fleet=self.fleet, planbook=self.planbook)
+        self.queue = LaunchQueue(
+            db=self.db, events=self.events, planbook=self.planbook, bindings=self.bindings,
+            drones=self.drones, agents=self.agents, site=self.site, pool=self._prep_pool,
+            time_scale=settings.time_scale, launch_hold=lambda: self.wind.held(),
+        )  # fmt: skip
         recharger: Recharger = Recharger()
         if settings.recharger and settings.recharger.startswith("sitl:"):
             recharger = SitlRecharger(settings.recharger.removeprefix("sitl:"))
-        self.controller = Controller(
-            hub=self.hub,
-            fleet=self.fleet,
-            planbook=self.planbook,
-            db=self.db,
-            events=self.events,
-            recharger=recharger,
+        self.recharge = RechargePolicy(
+            queue=self.queue, bindings=self.bindings, planbook=self.planbook, db=self.db,
+            events=self.events, site=self.site, recharger=recharger, pool=self._cmd_pool,
             persistent=settings.persistent,
-            bindings=self._initial_bindings(),
-            time_scale=settings.time_scale,
-            launch_hold=lambda: self.wind.held(),
-        )
-        cfg = self.planbook.mission.plan.config
+        )  # fmt: skip
+        self.operator = Operator(
+            queue=self.queue, agents=self.agents, bindings=self.bindings, fleet=self.fleet,
+            planbook=self.planbook, events=self.events, site=self.site,
+            prep_pool=self._prep_pool, cmd_pool=self._cmd_pool,
+        )  # fmt: skip
+        cfg = plan.config
         self.wind = WindWatch(
             hub=self.hub, fleet=self.fleet, events=self.events, limit_mps=cfg.wind_limit_mps,
-            action=cfg.wind_action, drone_of=self.controller.drone_of,
+            action=cfg.wind_action, drone_of=self.bindings.drone_of,
             time_scale=settings.time_scale,
             return_all=lambda: threading.Thread(
-                target=self.controller.return_now, name="ocu wind return", daemon=True
+                target=self.operator.return_now, name="ocu wind return", daemon=True
             ).start(),
         )  # fmt: skip
         self.telemetry = TelemetryRates(hub=self.hub, fleet=self.fleet, streams=STATUS_STREAMS)
-        self.safety = SafetyWatch(self.planbook.mission.plan, self.events, self.controller.bindings)
-        self.fleet.on_position = self.safety.on_position
+        self.safety = SafetyWatch(plan, self.events, self.bindings)
+        self.journal = Journal(self.events, self.bindings)
         self.snapshot = Snapshot(
             drones=self.drones_json, coverage=lambda: self.coverage.json(time.time())
         )
+        self._wire()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    def _vertex_keys(self) -> list[tuple[int, int]]:
-        return [(c.index, j) for c in self.planbook.mission.plan.cells for j in range(c.n)]
+    def _wire(self) -> None:
+        """Who hears what (see :mod:`ocu.bus`); in order: each event reaches its subscribers
+        in the order below, so a new plan rebinds the drones before the snapshot is remade."""
+        on = self.bus.subscribe
+        on(PositionHeard, self.safety.on_position)
+        on(AirframeLost, self.safety.on_lost)
+        on(AirframeLost, self.journal.on_lost)
+        on(WaypointReached, self.visits.on_reached)
+        on(AgentSaid, self.journal.on_said)
+        on(PlanChanged, self.safety.on_plan)
+        on(PlanChanged, self.agents.on_plan)
+        on(PlanChanged, self._on_new_plan)
+        on(PlanChanged, self.visits.on_plan)
+        on(PlanChanged, lambda _: self.snapshot.refresh())  # no read may see the old plan
+
+    def _on_new_plan(self, event: PlanChanged) -> None:
+        if event.cause != "new":
+            return
+        cfg = event.mission.plan.config
+        self.wind.configure(limit_mps=cfg.wind_limit_mps, action=cfg.wind_action)
+        self.bindings.reset(event.mission.plan.drones)
+        self.queue.reset()
+        self.recharge.reset()
+        self.db.set_meta("epoch", "")
+
+    @property
+    def coverage(self) -> Coverage:
+        return self.visits.coverage
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> OcuService:
         if not self._recovered:  # a restart: a bound airframe that stays silent is lost
-            self.fleet.expect(sorted(set(self.bindings().values())))
+            self.fleet.expect(sorted({s for _, s in self.bindings.items()}))
         self.hub.start()
         self._thread = threading.Thread(target=self._watch, name="ocu watch", daemon=True)
         self._thread.start()
@@ -120,7 +164,9 @@ class OcuService:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=3.0)
-        self.controller.close()
+        self.queue.closed = True  # a launch still running in the pool ends quietly
+        self._prep_pool.shutdown(wait=False, cancel_futures=True)
+        self._cmd_pool.shutdown(wait=False, cancel_futures=True)
         self.hub.close()
         self._save_signing_timestamp(force=True)
         self.db.close()
@@ -128,22 +174,11 @@ class OcuService:
     def _watch(self) -> None:
         while not self._stop.wait(0.25):
             try:
-                for af in self.fleet.sweep():
-                    drone = self.controller.drone_of(af.sysid)
-                    who = f"airframe {af.sysid}" + (
-                        f" (drone {drone})" if drone is not None else ""
-                    )
-                    self.events.emit(
-                        "alarm",
-                        "lost",
-                        f"{who} silent for {self.settings.lost_after_s:g} s: marked lost",
-                        drone=drone,
-                        sysid=af.sysid,
-                    )
-                    self.safety.gone(af.sysid, time.time())
+                self.fleet.sweep()  # publishes the newly lost
                 self.telemetry.tick()
                 self.wind.tick()
-                self.controller.tick()
+                self.queue.tick()
+                self.recharge.tick()
                 if not self._recovered:
                     self._check_recovered()
                 self._save_signing_timestamp()
@@ -154,26 +189,25 @@ class OcuService:
         """After a restart: once every bound drone is heard again (a position from its autopilot
         and a state from its agent), log how long it took, once."""
         states: dict[str, str] = {}
-        for d, sysid in self.bindings().items():
+        for d, sysid in self.bindings.items():
             af = self.fleet.get(sysid)
-            if af is None or af.lost or not af.position_time or af.agent.state == "unknown":
+            if af is None or af.lost or not af.position_time or af.agent.state is None:
                 return
-            states[str(d)] = af.agent.state
+            states[str(d)] = af.agent.label
         self._recovered = True
         took = time.time() - self.started_at
-        airborne = sum(1 for d in self.bindings() if self.controller.airborne(d))
+        airborne = sum(1 for d in self.bindings.drones() if self.drones.in_flight(d))
         self.events.emit(
-            "info",
-            "recovered",
+            "info", "recovered",
             f"fleet recovered {took:.1f} s after the restart: {len(states)} drones heard, "
             f"{airborne} in the air",
             data={"seconds": round(took, 3), "states": states},
-        )
+        )  # fmt: skip
 
     def _save_signing_timestamp(self, *, force: bool = False) -> None:
         """Persist the outgoing signing timestamp (every 5 s, and at stop) so a restart never
         signs with a timestamp the vehicles have already seen."""
-        if self._signing is None:
+        if not self.signing.enabled:
             return
         now = time.monotonic()
         if force or now - self._signing_saved > 5.0:
@@ -198,112 +232,21 @@ class OcuService:
         }
 
     def link_auth(self) -> dict[str, Any]:
-        """Is every MAVLink link signed; if not, the warning the operator must see."""
-        unsigned = [ep.url for ep in self.hub.endpoints if not ep.signed]
-        return {
-            "signed": not unsigned,
-            "warning": (
-                f"MAVLink link {', '.join(unsigned)} is unauthenticated (no signing key): anyone "
-                "who reaches it can command the drones and forge their positions, so alarms "
-                "and figures here may be false; set [service] signing_key_file"
-            )
-            if unsigned
-            else None,
-        }
-
-    def _initial_bindings(self) -> dict[int, int]:
-        """drone (global index) -> sysid: stored bindings, else the configured or default."""
-        stored = {b.drone: b.sysid for b in self.db.bindings()}
-        drones = self.planbook.mission.plan.drones
-        return {g: stored.get(g, self.settings.airframes.get(g, g + 1)) for g in range(drones)}
-
-    def bindings(self) -> dict[int, int]:
-        return self.controller.bindings()
-
-    # -- agent callbacks ---------------------------------------------------------------------
-    def _reached(self, af: Airframe, seq: int, now: float) -> None:
-        drone = self.controller.drone_of(af.sysid)
-        plan = self.planbook.mission.plan
-        if drone is None or seq < 1:
-            return
-        k0 = seq - 1
-        total = sum(c.n for c in plan.cells)
-        if k0 >= 2 * total:
-            return  # a pad
-        v, level = k0 // 2, 1 + k0 % 2
-        for c in plan.cells:
-            if v < c.n:
-                self.coverage.visit(cell=c.index, vertex=v, level=level, drone=drone, at=now)
-                return
-            v -= c.n
-
-    def _said(self, af: Airframe, severity: int, text: str) -> None:
-        level = "info" if severity >= 5 else ("warning" if severity >= 3 else "alarm")
-        self.events.emit(
-            level, "agent", text, drone=self.controller.drone_of(af.sysid), sysid=af.sysid
-        )
+        return self.hub.auth()
 
     def drones_json(self) -> dict[str, Any]:
-        plan = self.planbook.mission.plan
-        binds = self.bindings()
-        by_id = []
-        for g in range(plan.drones):
-            cell, swarm_id = plan.cell_of(g)
-            sysid = binds[g]
-            af = self.fleet.get(sysid)
-            by_id.append(
-                {
-                    "drone": g,
-                    "cell": cell.index,
-                    "swarm_id": swarm_id,
-                    "sysid": sysid,
-                    "airframe": af.json() if af else None,
-                }
-            )
-        bound = set(binds.values())
-        spares = [af.sysid for af in list(self.fleet.airframes.values()) if af.sysid not in bound]
-        return {
-            "at": time.time(),
-            "drones": by_id,
-            "airframes": self.fleet.snapshot(),
-            "spares": sorted(spares),
-            "safety": self.safety.json(),
-            "link": self.link_auth(),
-        }
-
-    def flying(self) -> list[int]:
-        """Drones armed, launching or airborne — lost ones count by their last known state."""
-        out = []
-        for d, sysid in self.bindings().items():
-            af = self.fleet.get(sysid)
-            if af is not None and (af.armed or self.controller.airborne(d)):
-                out.append(d)
-        return out
+        """Every drone of the plan with its airframe, the spares, the safety figures."""
+        return self.drones.json(self.planbook.mission.plan) | {
+            "safety": self.safety.json(), "link": self.hub.auth(),
+        }  # fmt: skip
 
     # -- plan changes ------------------------------------------------------------------------
-    def move_vertex(self, *, cell: int, vertex: int, lat: float, lon: float) -> EditVerdict:
-        """The edit check; an accepted edit is pushed to every drone (adopted at a leg end)."""
-        verdict = self.planbook.move_vertex(cell=cell, vertex=vertex, lat=lat, lon=lon)
-        if verdict.accepted:
-            self.safety.replan(self.planbook.mission.plan)
-            threading.Thread(
-                target=self.controller.agents.push_table_to_all, name="ocu push", daemon=True
-            ).start()
-        return verdict
-
     def new_plan(self, config: MissionConfig) -> None:
-        flying = self.flying()
+        """A new plan, only while nothing flies; the rest follows from its PlanChanged."""
+        flying = self.drones.flying()
         if flying:
             raise PlanConflict(
                 f"drones {flying} are flying (or were when last heard): a new "
                 "plan can only be made while nothing flies (STOP them first)"
             )
         self.planbook.replace_plan(config)
-        self.safety.replan(self.planbook.mission.plan)
-        self.wind.configure(limit_mps=config.wind_limit_mps, action=config.wind_action)
-        self.db.clear_bindings()
-        self.controller.reset(self._initial_bindings())
-        self.coverage = Coverage(
-            self.db, self._vertex_keys(), time_scale=self.settings.time_scale, since=time.time()
-        )
-        self.snapshot.refresh()  # no read may see the old plan's drones

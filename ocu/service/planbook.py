@@ -1,7 +1,9 @@
 """The plan book: the current plan, its certificate and its edit history (Algorithm 1, 1-4).
 
 Persisted as the mission configuration plus the accepted edits, replayed on start, so a
-restarted OCU has exactly the plan it had.
+restarted OCU has exactly the plan it had. Every change of the current plan is published as
+:class:`~ocu.bus.PlanChanged`, one change at a time and in the order they happened:
+whoever depends on the plan follows it from there; nobody is called by hand.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+from ocu.bus import Bus, PlanChanged
 from ocu.config import MissionConfig
 from ocu.errors import CertificateError, Conflict
 from ocu.planning.plan import build_plan
@@ -26,12 +29,16 @@ class PlanBook:
 
     def __init__(
         self, db: Database, events: EventLog, default: MissionConfig,
-        envelope: Envelope | None = None,
+        envelope: Envelope | None = None, bus: Bus | None = None,
     ) -> None:  # fmt: skip
         self._db = db
         self._events = events
+        self._bus = bus if bus is not None else Bus()
         self.envelope = envelope  #: the measured corridor every plan's corridor_m must cover
-        self._lock = threading.RLock()
+        self._lock = threading.RLock()  #: the current plan (held briefly; readers take it)
+        #: changes and their PlanChanged, in order; taken before _lock, and the subscribers
+        #: run with it held but not _lock (they read the plan, from other threads too)
+        self._announce = threading.RLock()
         self._checking = threading.Lock()  #: one new plan is checked at a time
         record = db.current_plan()
         if record is None:
@@ -66,29 +73,27 @@ class PlanBook:
 
     def move_vertex(self, *, cell: int, vertex: int, lat: float, lon: float) -> EditVerdict:
         """Run the edit check; an accepted edit becomes the current plan. Both are recorded."""
-        with self._lock:
-            verdict = check_move(
-                self._mission.clearance, cell=cell, vertex=vertex, lat=lat, lon=lon
-            )
-            self._db.add_edit(
-                self.plan_id,
-                cell=cell,
-                vertex=vertex,
-                lat=lat,
-                lon=lon,
-                accepted=verdict.accepted,
-                reason=verdict.reason,
-                min_m=verdict.report.min_m,
-            )
-            data = {"cell": cell, "vertex": vertex, "lat": lat, "lon": lon}
-            data["min_m"] = verdict.report.min_m
+        with self._announce:
+            with self._lock:
+                verdict = check_move(
+                    self._mission.clearance, cell=cell, vertex=vertex, lat=lat, lon=lon
+                )
+                self._db.add_edit(
+                    self.plan_id, cell=cell, vertex=vertex, lat=lat, lon=lon,
+                    accepted=verdict.accepted, reason=verdict.reason, min_m=verdict.report.min_m,
+                )  # fmt: skip
+                data = {"cell": cell, "vertex": vertex, "lat": lat, "lon": lon}
+                data["min_m"] = verdict.report.min_m
+                if verdict.accepted:
+                    self._mission = PlannedMission.of(verdict.plan, verdict.clearance)
+                    text = f"vertex {vertex} moved: {verdict.reason}"
+                    self._events.emit("info", "edit", text, data=data)
+                else:
+                    text = f"vertex {vertex} not moved: {verdict.reason}"
+                    self._events.emit("warning", "edit_rejected", text, data=data)
+                mission = self._mission
             if verdict.accepted:
-                self._mission = PlannedMission.of(verdict.plan, verdict.clearance)
-                text = f"vertex {vertex} moved: {verdict.reason}"
-                self._events.emit("info", "edit", text, data=data)
-            else:
-                text = f"vertex {vertex} not moved: {verdict.reason}"
-                self._events.emit("warning", "edit_rejected", text, data=data)
+                self._bus.publish(PlanChanged(mission, "edit"))
             return verdict
 
     def replace_plan(self, config: MissionConfig) -> PlannedMission:
@@ -107,12 +112,16 @@ class PlanBook:
             raise CertificateError(
                 f"the new plan fails its certificate: {mission.report.verdict()}"
             )
-        with self._lock:
-            record = self._db.add_plan(config.model_dump(mode="json"))
-            self._db.clear_flight_state()
-            self.plan_id = record.id
-            self._mission = mission
-        self._events.emit("info", "plan", f"plan {record.id} created: {mission.report.verdict()}")
+        with self._announce:
+            with self._lock:
+                record = self._db.add_plan(config.model_dump(mode="json"))
+                self._db.clear_flight_state()
+                self.plan_id = record.id
+                self._mission = mission
+            self._events.emit(
+                "info", "plan", f"plan {record.id} created: {mission.report.verdict()}"
+            )
+            self._bus.publish(PlanChanged(mission, "new"))
         return mission
 
     def check_corridor(self, config: MissionConfig) -> None:

@@ -1,5 +1,7 @@
 """The service's live safety watch: feeds the :class:`~ocu.safety.monitor.Monitor` from the
-fleet's positions, turns its alarm transitions into events, and reports its figures.
+fleet's positions (:class:`~ocu.bus.PositionHeard`), forgets lost airframes
+(:class:`~ocu.bus.AirframeLost`), follows the plan (:class:`~ocu.bus.PlanChanged`), turns the
+monitor's alarm transitions into events, and reports its figures.
 
 The monitor is keyed by MAVLink system id (what the fleet hears); reports and events also name
 the drone (global swarm index) each airframe is bound to.
@@ -9,14 +11,15 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from ocu.bus import AirframeLost, PlanChanged, PositionHeard
 from ocu.fleet.airframe import Airframe
 from ocu.planning.plan import Plan
 from ocu.safety.monitor import Alarm, Monitor
+from ocu.service.bindings import Bindings
 from ocu.service.events import EventLog
 
 _IN_AIR = {
@@ -37,7 +40,7 @@ def usable(af: Airframe) -> bool:
     return -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and (lat, lon) != (0.0, 0.0)
 
 
-def airborne(af: Airframe) -> bool:
+def in_air(af: Airframe) -> bool:
     """Armed, not lost, and in the air (EXTENDED_SYS_STATE, else relative altitude)."""
     if not af.armed or af.lost:
         return False
@@ -49,29 +52,29 @@ def airborne(af: Airframe) -> bool:
 class SafetyWatch:
     """One monitor per plan version, fed from the fleet (any link thread)."""
 
-    def __init__(
-        self, plan: Plan, events: EventLog, bindings: Callable[[], dict[int, int]]
-    ) -> None:
-        """``bindings``: drone (global index) -> sysid, as the controller holds them now."""
+    def __init__(self, plan: Plan, events: EventLog, bindings: Bindings) -> None:
         self._events = events
         self._bindings = bindings
         self._lock = threading.Lock()
         self.monitor = Monitor(plan)
 
-    def replan(self, plan: Plan) -> None:
+    def on_plan(self, event: PlanChanged) -> None:
         with self._lock:
-            self.monitor.replan(plan)
+            self.monitor.replan(event.mission.plan)
 
-    def on_position(self, af: Airframe, now: float) -> None:
-        """The fleet's position listener: small work per message, events only on change.
-        A position that is no fix is skipped; nothing here may break telemetry ingest."""
+    def on_lost(self, event: AirframeLost) -> None:
+        self.gone(event.airframe.sysid, event.at)
+
+    def on_position(self, event: PositionHeard) -> None:
+        """Small work per message, events only on change. A position that is no fix is
+        skipped; nothing here may break telemetry ingest."""
         try:
-            self._on_position(af, now)
+            self._on_position(event.airframe, event.at)
         except Exception:
-            log.exception("safety monitor update of airframe %s", af.sysid)
+            log.exception("safety monitor update of airframe %s", event.airframe.sysid)
 
     def _on_position(self, af: Airframe, now: float) -> None:
-        if not airborne(af):
+        if not in_air(af):
             if self.monitor.position(af.sysid) is not None:
                 self.gone(af.sysid, now, "it landed" if not af.lost else "it was lost")
             return
@@ -93,19 +96,10 @@ class SafetyWatch:
         self._emit(alarms)
         return alarms
 
-    def _drones(self) -> Callable[[int], int | None]:
-        """sysid -> drone of the current bindings (one inversion per report, not per lookup)."""
-        inverse = {s: d for d, s in self._bindings().items()}
-        return inverse.get
-
     def _emit(self, alarms: list[Alarm]) -> None:
         if not alarms:
             return
-        drone_of = self._drones()
-
-        def who(sysid: int) -> str:
-            drone = drone_of(sysid)
-            return f"drone {drone} (airframe {sysid})" if drone is not None else f"airframe {sysid}"
+        drone_of, who = self._bindings.drone_of, self._bindings.who
 
         for al in alarms:
             data: dict[str, Any] = {
@@ -143,7 +137,7 @@ class SafetyWatch:
         with self._lock:
             s = self.monitor.summary()
             legs = dict(self.monitor.legs())
-        d = self._drones()
+        d = self._bindings.drone_of
 
         def pair(p: list[int]) -> dict[str, Any]:
             return {"sysids": p, "drones": [d(p[0]), d(p[1])]}

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from firmware_rules._report import MAX_CHUNKS, TEXT_BYTES, statustext
+from ocu.bus import AgentSaid, Bus
 from ocu.fleet.agent_link import CHUNK_WAIT_S, AgentDecoder
 from ocu.fleet.airframe import Airframe
 
@@ -25,7 +26,9 @@ def _over_the_wire(msgs: list[M.MAVLink_message]) -> list[M.MAVLink_message]:
 
 def _decoder() -> tuple[AgentDecoder, Airframe, list[tuple[int, str]]]:
     heard: list[tuple[int, str]] = []
-    decoder = AgentDecoder(said=lambda af, sev, t: heard.append((sev, t)))
+    bus = Bus()
+    bus.subscribe(AgentSaid, lambda e: heard.append((e.severity, e.text)))
+    decoder = AgentDecoder(bus)
     return decoder, Airframe(sysid=4, first_seen=0.0), heard
 
 

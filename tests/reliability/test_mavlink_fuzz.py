@@ -27,9 +27,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_rules import AgentState
 from firmware_rules._link import Link
+from ocu.bus import AgentSaid, Bus, WaypointReached
 from ocu.demo import free_udp_ports
-from ocu.fleet.agent_link import AgentDecoder
-from ocu.fleet.airframe import Airframe
 from ocu.fleet.fleet import Fleet
 from ocu.link.endpoint import Endpoint
 from sitl import Swarm
@@ -141,8 +140,10 @@ class Wired:
     def __init__(self) -> None:
         self.reached: list[tuple[int, int]] = []
         self.said: list[tuple[int, int, str]] = []
-        decoder = AgentDecoder(reached=self._reached, said=self._said)
-        self.fleet = Fleet(lost_after_s=3.0, agent_handler=decoder)
+        bus = Bus()
+        bus.subscribe(WaypointReached, self._reached)
+        bus.subscribe(AgentSaid, self._said)
+        self.fleet = Fleet(lost_after_s=3.0, bus=bus)
         self.endpoint = Endpoint(
             "udpin:127.0.0.1:0",
             source_system=255,
@@ -150,12 +151,12 @@ class Wired:
             handler=lambda msg, ep: self.fleet.handle(msg),
         )
 
-    def _reached(self, af: Airframe, seq: int, now: float) -> None:
-        self.reached.append((af.sysid, seq))
+    def _reached(self, e: WaypointReached) -> None:
+        self.reached.append((e.airframe.sysid, e.seq))
 
-    def _said(self, af: Airframe, severity: int, text: str) -> None:
-        assert isinstance(text, str)
-        self.said.append((af.sysid, severity, text))
+    def _said(self, e: AgentSaid) -> None:
+        assert isinstance(e.text, str)
+        self.said.append((e.airframe.sysid, e.severity, e.text))
 
     def close(self) -> None:
         self.endpoint.close()
@@ -166,7 +167,7 @@ def assert_sane(fleet: Fleet, introduced: set[int]) -> None:
     for af in fleet.airframes.values():
         assert af.lat is None or -90.0 <= af.lat <= 90.0, af.lat
         assert af.lon is None or -180.0 <= af.lon <= 180.0, af.lon
-        state = af.agent.state
+        state = af.agent.label
         assert state == "unknown" or state in LABELS or re.fullmatch(r"state_\d+", state), state
         for name in ("energy_left", "energy_round", "energy_back", "energy_need"):
             value = getattr(af.agent, name)
@@ -235,7 +236,7 @@ def test_valid_packets_are_understood() -> None:
         wired.endpoint.feed(b"".join(bytes(f) for f in frames), ("127.0.0.1", 1))
         af = wired.fleet.airframes[3]
         assert af.lat == pytest.approx(40.1234567) and af.lon == pytest.approx(-74.0)
-        assert af.agent.state == "flying" and af.agent.swarm_id == 2
+        assert af.agent.state is AgentState.FLYING and af.agent.swarm_id == 2
         assert wired.said == [(3, 6, "hello")]
     finally:
         wired.close()

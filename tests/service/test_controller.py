@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from firmware_rules import AgentState
 from ocu.config import MissionConfig, load_mission
 from ocu.errors import Conflict
 from ocu.fleet.airframe import Airframe
@@ -38,7 +39,7 @@ def _agents_heard(ocu: OcuService, *sysids: int, fix: bool = True) -> None:
     for s in sysids:
         af = Airframe(sysid=s, first_seen=now, last_seen=now)
         af.agent.last_seen = now
-        drone = ocu.controller.drone_of(s)
+        drone = ocu.bindings.drone_of(s)
         if fix and drone is not None:
             af.lat, af.lon, af.alt_rel_m = float(pads[drone, 0]), float(pads[drone, 1]), 0.0
             af.gps_fix = 3
@@ -64,13 +65,13 @@ def _pending(db: Path) -> list[int]:
 
 def test_schedule_survives_a_restart_with_its_spacing(db_path: Path) -> None:
     ocu = _service(db_path)
-    scheduled = {s.drone: s.due for s in ocu.controller.launch()}
+    scheduled = {s.drone: s.due for s in ocu.operator.launch()}
     assert sorted(scheduled) == [0, 1, 2, 3]
     ocu.stop()
     time.sleep(0.3)
     again = _service(db_path)
     try:
-        resumed = {d: s.due for d, s in again.controller._pending.items()}
+        resumed = {d: s.due for d, s in again.queue.pending.items()}
         assert sorted(resumed) == [0, 1, 2, 3]
         gaps = sorted(resumed.values())
         want = sorted(scheduled.values())
@@ -79,26 +80,26 @@ def test_schedule_survives_a_restart_with_its_spacing(db_path: Path) -> None:
         )  # spacing kept
         assert min(gaps) >= min(want) - 1e-3  # shifted by the downtime, never earlier
         # asking again launches nothing twice
-        assert again.controller.launch() == []
+        assert again.operator.launch() == []
     finally:
         again.stop()
 
 
 def test_stop_cancels_the_schedule_for_good(db_path: Path) -> None:
     ocu = _service(db_path)
-    ocu.controller.launch()
-    ocu.controller.stop()
+    ocu.operator.launch()
+    ocu.operator.stop()
     assert _pending(db_path) == []
     ocu.stop()
     again = _service(db_path)
     try:
-        assert again.controller.stopping
-        assert again.controller._pending == {}
-        again.controller.tick()  # nothing due while stopping
-        assert again.controller._launching == set()
+        assert again.queue.stopping
+        assert again.queue.pending == {}
+        again.queue.tick()  # nothing due while stopping
+        assert again.queue.launching == set()
         # launching one drone does not end the STOP of the others
-        again.controller.launch([2])
-        assert again.controller.stopping and sorted(again.controller._pending) == [2]
+        again.operator.launch([2])
+        assert again.queue.stopping and sorted(again.queue.pending) == [2]
     finally:
         again.stop()
 
@@ -106,14 +107,14 @@ def test_stop_cancels_the_schedule_for_good(db_path: Path) -> None:
 def test_new_plan_rebinds_every_drone(db_path: Path) -> None:
     ocu = _service(db_path)
     try:
-        ocu.controller.launch()
+        ocu.operator.launch()
         cfg = MissionConfig.model_validate({**ocu.planbook.config_json(), "k": 5, "n": 15})
         ocu.new_plan(cfg)
         assert _pending(db_path) == []
         drones = ocu.drones_json()["drones"]
         assert [d["drone"] for d in drones] == [0, 1, 2, 3, 4]
         assert [d["sysid"] for d in drones] == [1, 2, 3, 4, 5]
-        assert sorted(s.drone for s in ocu.controller.launch([4])) == [4]
+        assert sorted(s.drone for s in ocu.operator.launch([4])) == [4]
     finally:
         ocu.stop()
 
@@ -122,7 +123,7 @@ def test_new_plan_refused_while_a_lost_drone_was_flying(db_path: Path) -> None:
     ocu = _service(db_path)
     try:
         af = Airframe(sysid=3, first_seen=time.time(), last_seen=time.time() - 60, lost=True)
-        af.agent.state = "flying"
+        af.agent.state = AgentState.FLYING
         ocu.fleet.airframes[3] = af
         cfg = MissionConfig.model_validate({**ocu.planbook.config_json(), "k": 3, "n": 6})
         with pytest.raises(Exception, match="were when last heard"):
@@ -136,29 +137,29 @@ def test_replace_refuses_while_the_old_airframe_flies(db_path: Path) -> None:
     try:
         now = time.time()
         old = Airframe(sysid=2, first_seen=now, last_seen=now)
-        old.agent.state = "flying"
+        old.agent.state = AgentState.FLYING
         spare = Airframe(sysid=5, first_seen=now, last_seen=now)
-        spare.agent.state = "idle"
+        spare.agent.state = AgentState.IDLE
         ocu.fleet.airframes.update({2: old, 5: spare})
         with pytest.raises(Conflict, match="still flying"):
-            ocu.controller.replace(1, 5)
+            ocu.operator.replace(1, 5)
         with pytest.raises(Conflict, match="already flies drone 0"):
-            ocu.controller.replace(1, 1)
+            ocu.operator.replace(1, 1)
         old.lost = True  # now it is gone: the spare takes drone 1's ID ...
         with pytest.raises(
             Conflict, match="no position with a 3-D GPS fix yet"
         ):  # ... once it knows where it is
-            ocu.controller.replace(1, 5)
+            ocu.operator.replace(1, 5)
         pad = ocu.planbook.mission.plan.pads_geodetic()[1]
         spare.lat, spare.lon, spare.alt_rel_m = float(pad[0]) + 1e-5, float(pad[1]), 0.0
         with pytest.raises(
             Conflict, match="no position with a 3-D GPS fix yet"
         ):  # a position, but no 3-D fix
-            ocu.controller.replace(1, 5)
+            ocu.operator.replace(1, 5)
         spare.gps_fix = 3
-        ocu.controller.replace(1, 5)
-        assert ocu.controller.bindings()[1] == 5
-        assert sorted(ocu.controller._pending) == [1]
+        ocu.operator.replace(1, 5)
+        assert ocu.bindings.as_dict()[1] == 5
+        assert sorted(ocu.queue.pending) == [1]
     finally:
         ocu.stop()
 
@@ -197,15 +198,13 @@ def test_conflicting_launches_never_overlap(tmp_path: Path) -> None:
         conflicts = ocu.planbook.mission.clearance.access_conflicts()
         a, b = conflicts[0]
         _agents_heard(ocu, a + 1, b + 1)
-        ocu.controller._schedule(a, time.time(), "test")
-        ocu.controller._schedule(b, time.time(), "test")
-        ocu.controller.tick()
-        launching = ocu.controller._launching | {
-            d for d in (a, b) if d not in ocu.controller._pending
-        }
+        ocu.queue.schedule(a, time.time(), "test")
+        ocu.queue.schedule(b, time.time(), "test")
+        ocu.queue.tick()
+        launching = ocu.queue.launching | {d for d in (a, b) if d not in ocu.queue.pending}
         assert len(launching & {a, b}) == 1  # one goes, the other waits its turn
         waiting = ({a, b} - launching).pop()
-        assert ocu.controller._pending[waiting].due > time.time()
+        assert ocu.queue.pending[waiting].due > time.time()
     finally:
         ocu.stop()
 
@@ -221,17 +220,17 @@ def test_a_launch_that_crashes_is_reported_not_left_pending(
     def broken(drone: int) -> float:
         raise TypeError("mission_item_int_encode() takes 15 positional arguments but 16 were given")
 
-    monkeypatch.setattr(ocu.controller.agents, "prepare", broken)
+    monkeypatch.setattr(ocu.agents, "prepare", broken)
     _agents_heard(ocu, 1)
     try:
-        ocu.controller.launch([0])
-        ocu.controller.tick()
+        ocu.operator.launch([0])
+        ocu.queue.tick()
 
         detail = _launch_failure(ocu, 0)
         assert "internal error TypeError" in detail
         alarms = [e for e in ocu.db.events(limit=50) if e.kind == "launch_failed"]
         assert alarms and alarms[0].level == "alarm" and "TypeError" in alarms[0].message
-        assert 0 not in ocu.controller._launching  # it may be launched again
+        assert 0 not in ocu.queue.launching  # it may be launched again
     finally:
         ocu.stop()
 
@@ -241,17 +240,17 @@ def test_a_launch_waits_for_an_agent_not_heard_yet(db_path: Path) -> None:
     for it (said once) instead of failing, and goes as soon as it is heard."""
     ocu = _service(db_path)
     try:
-        ocu.controller.launch([0])
-        ocu.controller.tick()
-        assert 0 in ocu.controller._pending and 0 not in ocu.controller._launching
+        ocu.operator.launch([0])
+        ocu.queue.tick()
+        assert 0 in ocu.queue.pending and 0 not in ocu.queue.launching
         waits = [e for e in ocu.db.events(limit=20) if e.kind == "launch_waits"]
         assert len(waits) == 1 and "is not heard" in waits[0].message
-        ocu.controller.tick()
+        ocu.queue.tick()
         assert len([e for e in ocu.db.events(limit=20) if e.kind == "launch_waits"]) == 1
         _agents_heard(ocu, 1)
         _due_now(ocu, 0)
-        ocu.controller.tick()
-        assert 0 in ocu.controller._launching or 0 not in ocu.controller._pending
+        ocu.queue.tick()
+        assert 0 in ocu.queue.launching or 0 not in ocu.queue.pending
     finally:
         ocu.stop()
 
@@ -271,9 +270,9 @@ def _launch_failure(ocu: OcuService, drone: int) -> str:
 
 
 def _due_now(ocu: OcuService, drone: int) -> None:
-    """Put a launch the controller re-queued (by half a second) back to due now."""
-    s = ocu.controller._pending[drone]
-    ocu.controller._pending[drone] = s.__class__(drone, time.time(), s.row)
+    """Put a launch the queue re-queued (by half a second) back to due now."""
+    s = ocu.queue.pending[drone]
+    ocu.queue.pending[drone] = s.__class__(drone, time.time(), s.row)
 
 
 def test_a_launch_waits_for_the_gps_fix_of_its_airframe(db_path: Path) -> None:
@@ -282,16 +281,16 @@ def test_a_launch_waits_for_the_gps_fix_of_its_airframe(db_path: Path) -> None:
     ocu = _service(db_path)
     try:
         _agents_heard(ocu, 1, fix=False)
-        ocu.controller.launch([0])
-        ocu.controller.tick()
-        ocu.controller.tick()
-        assert 0 in ocu.controller._pending and 0 not in ocu.controller._launching
+        ocu.operator.launch([0])
+        ocu.queue.tick()
+        ocu.queue.tick()
+        assert 0 in ocu.queue.pending and 0 not in ocu.queue.launching
         waits = [e.message for e in ocu.db.events(limit=20) if e.kind == "launch_waits"]
         assert len(waits) == 1 and "GPS fix" in waits[0], waits
         _agents_heard(ocu, 1)
         _due_now(ocu, 0)
-        ocu.controller.tick()
-        assert 0 in ocu.controller._launching or 0 not in ocu.controller._pending
+        ocu.queue.tick()
+        assert 0 in ocu.queue.launching or 0 not in ocu.queue.pending
     finally:
         ocu.stop()
 
@@ -302,14 +301,14 @@ def _landed_at(ocu: OcuService, sysid: int, east_m: float, below: int | None = N
     _agents_heard(ocu, sysid)
     af = ocu.fleet.airframes[sysid]
     plan = ocu.planbook.mission.plan
-    drone = ocu.controller.drone_of(sysid)
+    drone = ocu.bindings.drone_of(sysid)
     assert drone is not None
     at = plan.pads[drone] + [east_m, 0.0, 0.0]
     if below is not None:
         at = np.array([*plan.cells[0].xy[below], 0.0])
     af.lat, af.lon, _ = (float(x) for x in plan.frame.to_geodetic(at))
     af.battery_pct = 100
-    af.agent.state = "landed"
+    af.agent.state = AgentState.LANDED
 
 
 def test_a_drone_landed_off_its_pad_is_never_relaunched_from_there(db_path: Path) -> None:
@@ -320,11 +319,11 @@ def test_a_drone_landed_off_its_pad_is_never_relaunched_from_there(db_path: Path
     try:
         _landed_at(ocu, 1, east_m=280.0)
         _landed_at(ocu, 2, east_m=0.0)
-        ocu.controller._recharging = {0: time.time(), 1: time.time()}  # recharge asked
+        ocu.recharge.asked = {0: time.time(), 1: time.time()}  # recharge asked
         for _ in range(3):
-            ocu.controller.tick()
-        assert 1 in ocu.controller._pending  # on its pad: relaunches at its phase
-        assert 0 not in ocu.controller._pending and 0 in ocu.controller._hold
+            ocu.recharge.tick()
+        assert 1 in ocu.queue.pending  # on its pad: relaunches at its phase
+        assert 0 not in ocu.queue.pending and 0 in ocu.queue.held
         alarms = [e for e in ocu.db.events(limit=50) if e.kind == "landed_off_pad"]
         assert len(alarms) == 1 and alarms[0].level == "alarm" and alarms[0].drone == 0
         assert "280 m from its pad" in alarms[0].message and "lat " in alarms[0].message
@@ -338,8 +337,8 @@ def test_a_launch_from_off_its_pad_is_refused_saying_where_the_pad_is(db_path: P
     ocu = _service(db_path)
     try:
         _landed_at(ocu, 1, east_m=0.0, below=3)  # its climb meets vertex 3's legs
-        ocu.controller.launch([0])
-        ocu.controller.tick()
+        ocu.operator.launch([0])
+        ocu.queue.tick()
 
         detail = _launch_failure(ocu, 0)
         assert (

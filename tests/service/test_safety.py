@@ -17,14 +17,15 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from ocu.bus import Bus, PositionHeard
 from ocu.config import load_mission
 from ocu.demo import free_block, free_udp_ports
-from ocu.fleet.agent_link import AgentDecoder
 from ocu.fleet.fleet import Fleet
 from ocu.link.command import command_long
 from ocu.link.hub import LinkHub
 from ocu.planning.plan import Plan, build_plan
 from ocu.planning.waypoint_table import waypoint_table
+from ocu.service.bindings import Bindings
 from ocu.service.events import EventLog
 from ocu.service.safety import SafetyWatch
 from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
@@ -82,10 +83,11 @@ class _Feed:
     def __init__(self, plan: Plan, db: Path) -> None:
         self.db = Database(db)
         self.events = EventLog(self.db)
-        self.fleet = Fleet(lost_after_s=5.0, agent_handler=AgentDecoder())
-        binds = {g: g + 1 for g in range(plan.drones)}
-        self.watch = SafetyWatch(plan, self.events, lambda: binds)
-        self.fleet.on_position = self.watch.on_position
+        bus = Bus()
+        self.fleet = Fleet(lost_after_s=5.0, bus=bus)
+        binds = Bindings(self.db, drones=plan.drones, configured={})  # drone g: airframe g + 1
+        self.watch = SafetyWatch(plan, self.events, binds)
+        bus.subscribe(PositionHeard, self.watch.on_position)
         self.parser = mavlink.MAVLink(None)
 
     def send(self, packets: list[bytes]) -> None:
@@ -206,8 +208,13 @@ def test_rest_reports_live_separation_over_udp(served: tuple[OcuProcess, int], p
         events = httpx.get(proc.url + "/api/events", timeout=5.0).json()
         (ev,) = [e for e in events if e["kind"] == "separation"]
         assert ev["level"] == "alarm" and ev["drone"] == 0
-        drones = httpx.get(proc.url + "/api/drones", timeout=5.0).json()
-        assert drones["safety"]["airborne"] == 2
+
+        def both_up() -> bool:  # /api/drones is a snapshot a quarter second old at most
+            tick()
+            drones = httpx.get(proc.url + "/api/drones", timeout=5.0).json()
+            return bool(drones["safety"]["airborne"] == 2)
+
+        wait_for("/api/drones to count both drones airborne", both_up, 15.0)
         where[2] = (200.0 + 3 * sep, 80.0)
         s = wait_for("the alarm to clear", lambda: not (b := tick())["alarms"] and b, 15.0)
         assert s["all_time_min"]["distance_m"] == pytest.approx(0.6 * sep, abs=0.05)

@@ -45,7 +45,7 @@ def _check(ocu: Ocu, drones: list[int] | None) -> list[int] | None:
 @router.post("/launch")
 def launch(ocu: Ocu, target: Target) -> dict[str, Any]:
     """Step 5: all drones on the plan's launch schedule, or the given ones now."""
-    scheduled = ocu.controller.launch(_check(ocu, target.drones))
+    scheduled = ocu.operator.launch(_check(ocu, target.drones))
     return {"scheduled": [{"drone": s.drone, "at": s.due} for s in scheduled]}
 
 
@@ -70,24 +70,24 @@ _FAILED: dict[int | str, dict[str, Any]] = {
 @router.post("/stop", responses=_FAILED)
 def stop(ocu: Ocu, target: Target) -> Any:
     """Step 9: land at the pad on the next pass home (the paper's STOP); no relaunch."""
-    return _answer("STOP", ocu.controller.stop(_check(ocu, target.drones)))
+    return _answer("STOP", ocu.operator.stop(_check(ocu, target.drones)))
 
 
 @router.post("/land-now", responses=_FAILED)
 def land_now(ocu: Ocu, target: Target) -> Any:
     """Emergency: land where it is."""
-    return _answer("LAND NOW", ocu.controller.land_now(_check(ocu, target.drones)))
+    return _answer("LAND NOW", ocu.operator.land_now(_check(ocu, target.drones)))
 
 
 @router.post("/return-now", responses=_FAILED)
 def return_now(ocu: Ocu, target: Target) -> Any:
     """Emergency: fly straight back to the pad and land (not deconflicted)."""
-    return _answer("RETURN NOW", ocu.controller.return_now(_check(ocu, target.drones)))
+    return _answer("RETURN NOW", ocu.operator.return_now(_check(ocu, target.drones)))
 
 
 @router.post("/replace")
 def replace(ocu: Ocu, body: Replacement) -> dict[str, Any]:
     """Step 7: bind a spare airframe to a lost drone's ID and launch it."""
     _check(ocu, [body.drone])
-    ocu.controller.replace(body.drone, body.sysid)
+    ocu.operator.replace(body.drone, body.sysid)
     return {"drone": body.drone, "sysid": body.sysid, "launch": "scheduled now"}

@@ -83,7 +83,7 @@ def move_vertex(
     ocu: Ocu, move: VertexMove, cell: int = Path(ge=0), vertex: int = Path(ge=0)
 ) -> JSONResponse:
     """Move one vertex (Section VI). Accepted edits are pushed to every drone."""
-    verdict = ocu.move_vertex(cell=cell, vertex=vertex, lat=move.lat, lon=move.lon)
+    verdict = ocu.planbook.move_vertex(cell=cell, vertex=vertex, lat=move.lat, lon=move.lon)
     body = {
         "accepted": verdict.accepted,
         "reason": verdict.reason,

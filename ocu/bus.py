@@ -1,0 +1,100 @@
+"""The OCU's in-process event bus: what happened, published once, heard by whoever needs it.
+
+Who publishes what, and who listens (wired in :mod:`ocu.service.ocu`, nowhere else):
+
+- :class:`PositionHeard`: the fleet, per position -> the safety watch
+- :class:`AirframeLost`: the fleet's sweep -> the safety watch, the journal
+- :class:`WaypointReached`: the agent decoder -> coverage (visits)
+- :class:`AgentSaid`: the agent decoder -> the journal
+- :class:`PlanChanged`: the plan book -> the safety watch, the table pusher; a new plan also
+  -> the bindings, the launch queue, coverage, the wind watch, and last the read snapshot
+
+Delivery is synchronous, on the publisher's thread, in the order of subscription: a position
+is checked before the next one is parsed, and a new plan reaches the safety watch before any
+read sees it. A subscriber that raises is logged and skipped; it never breaks the publisher
+(telemetry ingest, an edit) nor the other subscribers.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal, TypeVar
+
+if TYPE_CHECKING:
+    from ocu.fleet.airframe import Airframe
+    from ocu.summary import PlannedMission
+
+log = logging.getLogger("ocu.bus")
+
+E = TypeVar("E")
+
+
+@dataclass(frozen=True, slots=True)
+class PositionHeard:
+    """A GLOBAL_POSITION_INT from an airframe's autopilot was taken into its state."""
+
+    airframe: Airframe
+    at: float
+
+
+@dataclass(frozen=True, slots=True)
+class AirframeLost:
+    """An airframe fell silent for longer than the timeout (or never came back after a
+    restart) and is now marked lost."""
+
+    airframe: Airframe
+    at: float
+    silent_s: float  #: the timeout it exceeded
+
+
+@dataclass(frozen=True, slots=True)
+class WaypointReached:
+    """An agent reported a waypoint-table seq reached (MISSION_ITEM_REACHED)."""
+
+    airframe: Airframe
+    seq: int
+    at: float
+
+
+@dataclass(frozen=True, slots=True)
+class AgentSaid:
+    """An agent's STATUSTEXT, whole (chunks joined)."""
+
+    airframe: Airframe
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class PlanChanged:
+    """The current plan is another one: an accepted vertex edit (the same drones, a new table
+    to push) or a new plan (new drones, bindings and coverage)."""
+
+    mission: PlannedMission
+    cause: Literal["edit", "new"]
+
+
+class Bus:
+    """Typed publish/subscribe, in process. Subscribe once at wiring time; publish anywhere."""
+
+    def __init__(self) -> None:
+        self._subs: dict[type, tuple[Callable[[object], object], ...]] = {}
+        self._lock = threading.Lock()
+
+    def subscribe(self, kind: type[E], handler: Callable[[E], object]) -> None:
+        with self._lock:  # copy-on-write: publishing never takes the lock
+            self._subs[kind] = (*self._subs.get(kind, ()), handler)  # type: ignore[arg-type]
+
+    def publish(self, event: object) -> None:
+        for handler in self._subs.get(type(event), ()):
+            try:
+                handler(event)
+            except Exception:
+                log.exception("%s handler %r", type(event).__name__, handler)
+
+    def heard_by(self, kind: type) -> int:
+        """How many subscribers ``kind`` has (the wiring test checks every event is heard)."""
+        return len(self._subs.get(kind, ()))

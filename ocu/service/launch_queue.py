@@ -1,0 +1,257 @@
+"""The launch queue (Algorithm 1, step 5): scheduled launches, run when due, one at a time
+where launch/landing legs conflict (time division at the maintenance site).
+
+Scheduled launches are persisted with their due time, so a restarted OCU finishes a schedule
+(shifted by its downtime, keeping the spacing) without launching anything twice; STOP cancels
+them for good. A drone the operator stopped or recalled is *held*: nothing relaunches it until
+the operator launches it again. A due launch first waits, said once per cause, for its agent
+to be heard and its airframe's 3-D GPS fix; its launch path is checked from where it stands.
+
+Time comes from the injected ``clock`` (wall seconds), so the queue runs on simulated time in
+tests; the work of a launch (preparation, MISSION_START) runs on the given pool.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Executor
+from dataclasses import dataclass
+
+from firmware_rules import AgentState
+from ocu.errors import AgentSilent, OcuError
+from ocu.service.agents import LAUNCH, AgentLink
+from ocu.service.bindings import Bindings
+from ocu.service.drones import Drones
+from ocu.service.events import EventLog
+from ocu.service.launch_site import LaunchSite
+from ocu.service.planbook import PlanBook
+from ocu.store import Database
+
+log = logging.getLogger("ocu.launch")
+
+AGENT_WAIT_S = 30.0  #: wall seconds a due launch waits for a drone's agent to be heard
+FIX_WAIT_S = 120.0  #: wall seconds a due launch waits for its airframe's 3-D GPS fix
+#: states in which a drone is on its launch/landing legs (they conflict with others')
+ON_ACCESS = frozenset({
+    AgentState.WAITING_GPS, AgentState.ARMING, AgentState.TAKING_OFF, AgentState.RETURNING,
+    AgentState.LANDING,
+})  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class Scheduled:
+    drone: int
+    due: float  #: wall-clock time of the launch
+    row: int  #: its command row in the database
+
+
+class LaunchQueue:
+    def __init__(
+        self, *, db: Database, events: EventLog, planbook: PlanBook, bindings: Bindings,
+        drones: Drones, agents: AgentLink, site: LaunchSite, pool: Executor,
+        time_scale: float = 1.0, clock: Callable[[], float] = time.time,
+        launch_hold: Callable[[], str | None] = lambda: None,
+    ) -> None:  # fmt: skip
+        self.db, self.events, self.planbook, self.bindings = db, events, planbook, bindings
+        self.drones, self.agents, self.site, self._pool = drones, agents, site, pool
+        self.time_scale = time_scale  #: mission seconds per wall second
+        self.clock = clock
+        self.launch_hold = launch_hold  #: why launches are held now (None: they are not)
+        self.lock = threading.RLock()
+        self.pending: dict[int, Scheduled] = {}
+        self.launching: set[int] = set()  #: sent to the pool, not yet off the ground
+        self.launched_at: dict[int, float] = {}
+        self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
+        self._generation: dict[int, int] = {}  #: bumped by a cancel: ends launches in flight
+        self._conflict_table: tuple[object, dict[int, set[int]]] = (None, {})
+        self.closed = False
+        self.stopping = db.get_meta("stopping") == "1"  #: STOP-all in force
+        self.held: set[int] = set(json.loads(db.get_meta("hold") or "[]"))
+        self._resume()
+
+    # -- state -------------------------------------------------------------------------------
+    def queued(self, drone: int) -> bool:
+        """Scheduled or being launched right now."""
+        with self.lock:
+            return drone in self.pending or drone in self.launching
+
+    def hold(self, drones: list[int] | None) -> None:
+        with self.lock:
+            self.held.update(self.bindings.drones() if drones is None else drones)
+            self._save_hold()
+
+    def release(self, drones: list[int] | None) -> None:
+        with self.lock:
+            if drones is None:
+                self.held.clear()
+            else:
+                self.held.difference_update(drones)
+            self._save_hold()
+
+    def set_stopping(self, stopping: bool) -> None:
+        with self.lock:
+            self.stopping = stopping
+            self.db.set_meta("stopping", "1" if stopping else "0")
+
+    def _save_hold(self) -> None:
+        self.db.set_meta("hold", json.dumps(sorted(self.held)))
+
+    def reset(self) -> None:
+        """A new plan: every scheduled launch, hold and STOP is forgotten."""
+        with self.lock:
+            self.cancel("a new plan was made")
+            self.release(None)
+            self.set_stopping(False)
+
+    # -- scheduling --------------------------------------------------------------------------
+    def schedule(self, drone: int, due: float, why: str) -> Scheduled | None:
+        """Queue a launch (persisted); never twice for one drone, nor for one in flight."""
+        with self.lock:
+            if self.queued(drone) or self.drones.in_flight(drone):
+                return None
+            row = self.db.add_command(
+                "launch_scheduled", drone=drone, sysid=self.bindings.sysid_of(drone),
+                status="pending", detail=f"{due:.3f}",
+            )  # fmt: skip
+            sch = Scheduled(drone, due, row.id)
+            self.pending[drone] = sch
+        log.info("drone %d launch scheduled (%s)", drone, why)
+        return sch
+
+    def _resume(self) -> None:
+        """After a restart: scheduled launches not yet sent are kept, shifted by the downtime
+        so their spacing stays; none are kept after a STOP."""
+        rows = [c for c in self.db.commands(kind="launch_scheduled") if c.status == "pending"]
+        if self.stopping:
+            for c in rows:
+                self.db.finish_command(c.id, "cancelled", "STOP was in force at restart")
+            return
+        dues = [float(c.detail) for c in rows]
+        shift = max(0.0, self.clock() - min(dues)) if dues else 0.0
+        for c in rows:
+            if c.drone is None or c.drone not in self.bindings or c.drone in self.pending:
+                self.db.finish_command(c.id, "cancelled", "not in the plan")
+                continue
+            self.pending[c.drone] = Scheduled(c.drone, float(c.detail) + shift, c.id)
+
+    def cancel(self, why: str, drones: list[int] | None = None) -> None:
+        """Cancel scheduled launches, and launches being prepared right now (generation)."""
+        with self.lock:
+            targets = set(self.pending) | set(self.bindings.drones()) if drones is None else drones
+            for d in targets:
+                s = self.pending.pop(d, None)
+                if s is not None:
+                    self.db.finish_command(s.row, "cancelled", why)
+                self._generation[d] = self._generation.get(d, 0) + 1
+
+    # -- running -----------------------------------------------------------------------------
+    def tick(self) -> None:
+        """Start the due launches (unless STOP or a launch hold is in force)."""
+        now = self.clock()
+        held = self.launch_hold() is not None  # scheduled launches wait in the queue
+        with self.lock:
+            due = [s for s in self.pending.values() if s.due <= now]
+            if self.stopping or held:
+                due = []
+            started: list[Scheduled] = []
+            for s in sorted(due, key=lambda x: x.due):
+                if self._waits_for(s, now):
+                    self.pending[s.drone] = Scheduled(s.drone, now + 0.5, s.row)
+                elif self._access_busy(s.drone, started, now):
+                    # a drone whose launch/landing legs conflict is on them: wait (time division)
+                    self.pending[s.drone] = Scheduled(s.drone, now + 1.0, s.row)
+                else:
+                    del self.pending[s.drone]
+                    self.launching.add(s.drone)
+                    started.append(s)
+            for d in list(self.launching):  # in progress until its agent has taken it on
+                if self.drones.in_flight(d):
+                    self.launching.discard(d)
+        for s in started:
+            self._pool.submit(self._launch, s, self._generation.get(s.drone, 0))
+
+    def _waits_for(self, s: Scheduled, now: float) -> bool:
+        """Does a due launch still wait for its agent (up to AGENT_WAIT_S: it starts after its
+        autopilot, or was just restarted) or its GPS fix (up to FIX_WAIT_S)? Said once per
+        cause; after the limit it is tried, and fails saying why."""
+        sysid = self.bindings.sysid_of(s.drone)
+        cause, limit = None, 0.0
+        try:
+            self.agents.require_agent(sysid, s.drone)
+        except AgentSilent as exc:
+            cause, limit = f"for its agent: {exc}", AGENT_WAIT_S
+        if cause is None and self.site.position(sysid) is None:
+            cause = f"for airframe {sysid}'s 3-D GPS fix (its launch path is judged from it)"
+            limit = FIX_WAIT_S
+        if cause is None:
+            self._waits.pop(s.drone, None)
+            return False
+        since, said = self._waits.get(s.drone, (now, ""))
+        if now - since >= limit:
+            self._waits.pop(s.drone, None)
+            return False
+        if said != cause:
+            self.events.emit(
+                "warning", "launch_waits",
+                f"launch of drone {s.drone} waits up to {limit:g} s {cause}", drone=s.drone,
+            )  # fmt: skip
+        self._waits[s.drone] = (since, cause)
+        return True
+
+    def _conflicts(self) -> dict[int, set[int]]:
+        """Drone -> drones whose launch/landing legs conflict with its own (this plan)."""
+        mission = self.planbook.mission
+        if self._conflict_table[0] is not mission:
+            table: dict[int, set[int]] = {}
+            for a, b in mission.clearance.access_conflicts():
+                table.setdefault(a, set()).add(b)
+                table.setdefault(b, set()).add(a)
+            self._conflict_table = (mission, table)
+        return self._conflict_table[1]
+
+    def _access_busy(self, drone: int, starting: list[Scheduled], now: float) -> bool:
+        """Is a drone that conflicts with ``drone`` taking off, landing or about to launch?"""
+        others = self._conflicts().get(drone, set())
+        if not others:
+            return False
+        access = {x.drone: x.access_s for x in self.planbook.mission.schedule.slots}
+        return any(
+            o in self.launching
+            or self.drones.state(o) in ON_ACCESS
+            or any(x.drone == o for x in starting)
+            or now - self.launched_at.get(o, -1e18) < access.get(o, 0.0) / self.time_scale + 1.0
+            for o in others
+        )
+
+    def _launch(self, s: Scheduled, generation: int) -> None:
+        drone = s.drone
+        try:
+            if self.drones.in_flight(drone):
+                self.db.finish_command(s.row, "cancelled", "already in flight")
+                return
+            self.site.check(drone, self.bindings.sysid_of(drone))
+            self.agents.prepare(drone)
+            with self.lock:  # a STOP during the preparation wins
+                if self.stopping or self._generation.get(drone, 0) != generation:
+                    self.db.finish_command(s.row, "cancelled", "stopped before launch")
+                    self.launching.discard(drone)
+                    return
+            self.agents.command(drone, "launch", LAUNCH)
+            self.launched_at[drone] = self.clock()  # on its launch legs for its access time
+            self.db.finish_command(s.row, "accepted", "launched")
+        except Exception as exc:  # a thread pool swallows what is not caught here
+            if self.closed:
+                return  # the service stopped under it (its database is closed)
+            if isinstance(exc, OcuError):
+                reason = str(exc)
+            else:
+                log.exception("launch of drone %d", drone)
+                reason = f"drone {drone}: internal error {type(exc).__name__}: {exc} (see the log)"
+            self.db.finish_command(s.row, "failed", reason)
+            self.events.emit("alarm", "launch_failed", reason, drone=drone)
+            with self.lock:
+                self.launching.discard(drone)

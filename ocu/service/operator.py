@@ -1,0 +1,147 @@
+"""The operator's commands (Algorithm 1, steps 5, 7 and 9): launch, stop, land now, return now,
+replace. What they schedule runs in the :mod:`launch queue <ocu.service.launch_queue>`.
+
+- **launch** all: every drone at its instant of the plan's launch schedule (and STOP-all ends);
+  some: those at once. Refused while the plan fails its certificate or launches are held.
+- **stop**: every drone lands at its pad at its next pass home; nothing relaunches.
+- **land now** / **return now**: at once, where it is / straight home; the drones are held.
+- **replace**: a spare airframe takes a lost drone's ID (its launch path checked from where it
+  stands) and is launched.
+
+Each answer says, per drone, what its agent answered; a command no drone carried out is the
+caller's to report (the API answers 502).
+"""
+
+from __future__ import annotations
+
+import logging
+from concurrent.futures import Executor
+
+from ocu.errors import CommandRefused, Conflict, OcuError
+from ocu.fleet.fleet import Fleet
+from ocu.service.agents import LAND_NOW, RETURN_NOW, STOP, AgentLink
+from ocu.service.bindings import Bindings
+from ocu.service.events import EventLog
+from ocu.service.launch_queue import LaunchQueue, Scheduled
+from ocu.service.launch_site import LaunchSite
+from ocu.service.planbook import PlanBook
+
+log = logging.getLogger("ocu.operator")
+
+EARLY_PREPARE_S = 2.0  #: a launch due later than this is prepared at once (problems show early)
+
+
+class Operator:
+    def __init__(
+        self, *, queue: LaunchQueue, agents: AgentLink, bindings: Bindings, fleet: Fleet,
+        planbook: PlanBook, events: EventLog, site: LaunchSite, prep_pool: Executor,
+        cmd_pool: Executor,
+    ) -> None:  # fmt: skip
+        self.queue, self.agents, self.bindings, self.fleet = queue, agents, bindings, fleet
+        self.planbook, self.events, self.site = planbook, events, site
+        self._prep_pool, self._cmd_pool = prep_pool, cmd_pool
+
+    def launch(self, drones: list[int] | None = None) -> list[Scheduled]:
+        """Step 5: launch every drone on the plan's schedule, or the given ones at once."""
+        mission = self.planbook.mission
+        if not mission.report.ok:
+            raise Conflict("the plan fails its certificate: nothing is launched")
+        held = self.queue.launch_hold()
+        if held is not None:
+            raise Conflict(f"{held}: nothing is launched")
+        q = self.queue
+        now = q.clock()
+        with q.lock:
+            if drones is None:
+                q.set_stopping(False)  # only launch-all ends a STOP-all
+                if not any(q.drones.in_flight(d) for d in self.bindings.drones()):
+                    q.db.set_meta("epoch", str(now))  # the phase every relaunch keeps
+                todo = [(s.drone, now + s.launch_s / q.time_scale) for s in mission.schedule.slots]
+            else:
+                todo = [(d, now) for d in drones]
+            q.release(drones)
+            out = [s for d, due in todo if (s := q.schedule(d, due, "operator")) is not None]
+        self.events.emit(
+            "info", "launch", f"launching {len(out)} drones on the schedule",
+            data={"drones": [s.drone for s in out]},
+        )  # fmt: skip
+        for s in out:
+            if s.due - now > EARLY_PREPARE_S:
+                self._prep_pool.submit(self._prepare_early, s.drone)
+        return out
+
+    def _prepare_early(self, drone: int) -> None:
+        try:
+            self.agents.prepare(drone, quiet=True)
+        except OcuError as exc:
+            log.info("early preparation of drone %d failed (%s); retried at launch", drone, exc)
+        except Exception:
+            log.exception("early preparation of drone %d; retried at launch", drone)
+
+    def stop(self, drones: list[int] | None = None) -> dict[int, str]:
+        """Step 9: every drone lands at its pad on its next pass home; nothing relaunches."""
+        with self.queue.lock:
+            if drones is None:
+                self.queue.set_stopping(True)
+            self._recall("STOP", drones)
+        return self._each(drones, "stop", STOP)
+
+    def land_now(self, drones: list[int] | None = None) -> dict[int, str]:
+        self._recall("land now", drones)
+        return self._each(drones, "land_now", LAND_NOW)
+
+    def return_now(self, drones: list[int] | None = None) -> dict[int, str]:
+        self._recall("return now", drones)
+        return self._each(drones, "return_now", RETURN_NOW)
+
+    def _recall(self, why: str, drones: list[int] | None) -> None:
+        with self.queue.lock:
+            self.queue.cancel(why, drones)
+            self.queue.hold(drones)
+
+    def _each(self, drones: list[int] | None, kind: str, command: int) -> dict[int, str]:
+        """Send ``command`` to the drones (None: every one in flight or being launched)."""
+        q = self.queue
+        if drones is None:
+            targets = [
+                d for d in self.bindings.drones() if q.drones.in_flight(d) or d in q.launching
+            ]
+        else:
+            targets = drones
+
+        def one(d: int) -> tuple[int, str]:
+            try:
+                return d, self.agents.command(d, kind, command)
+            except CommandRefused as exc:
+                self.events.emit("alarm", f"{kind}_failed", str(exc), drone=d)
+                return d, f"failed: {exc}"
+
+        return dict(self._cmd_pool.map(one, targets))
+
+    def replace(self, drone: int, sysid: int) -> None:
+        """Step 7: bind airframe ``sysid`` to drone ``drone`` (a lost drone's ID) and launch."""
+        other = self.bindings.drone_of(sysid)
+        if other is not None and other != drone:
+            raise Conflict(f"airframe {sysid} already flies drone {other}")
+        af = self.fleet.get(sysid)
+        if af is None or af.lost:
+            raise Conflict(f"airframe {sysid} is not heard from: it cannot replace drone {drone}")
+        old = self.bindings.sysid_of(drone)
+        old_af = self.fleet.get(old)
+        if old_af is not None and not old_af.lost and self.queue.drones.in_flight(drone):
+            raise Conflict(
+                f"drone {drone} (airframe {old}) is still flying and heard: land it "
+                "(return-now or land-now) before replacing it"
+            )
+        path = self.site.check(drone, sysid, spare=True)  # a spare launches where it stands
+        with self.queue.lock:
+            self.queue.cancel("replaced", [drone])
+            self.bindings.bind(drone, sysid)
+            self.queue.release([drone])
+        self.events.emit(
+            "warning", "replace",
+            f"drone {drone}: airframe {sysid} replaces airframe {old}; {path.describe()}",
+            drone=drone, sysid=sysid,
+            data={"launch_path_min_m": None if path.from_pad else round(path.min_m, 3)},
+        )  # fmt: skip
+        self.queue.schedule(drone, self.queue.clock(), "replacement")
