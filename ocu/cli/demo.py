@@ -17,7 +17,6 @@ import uvicorn
 from ocu.api import create_app
 from ocu.api.server import server_config
 from ocu.config import load_mission
-from ocu.demo import DemoStack
 from ocu.link.signing import read_signing_key
 from ocu.service.ocu import OcuService
 from ocu.settings import load_service
@@ -61,6 +60,8 @@ def demo_command(
     signal.signal(signal.SIGHUP, _interrupt)
     if signing_key is not None and not signing:
         raise typer.BadParameter("--signing-key and --no-signing contradict each other: give one")
+    from ocu.demo import DemoStack  # the stand-in harness: loaded only by the demo itself
+
     mission = load_mission(config)
     key: bytes | None = None
     if signing:

@@ -8,7 +8,6 @@ full again. The stand-in swarm (``sitl``) can be recharged through its control c
 from __future__ import annotations
 
 from ocu.errors import OcuError
-from ocu.sitl_control import SitlControl
 
 
 class Recharger:
@@ -29,6 +28,8 @@ class SitlRecharger(Recharger):
             raise OcuError(f"recharger {address!r} is not HOST:PORT") from None
 
     def recharge(self, sysid: int) -> bool:
+        from ocu.sitl_control import SitlControl  # the stand-in's harness: loaded only for it
+
         try:
             SitlControl(self._addr, timeout=1.0, tries=1).call(cmd="recharge", sysid=sysid)
         except OcuError:

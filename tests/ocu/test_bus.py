@@ -1,0 +1,64 @@
+"""The event bus: typed delivery, in subscription order, a failing subscriber isolated; and the
+service's wiring, where every event the parts publish is heard."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import pytest
+
+from ocu.bus import AgentSaid, AirframeLost, Bus, PlanChanged, PositionHeard, WaypointReached
+from ocu.config import load_mission
+from ocu.fleet.airframe import Airframe
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+
+
+def test_each_event_reaches_only_its_subscribers_in_order() -> None:
+    bus = Bus()
+    heard: list[str] = []
+    af = Airframe(sysid=3, first_seen=0.0)
+    bus.subscribe(PositionHeard, lambda e: heard.append(f"a{e.airframe.sysid}"))
+    bus.subscribe(PositionHeard, lambda e: heard.append(f"b{e.at:g}"))
+    bus.subscribe(AirframeLost, lambda e: heard.append("lost"))
+    bus.publish(PositionHeard(af, 7.0))
+    assert heard == ["a3", "b7"]
+    bus.publish(WaypointReached(af, 1, 0.0))  # nobody listens: nothing happens
+    assert heard == ["a3", "b7"]
+
+
+def test_a_failing_subscriber_is_logged_and_the_others_still_hear(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    bus = Bus()
+    heard: list[str] = []
+
+    def broken(e: AgentSaid) -> None:
+        raise RuntimeError("subscriber bug")
+
+    bus.subscribe(AgentSaid, broken)
+    bus.subscribe(AgentSaid, lambda e: heard.append(e.text))
+    with caplog.at_level(logging.ERROR, logger="ocu.bus"):
+        bus.publish(AgentSaid(Airframe(sysid=1, first_seen=0.0), 6, "hello"))  # no raise
+    assert heard == ["hello"]
+    assert "subscriber bug" in caplog.text
+
+
+def test_the_service_wiring_hears_every_event(tmp_path: Path) -> None:
+    """Every event the fleet, the agent decoder and the plan book publish has a subscriber in
+    the running service: a published event nobody hears would be a flow that silently ended."""
+    from ocu.service.ocu import OcuService
+    from ocu.settings import load_service
+    from tests.service.ocu_process import free_udp_port
+
+    settings = load_service(
+        None,
+        {"db_path": tmp_path / "s.sqlite", "mavlink": [f"udpin:127.0.0.1:{free_udp_port()}"]},
+    )
+    ocu = OcuService(settings, load_mission(EXAMPLE))
+    try:
+        for kind in (PositionHeard, AirframeLost, WaypointReached, AgentSaid, PlanChanged):
+            assert ocu.bus.heard_by(kind) >= 1, kind.__name__
+    finally:
+        ocu.stop()

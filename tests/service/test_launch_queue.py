@@ -1,0 +1,291 @@
+"""The launch queue and the recharge policy on simulated time, with no service around them.
+
+The queue is built from its real parts (database, plan book, bindings, fleet, agent link,
+launch site) and a simulated clock; what it starts goes to a recording executor instead of the
+radio, so each test asserts *when* and *which* launches the queue starts: on the plan's
+schedule, never two drones with conflicting launch/landing legs on them at once, waiting for
+an agent that is not heard yet, and resumed (shifted by the downtime) after a restart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, Future
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_rules import AgentState
+from ocu.bus import Bus
+from ocu.config import MissionConfig, load_mission
+from ocu.fleet.airframe import Airframe
+from ocu.fleet.fleet import Fleet
+from ocu.link.hub import LinkHub
+from ocu.service.agents import AgentLink
+from ocu.service.bindings import Bindings
+from ocu.service.drones import Drones
+from ocu.service.events import EventLog
+from ocu.service.launch_queue import AGENT_WAIT_S, LaunchQueue, Scheduled
+from ocu.service.launch_site import LaunchSite
+from ocu.service.maintenance import Recharger
+from ocu.service.operator import Operator
+from ocu.service.planbook import PlanBook
+from ocu.service.recharge import RechargePolicy
+from ocu.store import Database
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+T0 = 1_800_000_000.0  #: simulated wall clock at the start
+
+
+class Recording(Executor):
+    """An executor that runs nothing: it records what the queue started, and when."""
+
+    def __init__(self, clock: Callable[[], float]) -> None:
+        self.clock = clock
+        self.calls: list[tuple[float, str, tuple[Any, ...]]] = []
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        self.calls.append((self.clock(), getattr(fn, "__name__", "?"), args))
+        done: Future[Any] = Future()
+        done.set_result(None)
+        return done
+
+    def launches(self) -> list[tuple[float, int]]:
+        return [(t, a[0].drone) for t, name, a in self.calls if name == "_launch"]
+
+
+@dataclass
+class Stand:
+    """The queue's real parts on one database and a simulated clock."""
+
+    db_path: Path
+    mission: MissionConfig
+    now: list[float] = field(default_factory=lambda: [T0])
+
+    def __post_init__(self) -> None:
+        self.db = Database(self.db_path)
+        self.events = EventLog(self.db)
+        self.planbook = PlanBook(self.db, self.events, self.mission, bus=Bus())
+        plan = self.planbook.mission.plan
+        self.bindings = Bindings(self.db, drones=plan.drones, configured={})
+        self.fleet = Fleet(lost_after_s=1e9, clock=self.clock)
+        self.hub = LinkHub(["udpout:127.0.0.1:9"])  # never started: nothing is sent
+        self.pool = Recording(self.clock)
+        self.agents = AgentLink(
+            hub=self.hub, fleet=self.fleet, planbook=self.planbook, db=self.db,
+            events=self.events, bindings=self.bindings, pool=self.pool,  # type: ignore[arg-type]
+        )  # fmt: skip
+        self.site = LaunchSite(fleet=self.fleet, planbook=self.planbook)
+        self.drones = Drones(self.fleet, self.bindings)
+        self.queue = LaunchQueue(
+            db=self.db, events=self.events, planbook=self.planbook, bindings=self.bindings,
+            drones=self.drones, agents=self.agents, site=self.site, pool=self.pool,
+            clock=self.clock,
+        )  # fmt: skip
+        self.operator = Operator(
+            queue=self.queue, agents=self.agents, bindings=self.bindings, fleet=self.fleet,
+            planbook=self.planbook, events=self.events, site=self.site, prep_pool=self.pool,
+            cmd_pool=self.pool,
+        )  # fmt: skip
+
+    def clock(self) -> float:
+        return self.now[0]
+
+    def on_pads(self, *, agents: bool = True) -> None:
+        """Every bound airframe heard, standing on its pad with a 3-D fix (agent: idle)."""
+        pads = self.planbook.mission.plan.pads_geodetic()
+        for d, s in self.bindings.items():
+            af = self.fleet.airframes.setdefault(s, Airframe(sysid=s, first_seen=self.clock()))
+            af.lat, af.lon, af.alt_rel_m, af.gps_fix = float(pads[d, 0]), float(pads[d, 1]), 0.0, 3
+            af.last_seen = self.clock()
+            if agents:
+                self.heard(d, AgentState.IDLE)
+
+    def heard(self, drone: int, state: AgentState) -> None:
+        import time
+
+        af = self.fleet.airframes[self.bindings.sysid_of(drone)]
+        af.agent.state, af.agent.last_seen = state, time.time()  # AgentLink judges on wall time
+
+    def close(self) -> None:
+        self.hub.close()
+        self.db.close()
+
+
+@pytest.fixture
+def stand(tmp_path: Path) -> Iterator[Stand]:
+    s = Stand(tmp_path / "q.sqlite", load_mission(EXAMPLE))
+    yield s
+    s.close()
+
+
+def _run(stand: Stand, until: float, step: float = 0.25) -> None:
+    """Tick the queue every ``step`` simulated seconds; a started drone's agent takes off at
+    once and is on its launch legs for its access time (then flies its cycle)."""
+    access = {x.drone: x.access_s for x in stand.planbook.mission.schedule.slots}
+    started: dict[int, float] = {}
+    while stand.clock() < until:
+        stand.queue.tick()
+        for t, d in stand.pool.launches():
+            if d not in started:
+                started[d] = t
+                stand.heard(d, AgentState.TAKING_OFF)
+        for d, t in started.items():
+            if stand.clock() - t >= access[d]:
+                stand.heard(d, AgentState.FLYING)
+        stand.now[0] += step
+
+
+def test_launch_all_starts_each_drone_at_its_instant_with_time_division(stand: Stand) -> None:
+    stand.on_pads()
+    scheduled = stand.operator.launch()
+    slots = stand.planbook.mission.schedule.slots
+    assert sorted(s.drone for s in scheduled) == sorted(x.drone for x in slots)
+    end = T0 + max(x.launch_s + x.access_s for x in slots) + 30.0
+    _run(stand, end)
+    started = dict((d, t) for t, d in stand.pool.launches())
+    assert sorted(started) == sorted(x.drone for x in slots)  # each once
+    for x in slots:  # never before its instant
+        assert started[x.drone] >= T0 + x.launch_s - 1e-9, x
+    access = {x.drone: x.access_s for x in slots}
+    for a, b in stand.planbook.mission.clearance.access_conflicts():
+        first, second = sorted((a, b), key=lambda d: started[d])
+        assert started[second] - started[first] >= access[first], (a, b, started)
+
+
+def test_drones_whose_access_legs_conflict_launch_one_after_the_other(tmp_path: Path) -> None:
+    """Pads 2 m apart at the site: their launch/landing legs conflict. Launched at once, they
+    still go one at a time, each after the other has finished its access legs."""
+    mission = load_mission(
+        EXAMPLE, {"pads.layout": "site", "pads.spacing_m": 2.0, "pads.altitude_m": 0.0}
+    )
+    stand = Stand(tmp_path / "q.sqlite", mission)
+    try:
+        conflicts = stand.planbook.mission.clearance.access_conflicts()
+        assert conflicts, "the close pads must conflict for this test to mean anything"
+        stand.on_pads()
+        for d in stand.bindings.drones():  # every drone due at once (the queue's own check:
+            stand.queue.schedule(d, T0, "test")  # this plan fails, so launch() refuses it)
+        access = {x.drone: x.access_s for x in stand.planbook.mission.schedule.slots}
+        _run(stand, T0 + sum(access.values()) + 10.0 * len(access))
+        started = dict((d, t) for t, d in stand.pool.launches())
+        assert sorted(started) == stand.bindings.drones()
+        for a, b in conflicts:
+            first, second = sorted((a, b), key=lambda d: started[d])
+            assert started[second] - started[first] >= access[first], (a, b, started)
+    finally:
+        stand.close()
+
+
+def test_a_due_launch_waits_for_its_agent_then_is_tried(stand: Stand) -> None:
+    stand.on_pads(agents=False)
+    stand.operator.launch([0])
+    stand.queue.tick()
+    assert stand.pool.launches() == [] and 0 in stand.queue.pending
+    waits = [e for e in stand.db.events(limit=20) if e.kind == "launch_waits"]
+    assert len(waits) == 1 and "for its agent" in waits[0].message
+    for _ in range(int(AGENT_WAIT_S / 0.5) - 2):  # said once, not per tick
+        stand.now[0] += 0.5
+        stand.queue.tick()
+    assert stand.pool.launches() == []
+    assert len([e for e in stand.db.events(limit=50) if e.kind == "launch_waits"]) == 1
+    stand.now[0] += 2.0
+    stand.queue.tick()
+    assert [d for _, d in stand.pool.launches()] == [0]  # tried: it fails saying why
+
+
+def test_stop_all_holds_the_queue_and_a_restart_resumes_shifted(stand: Stand) -> None:
+    stand.on_pads()
+    stand.operator.launch()
+    dues = {d: s.due for d, s in stand.queue.pending.items()}
+    stand.db.close()
+    stand.now[0] += 100.0 + min(dues.values()) - T0  # down past the first launch instant
+    again = Stand(stand.db_path, stand.mission, now=stand.now)
+    try:
+        resumed = {d: s.due for d, s in again.queue.pending.items()}
+        assert resumed.keys() == dues.keys()
+        shifts = [resumed[d] - dues[d] for d in dues]  # the spacing is kept (dues stored in ms)
+        assert max(shifts) - min(shifts) < 0.005
+        assert min(resumed.values()) == pytest.approx(stand.clock(), abs=0.005)
+        # ... and the first launch, overdue by the downtime, is due now
+        again.operator.stop()
+        assert again.queue.pending == {} and again.queue.stopping
+        again.queue.tick()
+        assert again.pool.launches() == []
+    finally:
+        again.close()
+    stand.db = Database(stand.db_path)  # for the fixture's close
+
+
+@settings(max_examples=200, deadline=None)
+@given(since=st.floats(0.0, 1e6), scale=st.sampled_from([1.0, 10.0, 50.0]), pick=st.integers(0))
+def test_relaunch_instant_keeps_the_phase(
+    tmp_path_factory: pytest.TempPathFactory, since: float, scale: float, pick: int
+) -> None:
+    """A recharged drone relaunches at the first instant after now that puts it back at its
+    scheduled phase: epoch + (launch_s + m * period) / scale, m >= 1 (so within one round,
+    unless that is the first one)."""
+    stand = _phase_stand(tmp_path_factory)
+    stand.queue.time_scale = scale
+    slots = stand.planbook.mission.schedule.slots
+    slot = slots[pick % len(slots)]
+    period = float(stand.planbook.mission.schedule.round_s[slot.drone])
+    stand.db.set_meta("epoch", str(T0))
+    now = T0 + since / scale
+    due = _policy(stand).next_phase(slot.drone, now)
+    assert due > now - 1e-6
+    m = ((due - T0) * scale - slot.launch_s) / period
+    assert m == pytest.approx(round(m), abs=1e-6) and round(m) >= 1
+    assert due - now <= period / scale + 1e-6 or round(m) == 1
+
+
+_STANDS: dict[str, Stand] = {}
+
+
+def _phase_stand(factory: pytest.TempPathFactory) -> Stand:
+    if "s" not in _STANDS:  # one stand for every example: the policy's arithmetic only
+        _STANDS["s"] = Stand(factory.mktemp("phase") / "q.sqlite", load_mission(EXAMPLE))
+    return _STANDS["s"]
+
+
+def _policy(stand: Stand) -> RechargePolicy:
+    return RechargePolicy(
+        queue=stand.queue, bindings=stand.bindings, planbook=stand.planbook, db=stand.db,
+        events=stand.events, site=stand.site, recharger=Recharger(), pool=stand.pool,
+        persistent=True,
+    )  # fmt: skip
+
+
+def test_a_landed_charged_drone_relaunches_at_its_phase(stand: Stand) -> None:
+    stand.on_pads()
+    stand.db.set_meta("epoch", str(T0))
+    stand.now[0] = T0 + 1000.0
+    policy = _policy(stand)
+    for d in stand.bindings.drones():
+        stand.heard(d, AgentState.LANDED)
+        stand.fleet.airframes[stand.bindings.sysid_of(d)].battery_pct = 100
+    policy.tick()  # first: the maintenance site is asked to recharge every drone
+    recharges = [a for _, name, a in stand.pool.calls if name == "_recharge"]
+    assert sorted(a[0] for a in recharges) == stand.bindings.drones()
+    assert stand.queue.pending == {}
+    policy.tick()  # then, charged: each relaunches at its own phase
+    due = {d: s.due for d, s in stand.queue.pending.items()}
+    assert sorted(due) == stand.bindings.drones()
+    for d, t in due.items():
+        assert t == pytest.approx(policy.next_phase(d, stand.clock()))
+    stand.queue.hold([0])  # a drone the operator holds is not relaunched
+    stand.queue.cancel("test")
+    policy.tick()
+    assert 0 not in stand.queue.pending
+
+
+def test_scheduled_is_persisted_with_its_due(stand: Stand) -> None:
+    stand.on_pads()
+    s = stand.queue.schedule(1, T0 + 5.0, "test")
+    assert isinstance(s, Scheduled) and stand.queue.schedule(1, T0 + 6.0, "again") is None
+    (row,) = [c for c in stand.db.commands(kind="launch_scheduled") if c.status == "pending"]
+    assert row.drone == 1 and float(row.detail) == pytest.approx(T0 + 5.0)
