@@ -53,6 +53,13 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Stack]:
             lambda: "landed" in agent.states() or "aborted" in agent.states(),
             900,
         )
+        # the agent's own log says so first; the OCU hears the disarm in the next HEARTBEAT
+        # (1 Hz) and serves it from its read snapshot (0.25 s)
+        stack.wait(
+            "the OCU to hear the airframe disarmed",
+            lambda: (af := stack.airframe(1)) is not None and not af["armed"],
+            30,
+        )
         yield stack
 
 
