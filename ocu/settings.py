@@ -50,7 +50,8 @@ class ServiceSettings(BaseSettings):
     api_token_file: Path | None = Field(default=None, description="file holding the token")
     mavlink: list[str] = Field(
         default_factory=lambda: ["udpin:127.0.0.1:14550"],
-        description="pymavlink connection strings (udpin:, udpout:, tcp:, serial device)",
+        description="pymavlink connection strings (udpin:, udpout:, tcp:, serial device; "
+        "memory:NAME is an in-process link for tests and tools)",
     )
     gcs_sysid: int = Field(default=255, ge=1, le=255)
     signing_key_file: Path | None = Field(default=None, description="32-byte MAVLink 2 key")
@@ -84,7 +85,7 @@ class ServiceSettings(BaseSettings):
     def _known_schemes(cls, conns: list[str]) -> list[str]:
         for c in conns:
             if not (
-                c.split(":", 1)[0] in {"udpin", "udpout", "udp", "tcp", "tcpin"}
+                c.split(":", 1)[0] in {"udpin", "udpout", "udp", "tcp", "tcpin", "memory"}
                 or c.startswith("/dev/")
             ):
                 raise ValueError(

@@ -3,14 +3,19 @@
 A UDP endpoint serves many vehicles: it remembers, per system id, the address that system last
 sent from, and sends a vehicle's messages there (pymavlink's ``udpin`` replies only to the last
 sender, which is wrong for a swarm on one port). ``udpin:H:P`` binds and answers whoever
-talks; ``udpout:H:P`` sends to a fixed peer. Other schemes (``tcp:``, serial devices) go through
-pymavlink's own connections. Each endpoint has its own MAVLink state (sequence numbers,
+talks; ``udpout:H:P`` sends to a fixed peer. ``memory:NAME`` is a link without a socket, for tests
+and tools (like httpx's MockTransport): what the endpoint sends goes to the function given to
+:meth:`Endpoint.attach`, and bytes handed to :meth:`Endpoint.receive` arrive as if heard, on the
+endpoint's own thread. Other schemes (``tcp:``, serial devices) go through pymavlink's own
+connections. Each endpoint has its own MAVLink state (sequence numbers,
 signing) and may write every packet to a tlog.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import queue
 import socket
 import threading
 from collections.abc import Callable
@@ -65,13 +70,17 @@ class Endpoint:
         self._fixed: tuple[str, int] | None = None
         self._sock: socket.socket | None = None
         self._conn: Any = None
+        self._inbox: queue.Queue[bytes] | None = None  #: memory: bytes to deliver
+        self._peer: Callable[[bytes], None] | None = None  #: memory: where sends go
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.rx_packets = 0
         self.rx_bad = 0
         self.rx_unsigned = 0  #: unsigned frames a signed link let through the parser, dropped
         scheme, _, rest = url.partition(":")
-        if scheme in ("udpin", "udp", "udpout"):
+        if scheme == "memory":
+            self._inbox = queue.Queue()
+        elif scheme in ("udpin", "udp", "udpout"):
             host, _, port = rest.rpartition(":")
             try:
                 addr = (host or "127.0.0.1", int(port))
@@ -124,7 +133,24 @@ class Endpoint:
         return self._sock.getsockname()[1] if self._sock is not None else None
 
     def knows(self, sysid: int) -> bool:
-        return sysid in self._peers or self._fixed is not None or self._conn is not None
+        return (
+            sysid in self._peers
+            or self._fixed is not None
+            or self._conn is not None
+            or self._peer is not None
+        )
+
+    def attach(self, peer: Callable[[bytes], None]) -> None:
+        """``memory:`` only: every frame this endpoint sends is handed to ``peer``."""
+        if self._inbox is None:
+            raise ConfigError(f"{self.url}: only a memory: endpoint takes a peer function")
+        self._peer = peer
+
+    def receive(self, data: bytes) -> None:
+        """``memory:`` only: ``data`` (whole frames) arrives as if heard on the link."""
+        if self._inbox is None:
+            raise ConfigError(f"{self.url}: only a memory: endpoint receives by hand")
+        self._inbox.put(data)
 
     def start(self) -> Endpoint:
         self._thread = threading.Thread(target=self._run, name=f"mav {self.url}", daemon=True)
@@ -144,7 +170,10 @@ class Endpoint:
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                if self._sock is not None:
+                if self._inbox is not None:
+                    with contextlib.suppress(queue.Empty):
+                        self.feed(self._inbox.get(timeout=0.2), None)
+                elif self._sock is not None:
                     try:
                         data, addr = self._sock.recvfrom(65535)
                     except TimeoutError:
@@ -217,6 +246,10 @@ class Endpoint:
         if self._conn is not None:
             self._conn.write(buf)
             return True
+        if self._inbox is not None:
+            if self._peer is not None:
+                self._peer(bytes(buf))
+            return self._peer is not None
         assert self._sock is not None
         if self._fixed is not None:
             targets = [self._fixed]

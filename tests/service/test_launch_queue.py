@@ -73,7 +73,7 @@ class Stand:
         plan = self.planbook.mission.plan
         self.bindings = Bindings(self.db, drones=plan.drones, configured={})
         self.fleet = Fleet(lost_after_s=1e9, clock=self.clock)
-        self.hub = LinkHub(["udpout:127.0.0.1:9"])  # never started: nothing is sent
+        self.hub = LinkHub(["memory:q"])  # no socket; never started, no peer: nothing is sent
         self.pool = Recording(self.clock)
         self.agents = AgentLink(
             hub=self.hub, fleet=self.fleet, planbook=self.planbook, db=self.db,

@@ -1,0 +1,101 @@
+"""The whole service on an in-memory link: launch, commands and the edit flow, no socket.
+
+The OCU's one MAVLink endpoint is ``memory:air``; the drones are :class:`MemoryDrone` (an
+autopilot's telemetry and an agent with the agent's real mission server), so every byte is
+real MAVLink 2 through the OCU's real hub, fleet, agent link, launch queue and bus.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ocu.config import load_mission
+from ocu.errors import ConfigError
+from ocu.link.endpoint import Endpoint
+from ocu.planning.waypoint_table import agent_parameters, waypoint_table
+from ocu.service.ocu import OcuService
+from ocu.settings import load_service
+from tests.service.memory_agent import MemoryAir
+from tests.service.ocu_process import wait_for
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+
+
+@pytest.fixture
+def air(tmp_path: Path) -> Iterator[tuple[OcuService, MemoryAir]]:
+    settings = load_service(None, {"db_path": tmp_path / "m.sqlite", "mavlink": ["memory:air"]})
+    ocu = OcuService(settings, load_mission(EXAMPLE))
+    sky = MemoryAir(ocu.hub.endpoints[0])
+    pads = ocu.planbook.mission.plan.pads_geodetic()
+    for d, sysid in ocu.bindings.items():
+        sky.add(sysid, float(pads[d, 0]), float(pads[d, 1]))
+    ocu.start()
+    try:
+        wait_for("every agent heard", lambda: all(
+            (af := ocu.fleet.get(s)) is not None and af.agent.state is not None
+            for _, s in ocu.bindings.items()
+        ), 30.0)  # fmt: skip
+        yield ocu, sky
+    finally:
+        ocu.stop()
+        sky.close()
+
+
+def test_a_launch_gives_the_agent_its_identity_and_table_then_starts_it(
+    air: tuple[OcuService, MemoryAir],
+) -> None:
+    ocu, sky = air
+    ocu.operator.launch([2])
+    drone = sky.drones[ocu.bindings.sysid_of(2)]
+    wait_for("MISSION_START", lambda: mavlink.MAV_CMD_MISSION_START in drone.commands, 30.0)
+    plan = ocu.planbook.mission.plan
+    assert drone.params == {k: float(v) for k, v in agent_parameters(plan, 2).items()}
+    assert drone.table is not None and drone.table.crc == waypoint_table(plan).crc
+    wait_for("the drone in flight", lambda: ocu.drones.in_flight(2), 10.0)
+    (row,) = [c for c in ocu.db.commands(kind="launch_scheduled") if c.drone == 2]
+    assert row.status == "accepted"
+    others = [d for s, d in sky.drones.items() if s != ocu.bindings.sysid_of(2)]
+    assert all(not d.commands and d.table is None for d in others)  # nothing reached them
+
+
+def test_a_refused_land_now_is_reported_failed(air: tuple[OcuService, MemoryAir]) -> None:
+    ocu, sky = air
+    drone = sky.drones[ocu.bindings.sysid_of(1)]
+    drone.results[mavlink.MAV_CMD_NAV_LAND] = mavlink.MAV_RESULT_DENIED
+    results = ocu.operator.land_now([1])
+    assert results[1].startswith("failed:") and "DENIED" in results[1]
+    assert [e.kind for e in ocu.db.events(limit=20) if e.drone == 1][-1] == "land_now_failed"
+    assert ocu.operator.land_now([0]) == {0: "MAV_RESULT_ACCEPTED"}
+
+
+def test_an_accepted_edit_reaches_every_agent_through_the_bus(
+    air: tuple[OcuService, MemoryAir],
+) -> None:
+    """route -> plan book -> PlanChanged -> the table pusher: no call by hand anywhere."""
+    ocu, sky = air
+    plan = ocu.planbook.mission.plan
+    lat, lon = (float(x) for x in plan.frame.to_geodetic([*(plan.cells[0].xy[1] * 0.99), 0.0])[:2])
+    verdict = ocu.planbook.move_vertex(cell=0, vertex=1, lat=lat, lon=lon)
+    assert verdict.accepted, verdict.reason
+    want = waypoint_table(ocu.planbook.mission.plan).crc
+    assert want != waypoint_table(plan).crc
+    wait_for("the new table on every agent", lambda: all(
+        d.table is not None and d.table.crc == want for d in sky.drones.values()
+    ), 30.0)  # fmt: skip
+    assert ocu.safety.monitor.plan is ocu.planbook.mission.plan  # the watch replanned too
+
+
+def test_only_a_memory_endpoint_takes_a_peer_or_bytes_by_hand() -> None:
+    ep = Endpoint("udpin:127.0.0.1:0", source_system=255, source_component=190,
+                  handler=lambda m, e: None)  # fmt: skip
+    try:
+        with pytest.raises(ConfigError, match="only a memory: endpoint"):
+            ep.attach(lambda b: None)
+        with pytest.raises(ConfigError, match="only a memory: endpoint"):
+            ep.receive(b"")
+    finally:
+        ep.close()
