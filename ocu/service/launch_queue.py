@@ -21,8 +21,8 @@ from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
 
-from firmware_rules import AgentState
 from ocu.errors import AgentSilent, OcuError
+from ocu.service.access import AccessLegs
 from ocu.service.agents import LAUNCH, AgentLink
 from ocu.service.bindings import Bindings
 from ocu.service.drones import Drones
@@ -35,11 +35,6 @@ log = logging.getLogger("ocu.launch")
 
 AGENT_WAIT_S = 30.0  #: wall seconds a due launch waits for a drone's agent to be heard
 FIX_WAIT_S = 120.0  #: wall seconds a due launch waits for its airframe's 3-D GPS fix
-#: states in which a drone is on its launch/landing legs (they conflict with others')
-ON_ACCESS = frozenset({
-    AgentState.WAITING_GPS, AgentState.ARMING, AgentState.TAKING_OFF, AgentState.RETURNING,
-    AgentState.LANDING,
-})  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,10 +59,9 @@ class LaunchQueue:
         self.lock = threading.RLock()
         self.pending: dict[int, Scheduled] = {}
         self.launching: set[int] = set()  #: sent to the pool, not yet off the ground
-        self.launched_at: dict[int, float] = {}
+        self.access = AccessLegs(planbook, drones, time_scale)  #: the time division
         self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
         self._generation: dict[int, int] = {}  #: bumped by a cancel: ends launches in flight
-        self._conflict_table: tuple[object, dict[int, set[int]]] = (None, {})
         self.closed = False
         self.stopping = db.get_meta("stopping") == "1"  #: STOP-all in force
         self.held: set[int] = set(json.loads(db.get_meta("hold") or "[]"))
@@ -161,7 +155,7 @@ class LaunchQueue:
             for s in sorted(due, key=lambda x: x.due):
                 if self._waits_for(s, now):
                     self.pending[s.drone] = Scheduled(s.drone, now + 0.5, s.row)
-                elif self._access_busy(s.drone, started, now):
+                elif self.access.busy(s.drone, {x.drone for x in started} | self.launching, now):
                     # a drone whose launch/landing legs conflict is on them: wait (time division)
                     self.pending[s.drone] = Scheduled(s.drone, now + 1.0, s.row)
                 else:
@@ -202,31 +196,6 @@ class LaunchQueue:
         self._waits[s.drone] = (since, cause)
         return True
 
-    def _conflicts(self) -> dict[int, set[int]]:
-        """Drone -> drones whose launch/landing legs conflict with its own (this plan)."""
-        mission = self.planbook.mission
-        if self._conflict_table[0] is not mission:
-            table: dict[int, set[int]] = {}
-            for a, b in mission.clearance.access_conflicts():
-                table.setdefault(a, set()).add(b)
-                table.setdefault(b, set()).add(a)
-            self._conflict_table = (mission, table)
-        return self._conflict_table[1]
-
-    def _access_busy(self, drone: int, starting: list[Scheduled], now: float) -> bool:
-        """Is a drone that conflicts with ``drone`` taking off, landing or about to launch?"""
-        others = self._conflicts().get(drone, set())
-        if not others:
-            return False
-        access = {x.drone: x.access_s for x in self.planbook.mission.schedule.slots}
-        return any(
-            o in self.launching
-            or self.drones.state(o) in ON_ACCESS
-            or any(x.drone == o for x in starting)
-            or now - self.launched_at.get(o, -1e18) < access.get(o, 0.0) / self.time_scale + 1.0
-            for o in others
-        )
-
     def _launch(self, s: Scheduled, generation: int) -> None:
         drone = s.drone
         try:
@@ -241,7 +210,7 @@ class LaunchQueue:
                     self.launching.discard(drone)
                     return
             self.agents.command(drone, "launch", LAUNCH)
-            self.launched_at[drone] = self.clock()  # on its launch legs for its access time
+            self.access.launched(drone, self.clock())
             self.db.finish_command(s.row, "accepted", "launched")
         except Exception as exc:  # a thread pool swallows what is not caught here
             if self.closed:

@@ -154,7 +154,7 @@ class OcuService:
         self._thread.start()
         self.snapshot.start()
         self.events.emit("info", "start", "OCU started")
-        warning = self.link_auth()["warning"]
+        warning = self.hub.auth()["warning"]
         if warning is not None:
             self.events.emit("warning", "unsigned_link", warning)
         return self
@@ -228,11 +228,8 @@ class OcuService:
             "links": [ep.url for ep in self.hub.endpoints],
             "messages": self.fleet.messages,
             "telemetry_hz": self.telemetry.json(),
-            "link": self.link_auth(),
+            "link": self.hub.auth(),
         }
-
-    def link_auth(self) -> dict[str, Any]:
-        return self.hub.auth()
 
     def drones_json(self) -> dict[str, Any]:
         """Every drone of the plan with its airframe, the spares, the safety figures."""
