@@ -29,6 +29,7 @@ from typing import Any
 
 import httpx
 
+from firmware_rules import AgentState
 from ocu.config import MissionConfig, load_mission
 from ocu.demo import DemoStack
 from ocu.errors import OcuError
@@ -41,7 +42,8 @@ from ocu.soak.journal import Journal, check_database
 from ocu.soak.service import ServiceProcess, service_for
 
 log = logging.getLogger("ocu.soak")
-FLYING = {"flying", "returning", "landing", "taking_off", "launching"}
+#: the agent states (as the API labels them) of a drone that is off the ground
+AIRBORNE = frozenset(s.label for s in AgentState if s.airborne)
 REPLACE_TRIES = 5  #: refused replacements of one loss before the harness gives up on it
 
 
@@ -410,7 +412,7 @@ class Soak:
             return True
         af = drone.get("airframe") or {}
         state = (af.get("agent") or {}).get("state")
-        return bool(af.get("sysid") == sysid and not af.get("lost") and state in FLYING)
+        return bool(af.get("sysid") == sysid and not af.get("lost") and state in AIRBORNE)
 
     # ------------------------------------------------------------------------------ data
     def poll_events(self, *, full: bool = False) -> None:
