@@ -12,7 +12,8 @@ Who publishes what, and who listens (wired in :mod:`ocu.service.ocu`, nowhere el
 Delivery is synchronous, on the publisher's thread, in the order of subscription: a position
 is checked before the next one is parsed, and a new plan reaches the safety watch before any
 read sees it. A subscriber that raises is logged and skipped; it never breaks the publisher
-(telemetry ingest, an edit) nor the other subscribers.
+(telemetry ingest) nor the other subscribers. The plan book publishes ``strict``: once every
+subscriber has heard the change, the first failure is raised to the request that made it.
 """
 
 from __future__ import annotations
@@ -88,12 +89,19 @@ class Bus:
         with self._lock:  # copy-on-write: publishing never takes the lock
             self._subs[kind] = (*self._subs.get(kind, ()), handler)  # type: ignore[arg-type]
 
-    def publish(self, event: object) -> None:
+    def publish(self, event: object, *, strict: bool = False) -> None:
+        """Deliver ``event`` to every subscriber of its type. A subscriber that raises is
+        logged and the others still hear it; with ``strict`` the first error is raised after
+        all have heard (a plan change whose follower failed must not be answered "ok")."""
+        first: Exception | None = None
         for handler in self._subs.get(type(event), ()):
             try:
                 handler(event)
-            except Exception:
+            except Exception as exc:
                 log.exception("%s handler %r", type(event).__name__, handler)
+                first = first or exc
+        if strict and first is not None:
+            raise first
 
     def heard_by(self, kind: type) -> int:
         """How many subscribers ``kind`` has (the wiring test checks every event is heard)."""

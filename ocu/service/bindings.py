@@ -12,6 +12,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Mapping
 
+from ocu.bus import PlanChanged
 from ocu.errors import Conflict
 from ocu.store import Database
 
@@ -37,6 +38,10 @@ class Bindings:
         with self._lock:
             self._sysid = table
             self._drone = {s: d for d, s in table.items()}
+
+    def on_plan(self, event: PlanChanged) -> None:
+        if event.cause == "new":
+            self.reset(event.mission.plan.drones)
 
     def sysid_of(self, drone: int) -> int:
         """The airframe flying ``drone`` (KeyError for a drone not in the plan)."""

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
 
+from ocu.bus import PlanChanged
 from ocu.errors import AgentSilent, OcuError
 from ocu.service.access import AccessLegs
 from ocu.service.agents import LAUNCH, AgentLink
@@ -94,12 +95,18 @@ class LaunchQueue:
     def _save_hold(self) -> None:
         self.db.set_meta("hold", json.dumps(sorted(self.held)))
 
-    def reset(self) -> None:
-        """A new plan: every scheduled launch, hold and STOP is forgotten."""
+    def on_plan(self, event: PlanChanged) -> None:
+        """A new plan: every scheduled launch, launch under way, hold, STOP and the schedule's
+        epoch are forgotten (the bindings have been reset before: see ``OcuService._wire``)."""
+        if event.cause != "new":
+            return
         with self.lock:
             self.cancel("a new plan was made")
+            self.launching.clear()
+            self._waits.clear()
             self.release(None)
             self.set_stopping(False)
+            self.db.set_meta("epoch", "")
 
     # -- scheduling --------------------------------------------------------------------------
     def schedule(self, drone: int, due: float, why: str) -> Scheduled | None:

@@ -126,20 +126,13 @@ class OcuService:
         on(WaypointReached, self.visits.on_reached)
         on(AgentSaid, self.journal.on_said)
         on(PlanChanged, self.safety.on_plan)
-        on(PlanChanged, self.agents.on_plan)
-        on(PlanChanged, self._on_new_plan)
+        on(PlanChanged, self.agents.on_plan)  # an edit: the new table to every drone
+        on(PlanChanged, self.bindings.on_plan)  # a new plan: its drones bound first, then
+        on(PlanChanged, self.queue.on_plan)  # ... launches, holds, STOP and epoch forgotten
+        on(PlanChanged, self.recharge.on_plan)
+        on(PlanChanged, self.wind.on_plan)
         on(PlanChanged, self.visits.on_plan)
-        on(PlanChanged, lambda _: self.snapshot.refresh())  # no read may see the old plan
-
-    def _on_new_plan(self, event: PlanChanged) -> None:
-        if event.cause != "new":
-            return
-        cfg = event.mission.plan.config
-        self.wind.configure(limit_mps=cfg.wind_limit_mps, action=cfg.wind_action)
-        self.bindings.reset(event.mission.plan.drones)
-        self.queue.reset()
-        self.recharge.reset()
-        self.db.set_meta("epoch", "")
+        on(PlanChanged, lambda _: self.snapshot.refresh())  # last: no read sees the old plan
 
     @property
     def coverage(self) -> Coverage:
@@ -191,7 +184,7 @@ class OcuService:
         states: dict[str, str] = {}
         for d, sysid in self.bindings.items():
             af = self.fleet.get(sysid)
-            if af is None or af.lost or not af.position_time or af.agent.state is None:
+            if af is None or af.lost or not af.position_time or af.agent.state_code is None:
                 return
             states[str(d)] = af.agent.label
         self._recovered = True

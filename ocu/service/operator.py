@@ -135,8 +135,8 @@ class Operator:
             )
         path = self.site.check(drone, sysid, spare=True)  # a spare launches where it stands
         with self.queue.lock:
+            self.bindings.bind(drone, sysid)  # first: a spare taken meanwhile cancels nothing
             self.queue.cancel("replaced", [drone])
-            self.bindings.bind(drone, sysid)
             self.queue.release([drone])
         self.events.emit(
             "warning", "replace",

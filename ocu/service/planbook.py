@@ -93,7 +93,7 @@ class PlanBook:
                     self._events.emit("warning", "edit_rejected", text, data=data)
                 mission = self._mission
             if verdict.accepted:
-                self._bus.publish(PlanChanged(mission, "edit"))
+                self._bus.publish(PlanChanged(mission, "edit"), strict=True)
             return verdict
 
     def replace_plan(self, config: MissionConfig) -> PlannedMission:
@@ -121,7 +121,7 @@ class PlanBook:
             self._events.emit(
                 "info", "plan", f"plan {record.id} created: {mission.report.verdict()}"
             )
-            self._bus.publish(PlanChanged(mission, "new"))
+            self._bus.publish(PlanChanged(mission, "new"), strict=True)
         return mission
 
     def check_corridor(self, config: MissionConfig) -> None:

@@ -13,6 +13,7 @@ import logging
 from concurrent.futures import Executor
 
 from firmware_rules import AgentState
+from ocu.bus import PlanChanged
 from ocu.service.bindings import Bindings
 from ocu.service.events import EventLog
 from ocu.service.launch_queue import LaunchQueue
@@ -39,8 +40,10 @@ class RechargePolicy:
         self.asked: dict[int, float] = {}  #: drone -> when its recharge was last asked for
         self._off_pad_said: set[int] = set()  #: drones held off their pads, alarm raised
 
-    def reset(self) -> None:
-        self.asked.clear()
+    def on_plan(self, event: PlanChanged) -> None:
+        if event.cause == "new":
+            self.asked.clear()
+            self._off_pad_said.clear()
 
     def tick(self) -> None:
         q = self.queue

@@ -29,6 +29,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from ocu.bus import PlanChanged
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 from ocu.service.events import EventLog
@@ -73,6 +74,11 @@ class WindWatch:
         """A new plan: its mission's limit and action."""
         with self._lock:
             self.limit_mps, self.action = limit_mps, action
+
+    def on_plan(self, event: PlanChanged) -> None:
+        if event.cause == "new":
+            cfg = event.mission.plan.config
+            self.configure(limit_mps=cfg.wind_limit_mps, action=cfg.wind_action)
 
     def held(self) -> str | None:
         """Why launches are held now (None: they are not)."""

@@ -62,3 +62,39 @@ def test_the_service_wiring_hears_every_event(tmp_path: Path) -> None:
             assert ocu.bus.heard_by(kind) >= 1, kind.__name__
     finally:
         ocu.stop()
+
+
+def test_a_strict_publish_raises_the_first_failure_after_every_subscriber_heard() -> None:
+    bus = Bus()
+    heard: list[str] = []
+
+    def broken(e: AgentSaid) -> None:
+        raise ValueError("first")
+
+    bus.subscribe(AgentSaid, broken)
+    bus.subscribe(AgentSaid, lambda e: heard.append(e.text))
+    with pytest.raises(ValueError, match="first"):
+        bus.publish(AgentSaid(Airframe(sysid=1, first_seen=0.0), 6, "x"), strict=True)
+    assert heard == ["x"]
+
+
+def test_a_plan_change_whose_follower_fails_is_not_answered_ok(tmp_path: Path) -> None:
+    """The plan book publishes strictly: an edit the safety watch (say) could not follow
+    reaches the caller as an error, not as a silent success."""
+    from ocu.service.events import EventLog
+    from ocu.service.planbook import PlanBook
+    from ocu.store import Database
+
+    db = Database(tmp_path / "p.sqlite")
+    bus = Bus()
+    book = PlanBook(db, EventLog(db), load_mission(EXAMPLE), bus=bus)
+
+    def follower(e: PlanChanged) -> None:
+        raise RuntimeError("the monitor could not replan")
+
+    bus.subscribe(PlanChanged, follower)
+    plan = book.mission.plan
+    lat, lon = (float(x) for x in plan.frame.to_geodetic([*(plan.cells[0].xy[1] * 0.99), 0.0])[:2])
+    with pytest.raises(RuntimeError, match="could not replan"):
+        book.move_vertex(cell=0, vertex=1, lat=lat, lon=lon)
+    db.close()

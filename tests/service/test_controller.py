@@ -362,3 +362,24 @@ def test_a_new_plan_sent_while_another_is_checked_is_refused_at_once(db_path: Pa
         assert ocu.planbook.replace_plan(mission).plan.drones == 3
     finally:
         ocu.stop()
+
+
+def test_recovered_is_said_even_when_an_agent_reports_a_state_this_ocu_does_not_know(
+    db_path: Path,
+) -> None:
+    """After a restart the OCU says once when every bound drone is heard again. An agent on
+    newer firmware may report a state this OCU has no name for: it was heard all the same."""
+    first = _service(db_path)
+    first.stop()  # the log now holds a run: the next service is a restart
+    ocu = _service(db_path)
+    try:
+        _agents_heard(ocu, *(s for _, s in ocu.bindings.items()))
+        for af in ocu.fleet.airframes.values():
+            af.position_time = time.time()
+            af.agent.state, af.agent.state_code = AgentState.FLYING, int(AgentState.FLYING)
+        ocu.fleet.airframes[1].agent.state, ocu.fleet.airframes[1].agent.state_code = None, 42
+        ocu._check_recovered()
+        (said,) = [e for e in ocu.db.events(limit=20) if e.kind == "recovered"]
+        assert said.data is not None and said.data["states"]["0"] == "state_42"
+    finally:
+        ocu.stop()

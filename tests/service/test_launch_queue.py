@@ -20,7 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from firmware_rules import AgentState
-from ocu.bus import Bus
+from ocu.bus import Bus, PlanChanged
 from ocu.config import MissionConfig, load_mission
 from ocu.fleet.airframe import Airframe
 from ocu.fleet.fleet import Fleet
@@ -289,3 +289,19 @@ def test_scheduled_is_persisted_with_its_due(stand: Stand) -> None:
     assert isinstance(s, Scheduled) and stand.queue.schedule(1, T0 + 6.0, "again") is None
     (row,) = [c for c in stand.db.commands(kind="launch_scheduled") if c.status == "pending"]
     assert row.drone == 1 and float(row.detail) == pytest.approx(T0 + 5.0)
+
+
+def test_a_new_plan_forgets_every_launch_hold_stop_and_the_epoch(stand: Stand) -> None:
+    stand.on_pads()
+    stand.operator.launch()
+    stand.queue.launching.add(3)  # a launch whose agent never said it was up
+    stand.queue.hold([1])
+    stand.queue.set_stopping(True)
+    stand.queue.on_plan(PlanChanged(stand.planbook.mission, "new"))
+    assert stand.queue.pending == {} and stand.queue.launching == set()
+    assert stand.queue.held == set() and not stand.queue.stopping
+    assert stand.db.get_meta("epoch") == ""
+    assert all(c.status != "pending" for c in stand.db.commands(kind="launch_scheduled"))
+    stand.queue.schedule(0, T0 + 10.0, "test")
+    stand.queue.on_plan(PlanChanged(stand.planbook.mission, "edit"))  # an edit keeps them
+    assert list(stand.queue.pending) == [0]
