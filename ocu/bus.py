@@ -8,6 +8,8 @@ Who publishes what, and who listens (wired in :mod:`ocu.service.ocu`, nowhere el
 - :class:`AgentSaid`: the agent decoder -> the journal
 - :class:`PlanChanged`: the plan book -> the safety watch, the table pusher; a new plan also
   -> the bindings, the launch queue, coverage, the wind watch, and last the read snapshot
+- :class:`Rebound`: the binding registry (a spare replaced a drone's airframe) -> the read
+  snapshot, remade at once: the answer to a replacement is never followed by a stale read
 
 Delivery is synchronous, on the publisher's thread, in the order of subscription: a position
 is checked before the next one is parsed, and a new plan reaches the safety watch before any
@@ -76,6 +78,15 @@ class PlanChanged:
 
     mission: PlannedMission
     cause: Literal["edit", "new"]
+
+
+@dataclass(frozen=True, slots=True)
+class Rebound:
+    """Drone ``drone`` is now flown by airframe ``sysid`` instead of ``old``."""
+
+    drone: int
+    sysid: int
+    old: int
 
 
 class Bus:

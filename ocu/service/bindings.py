@@ -12,7 +12,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Mapping
 
-from ocu.bus import PlanChanged
+from ocu.bus import Bus, PlanChanged, Rebound
 from ocu.errors import Conflict
 from ocu.store import Database
 
@@ -20,8 +20,11 @@ from ocu.store import Database
 class Bindings:
     """drone <-> sysid, for the current plan."""
 
-    def __init__(self, db: Database, *, drones: int, configured: Mapping[int, int]) -> None:
+    def __init__(
+        self, db: Database, *, drones: int, configured: Mapping[int, int], bus: Bus | None = None
+    ) -> None:
         self._db = db
+        self._bus = bus if bus is not None else Bus()  #: hears each Rebound
         self._configured = dict(configured)
         self._lock = threading.Lock()
         self._sysid: dict[int, int] = {}
@@ -83,4 +86,5 @@ class Bindings:
             self._drone.pop(old, None)
             self._sysid[drone] = sysid
             self._drone[sysid] = drone
+        self._bus.publish(Rebound(drone, sysid, old))
         return old

@@ -17,7 +17,15 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from ocu.bus import AgentSaid, AirframeLost, Bus, PlanChanged, PositionHeard, WaypointReached
+from ocu.bus import (
+    AgentSaid,
+    AirframeLost,
+    Bus,
+    PlanChanged,
+    PositionHeard,
+    Rebound,
+    WaypointReached,
+)
 from ocu.config import MissionConfig
 from ocu.errors import PlanConflict
 from ocu.fleet.coverage import Coverage
@@ -58,7 +66,9 @@ class OcuService:
         envelope = load_envelope(settings.envelope) if settings.envelope else None
         self.planbook = PlanBook(self.db, self.events, mission, envelope, self.bus)
         plan = self.planbook.mission.plan
-        self.bindings = Bindings(self.db, drones=plan.drones, configured=settings.airframes)
+        self.bindings = Bindings(
+            self.db, drones=plan.drones, configured=settings.airframes, bus=self.bus
+        )
         self.fleet = Fleet(lost_after_s=settings.lost_after_s, bus=self.bus)
         self.visits = Visits(self.db, plan, self.bindings, time_scale=settings.time_scale)
         key = settings.signing_key()
@@ -133,6 +143,7 @@ class OcuService:
         on(PlanChanged, self.wind.on_plan)
         on(PlanChanged, self.visits.on_plan)
         on(PlanChanged, lambda _: self.snapshot.refresh())  # last: no read sees the old plan
+        on(Rebound, lambda _: self.snapshot.refresh())  # nor the old binding
 
     @property
     def coverage(self) -> Coverage:
@@ -212,17 +223,12 @@ class OcuService:
     def health(self) -> dict[str, Any]:
         report = self.planbook.mission.report
         return {
-            "status": "ok",
-            "uptime_s": time.time() - self.started_at,
-            "plan_id": self.planbook.plan_id,
-            "plan_ok": report.ok,
-            "min_clearance_m": report.min_m,
-            "airframes": len(self.fleet.airframes),
-            "links": [ep.url for ep in self.hub.endpoints],
-            "messages": self.fleet.messages,
-            "telemetry_hz": self.telemetry.json(),
-            "link": self.hub.auth(),
-        }
+            "status": "ok", "uptime_s": time.time() - self.started_at,
+            "plan_id": self.planbook.plan_id, "plan_ok": report.ok,
+            "min_clearance_m": report.min_m, "airframes": len(self.fleet.airframes),
+            "links": [ep.url for ep in self.hub.endpoints], "messages": self.fleet.messages,
+            "telemetry_hz": self.telemetry.json(), "link": self.hub.auth(),
+        }  # fmt: skip
 
     def drones_json(self) -> dict[str, Any]:
         """Every drone of the plan with its airframe, the spares, the safety figures."""

@@ -129,9 +129,10 @@ def test_5_a_killed_drone_is_replaced_by_the_spare(trio: Stack) -> None:
     trio.wait("drone 2 marked lost", lambda: trio.drone(2)["airframe"]["lost"], 60)
     r = trio.post("/api/commands/replace", {"drone": 2, "sysid": SPARE})
     assert r.status_code == 200, r.text
-    trio.wait("the spare flying as drone 2", lambda: trio.drone(2)["airframe"]["agent"]
-              ["state"] == "flying", 300)  # fmt: skip
-    assert trio.drone(2)["airframe"]["sysid"] == SPARE
+    # /api/drones is a snapshot (0.25 s): until it is remade it shows drone 2 on the lost
+    # airframe, whose last state was "flying" too, so wait for the spare itself
+    trio.wait("the spare flying as drone 2", lambda: (af := trio.drone(2)["airframe"])["sysid"]
+              == SPARE and af["agent"]["state"] == "flying", 300)  # fmt: skip
     trio.wait(  # its agent says its swarm ID in its own time (a NAMED_VALUE after the state)
         "the spare reporting swarm ID 2",
         lambda: trio.drone(2)["airframe"]["agent"]["swarm_id"] == 2, 30,

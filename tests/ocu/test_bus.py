@@ -8,7 +8,15 @@ from pathlib import Path
 
 import pytest
 
-from ocu.bus import AgentSaid, AirframeLost, Bus, PlanChanged, PositionHeard, WaypointReached
+from ocu.bus import (
+    AgentSaid,
+    AirframeLost,
+    Bus,
+    PlanChanged,
+    PositionHeard,
+    Rebound,
+    WaypointReached,
+)
 from ocu.config import load_mission
 from ocu.fleet.airframe import Airframe
 
@@ -58,7 +66,7 @@ def test_the_service_wiring_hears_every_event(tmp_path: Path) -> None:
     )
     ocu = OcuService(settings, load_mission(EXAMPLE))
     try:
-        for kind in (PositionHeard, AirframeLost, WaypointReached, AgentSaid, PlanChanged):
+        for kind in (PositionHeard, AirframeLost, WaypointReached, AgentSaid, PlanChanged, Rebound):
             assert ocu.bus.heard_by(kind) >= 1, kind.__name__
     finally:
         ocu.stop()

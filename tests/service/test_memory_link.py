@@ -7,6 +7,7 @@ real MAVLink 2 through the OCU's real hub, fleet, agent link, launch queue and b
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -99,3 +100,18 @@ def test_only_a_memory_endpoint_takes_a_peer_or_bytes_by_hand() -> None:
             ep.receive(b"")
     finally:
         ep.close()
+
+
+def test_the_answer_to_a_replacement_is_never_followed_by_a_stale_read(
+    air: tuple[OcuService, MemoryAir],
+) -> None:
+    """/api/drones is served from a snapshot; a rebinding remakes it before replace returns."""
+    ocu, sky = air
+    pad = ocu.planbook.mission.plan.pads_geodetic()[1]
+    sky.add(9, float(pad[0]), float(pad[1]))  # the spare, on drone 1's pad
+    wait_for("the spare heard", lambda: (af := ocu.fleet.get(9)) and af.position_time, 10.0)
+    ocu.operator.replace(1, 9)
+    drones = json.loads(ocu.snapshot.get("drones"))
+    (one,) = [d for d in drones["drones"] if d["drone"] == 1]
+    assert one["sysid"] == 9 and one["airframe"]["sysid"] == 9
+    assert 2 in drones["spares"] and 9 not in drones["spares"]
