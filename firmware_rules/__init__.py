@@ -8,6 +8,7 @@ agent's wire contract (parameters, table layout, commands, state report) is docu
 """
 
 from firmware_rules._agent import Agent, state_name
+from firmware_rules._commands import LAND_NOW, LAUNCH, RETURN_NOW, STOP
 from firmware_rules._config import load_config
 from firmware_rules._energy import (
     BatteryReading,
@@ -42,7 +43,6 @@ from firmware_rules._signing import advance as advance_signing
 from firmware_rules._signing import (
     check_signatures,
     enable_signing,
-    key_from_text,
     load_signing_key,
     signing_now,
 )
@@ -52,8 +52,12 @@ from firmware_rules._table import Layout, Table, table_crc
 from firmware_rules._waypoint import Level, Waypoint, maintenance
 
 __all__ = [
+    "LAND_NOW",
+    "LAUNCH",
     "PARAMETERS",
+    "RETURN_NOW",
     "STATUSTEXT_BYTES",
+    "STOP",
     "Agent",
     "AgentConfigError",
     "AgentState",
@@ -84,7 +88,6 @@ __all__ = [
     "enable_signing",
     "estimate",
     "high_owner",
-    "key_from_text",
     "load_config",
     "load_signing_key",
     "low_owner",

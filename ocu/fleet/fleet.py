@@ -45,7 +45,9 @@ class Fleet:
         self.lost_after_s = lost_after_s
         self._clock = clock
         self._bus = bus if bus is not None else Bus()
-        self._agent_handler = agent_handler if agent_handler is not None else AgentDecoder(bus)
+        self._agent_handler = (
+            agent_handler if agent_handler is not None else AgentDecoder(self._bus)
+        )
         self.airframes: dict[int, Airframe] = {}
         self._expected: dict[int, float] = {}  #: sysid -> since when, for airframes not yet heard
         self.lock = threading.Lock()

@@ -112,12 +112,12 @@ class Endpoint:
             # one unless MAVLINK20 is set in the environment, which must never matter here
             self.mav.file = self._conn
 
-    def setup_signing(self, key: bytes, *, link_id: int, timestamp: int) -> None:
+    def setup_signing(self, signing: Signing, *, link_id: int) -> None:
         """Sign everything sent; accept only correctly signed messages (see
-        :class:`~ocu.link.signing.Signing`). ``timestamp`` must never go back: the service
-        persists the last one it used."""
-        Signing(key, timestamp).apply(self.mav, link_id=link_id)
-        self._signing = True
+        :class:`~ocu.link.signing.Signing`; its timestamp must never go back: the service
+        persists the last one it used). An unsigned ``signing`` changes nothing."""
+        signing.apply(self.mav, link_id=link_id)
+        self._signing = self._signing or signing.enabled
 
     @property
     def signed(self) -> bool:

@@ -69,9 +69,9 @@ class LinkHub:
             )
             for u in urls
         ]
-        if signing is not None and signing.key is not None:
+        if signing is not None:
             for link_id, ep in enumerate(self.endpoints):
-                ep.setup_signing(signing.key, link_id=link_id, timestamp=signing.timestamp)
+                ep.setup_signing(signing, link_id=link_id)
         self._hb_period = 1.0 / heartbeat_hz
         self._stop = threading.Event()
         self._hb_thread: threading.Thread | None = None

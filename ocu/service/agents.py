@@ -23,6 +23,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from firmware_rules import LAND_NOW
 from ocu.bus import PlanChanged
 from ocu.errors import AgentSilent, CommandError, CommandRefused, MissionPushError
 from ocu.fleet.fleet import AGENT, AUTOPILOT, Fleet
@@ -34,11 +35,6 @@ from ocu.service.bindings import Bindings
 from ocu.service.events import EventLog
 from ocu.service.planbook import PlanBook
 from ocu.store import Database
-
-LAUNCH = mavlink.MAV_CMD_MISSION_START  #: the agent's commands (firmware_rules._commands)
-STOP = mavlink.MAV_CMD_DO_LAND_START
-RETURN_NOW = mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH
-LAND_NOW = mavlink.MAV_CMD_NAV_LAND
 
 
 class AgentLink:
@@ -162,7 +158,7 @@ class AgentLink:
             self.require_agent(sysid, drone)
         except AgentSilent as exc:
             af = self.fleet.get(sysid)
-            if command == mavlink.MAV_CMD_NAV_LAND and af is not None and af.armed and not af.lost:
+            if command == LAND_NOW and af is not None and af.armed and not af.lost:
                 return self._land_by_autopilot(drone, sysid, rec.id)
             self.db.finish_command(rec.id, "failed", str(exc))
             raise

@@ -21,10 +21,11 @@ from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
 
+from firmware_rules import LAUNCH
 from ocu.bus import PlanChanged
 from ocu.errors import AgentSilent, OcuError
 from ocu.service.access import AccessLegs
-from ocu.service.agents import LAUNCH, AgentLink
+from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
 from ocu.service.drones import Drones
 from ocu.service.events import EventLog

@@ -17,9 +17,10 @@ from __future__ import annotations
 import logging
 from concurrent.futures import Executor
 
+from firmware_rules import LAND_NOW, RETURN_NOW, STOP
 from ocu.errors import CommandRefused, Conflict, OcuError
 from ocu.fleet.fleet import Fleet
-from ocu.service.agents import LAND_NOW, RETURN_NOW, STOP, AgentLink
+from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
 from ocu.service.events import EventLog
 from ocu.service.launch_queue import LaunchQueue, Scheduled

@@ -51,7 +51,7 @@ class RechargePolicy:
             return
         now = q.clock()
         for d, sysid in self.bindings.items():
-            af = q.drones.fleet.get(sysid)
+            af = q.drones.airframe(d)
             if af is None or af.lost or af.agent.state is not AgentState.LANDED:
                 continue
             if q.queued(d) or d in q.held or not self._on_its_pad(d, sysid):

@@ -31,6 +31,7 @@ from ocu.bus import AgentSaid, Bus, WaypointReached
 from ocu.demo import free_udp_ports
 from ocu.fleet.fleet import Fleet
 from ocu.link.endpoint import Endpoint
+from ocu.link.signing import Signing
 from sitl import Swarm
 
 KINDS = [
@@ -409,7 +410,7 @@ def test_a_signed_link_takes_nothing_unsigned(packets: list[bytes]) -> None:
     key = bytes(range(32))
     wired = Wired()
     try:
-        wired.endpoint.setup_signing(key, link_id=0, timestamp=signing_now())
+        wired.endpoint.setup_signing(Signing(key, signing_now()), link_id=0)
         signer = _mav(3, 1)
         signer.signing.secret_key, signer.signing.sign_outgoing = key, True
         signer.signing.link_id, signer.signing.timestamp = 0, signing_now()

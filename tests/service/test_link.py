@@ -21,6 +21,7 @@ from ocu.link.command import command_long, result_name
 from ocu.link.endpoint import Endpoint
 from ocu.link.hub import LinkHub
 from ocu.link.mission import Item, download, push_and_verify
+from ocu.link.signing import Signing
 from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
 from sitl import Swarm
 from tests.service.ocu_process import wait_for
@@ -98,7 +99,7 @@ def test_signed_link_commands_a_signing_vehicle(tmp_path: Path) -> None:
         finally:
             plain.close()
         signed = LinkHub([f"udpin:127.0.0.1:{out}"])
-        signed.endpoints[0].setup_signing(KEY, link_id=0, timestamp=1)
+        signed.endpoints[0].setup_signing(Signing(KEY, 1), link_id=0)
         signed.start()
         try:
             _wait_systems(signed, 1)
@@ -162,7 +163,7 @@ def test_signed_endpoint_follows_the_clock_and_resists_a_forged_future_frame() -
         f"udpin:127.0.0.1:{port}", source_system=255, source_component=190,
         handler=lambda m, _ep: got.append(m),
     )  # fmt: skip
-    ep.setup_signing(KEY, link_id=0, timestamp=signing_now() - 300 * 100_000)  # 5 min behind
+    ep.setup_signing(Signing(KEY, signing_now() - 300 * 100_000), link_id=0)  # 5 min behind
     ep.start()
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     vehicle.bind(("127.0.0.1", 0))
@@ -204,7 +205,7 @@ def test_unsigned_radio_status_on_a_signed_link_changes_no_route() -> None:
 
     (port,) = free_udp_ports(1)
     hub = LinkHub([f"udpin:127.0.0.1:{port}"], heartbeat_hz=0.1)
-    hub.endpoints[0].setup_signing(KEY, link_id=0, timestamp=signing_now())
+    hub.endpoints[0].setup_signing(Signing(KEY, signing_now()), link_id=0)
     heard: list[str] = []
     hub.add_listener(lambda m: heard.append(m.get_type()))
     hub.start()
