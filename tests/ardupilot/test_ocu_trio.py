@@ -5,6 +5,7 @@ boundary, a killed drone replaced by the spare, land-now braking on its leg, STO
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -169,7 +170,14 @@ def test_7_stop_lands_every_drone_at_its_pad(trio: Stack) -> None:
 
 
 def _mid_leg(stack: Stack, sysid: int) -> bool:
+    """On a cycle leg for 8 simulated seconds, with at least 8 more to fly at its cruise speed
+    (a leg nearly flown is done before a command reaches the agent: nothing to brake along)."""
     legs = _legs(stack, sysid)
     if not legs or legs[-1]["kind"] != "cycle":
         return False
-    return time.time() - float(legs[-1]["t"]) > 8.0 / SPEEDUP
+    leg = legs[-1]
+    frame = stack.plan.frame
+    a, b = (frame.to_enu(p[0], p[1]) for p in (leg["start"], leg["target"]))
+    length = math.dist((*a[:2], leg["start"][2]), (*b[:2], leg["target"][2]))
+    flown_s = (time.time() - float(leg["t"])) * SPEEDUP
+    return flown_s > 8.0 and length / float(leg["cruise"]) - flown_s > 8.0
