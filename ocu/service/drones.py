@@ -11,11 +11,15 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from firmware_rules import AgentState
 from ocu.fleet.airframe import Airframe
 from ocu.fleet.fleet import Fleet
 from ocu.planning.plan import Plan
 from ocu.service.bindings import Bindings
+
+HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 
 
 class Drones:
@@ -33,6 +37,16 @@ class Drones:
     def in_flight(self, drone: int) -> bool:
         af = self.airframe(drone)
         return af is not None and af.agent.in_flight
+
+    def may_be_flying(self, drone: int) -> bool:
+        """In flight, armed, or heard but with neither its agent's state nor its autopilot's
+        heartbeat known yet (just after an OCU restart, say): what a recall to every drone must
+        reach, or report it did not."""
+        af = self.airframe(drone)
+        if af is None:
+            return False
+        unknown = af.agent.state_code is None and HEARTBEAT not in af.seen
+        return af.armed or af.agent.in_flight or unknown
 
     def flying(self) -> list[int]:
         """Drones in flight, or whose autopilot is armed (a pilot's, say): a new plan waits

@@ -101,11 +101,12 @@ class Operator:
             self.queue.hold(drones)
 
     def _each(self, drones: list[int] | None, kind: str, command: int) -> dict[int, str]:
-        """Send ``command`` to the drones (None: every one in flight or being launched)."""
+        """Send ``command`` to the drones (None: every one that may be flying or is being
+        launched; a drone whose state this OCU has not heard yet is one that may be flying)."""
         q = self.queue
         if drones is None:
             targets = [
-                d for d in self.bindings.drones() if q.drones.in_flight(d) or d in q.launching
+                d for d in self.bindings.drones() if q.drones.may_be_flying(d) or d in q.launching
             ]
         else:
             targets = drones

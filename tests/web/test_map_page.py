@@ -77,9 +77,11 @@ class Page:
         return {int(d): (float(lat), float(lon)) for d, lat, lon in rows if lat and lon}
 
     def all_moved(self, timeout: float) -> bool:
-        """Every one of the k drones changes position between two reads of the page."""
+        """Every one of the k drones is shown with a position, and changes it between two
+        reads of the page. (Just after an OCU restart the page is live before the new OCU has
+        heard every drone: wait for the positions, do not assume them.)"""
+        wait_for("all k drones shown with a position", lambda: len(self.positions()) == K, timeout)
         first = self.positions()
-        assert len(first) == K, first
 
         def moved() -> set[int]:
             now = self.positions()
