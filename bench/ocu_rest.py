@@ -2,9 +2,11 @@
 
     .venv/bin/python bench/ocu_rest.py [--drones 250] [--rate 100] [--seconds 20]
 
-Starts ``sitl`` with N vehicles streaming telemetry to a real ``ocu serve`` process (plan with
-k = N), then sends an open-loop 100 requests/s mix of GET /api/drones, /api/coverage,
-/api/health and /api/plan for the given time and reports latency percentiles.
+Starts ``sitl`` with N vehicles streaming telemetry to a real ``ocu serve`` process (plan
+with k = N; one sitl process and MAVLink link per ``--per-link`` drones, the links' system ids
+told apart by ``?id_offset=``), then sends an open-loop 100 requests/s mix of GET
+/api/drones, /api/coverage, /api/health and /api/plan for the given time and reports latency
+percentiles.
 """
 
 from __future__ import annotations
@@ -33,35 +35,41 @@ def main() -> None:
     ap.add_argument("--drones", type=int, default=250)
     ap.add_argument("--rate", type=float, default=100.0)
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument(
+        "--per-link", type=int, default=250,
+        help="drones per MAVLink link (one sitl process each; system ids are 8-bit)",
+    )  # fmt: skip
     args = ap.parse_args()
+    if not 1 <= args.per_link <= 254:
+        ap.error("--per-link must be within 1..254 (MAVLink system ids are 8-bit)")
     work = Path(tempfile.mkdtemp(prefix="ocu-rest-"))
-    (out,) = free_udp_ports(1)
-    base = free_block(10 * args.drones)
-    sitl = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl",
-            "--vehicles",
-            str(args.drones),
-            "--home",
-            "40.0,-74.0",
-            "--base-port",
-            str(base),
-            "--out",
-            f"127.0.0.1:{out}",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
     k = args.drones
+    links = -(-k // args.per_link)
+    outs = free_udp_ports(links)
+    base = free_block(10 * k)  # one block: blocks asked for one by one could overlap
+    sitls = []
+    for j in range(links):
+        count = min(args.per_link, k - j * args.per_link)
+        command = [sys.executable, "-m", "sitl", "--vehicles", str(count)]
+        command += ["--home", f"{40.0 + 0.01 * j},-74.0"]  # each radio's drones at their site
+        command += ["--base-port", str(base + 10 * args.per_link * j)]
+        command += ["--out", f"127.0.0.1:{outs[j]}"]
+        sitls.append(
+            subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        )
+    # link j carries system ids 1..count; on the OCU they are airframes 1000 j + sysid
+    bound = "".join(
+        f'"{g}" = {1000 * (g // args.per_link) + g % args.per_link + 1}\n' for g in range(k)
+    )
     config = work / "mission.toml"
     config.write_text(
         f"[mission]\nk = {k}\nn = {2 * k}\nlow_m = 20.0\nhigh_m = 110.0\n"
         "site = { lat = 40.0, lon = -74.0 }\n"
         "[mission.area]\ncenter = { lat = 40.01, lon = -74.0 }\nradius_m = 800.0\n"
+        f"[service.airframes]\n{bound}"
     )
-    ocu = OcuProcess(config, work / "ocu.sqlite", mavlink=[f"udpin:127.0.0.1:{out}"])
+    mavlink = [f"udpin:127.0.0.1:{outs[j]}?id_offset={1000 * j}" for j in range(links)]
+    ocu = OcuProcess(config, work / "ocu.sqlite", mavlink=mavlink)
     try:
         ocu.start(timeout=60)
         deadline = time.monotonic() + 60
@@ -110,6 +118,7 @@ def main() -> None:
             json.dumps(
                 {
                     "drones_live": airframes,
+                    "links": links,
                     "requests": len(lat),
                     "errors": errors,
                     "offered_rate_per_s": args.rate,
@@ -124,8 +133,10 @@ def main() -> None:
         )
     finally:
         ocu.stop()
-        sitl.terminate()
-        sitl.wait(timeout=10)
+        for sitl in sitls:
+            sitl.terminate()
+        for sitl in sitls:
+            sitl.wait(timeout=10)
 
 
 if __name__ == "__main__":

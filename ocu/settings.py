@@ -18,6 +18,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from ocu.config import _first_error
 from ocu.errors import ConfigError
+from ocu.link.address import check_offsets, parse_link
 from ocu.link.signing import read_signing_key
 
 
@@ -51,7 +52,9 @@ class ServiceSettings(BaseSettings):
     mavlink: list[str] = Field(
         default_factory=lambda: ["udpin:127.0.0.1:14550"],
         description="pymavlink connection strings (udpin:, udpout:, tcp:, serial device; "
-        "memory:NAME is an in-process link for tests and tools)",
+        "memory:NAME is an in-process link for tests and tools); '?id_offset=N' after one "
+        "gives its systems airframe ids N + sysid, for links with separate system ids (a swarm "
+        "past 254 drones: see ocu/link/address.py)",
     )
     gcs_sysid: int = Field(default=255, ge=1, le=255)
     signing_key_file: Path | None = Field(default=None, description="32-byte MAVLink 2 key")
@@ -83,7 +86,8 @@ class ServiceSettings(BaseSettings):
     @field_validator("mavlink")
     @classmethod
     def _known_schemes(cls, conns: list[str]) -> list[str]:
-        for c in conns:
+        for spec in conns:
+            c, _ = parse_link(spec)
             if not (
                 c.split(":", 1)[0] in {"udpin", "udpout", "udp", "tcp", "tcpin", "memory"}
                 or c.startswith("/dev/")
@@ -92,6 +96,7 @@ class ServiceSettings(BaseSettings):
                     f"{c!r} is not a pymavlink connection string "
                     "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial device)"
                 )
+        check_offsets(conns)
         return conns
 
     def host_names(self) -> list[str]:

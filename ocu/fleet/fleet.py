@@ -62,12 +62,15 @@ class Fleet:
             "WIND": _wind,
         }
 
-    def handle(self, msg: Message) -> None:
-        """Update from one received message (any system, any component)."""
+    def handle(self, msg: Message, airframe: int | None = None) -> None:
+        """Update from one received message (any system, any component); ``airframe`` is its
+        sender's airframe id (:mod:`ocu.link.address`; None: its system id)."""
         self.messages += 1
         sysid = msg.get_srcSystem()
         if sysid == 0:
             return  # not a vehicle (an agent that has not yet learnt its system id)
+        if airframe is not None:
+            sysid = airframe
         af = self.airframes.get(sysid)
         now = self._clock()
         if af is None:

@@ -26,6 +26,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from firmware_rules import advance_signing
 from ocu.errors import ConfigError
+from ocu.link.address import parse_link
 from ocu.link.signing import Signing
 from ocu.link.tlog import TlogWriter
 
@@ -61,6 +62,7 @@ class Endpoint:
         tlog: TlogWriter | None = None,
     ) -> None:
         self.url = url
+        url, self.id_offset = parse_link(url)  #: added to system ids: airframe ids (address.py)
         self.mav = new_mavlink(source_system, source_component)
         self._handler = handler
         self._tlog = tlog

@@ -1,12 +1,15 @@
-"""The link hub: every endpoint of the OCU, routing by system id, waiters and heartbeats.
+"""The link hub: every endpoint of the OCU, routing by airframe id, waiters and heartbeats.
 
 Messages from any endpoint reach every listener (the fleet state) and the waiters of the
-protocol clients (a mission upload waits for MISSION_REQUEST_INT from one system and
-component). Sends go to the endpoint the target system was last heard on.
+protocol clients (a mission upload waits for MISSION_REQUEST_INT from one airframe and
+component). Sends go to the endpoint the target airframe was last heard on. Everything above
+the hub speaks airframe ids (:mod:`ocu.link.address`: a link's system id plus its id offset);
+the hub translates them to and from the system ids on the wire.
 """
 
 from __future__ import annotations
 
+import copy
 import queue
 import threading
 import time
@@ -17,18 +20,20 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from ocu.link.address import SYSTEM_IDS, check_offsets
 from ocu.link.endpoint import Endpoint, Message
 from ocu.link.signing import Signing
 from ocu.link.tlog import TlogWriter
 
-Listener = Callable[[Message], None]
+#: hears every message with the airframe id of its sender
+Listener = Callable[[Message, int], None]
 
 MAV_COMP_ID_MISSIONPLANNER = mavlink.MAV_COMP_ID_MISSIONPLANNER
 
 
 @dataclass(eq=False)
 class _Waiter:
-    """Messages of one system (and component) and types: queued, or handed to ``callback`` on
+    """Messages of one airframe (and component) and types: queued, or handed to ``callback`` on
     the receiving thread at once (protocol steps that must not wait for a thread switch)."""
 
     sysid: int
@@ -58,7 +63,9 @@ class LinkHub:
         self._listeners: list[Listener] = []
         self._waiters: dict[int, list[_Waiter]] = {}
         self._wlock = threading.Lock()
-        self._route: dict[int, Endpoint] = {}
+        urls = list(urls)
+        check_offsets(urls)
+        self._route: dict[int, Endpoint] = {}  #: airframe id -> where it was last heard
         self.endpoints = [
             Endpoint(
                 u,
@@ -112,11 +119,11 @@ class LinkHub:
 
     # -- routing -----------------------------------------------------------------------------
     def _on_message(self, msg: Message, ep: Endpoint) -> None:
-        src = msg.get_srcSystem()
+        src = msg.get_srcSystem() + ep.id_offset
         if self._route.get(src) is not ep:
             self._route[src] = ep
         for fn in self._listeners:
-            fn(msg)
+            fn(msg, src)
         waiters = self._waiters.get(src)
         if waiters:
             mtype = msg.get_type()
@@ -129,15 +136,29 @@ class LinkHub:
                         w.q.put(msg)
 
     def systems(self) -> list[int]:
+        """The airframe ids heard so far."""
         return sorted(self._route)
 
     def send(self, msg: Message, sysid: int | None = None) -> bool:
-        """Send to one system (where it was last heard), or to every endpoint."""
-        if sysid is not None and sysid in self._route:
-            return self._route[sysid].send(msg, sysid)
+        """Send to one airframe id (on the link it was last heard on; not heard yet: on every
+        link whose ids hold it), or with None to every endpoint. A ``target_system`` equal to
+        the airframe id goes out as the link's system id."""
+        if sysid is None:
+            sent = False
+            for ep in self.endpoints:
+                sent = ep.send(msg, None) or sent
+            return sent
+        last = self._route.get(sysid)
+        eps = [last] if last is not None else [
+            e for e in self.endpoints if 0 < sysid - e.id_offset <= SYSTEM_IDS
+        ]  # fmt: skip
         sent = False
-        for ep in self.endpoints:
-            sent = ep.send(msg, sysid) or sent
+        for e in eps:
+            wire, out = sysid - e.id_offset, msg
+            if wire != sysid and getattr(msg, "target_system", None) == sysid:
+                out = copy.copy(msg)  # the caller's message may be sent again (a retry)
+                out.target_system = wire
+            sent = e.send(out, wire) or sent
         return sent
 
     def _heartbeats(self) -> None:

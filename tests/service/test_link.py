@@ -14,7 +14,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.demo import free_block, free_udp_ports
-from ocu.errors import CommandError, MissionPushError
+from ocu.errors import CommandError, ConfigError, MissionPushError
 from ocu.fleet.airframe import Airframe
 from ocu.fleet.fleet import Fleet
 from ocu.link.command import command_long, result_name
@@ -207,7 +207,7 @@ def test_unsigned_radio_status_on_a_signed_link_changes_no_route() -> None:
     hub = LinkHub([f"udpin:127.0.0.1:{port}"], heartbeat_hz=0.1)
     hub.endpoints[0].setup_signing(Signing(KEY, signing_now()), link_id=0)
     heard: list[str] = []
-    hub.add_listener(lambda m: heard.append(m.get_type()))
+    hub.add_listener(lambda m, _airframe: heard.append(m.get_type()))
     hub.start()
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     forger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -236,3 +236,50 @@ def test_unsigned_radio_status_on_a_signed_link_changes_no_route() -> None:
         vehicle.close()
         forger.close()
         hub.close()
+
+
+def test_links_with_their_own_system_ids_give_distinct_airframes() -> None:
+    """A swarm past 254 drones flies on several links, each with system ids 1..254: system 2
+    on the link with ``?id_offset=1000`` is airframe 1002, heard, commanded and given its table
+    as such, and never mistaken for system 2 of the first link."""
+    outs = free_udp_ports(2)
+    swarms = [
+        Swarm(
+            vehicles=2, home=home, base_port=free_block(20), speedup=10.0,
+            out=[f"127.0.0.1:{port}"],
+        ).start()
+        for home, port in (("40.0,-74.0", outs[0]), ("40.01,-74.0", outs[1]))
+    ]  # fmt: skip
+    hub = LinkHub(
+        [f"udpin:127.0.0.1:{outs[0]}", f"udpin:127.0.0.1:{outs[1]}?id_offset=1000"]
+    ).start()
+    fleet = Fleet(lost_after_s=60.0)
+    hub.add_listener(fleet.handle)
+    rates = TelemetryRates(hub=hub, fleet=fleet, streams=STATUS_STREAMS)
+    try:
+        ids = (1, 2, 1001, 1002)
+
+        def positions() -> bool:
+            rates.tick()  # SET_MESSAGE_INTERVAL to each airframe id: translated on the way out
+            return all((fleet.get(s) or Airframe(s, 0.0)).lat not in (None, 0.0) for s in ids)
+
+        wait_for("positions (a GPS fix) from all four airframes", positions, 20.0)
+        assert sorted(fleet.airframes) == list(ids) and hub.systems() == list(ids)
+        lat = {s: fleet.airframes[s].lat or 0.0 for s in ids}
+        assert lat[1001] - lat[1] > 0.009 and lat[1002] - lat[2] > 0.009  # the second site
+        items = [Item(seq=i, lat=40.01 + i * 1e-5, lon=-74.0, alt=30.0 + i) for i in range(6)]
+        push_and_verify(hub, 1002, 1, items, home_replaced=True)
+        assert [b.key() for b in download(hub, 1002, 1)[1:]] == [i.key() for i in items[1:]]
+        assert len(download(hub, 2, 1)) <= 1  # system 2 of the first link: nothing uploaded
+        assert command_long(hub, 1001, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,)) == 0
+    finally:
+        hub.close()
+        for s in swarms:
+            s.stop()
+
+
+def test_link_offsets_that_would_share_airframe_ids_are_refused() -> None:
+    with pytest.raises(ConfigError, match="same airframe ids"):
+        LinkHub(["memory:a", "memory:b?id_offset=100"])
+    with pytest.raises(ConfigError, match="only link option"):
+        LinkHub(["memory:a?offset=1000"])

@@ -15,6 +15,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
 from ocu.api.deps import Ocu, Token
+from ocu.link.address import MAX_ID_OFFSET, SYSTEM_IDS
 
 router = APIRouter(prefix="/api/commands", tags=["commands"], dependencies=[Token])
 
@@ -29,7 +30,10 @@ class Target(BaseModel):
 class Replacement(BaseModel):
     model_config = ConfigDict(extra="forbid")
     drone: StrictInt = Field(ge=0, description="the lost drone's global index (its swarm ID)")
-    sysid: StrictInt = Field(ge=1, le=255, description="the spare airframe's MAVLink system id")
+    sysid: StrictInt = Field(
+        ge=1, le=MAX_ID_OFFSET + SYSTEM_IDS,
+        description="the spare airframe's id: its MAVLink system id, plus its link's id_offset",
+    )  # fmt: skip
 
 
 def _check(ocu: Ocu, drones: list[int] | None) -> list[int] | None:

@@ -1,0 +1,58 @@
+"""Airframe ids: which airframe a message is from, when links carry separate system ids.
+
+A MAVLink system id is 8 bits, so one radio network holds at most 254 vehicles. A swarm of
+1000 flies on several links, each with its own system ids 1..254. Above the
+:class:`~ocu.link.hub.LinkHub` every airframe has one *airframe id*: its system id plus the
+``id_offset`` of the link it is heard on (skybrush-server names networks' UAVs the same way).
+A link is given as its connection string with an optional offset::
+
+    udpin:127.0.0.1:14551?id_offset=1000      # system 17 on it is airframe 1017
+
+Links without an offset share the system ids 1..255 (redundant radios to the same vehicles: a
+system is reached on the link it was last heard on). Two links with different offsets must
+not give overlapping airframe ids. The hub alone translates: it hands listeners and waiters the
+airframe id of each message, and a message sent to an airframe id goes out on that airframe's
+link with ``target_system`` set back to its system id.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+from ocu.errors import ConfigError
+
+SYSTEM_IDS = 255  #: system ids 1..255 on one link
+MAX_ID_OFFSET = 1_000_000
+
+
+def parse_link(spec: str) -> tuple[str, int]:
+    """``(connection string, id offset)`` of ``URL`` or ``URL?id_offset=N``."""
+    url, sep, query = spec.partition("?")
+    if not sep:
+        return spec, 0
+    key, eq, value = query.partition("=")
+    if key != "id_offset" or not eq:
+        raise ConfigError(f"{spec!r}: the only link option is ?id_offset=N (N a whole number)")
+    try:
+        offset = int(value)
+    except ValueError:
+        raise ConfigError(f"{spec!r}: id_offset must be a whole number, not {value!r}") from None
+    if not 0 <= offset <= MAX_ID_OFFSET:
+        raise ConfigError(f"{spec!r}: id_offset must be within 0..{MAX_ID_OFFSET}")
+    return url, offset
+
+
+def check_offsets(specs: list[str]) -> None:
+    """Links with different offsets must give disjoint airframe ids (offset + 1..255)."""
+    offsets = sorted({parse_link(s)[1] for s in specs})
+    for a, b in itertools.pairwise(offsets):
+        if b - a < SYSTEM_IDS:
+            raise ConfigError(
+                f"MAVLink links with id_offset {a} and {b} would give the same airframe ids "
+                f"(each link has system ids 1..{SYSTEM_IDS}): space the offsets at least "
+                f"{SYSTEM_IDS} apart, e.g. 0, 1000, 2000"
+            )
+
+
+def max_airframe_id(specs: list[str]) -> int:
+    return max((parse_link(s)[1] for s in specs), default=0) + SYSTEM_IDS
