@@ -13,7 +13,8 @@ from ocu.service.ocu import OcuService
 _bearer = HTTPBearer(auto_error=False, description="the OCU API token")
 
 
-def get_ocu(request: Request) -> OcuService:
+async def get_ocu(request: Request) -> OcuService:
+    """(async: FastAPI would hand a plain function to a worker thread on every request)"""
     ocu: OcuService = request.app.state.ocu
     return ocu
 

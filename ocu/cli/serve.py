@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 from pathlib import Path
 from typing import Annotated
@@ -33,6 +34,10 @@ def serve_command(
     token = settings.token()
     ocu = OcuService(settings, mission).start()
     app = create_app(ocu, token)
+    # The plan, its certificate, the service and the app live as long as the process: out of
+    # the cyclic collector's reach, a full collection no longer walks them with the GIL held
+    # (62-66 ms pauses with a 1000-drone plan, which were every request's p99)
+    gc.freeze()
     where = settings.api_token_file or settings.db_path.with_name(settings.db_path.name + ".token")
     typer.echo(
         f"OCU on http://{settings.host}:{settings.port}/ (API docs at /docs); "

@@ -60,16 +60,14 @@ class Drones:
 
     def json(self, plan: Plan) -> dict[str, Any]:
         """Every drone of the plan with the airframe flying it, every airframe, the spares."""
+        airframes = self.fleet.snapshot()  # each airframe's dict made once, shown twice
+        by_sysid = {a["sysid"]: a for a in airframes}
         by_id = []
         for g, sysid in self.bindings.items():
             cell, swarm_id = plan.cell_of(g)
-            af = self.fleet.get(sysid)
             by_id.append({
                 "drone": g, "cell": cell.index, "swarm_id": swarm_id, "sysid": sysid,
-                "airframe": af.json() if af else None,
+                "airframe": by_sysid.get(sysid),
             })  # fmt: skip
-        spares = [s for s in list(self.fleet.airframes) if self.bindings.drone_of(s) is None]
-        return {
-            "at": time.time(), "drones": by_id, "airframes": self.fleet.snapshot(),
-            "spares": sorted(spares),
-        }  # fmt: skip
+        spares = [s for s in by_sysid if self.bindings.drone_of(s) is None]
+        return {"at": time.time(), "drones": by_id, "airframes": airframes, "spares": spares}

@@ -19,6 +19,7 @@ from ocu.planning.plan import build_plan
 from ocu.safety.clearance import Clearance
 from ocu.safety.edit import EditVerdict, check_move
 from ocu.safety.envelope import Envelope, check_corridor
+from ocu.service.document import Document
 from ocu.service.events import EventLog
 from ocu.store import Database
 from ocu.summary import PlannedMission
@@ -53,18 +54,25 @@ class PlanBook:
                 cert, cell=edit.cell, vertex=edit.vertex, lat=edit.lat, lon=edit.lon
             ).clearance
         self._mission = PlannedMission.of(cert.plan, cert)
-        self._cache: dict[str, bytes] = {}
-        self._cache_for: PlannedMission | None = None
+        #: renderings of one plan version, replaced as one value (peek reads it without a lock)
+        self._cache: tuple[PlannedMission | None, dict[str, Document]] = (None, {})
 
-    def cached(self, name: str, make: Callable[[], bytes]) -> bytes:
-        """A rendering of the current plan (JSON bytes), made once per plan version."""
+    def cached(self, name: str, make: Callable[[], bytes]) -> Document:
+        """A rendering of the current plan (``make`` gives its JSON), made once per plan
+        version."""
         with self._lock:
-            if self._cache_for is not self._mission:
-                self._cache_for, self._cache = self._mission, {}
-            hit = self._cache.get(name)
+            if self._cache[0] is not self._mission:
+                self._cache = (self._mission, {})
+            hit = self._cache[1].get(name)
             if hit is None:
-                hit = self._cache[name] = make()
+                hit = self._cache[1][name] = Document.of(make())
             return hit
+
+    def peek(self, name: str) -> Document | None:
+        """The rendering if it is made for the current plan already; never waits (an edit
+        being checked holds the plan's lock for as long as its certificate takes)."""
+        version, docs = self._cache
+        return docs.get(name) if version is self._mission else None
 
     @property
     def mission(self) -> PlannedMission:

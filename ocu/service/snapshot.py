@@ -5,20 +5,33 @@ the GIL beside the MAVLink threads: at 100 requests/s and 250 drones the API ser
 and p99 reached 30 s. Now one thread serialises each document every ``PERIOD_S`` (the rate
 positions are asked at) and every read hands out the same bytes; the stream sends them too.
 A document is at most ``PERIOD_S`` old, and says when it was made (``at``).
+
+With 1000 live drones the drones document is over a megabyte, four times a second: it is
+serialised with orjson (the standard library's encoder took a quarter of the service's GIL time
+there) and compressed once, so each client that accepts gzip gets a tenth of the bytes without
+any per-request work.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
+import orjson
+
+from ocu.service.document import Document
+
 log = logging.getLogger("ocu.snapshot")
 
 PERIOD_S = 0.25  #: the positions' own rate (ocu.service.telemetry): nothing fresher to show
+
+
+def dumps(doc: Any) -> bytes:
+    """JSON as the API sends it (NaN and infinities become null: JSON has neither)."""
+    return orjson.dumps(doc, option=orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY)
 
 
 class Snapshot:
@@ -32,7 +45,7 @@ class Snapshot:
         period_s: float = PERIOD_S,
     ) -> None:
         self._make = {"drones": drones, "coverage": coverage}
-        self._bytes: dict[str, bytes] = {}
+        self._docs: dict[str, Document] = {}
         self.period_s = period_s
         self.builds = 0  #: documents made so far (health and tests)
         self._lock = threading.Lock()  # one build at a time (the thread, or a first read)
@@ -54,20 +67,24 @@ class Snapshot:
         with self._lock:
             for name, make in self._make.items():
                 try:
-                    body = json.dumps(make(), separators=(",", ":"), allow_nan=False)
+                    doc = Document.of(dumps(make()))
                 except Exception:  # keep serving the last good one; the log says why
                     log.exception("building the %s document", name)
                     continue
-                self._bytes[name] = body.encode()
+                self._docs[name] = doc
                 self.builds += 1
 
-    def get(self, name: str) -> bytes:
+    def document(self, name: str) -> Document:
         """The last ``name`` document (built at once if none was made yet)."""
-        body = self._bytes.get(name)
-        if body is None:
+        doc = self._docs.get(name)
+        if doc is None:
             self.refresh()
-            body = self._bytes[name]
-        return body
+            doc = self._docs[name]
+        return doc
+
+    def get(self, name: str) -> bytes:
+        """The last ``name`` document's JSON."""
+        return self.document(name).body
 
     def _run(self) -> None:
         while not self._stop.is_set():

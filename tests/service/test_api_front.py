@@ -3,6 +3,8 @@ session cookie, the API docs served from the package, and the limits on hostile 
 
 from __future__ import annotations
 
+import gzip
+import json
 import re
 import socket
 from collections.abc import Iterator
@@ -157,3 +159,35 @@ def test_live_streams_are_capped_and_a_closed_one_frees_its_place(ocu: OcuProces
             return r.status_code == 200
 
     wait_for("a place free again", one_more, 20)
+
+
+def test_large_documents_go_gzip_encoded_to_a_client_that_takes_gzip(ocu: OcuProcess) -> None:
+    """The plan (and, with a swarm, the drones document) is sent compressed to a browser, the
+    same bytes to everyone, and as it is to a client that does not take gzip."""
+    with socket.create_connection(("127.0.0.1", ocu.port), timeout=5) as s:
+        for encoding in ("gzip, deflate, br", "identity", "gzip;q=0"):
+            s.sendall(
+                f"GET /api/plan HTTP/1.1\r\nHost: 127.0.0.1\r\nAccept-Encoding: {encoding}\r\n"
+                "\r\n".encode()
+            )
+            head, body = _read_response(s)
+            assert head.get("vary") == "Accept-Encoding", head
+            plan = gzip.decompress(body) if head.get("content-encoding") == "gzip" else body
+            assert json.loads(plan)["k"] > 0
+            gzipped = head.get("content-encoding") == "gzip"
+            assert gzipped == (encoding.startswith("gzip,")), (encoding, head)
+            if gzipped:
+                assert len(body) < len(plan) / 2
+
+
+def _read_response(s: socket.socket) -> tuple[dict[str, str], bytes]:
+    """One HTTP/1.1 answer with a Content-Length, as it came over the socket (no decoding)."""
+    data = b""
+    while b"\r\n\r\n" not in data:
+        data += s.recv(65536)
+    raw, _, body = data.partition(b"\r\n\r\n")
+    lines = raw.decode().split("\r\n")
+    head = {k.lower(): v.strip() for k, _, v in (line.partition(":") for line in lines[1:])}
+    while len(body) < int(head["content-length"]):
+        body += s.recv(65536)
+    return head, body

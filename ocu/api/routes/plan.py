@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import PurePath
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, Path
+from fastapi import APIRouter, HTTPException, Path, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from ocu.api.deps import Ocu, Token
+from ocu.api.documents import send
 from ocu.config import MissionConfig
 from ocu.export.geojson import plan_geojson
 from ocu.planning.waypoint_table import waypoint_table
+from ocu.service.document import Document
 from ocu.summary import clearance_json, mission_json
 
 router = APIRouter(prefix="/api/plan", tags=["plan"])
@@ -26,11 +30,17 @@ class VertexMove(BaseModel):
 
 
 @router.get("", response_class=JSONResponse)
-def read_plan_route(ocu: Ocu) -> Response:
+async def read_plan_route(ocu: Ocu, request: Request) -> Response:
     """Vertices, cycles, schedule, revisit figures and the clearance certificate."""
-    return Response(
-        ocu.planbook.cached("plan", lambda: _json(read_plan(ocu))), media_type="application/json"
-    )
+    return send(await _rendering(ocu, "plan", lambda: _json(read_plan(ocu))), request)
+
+
+async def _rendering(ocu: Ocu, name: str, make: Callable[[], bytes]) -> Document:
+    """Made already: at once, on the event loop; else made on a worker thread."""
+    doc = ocu.planbook.peek(name)
+    if doc is None:
+        doc = await run_in_threadpool(ocu.planbook.cached, name, make)
+    return doc
 
 
 def _json(doc: Any) -> bytes:
@@ -56,12 +66,10 @@ def read_plan(ocu: Ocu) -> dict[str, Any]:
 
 
 @router.get("/geojson", response_class=JSONResponse)
-def read_geojson(ocu: Ocu) -> Response:
+async def read_geojson(ocu: Ocu, request: Request) -> Response:
     m = ocu.planbook.mission
-    return Response(
-        ocu.planbook.cached("geojson", lambda: _json(plan_geojson(m.plan, m.report))),
-        media_type="application/geo+json",
-    )
+    doc = await _rendering(ocu, "geojson", lambda: _json(plan_geojson(m.plan, m.report)))
+    return send(doc, request, "application/geo+json")
 
 
 @router.get("/waypoints")

@@ -14,7 +14,7 @@ SQLITE_INT_MAX = 2**63 - 1  #: event ids are SQLite integers; larger bounds over
 
 
 @router.get("/health")
-def health(ocu: Ocu) -> dict[str, Any]:
+async def health(ocu: Ocu) -> dict[str, Any]:  # async: a few figures, no thread hop needed
     """Is the OCU up, and what does it see."""
     return ocu.health()
 
