@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import queue
+import socket
 import statistics
 import subprocess
 import sys
@@ -27,7 +30,48 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from ocu.demo import free_block, free_udp_ports
 from tests.service.ocu_process import OcuProcess
 
+TICKS = os.sysconf("SC_CLK_TCK")
+CONNECTIONS = 16  #: keep-alive connections, like a few pages and tools at once
 MIX = ["/api/drones", "/api/coverage", "/api/health", "/api/drones", "/api/plan"]
+
+
+class _Connection:
+    """A keep-alive HTTP/1.1 connection that reads each answer whole (gzip accepted, as a
+    browser does) and decodes nothing: the client must not take the cores it measures."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=30)
+        self.buf = b""
+
+    def get(self, path: str) -> int:
+        self.sock.sendall(
+            f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nAccept-Encoding: gzip\r\n\r\n".encode()
+        )
+        while b"\r\n\r\n" not in self.buf:
+            self._more()
+        head, _, self.buf = self.buf.partition(b"\r\n\r\n")
+        lines = head.decode("latin-1").split("\r\n")
+        length = next(
+            int(v) for k, _, v in (x.partition(":") for x in lines) if k.lower() == "content-length"
+        )
+        while len(self.buf) < length:
+            self._more()
+        self.buf = self.buf[length:]
+        return int(lines[0].split()[1])
+
+    def _more(self) -> None:
+        data = self.sock.recv(1 << 20)
+        if not data:
+            raise ConnectionError("the OCU closed the connection")
+        self.buf += data
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICKS
 
 
 def main() -> None:
@@ -79,24 +123,44 @@ def main() -> None:
                 break
             time.sleep(0.5)
         latencies: list[float] = []
+        by_path: dict[str, list[float]] = {p: [] for p in MIX}
         errors = 0
         lock = threading.Lock()
-        client = httpx.Client(timeout=5.0, limits=httpx.Limits(max_connections=32))
+        todo: queue.Queue[tuple[float, str] | None] = queue.Queue()
 
-        def one(path: str) -> None:
+        def worker() -> None:
+            """One keep-alive connection, as a browser holds one; latency counts from when
+            the request was due, so a request that waited for a free connection says so."""
             nonlocal errors
-            t0 = time.perf_counter()
-            try:
-                ok = client.get(ocu.url + path).status_code == 200
-            except httpx.HTTPError:
-                ok = False
-            dt = time.perf_counter() - t0
-            with lock:
-                latencies.append(dt)
-                errors += 0 if ok else 1
+            conn = _Connection(ocu.port)
+            for path in MIX:  # warm-up, not counted: connected, each document made once
+                conn.get(path)
+            ready.wait()
+            while (job := todo.get()) is not None:
+                due, path = job
+                try:
+                    ok = conn.get(path) == 200
+                except OSError:
+                    ok = False
+                    conn = _Connection(ocu.port)
+                dt = time.perf_counter() - due
+                with lock:
+                    latencies.append(dt)
+                    by_path[path].append(dt)
+                    errors += 0 if ok else 1
+            conn.close()
 
-        threads = []
+        ready = threading.Barrier(CONNECTIONS + 1)
+        workers = [threading.Thread(target=worker) for _ in range(CONNECTIONS)]
+        for w in workers:
+            w.start()
+        ready.wait()
         period = 1.0 / args.rate
+        assert ocu.proc is not None
+        ocu_pid = ocu.proc.pid
+        ocu_cpu0 = _cpu_seconds(ocu_pid)
+        sitl_cpu0 = sum(_cpu_seconds(p.pid) for p in sitls)
+        client_cpu0 = time.process_time()
         start = time.perf_counter()
         i = 0
         while time.perf_counter() - start < args.seconds:
@@ -104,16 +168,20 @@ def main() -> None:
             wait = due - time.perf_counter()
             if wait > 0:
                 time.sleep(wait)
-            t = threading.Thread(target=one, args=(MIX[i % len(MIX)],))
-            t.start()
-            threads.append(t)
+            todo.put((due, MIX[i % len(MIX)]))
             i += 1
-        for t in threads:
-            t.join()
-        client.close()
+        for _ in workers:
+            todo.put(None)
+        for w in workers:
+            w.join()
         lat = sorted(latencies)
         pct = {p: 1e3 * lat[min(len(lat) - 1, int(p / 100 * len(lat)))] for p in (50, 90, 99)}
-        airframes = len(httpx.get(ocu.url + "/api/drones").json()["airframes"])
+        cpu = {"ocu": _cpu_seconds(ocu_pid) - ocu_cpu0}
+        cpu["sitl"] = sum(_cpu_seconds(p.pid) for p in sitls) - sitl_cpu0
+        cpu["client"] = time.process_time() - client_cpu0
+        took = time.perf_counter() - start
+        doc = httpx.get(ocu.url + "/api/drones")
+        airframes = len(doc.json()["airframes"])
         print(
             json.dumps(
                 {
@@ -127,6 +195,12 @@ def main() -> None:
                     "p90_ms": pct[90],
                     "p99_ms": pct[99],
                     "mean_ms": 1e3 * statistics.mean(lat),
+                    "p99_ms_by_path": {
+                        p: round(1e3 * sorted(v)[int(0.99 * (len(v) - 1))], 1)
+                        for p, v in by_path.items()
+                    },
+                    "drones_document_kib": round(len(doc.content) / 1024, 1),
+                    "cpu_cores": {k: round(v / took, 2) for k, v in cpu.items()},
                 },
                 indent=2,
             )
