@@ -98,6 +98,9 @@ class Endpoint:
                     self._sock.bind(addr)
                 except OSError as exc:
                     raise ConfigError(f"cannot listen on {url}: {exc}") from None
+            # (a non-blocking socket read until empty ingests 25 % faster, but its threads then
+            # keep the GIL from the API: REST p99 went from 37-86 ms to 0.14-3.1 s with 1000
+            # drones, bench/README.md; the poll this timeout makes per read is the API's turn)
             self._sock.settimeout(0.2)
         else:
             try:
