@@ -115,3 +115,45 @@ def test_the_answer_to_a_replacement_is_never_followed_by_a_stale_read(
     (one,) = [d for d in drones["drones"] if d["drone"] == 1]
     assert one["sysid"] == 9 and one["airframe"]["sysid"] == 9
     assert 2 in drones["spares"] and 9 not in drones["spares"]
+
+
+def test_two_links_with_the_same_system_ids_fly_as_four_airframes(tmp_path: Path) -> None:
+    """A swarm past 254 drones: two radios, each with systems 1 and 2; the second link's
+    ``?id_offset=1000`` makes them airframes 1001 and 1002. The launch of the drone on 1002
+    gives its identity, table and MISSION_START to system 2 of the second link only; system 2
+    of the first link hears nothing meant for it."""
+    settings = load_service(None, {
+        "db_path": tmp_path / "two.sqlite", "mavlink": ["memory:a", "memory:b?id_offset=1000"],
+        "airframes": {0: 1, 1: 2, 2: 1001, 3: 1002},
+    })  # fmt: skip
+    ocu = OcuService(settings, load_mission(EXAMPLE))
+    skies = [MemoryAir(ep) for ep in ocu.hub.endpoints]
+    pads = ocu.planbook.mission.plan.pads_geodetic()
+    for d, airframe in ocu.bindings.items():
+        sky, sysid = skies[airframe // 1000], airframe % 1000
+        sky.add(sysid, float(pads[d, 0]), float(pads[d, 1]))
+    ocu.start()
+    try:
+        wait_for("four airframes, every agent heard", lambda: sorted(
+            s for s, af in ocu.fleet.airframes.items() if af.agent.state is not None
+        ) == [1, 2, 1001, 1002], 30.0)  # fmt: skip
+        ocu.operator.launch([3])
+        far, near = skies[1].drones[2], skies[0].drones[2]
+        wait_for(
+            "MISSION_START on link b", lambda: mavlink.MAV_CMD_MISSION_START in far.commands, 30
+        )
+        plan = ocu.planbook.mission.plan
+        assert far.params == {k: float(v) for k, v in agent_parameters(plan, 3).items()}
+        assert far.table is not None and far.table.crc == waypoint_table(plan).crc
+        assert not near.commands and near.table is None and not near.params
+        assert ocu.operator.land_now([2]) == {2: "MAV_RESULT_ACCEPTED"}
+        assert skies[1].drones[1].commands == [mavlink.MAV_CMD_NAV_LAND]
+        assert not skies[0].drones[1].commands
+        ocu.snapshot.refresh()
+        doc = json.loads(ocu.snapshot.get("drones"))
+        assert [d["sysid"] for d in doc["drones"]] == [1, 2, 1001, 1002]
+        assert doc["drones"][3]["airframe"]["agent"]["state"] != "unknown"
+    finally:
+        ocu.stop()
+        for sky in skies:
+            sky.close()
