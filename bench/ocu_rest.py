@@ -132,9 +132,13 @@ def main() -> None:
             """One keep-alive connection, as a browser holds one; latency counts from when
             the request was due, so a request that waited for a free connection says so."""
             nonlocal errors
-            conn = _Connection(ocu.port)
-            for path in MIX:  # warm-up, not counted: connected, each document made once
-                conn.get(path)
+            try:
+                conn = _Connection(ocu.port)
+                for path in MIX:  # warm-up, not counted: connected, each document made once
+                    conn.get(path)
+            except Exception:
+                ready.abort()  # the run cannot be measured: stop, do not hang
+                raise
             ready.wait()
             while (job := todo.get()) is not None:
                 due, path = job
@@ -150,7 +154,7 @@ def main() -> None:
                     errors += 0 if ok else 1
             conn.close()
 
-        ready = threading.Barrier(CONNECTIONS + 1)
+        ready = threading.Barrier(CONNECTIONS + 1, timeout=120)
         workers = [threading.Thread(target=worker) for _ in range(CONNECTIONS)]
         for w in workers:
             w.start()

@@ -13,7 +13,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from pydantic import Field, SecretStr, ValidationError, field_validator
+from pydantic import Field, SecretStr, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from ocu.config import _first_error
@@ -98,6 +98,15 @@ class ServiceSettings(BaseSettings):
                 )
         check_offsets(conns)
         return conns
+
+    @model_validator(mode="after")
+    def _recharger_on_one_link(self) -> ServiceSettings:
+        if self.recharger and any(parse_link(c)[1] for c in self.mavlink):
+            raise ValueError(
+                "recharger 'sitl:...' drives one sitl process by system id, which links with "
+                "?id_offset do not share: leave recharger unset with offset links"
+            )
+        return self
 
     def host_names(self) -> list[str]:
         """Every host name requests may carry: loopback, the bind address, ``allowed_hosts``."""

@@ -104,6 +104,10 @@ class Fleet:
             if s not in self.airframes:
                 self._expected.setdefault(s, now)
 
+    def awaits(self, sysid: int) -> bool:
+        """Is ``sysid`` expected (bound before a restart) and not heard yet?"""
+        return sysid in self._expected and sysid not in self.airframes
+
     def sweep(self) -> list[Airframe]:
         """Mark airframes silent for longer than the timeout as lost; publish and return the
         newly lost."""

@@ -54,5 +54,17 @@ def check_offsets(specs: list[str]) -> None:
             )
 
 
-def max_airframe_id(specs: list[str]) -> int:
-    return max((parse_link(s)[1] for s in specs), default=0) + SYSTEM_IDS
+def unreachable(airframes: dict[int, int], specs: list[str]) -> str | None:
+    """Why some drones' airframe ids are on no link (``drone -> airframe id``), or None."""
+    offsets = sorted({parse_link(s)[1] for s in specs})
+    bad = {d: a for d, a in airframes.items() if not any(0 < a - o <= SYSTEM_IDS for o in offsets)}
+    if not bad:
+        return None
+    shown = ", ".join(f"drone {d} -> {a}" for d, a in list(bad.items())[:5])
+    more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
+    ranges = ", ".join(f"{o + 1}..{o + SYSTEM_IDS}" for o in offsets)
+    return (
+        f"{len(bad)} drones are bound to airframe ids no MAVLink link carries ({shown}{more}; "
+        f"the links carry {ranges}): bind them in [service.airframes] or add a link with "
+        "?id_offset=N (a swarm past 254 drones needs several links)"
+    )

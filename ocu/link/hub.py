@@ -119,7 +119,8 @@ class LinkHub:
 
     # -- routing -----------------------------------------------------------------------------
     def _on_message(self, msg: Message, ep: Endpoint) -> None:
-        src = msg.get_srcSystem() + ep.id_offset
+        wire = msg.get_srcSystem()
+        src = wire + ep.id_offset if wire else 0  # system 0 (an agent not yet told its id)
         if self._route.get(src) is not ep:
             self._route[src] = ep
         for fn in self._listeners:

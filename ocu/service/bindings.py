@@ -31,6 +31,10 @@ class Bindings:
         self._drone: dict[int, int] = {}
         self.reset(drones, forget=False)
 
+    def first(self, drones: int) -> dict[int, int]:
+        """The bindings a new plan of ``drones`` starts with: configured, else ``drone + 1``."""
+        return {g: self._configured.get(g, g + 1) for g in range(drones)}
+
     def reset(self, drones: int, *, forget: bool = True) -> None:
         """Bind the drones of a (new) plan: stored replacements (unless ``forget``: a new plan
         drops them), else the configured airframe, else sysid ``drone + 1``."""

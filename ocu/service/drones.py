@@ -40,11 +40,12 @@ class Drones:
 
     def may_be_flying(self, drone: int) -> bool:
         """In flight, armed, or heard but with neither its agent's state nor its autopilot's
-        heartbeat known yet (just after an OCU restart, say): what a recall to every drone must
-        reach, or report it did not."""
+        heartbeat known yet, or not heard at all since a restart of the OCU (it may have flown
+        on while the OCU was down): what a recall to every drone must reach, or report it did
+        not."""
         af = self.airframe(drone)
         if af is None:
-            return False
+            return self.fleet.awaits(self.bindings.sysid_of(drone))
         unknown = af.agent.state_code is None and HEARTBEAT not in af.seen
         return af.armed or af.agent.in_flight or unknown
 

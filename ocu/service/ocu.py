@@ -27,9 +27,10 @@ from ocu.bus import (
     WaypointReached,
 )
 from ocu.config import MissionConfig
-from ocu.errors import PlanConflict
+from ocu.errors import ConfigError, PlanConflict
 from ocu.fleet.coverage import Coverage
 from ocu.fleet.fleet import Fleet
+from ocu.link.address import unreachable
 from ocu.link.hub import LinkHub
 from ocu.link.signing import Signing
 from ocu.safety.envelope import load_envelope
@@ -69,6 +70,10 @@ class OcuService:
         self.bindings = Bindings(
             self.db, drones=plan.drones, configured=settings.airframes, bus=self.bus
         )
+        problem = unreachable(self.bindings.as_dict(), settings.mavlink)
+        if problem is not None:
+            self.db.close()
+            raise ConfigError(problem)
         self.fleet = Fleet(lost_after_s=settings.lost_after_s, bus=self.bus)
         self.visits = Visits(self.db, plan, self.bindings, time_scale=settings.time_scale)
         key = settings.signing_key()
@@ -245,4 +250,7 @@ class OcuService:
                 f"drones {flying} are flying (or were when last heard): a new "
                 "plan can only be made while nothing flies (STOP them first)"
             )
+        problem = unreachable(self.bindings.first(config.k), self.settings.mavlink)
+        if problem is not None:
+            raise ConfigError(problem)
         self.planbook.replace_plan(config)

@@ -76,8 +76,10 @@ class PlanBook:
 
     @property
     def mission(self) -> PlannedMission:
-        with self._lock:
-            return self._mission
+        """The current plan. Never waits: replacing it is one reference assignment, and an edit
+        being checked holds the lock for as long as its certificate takes (the API's event
+        loop reads this)."""
+        return self._mission
 
     def move_vertex(self, *, cell: int, vertex: int, lat: float, lon: float) -> EditVerdict:
         """Run the edit check; an accepted edit becomes the current plan. Both are recorded."""

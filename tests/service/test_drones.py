@@ -42,6 +42,7 @@ def test_a_recall_reaches_every_drone_that_may_be_flying(tmp_path: Path) -> None
     hear(heartbeat(3, AUTOPILOT, armed=False))  # on the ground, no agent
     hear(heartbeat(4, AGENT, custom_mode=int(AgentState.LANDED)))  # landed, its agent says
     fleet.expect([5])  # bound after a restart, not heard since
+    assert drones.may_be_flying(4)  # before the sweep calls it lost, too
     now[0] += 10.0
     fleet.sweep()
     assert fleet.airframes[5].lost

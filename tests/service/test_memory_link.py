@@ -157,3 +157,16 @@ def test_two_links_with_the_same_system_ids_fly_as_four_airframes(tmp_path: Path
         ocu.stop()
         for sky in skies:
             sky.close()
+
+
+def test_drones_bound_to_airframes_no_link_carries_are_refused_at_start(tmp_path: Path) -> None:
+    settings = load_service(None, {
+        "db_path": tmp_path / "no.sqlite", "mavlink": ["memory:a", "memory:b?id_offset=1000"],
+        "airframes": {2: 1300, 3: 300},
+    })  # fmt: skip
+    with pytest.raises(
+        ConfigError, match=r"2 drones .*drone 2 -> 1300, drone 3 -> 300.*1001\.\.1255"
+    ):
+        OcuService(settings, load_mission(EXAMPLE))
+    with pytest.raises(ConfigError, match="leave recharger unset"):
+        load_service(None, {"mavlink": ["memory:b?id_offset=1000"], "recharger": "sitl:1.2.3.4:5"})
