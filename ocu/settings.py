@@ -18,7 +18,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from ocu.config import _first_error
 from ocu.errors import ConfigError
-from ocu.link.address import check_offsets, parse_link
+from ocu.link.address import check_offsets, offsets, parse_link
 from ocu.link.signing import read_signing_key
 
 
@@ -101,7 +101,7 @@ class ServiceSettings(BaseSettings):
 
     @model_validator(mode="after")
     def _recharger_on_one_link(self) -> ServiceSettings:
-        if self.recharger and any(parse_link(c)[1] for c in self.mavlink):
+        if self.recharger and any(offsets(self.mavlink)):
             raise ValueError(
                 "recharger 'sitl:...' drives one sitl process by system id, which links with "
                 "?id_offset do not share: leave recharger unset with offset links"

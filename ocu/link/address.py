@@ -42,10 +42,14 @@ def parse_link(spec: str) -> tuple[str, int]:
     return url, offset
 
 
+def offsets(specs: list[str]) -> list[int]:
+    """The links' distinct id offsets, smallest first."""
+    return sorted({parse_link(s)[1] for s in specs})
+
+
 def check_offsets(specs: list[str]) -> None:
     """Links with different offsets must give disjoint airframe ids (offset + 1..255)."""
-    offsets = sorted({parse_link(s)[1] for s in specs})
-    for a, b in itertools.pairwise(offsets):
+    for a, b in itertools.pairwise(offsets(specs)):
         if b - a < SYSTEM_IDS:
             raise ConfigError(
                 f"MAVLink links with id_offset {a} and {b} would give the same airframe ids "
@@ -56,13 +60,13 @@ def check_offsets(specs: list[str]) -> None:
 
 def unreachable(airframes: dict[int, int], specs: list[str]) -> str | None:
     """Why some drones' airframe ids are on no link (``drone -> airframe id``), or None."""
-    offsets = sorted({parse_link(s)[1] for s in specs})
-    bad = {d: a for d, a in airframes.items() if not any(0 < a - o <= SYSTEM_IDS for o in offsets)}
+    spans = offsets(specs)
+    bad = {d: a for d, a in airframes.items() if not any(0 < a - o <= SYSTEM_IDS for o in spans)}
     if not bad:
         return None
     shown = ", ".join(f"drone {d} -> {a}" for d, a in list(bad.items())[:5])
     more = f" and {len(bad) - 5} more" if len(bad) > 5 else ""
-    ranges = ", ".join(f"{o + 1}..{o + SYSTEM_IDS}" for o in offsets)
+    ranges = ", ".join(f"{o + 1}..{o + SYSTEM_IDS}" for o in spans)
     return (
         f"{len(bad)} drones are bound to airframe ids no MAVLink link carries ({shown}{more}; "
         f"the links carry {ranges}): bind them in [service.airframes] or add a link with "

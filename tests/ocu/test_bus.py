@@ -106,3 +106,37 @@ def test_a_plan_change_whose_follower_fails_is_not_answered_ok(tmp_path: Path) -
     with pytest.raises(RuntimeError, match="could not replan"):
         book.move_vertex(cell=0, vertex=1, lat=lat, lon=lon)
     db.close()
+
+
+def test_the_plan_is_read_while_an_edit_is_being_checked(tmp_path: Path) -> None:
+    """The API's event loop reads the plan (health, the plan and its GeoJSON): a read must not
+    wait for the plan lock an edit holds while its certificate is checked."""
+    import threading
+
+    from ocu.service.events import EventLog
+    from ocu.service.planbook import PlanBook
+    from ocu.store import Database
+
+    db = Database(tmp_path / "r.sqlite")
+    book = PlanBook(db, EventLog(db), load_mission(EXAMPLE), bus=Bus())
+    book.cached("plan", lambda: b"{}")
+    checking, done = threading.Event(), threading.Event()
+
+    def edit_being_checked() -> None:
+        with book._lock:  # what move_vertex holds through check_move
+            checking.set()
+            done.wait(10.0)
+
+    holder = threading.Thread(target=edit_being_checked)
+    holder.start()
+    assert checking.wait(10.0)
+    read: list[object] = []
+    reader = threading.Thread(target=lambda: read.extend([book.mission, book.peek("plan")]))
+    reader.start()
+    reader.join(5.0)
+    blocked = reader.is_alive()
+    done.set()
+    holder.join()
+    reader.join()
+    db.close()
+    assert not blocked and read[0] is not None and read[1] is not None

@@ -168,5 +168,14 @@ def test_drones_bound_to_airframes_no_link_carries_are_refused_at_start(tmp_path
         ConfigError, match=r"2 drones .*drone 2 -> 1300, drone 3 -> 300.*1001\.\.1255"
     ):
         OcuService(settings, load_mission(EXAMPLE))
+    one_link = load_service(None, {"db_path": tmp_path / "one.sqlite", "mavlink": ["memory:a"]})
+    ocu = OcuService(one_link, load_mission(EXAMPLE))
+    try:  # a new plan of 300 drones on one link: drones 255.. would have no airframe
+        before = ocu.planbook.plan_id
+        with pytest.raises(ConfigError, match=r"45 drones .*drone 255 -> 256"):
+            ocu.new_plan(load_mission(EXAMPLE).model_copy(update={"k": 300}))
+        assert ocu.planbook.plan_id == before  # refused before anything changed
+    finally:
+        ocu.stop()
     with pytest.raises(ConfigError, match="leave recharger unset"):
         load_service(None, {"mavlink": ["memory:b?id_offset=1000"], "recharger": "sitl:1.2.3.4:5"})
