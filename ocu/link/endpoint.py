@@ -27,6 +27,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from firmware_rules import advance_signing
 from ocu.errors import ConfigError
 from ocu.link.address import parse_link
+from ocu.link.frames import split
 from ocu.link.signing import Signing
 from ocu.link.tlog import TlogWriter
 
@@ -208,6 +209,16 @@ class Endpoint:
         if self.mav.buf_len():
             self.rx_bad += 1
             _reset_parser(self.mav)
+        frames = split(data)
+        if frames is not None:
+            msgs = []
+            for frame in frames:
+                try:
+                    msgs.append(self.mav.decode(frame))
+                except mavlink.MAVError:
+                    self.rx_bad += 1  # a bad CRC or signature: parse_buffer's BAD_DATA
+            self._deliver(msgs, addr)
+            return
         try:
             msgs = self.mav.parse_buffer(data)
         except Exception:
