@@ -6,7 +6,13 @@ Starts ``sitl`` with N vehicles streaming telemetry to a real ``ocu serve`` proc
 with k = N; one sitl process and MAVLink link per ``--per-link`` drones, the links' system ids
 told apart by ``?id_offset=``), then sends an open-loop 100 requests/s mix of GET
 /api/drones, /api/coverage, /api/health and /api/plan for the given time and reports latency
-percentiles.
+percentiles, with the telemetry rate the OCU took in meanwhile (so a figure is never bought by
+less load).
+
+``--sitl-nice N`` runs the stand-in vehicles at niceness N. In the field they are other
+computers; here they share this machine's two cores with the OCU, and the scheduler's slices
+between the processes are part of the tail measured. The default 0 measures them as equals,
+like every figure in bench/README.md.
 """
 
 from __future__ import annotations
@@ -83,6 +89,10 @@ def main() -> None:
         "--per-link", type=int, default=250,
         help="drones per MAVLink link (one sitl process each; system ids are 8-bit)",
     )  # fmt: skip
+    ap.add_argument(
+        "--sitl-nice", type=int, default=0,
+        help="niceness of the stand-in processes (they stand for other machines; 0: equals)",
+    )  # fmt: skip
     args = ap.parse_args()
     if not 1 <= args.per_link <= 254:
         ap.error("--per-link must be within 1..254 (MAVLink system ids are 8-bit)")
@@ -98,9 +108,9 @@ def main() -> None:
         command += ["--home", f"{40.0 + 0.01 * j},-74.0"]  # each radio's drones at their site
         command += ["--base-port", str(base + 10 * args.per_link * j)]
         command += ["--out", f"127.0.0.1:{outs[j]}"]
-        sitls.append(
-            subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        )
+        nice = (lambda: os.nice(args.sitl_nice)) if args.sitl_nice else None
+        quiet = subprocess.DEVNULL
+        sitls.append(subprocess.Popen(command, stdout=quiet, stderr=quiet, preexec_fn=nice))
     # link j carries system ids 1..count; on the OCU they are airframes 1000 j + sysid
     bound = "".join(
         f'"{g}" = {1000 * (g // args.per_link) + g % args.per_link + 1}\n' for g in range(k)
@@ -165,6 +175,7 @@ def main() -> None:
         ocu_cpu0 = _cpu_seconds(ocu_pid)
         sitl_cpu0 = sum(_cpu_seconds(p.pid) for p in sitls)
         client_cpu0 = time.process_time()
+        heard0 = httpx.get(ocu.url + "/api/health").json()["messages"]
         start = time.perf_counter()
         i = 0
         while time.perf_counter() - start < args.seconds:
@@ -184,6 +195,7 @@ def main() -> None:
         cpu["sitl"] = sum(_cpu_seconds(p.pid) for p in sitls) - sitl_cpu0
         cpu["client"] = time.process_time() - client_cpu0
         took = time.perf_counter() - start
+        heard = httpx.get(ocu.url + "/api/health").json()["messages"] - heard0
         doc = httpx.get(ocu.url + "/api/drones")
         airframes = len(doc.json()["airframes"])
         print(
@@ -203,6 +215,8 @@ def main() -> None:
                         p: round(1e3 * sorted(v)[int(0.99 * (len(v) - 1))], 1)
                         for p, v in by_path.items()
                     },
+                    "telemetry_msgs_per_s": round(heard / (time.perf_counter() - start)),
+                    "sitl_nice": args.sitl_nice,
                     "drones_document_kib": round(len(doc.content) / 1024, 1),
                     "cpu_cores": {k: round(v / took, 2) for k, v in cpu.items()},
                 },
