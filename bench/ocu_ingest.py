@@ -5,7 +5,9 @@
 A sender process (the other core) replays pre-packed telemetry of many vehicles (HEARTBEAT,
 GLOBAL_POSITION_INT, GPS_RAW_INT, SYS_STATUS, BATTERY_STATUS at ArduCopter-like proportions)
 as fast as the receiver drains it; the OCU side is the real Endpoint + Fleet on one thread.
-For reference, the same run measures pymavlink's bare ``parse_buffer`` on the same bytes.
+For reference, the same run measures pymavlink's bare ``parse_buffer`` on the same bytes, and
+the cost of :meth:`Endpoint.feed` per message with no socket (best of five passes: the
+steadiest figure on a noisy machine).
 """
 
 from __future__ import annotations
@@ -69,6 +71,22 @@ def bare_parse_rate(data: list[bytes], repeat: int = 20) -> float:
     return count / (time.perf_counter() - t0)
 
 
+def feed_cost_us(data: list[bytes], repeat: int = 5) -> float:
+    """Microseconds per message of Endpoint.feed into a Fleet, no socket (best pass)."""
+    fleet = Fleet(lost_after_s=5.0)
+    ep = Endpoint(
+        "memory:feed", source_system=255, source_component=190,
+        handler=lambda m, e: fleet.handle(m),
+    )  # fmt: skip
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for d in data:
+            ep.feed(d, None)
+        best = min(best, (time.perf_counter() - t0) / len(data))
+    return 1e6 * best
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--vehicles", type=int, default=250)
@@ -76,6 +94,7 @@ def main() -> None:
     args = ap.parse_args()
     data = packets(args.vehicles)
     bare = bare_parse_rate(data)
+    feed_us = feed_cost_us(data)
     fleet = Fleet(lost_after_s=5.0)
     ep = Endpoint(
         "udpin:127.0.0.1:0",
@@ -105,6 +124,7 @@ def main() -> None:
                 "bare_parse_buffer_msgs_per_s": round(bare),
                 "ingest_msgs_per_s": round(rate),
                 "ingest_over_bare": round(rate / bare, 3),
+                "feed_us_per_msg": round(feed_us, 2),
                 "receiver_cpu_cores": round((cpu1 - cpu0) / (t1 - t0), 2),
             },
             indent=2,
