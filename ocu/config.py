@@ -140,6 +140,11 @@ class MissionConfig(_Model):
         description="when an autopilot estimates more wind than wind_limit_mps: alarm only, "
         "also hold launches (default), or also bring the flying drones home",
     )
+    preflight: Literal["correct", "refuse"] = Field(
+        default="correct",
+        description="an airframe whose failsafe parameters fail the safe profile (ocu.preflight)"
+        ": set them, with read-back (default), or refuse its launch with the differences",
+    )
     pads: PadConfig = PadConfig()
 
     @model_validator(mode="after")

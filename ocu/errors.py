@@ -10,7 +10,8 @@ and the REST API answers with the class's own ``status`` and the same text as ``
     │   └── NotInPlan             404  a cell, vertex or drone the plan does not have
     ├── Conflict                  409  not in the current state (drones fly, a check runs...)
     │   ├── PlanConflict          409  a plan change that cannot be made now
-    │   └── CorridorError         409  a corridor narrower than the flight measured
+    │   ├── CorridorError         409  a corridor narrower than the flight measured
+    │   └── PreflightRefused      409  an airframe's failsafe parameters fail the safe profile
     ├── DroneError                502  a drone refused or did not answer (the OCU is a gateway)
     │   ├── CommandError          502  a COMMAND_LONG or PARAM_SET refused or not acknowledged
     │   ├── MissionPushError      502  a waypoint-table push failed (names system and item)
@@ -66,6 +67,10 @@ class PlanConflict(Conflict):
 
 class CorridorError(Conflict):
     """A mission's corridor is narrower than the flight measured (CLI exit 2, HTTP 409)."""
+
+
+class PreflightRefused(Conflict):
+    """An airframe's parameters fail the mission's safe profile: it may not launch."""
 
 
 class DroneError(OcuError):

@@ -77,6 +77,8 @@ class Airframe:
     wind_from_deg: float | None = None  #: where that wind blows from
     wind_time: float | None = None
     lost: bool = False
+    autopilot: int | None = None  #: MAV_AUTOPILOT of its HEARTBEAT
+    preflight: dict[str, Any] | None = None  #: its preflight verdict (ocu.preflight.check)
     #: message id -> when the autopilot last sent it (what it streams to the OCU)
     seen: dict[int, float] = field(default_factory=dict)
     agent: AgentStatus = field(default_factory=AgentStatus)
@@ -101,4 +103,5 @@ class Airframe:
             "wind_mps": self.wind_mps,
             "wind_from_deg": self.wind_from_deg,
             "agent": self.agent.json(),
+            "preflight": self.preflight,
         }

@@ -147,6 +147,7 @@ def _heartbeat(af: Airframe, m: Message, now: float) -> None:
     af.mode = COPTER_MODES.get(m.custom_mode, f"MODE_{m.custom_mode}")
     af.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
     af.system_status = m.system_status
+    af.autopilot = m.autopilot
 
 
 def _position(af: Airframe, m: Message, now: float) -> None:

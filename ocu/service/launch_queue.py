@@ -5,7 +5,9 @@ Scheduled launches are persisted with their due time, so a restarted OCU finishe
 (shifted by its downtime, keeping the spacing) without launching anything twice; STOP cancels
 them for good. A drone the operator stopped or recalled is *held*: nothing relaunches it until
 the operator launches it again. A due launch first waits, said once per cause, for its agent
-to be heard and its airframe's 3-D GPS fix; its launch path is checked from where it stands.
+to be heard, its airframe's preflight verdict (:mod:`ocu.preflight`) and its 3-D GPS fix; a
+refused preflight fails the launch with the differences; its launch path is checked from
+where it stands.
 
 Time comes from the injected ``clock`` (wall seconds), so the queue runs on simulated time in
 tests; the work of a launch (preparation, MISSION_START) runs on the given pool.
@@ -24,6 +26,7 @@ from dataclasses import dataclass
 from firmware_rules import LAUNCH
 from ocu.bus import PlanChanged
 from ocu.errors import AgentSilent, OcuError
+from ocu.preflight.check import Preflight
 from ocu.service.access import AccessLegs
 from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
@@ -37,6 +40,7 @@ log = logging.getLogger("ocu.launch")
 
 AGENT_WAIT_S = 30.0  #: wall seconds a due launch waits for a drone's agent to be heard
 FIX_WAIT_S = 120.0  #: wall seconds a due launch waits for its airframe's 3-D GPS fix
+PREFLIGHT_WAIT_S = 60.0  #: ... for its airframe's preflight verdict (ocu.preflight)
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,12 +56,16 @@ class LaunchQueue:
         drones: Drones, agents: AgentLink, site: LaunchSite, pool: Executor,
         time_scale: float = 1.0, clock: Callable[[], float] = time.time,
         launch_hold: Callable[[], str | None] = lambda: None,
+        preflight: Preflight | None = None,
     ) -> None:  # fmt: skip
         self.db, self.events, self.planbook, self.bindings = db, events, planbook, bindings
         self.drones, self.agents, self.site, self._pool = drones, agents, site, pool
         self.time_scale = time_scale  #: mission seconds per wall second
         self.clock = clock
         self.launch_hold = launch_hold  #: why launches are held now (None: they are not)
+        #: every launch needs its airframe's preflight verdict (None only in the schedule's
+        #: own unit tests, which launch nothing; the service always gives one)
+        self.preflight = preflight
         self.lock = threading.RLock()
         self.pending: dict[int, Scheduled] = {}
         self.launching: set[int] = set()  #: sent to the pool, not yet off the ground
@@ -186,6 +194,8 @@ class LaunchQueue:
             self.agents.require_agent(sysid, s.drone)
         except AgentSilent as exc:
             cause, limit = f"for its agent: {exc}", AGENT_WAIT_S
+        if cause is None and self.preflight is not None and self.preflight.pending(sysid):
+            cause, limit = f"for airframe {sysid}'s preflight check", PREFLIGHT_WAIT_S
         if cause is None and self.site.position(sysid) is None:
             cause = f"for airframe {sysid}'s 3-D GPS fix (its launch path is judged from it)"
             limit = FIX_WAIT_S
@@ -210,6 +220,8 @@ class LaunchQueue:
             if self.drones.in_flight(drone):
                 self.db.finish_command(s.row, "cancelled", "already in flight")
                 return
+            if self.preflight is not None:  # refused: raises, saying every difference
+                self.preflight.require(self.bindings.sysid_of(drone))
             self.site.check(drone, self.bindings.sysid_of(drone))
             self.agents.prepare(drone)
             with self.lock:  # a STOP during the preparation wins

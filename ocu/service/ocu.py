@@ -33,6 +33,8 @@ from ocu.fleet.fleet import Fleet
 from ocu.link.address import unreachable
 from ocu.link.hub import LinkHub
 from ocu.link.signing import Signing
+from ocu.preflight.check import Preflight
+from ocu.preflight.profile import safe_profile
 from ocu.safety.envelope import load_envelope
 from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
@@ -94,10 +96,16 @@ class OcuService:
             events=self.events, bindings=self.bindings, pool=self._prep_pool,
         )  # fmt: skip
         self.site = LaunchSite(fleet=self.fleet, planbook=self.planbook)
+        self.preflight = Preflight(
+            hub=self.hub, fleet=self.fleet, events=self.events,
+            rules=safe_profile(plan.config), mode=plan.config.preflight,
+        )  # fmt: skip
+        self.hub.add_listener(self.preflight.on_message)
         self.queue = LaunchQueue(
             db=self.db, events=self.events, planbook=self.planbook, bindings=self.bindings,
             drones=self.drones, agents=self.agents, site=self.site, pool=self._prep_pool,
             time_scale=settings.time_scale, launch_hold=lambda: self.wind.held(),
+            preflight=self.preflight,
         )  # fmt: skip
         recharger: Recharger = Recharger()
         if settings.recharger and settings.recharger.startswith("sitl:"):
@@ -147,6 +155,7 @@ class OcuService:
         on(PlanChanged, self.recharge.on_plan)
         on(PlanChanged, self.wind.on_plan)
         on(PlanChanged, self.visits.on_plan)
+        on(PlanChanged, self.preflight.on_plan)
         on(PlanChanged, lambda _: self.snapshot.refresh())  # last: no read sees the old plan
         on(Rebound, lambda _: self.snapshot.refresh())  # nor the old binding
 
@@ -176,6 +185,7 @@ class OcuService:
         self.queue.closed = True  # a launch still running in the pool ends quietly
         self._prep_pool.shutdown(wait=False, cancel_futures=True)
         self._cmd_pool.shutdown(wait=False, cancel_futures=True)
+        self.preflight.close()
         self.hub.close()
         self._save_signing_timestamp(force=True)
         self.db.close()
@@ -185,6 +195,7 @@ class OcuService:
             try:
                 self.fleet.sweep()  # publishes the newly lost
                 self.telemetry.tick()
+                self.preflight.tick()
                 self.wind.tick()
                 self.queue.tick()
                 self.recharge.tick()

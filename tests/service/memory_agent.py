@@ -1,6 +1,8 @@
 """Drones on an in-memory link (``memory:`` endpoint): no socket, no process.
 
-Each :class:`MemoryDrone` is an autopilot (compid 1: HEARTBEAT, a 3-D fix, its position) and
+Each :class:`MemoryDrone` is an autopilot (compid 1: HEARTBEAT, a 3-D fix, its position, and
+the stand-in's parameter table, ArduCopter's failsafe defaults included, answering
+PARAM_REQUEST_READ and PARAM_SET as ArduCopter does) and
 an onboard agent (compid 191) built from the agent's real mission server
 (``firmware_rules._mission_server``): it takes parameters (echoing PARAM_VALUE), answers
 commands with COMMAND_ACK (the result chosen per command) and serves the waypoint table. The
@@ -20,6 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from firmware_rules import AgentState, Table
 from firmware_rules._mission_server import MissionServer
 from ocu.link.endpoint import Endpoint
+from sitl._params import Params, default_specs
 
 M = mavlink
 AGENT = M.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -46,6 +49,7 @@ class MemoryDrone:
     table: Table | None = None
 
     def __post_init__(self) -> None:
+        self.autopilot_params = Params(default_specs(), lambda _name, _value: None)
         self._agent = M.MAVLink(None, srcSystem=self.sysid, srcComponent=AGENT)
         self._autopilot = M.MAVLink(None, srcSystem=self.sysid, srcComponent=AUTOPILOT)
         self._parser = M.MAVLink(None)
@@ -104,9 +108,19 @@ class MemoryDrone:
     def _handle(self, msg: mavlink.MAVLink_message) -> None:
         if getattr(msg, "target_system", None) != self.sysid:
             return
+        kind = msg.get_type()
+        if getattr(msg, "target_component", None) == AUTOPILOT:
+            p, name = self.autopilot_params, str(getattr(msg, "param_id", "")).split("\x00")[0]
+            i = None
+            if kind == "PARAM_REQUEST_READ":
+                i = p.lookup(name, msg.param_index)
+            elif kind == "PARAM_SET":
+                i = p.set(name, float(msg.param_value))
+            if i is not None:
+                self._send(p.message(i), autopilot=True)
+            return
         if getattr(msg, "target_component", None) != AGENT:
             return
-        kind = msg.get_type()
         if kind == "PARAM_SET":
             name = msg.param_id.split("\x00", 1)[0]
             self.params[name] = float(msg.param_value)

@@ -16,6 +16,7 @@ from firmware_rules import AgentState
 from ocu.config import MissionConfig, load_mission
 from ocu.errors import Conflict
 from ocu.fleet.airframe import Airframe
+from ocu.preflight.check import Verdict
 from ocu.service.ocu import OcuService
 from ocu.settings import load_service
 from ocu.store import Database
@@ -33,7 +34,9 @@ def _service(db: Path) -> OcuService:
 
 def _agents_heard(ocu: OcuService, *sysids: int, fix: bool = True) -> None:
     """Airframes whose autopilot and agent were just heard (as the fleet records them), each
-    standing on the pad of the drone it is bound to with a 3-D fix (``fix``)."""
+    standing on the pad of the drone it is bound to with a 3-D fix (``fix``), its preflight
+    passed (no autopilot answers parameter reads here; tests/service/test_preflight.py and
+    tests/ardupilot/test_preflight.py fly the check itself)."""
     now = time.time()
     pads = ocu.planbook.mission.plan.pads_geodetic()
     for s in sysids:
@@ -44,6 +47,7 @@ def _agents_heard(ocu: OcuService, *sysids: int, fix: bool = True) -> None:
             af.lat, af.lon, af.alt_rel_m = float(pads[drone, 0]), float(pads[drone, 1]), 0.0
             af.gps_fix = 3
         ocu.fleet.airframes[s] = af
+        ocu.preflight.verdicts[s] = Verdict(s, "passed", now)
 
 
 @pytest.fixture

@@ -199,6 +199,11 @@ def test_page_loads_with_the_plan_and_no_console_errors(page: Page) -> None:
     flown = page.d.find_elements(By.CSS_SELECTOR, "path.leg-a1, path.leg-a2")
     assert len(flown) == 2 * N
     wait_for("events listed", lambda: page.d.find_elements(By.CSS_SELECTOR, "#events li"), 5)
+    # each airframe's preflight: the stand-in's factory (ArduCopter) failsafes were set
+    wait_for("every preflight shown", lambda: page.js(
+        "return [...document.querySelectorAll('#drones tbody td.pf')].map(c => c.textContent)"
+    ) == ["set"] * K, 30)  # fmt: skip
+    assert "FS_THR_ENABLE 1 → 0" in page.el("#drones tbody td.pf").get_attribute("title")
     # this demo's MAVLink is unsigned: the page says what that means, in plain sight
     warning = page.el("#link-warning")
     wait_for("the unsigned-link warning", lambda: warning.is_displayed(), 5)

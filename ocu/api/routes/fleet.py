@@ -4,10 +4,12 @@ accepts it (the document was compressed once, when it was made)."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from typing import Any
+
+from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import JSONResponse, Response
 
-from ocu.api.deps import Ocu
+from ocu.api.deps import Ocu, Token
 from ocu.api.documents import send
 
 router = APIRouter(prefix="/api", tags=["fleet"])
@@ -24,3 +26,19 @@ async def drones(ocu: Ocu, request: Request) -> Response:
 async def coverage(ocu: Ocu, request: Request) -> Response:
     """Per vertex: last visit, by which drone, time since, largest gap."""
     return send(ocu.snapshot.document("coverage"), request)
+
+
+@router.get("/preflight")
+def preflight(ocu: Ocu) -> dict[str, Any]:
+    """The safe profile (each parameter's rule and why), the mode (``correct`` or
+    ``refuse``) and every airframe's preflight verdict."""
+    return ocu.preflight.json()
+
+
+@router.post("/preflight/{sysid}", status_code=202, dependencies=[Token])
+def recheck(ocu: Ocu, sysid: int) -> dict[str, Any]:
+    """Check an airframe's parameters again now (after the operator changed them)."""
+    if ocu.fleet.get(sysid) is None:
+        raise HTTPException(404, f"airframe {sysid} has not been heard: nothing to check")
+    ocu.preflight.recheck(sysid)
+    return {"sysid": sysid, "state": "checking"}

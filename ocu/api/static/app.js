@@ -240,6 +240,17 @@
       `<path d="M0,-13 L8,9 L0,4 L-8,9 Z" fill="${lost ? "#777" : color(d.drone)}" stroke="#111" stroke-width="1.5"/></g></svg>` +
       `<span class="tag">#${d.swarm_id} · ${d.sysid ?? "–"}${lost ? " LOST" : " " + esc(st)}</span></div>`;
   }
+  const PREFLIGHT = { passed: "ok", corrected: "set", refused: "REFUSED", unanswered: "no answer",
+    checking: "…", stale: "again" };
+  function preflightCell(a) {
+    const pf = a && a.preflight;
+    if (!pf) return `<td class="pf">–</td>`;
+    const why = pf.state === "corrected"
+      ? pf.changed.map((c) => `${c.name} ${c.from} → ${c.to}`).join("; ")
+      : pf.differences.map((x) => `${x.name} = ${x.value ?? "absent"} (wants ${x.wants})`).join("; ");
+    const bad = pf.state === "refused" || pf.state === "unanswered";
+    return `<td class="pf${bad ? " pf-bad" : ""}" title="${esc(why)}">${PREFLIGHT[pf.state] || esc(pf.state)}</td>`;
+  }
   function updateDrones(doc) {
     state.drones = doc;
     const seen = new Set();
@@ -255,7 +266,8 @@
         `<td class="st">${a ? (a.lost ? "LOST" : esc(ag.state || a.mode || "–")) : "no airframe"}</td>` +
         `<td>${a && a.battery_pct != null ? a.battery_pct + "%" : "–"}</td><td>${esc(leg)}</td>` +
         `<td>${a && a.alt_rel_m != null ? a.alt_rel_m.toFixed(0) + " m" : "–"}</td>` +
-        `<td>${a && a.heading_deg != null ? a.heading_deg.toFixed(0) + "°" : "–"}</td></tr>`);
+        `<td>${a && a.heading_deg != null ? a.heading_deg.toFixed(0) + "°" : "–"}</td>` +
+        preflightCell(a) + `</tr>`);
       if (!a || a.lat == null) continue;
       let m = state.droneMarkers[key];
       const html = droneIcon(d);
@@ -272,7 +284,8 @@
       }
       m.setTooltipContent(`drone ${d.drone} (swarm ID ${d.swarm_id}, sysid ${d.sysid})<br>` +
         `${a.lost ? "LOST" : esc(ag.state || "–")} · ${esc(a.mode || "")}${a.armed ? " armed" : ""}<br>` +
-        `battery ${a.battery_pct}% · alt ${Number(a.alt_rel_m).toFixed(1)} m · leg ${esc(leg)}`);
+        `battery ${a.battery_pct}% · alt ${Number(a.alt_rel_m).toFixed(1)} m · leg ${esc(leg)}` +
+        (a.preflight ? `<br>preflight ${esc(a.preflight.state)}` : ""));
     }
     for (const key of Object.keys(state.droneMarkers)) {
       if (!seen.has(key)) { droneLayer.removeLayer(state.droneMarkers[key]); delete state.droneMarkers[key]; }

@@ -1,0 +1,134 @@
+"""The mission's safe profile: the autopilot parameters that decide what it does on its own.
+
+The certificate covers the legs the agent flies. ArduCopter has its own ideas when something
+goes wrong: with its default parameters (read from ArduCopter 4.5.5 SITL) a lost RC signal
+(``FS_THR_ENABLE`` = 1), a dead-reckoning GPS loss (``FS_DR_ENABLE`` = 2) and a fence breach
+(``FENCE_ACTION`` = 1) each start an RTL, which flies straight home at ``RTL_ALT``: across other
+drones' legs, on no certified path. Each :class:`Rule` says what the mission needs of one
+parameter, what ``correct`` mode sets it to (None: only the operator can say, e.g. the
+battery's capacity) and why. The failsafe choices, per failsafe:
+
+- ground link lost (``FS_GCS_ENABLE`` 0), RC lost (``FS_THR_ENABLE`` 0), battery low
+  (``BATT_FS_LOW_ACT`` 0): nothing. The agent flies its certified cycle without the OCU or a
+  pilot (the method needs neither), and its energy rule brings it home on certified legs
+  before the battery is low.
+- battery critical (``BATT_FS_CRT_ACT`` 0 or 1), no position estimate (``FS_EKF_ACTION`` 1 or
+  3), GPS lost while dead reckoning (``FS_DR_ENABLE`` 0 or 1): land where it is. No certified
+  path can be held then; a landing goes down, never across.
+- fence breach (``FENCE_ACTION`` 0, 2 or 4): report, land or brake — never RTL.
+
+Parameter values are ArduPilot's: the value itself as a float (an INT8 of 1 is 1.0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from firmware_rules._autopilot import SETPOINT_HZ
+from ocu.config import MissionConfig
+
+CM = 100.0  #: ArduPilot's speeds are in cm/s
+
+
+@dataclass(frozen=True, slots=True)
+class Rule:
+    """What one parameter must hold (any of ``allowed``, or within ``at_least``..``at_most``;
+    none of them: shown, never judged)."""
+
+    name: str
+    why: str
+    allowed: tuple[float, ...] = ()
+    at_least: float | None = None
+    at_most: float | None = None
+    fix: float | None = None  #: what ``correct`` mode sets; None: only the operator can
+
+    @property
+    def judged(self) -> bool:
+        return bool(self.allowed) or self.at_least is not None or self.at_most is not None
+
+    def holds(self, value: float) -> bool:
+        if not math.isfinite(value):
+            return False
+        if self.allowed and not any(math.isclose(value, a, abs_tol=1e-6) for a in self.allowed):
+            return False
+        if self.at_least is not None and value < self.at_least - 1e-6:
+            return False
+        return self.at_most is None or value <= self.at_most + 1e-6
+
+    def wants(self) -> str:
+        """What it must be, as the operator reads it: ``0``, ``one of 0, 1``, ``>= 800``."""
+        parts = []
+        if self.allowed:
+            values = ", ".join(f"{a:g}" for a in self.allowed)
+            parts.append(values if len(self.allowed) == 1 else f"one of {values}")
+        if self.at_least is not None:
+            parts.append(f">= {self.at_least:g}")
+        if self.at_most is not None:
+            parts.append(f"<= {self.at_most:g}")
+        return " and ".join(parts) or "shown only"
+
+    def json(self) -> dict[str, Any]:
+        return {"name": self.name, "wants": self.wants(), "fix": self.fix, "why": self.why}
+
+
+#: parameters read and shown beside the judged ones (what the operator should see)
+SHOWN: tuple[tuple[str, str], ...] = (
+    ("FS_GCS_TIMEOUT", "seconds of ground-link silence before FS_GCS_ENABLE acts"),
+    ("FS_OPTIONS", "failsafe option bits"),
+    ("RTL_ALT", "an RTL's altitude (cm): no failsafe of this profile starts one"),
+    ("RTL_ALT_FINAL", "where an RTL ends (cm above home)"),
+    ("LAND_SPEED", "the last stage of a landing (cm/s)"),
+    ("WPNAV_ACCEL", "the horizontal acceleration the agent's reference keeps to (cm/s/s)"),
+    ("FENCE_ENABLE", "the autopilot's own fence"),
+    ("FENCE_TYPE", "fence kinds (bit 0: altitude, 1: circle, 2: polygon)"),
+    ("BATT_LOW_VOLT", "low-battery voltage"),
+    ("BATT_CRT_VOLT", "critical-battery voltage"),
+)
+
+
+def safe_profile(config: MissionConfig) -> list[Rule]:
+    """The rules for ArduCopter 4.5 flying ``config``'s plan (judged ones first)."""
+    ceiling = max(config.ceiling_m, config.high_m + config.corridor_m)
+    rules = [
+        Rule("FS_GCS_ENABLE", "the agent flies its certified cycle without the OCU; on a lost "
+             "ground link ArduCopter would RTL, SmartRTL or land across other drones' legs",
+             allowed=(0,), fix=0),
+        Rule("FS_THR_ENABLE", "no RC transmitter flies a swarm; on a lost RC signal ArduCopter "
+             "would RTL straight home at RTL_ALT across other drones' legs",
+             allowed=(0,), fix=0),
+        Rule("BATT_FS_LOW_ACT", "the agent's energy rule returns on certified legs before the "
+             "battery is low; an RTL or landing from a leg would not",
+             allowed=(0,), fix=0),
+        Rule("BATT_FS_CRT_ACT", "a critical battery cannot make it home: nothing or land where "
+             "it is, never RTL (2-6)", allowed=(0, 1), fix=1),
+        Rule("FS_EKF_ACTION", "without a position estimate no certified path can be held: land "
+             "where it is (2, AltHold, drifts with the wind)", allowed=(1, 3), fix=1),
+        Rule("FS_DR_ENABLE", "GPS lost while dead reckoning: land where it is, never RTL (2-6; "
+             "ArduCopter's default is 2)", allowed=(0, 1), fix=1),
+        Rule("FENCE_ACTION", "a fence breach must report, land or brake: 1, 3 and 5 start an "
+             "RTL or SmartRTL across other drones' legs", allowed=(0, 2, 4), fix=2),
+        Rule("FENCE_ALT_MAX", f"the high waypoints fly at {config.high_m:g} m with a "
+             f"{config.corridor_m:g} m corridor: a lower altitude fence would fire on a "
+             "certified leg", at_least=config.high_m + config.corridor_m, fix=ceiling),
+        Rule("WPNAV_SPEED", f"the agent's reference is capped at it: below the plan's "
+             f"{config.cruise_speed_mps:g} m/s every leg takes longer than the schedule's time "
+             "division assumes", at_least=config.cruise_speed_mps * CM,
+             fix=config.cruise_speed_mps * CM),
+        Rule("WPNAV_SPEED_UP", f"the plan climbs at {config.climb_speed_mps:g} m/s",
+             at_least=config.climb_speed_mps * CM, fix=config.climb_speed_mps * CM),
+        Rule("WPNAV_SPEED_DN", f"the plan descends at {config.descent_speed_mps:g} m/s",
+             at_least=config.descent_speed_mps * CM, fix=config.descent_speed_mps * CM),
+        Rule("ANGLE_MAX", "the corridor was measured at ArduCopter's default 30 degree lean; "
+             "less authority against the wind widens it", at_least=3000, fix=3000),
+        Rule("GUID_TIMEOUT", f"the agent sends {SETPOINT_HZ:g} setpoints/s: a shorter timeout "
+             "stops the drone between two of them; a longer one lets the reference run on "
+             "past a leg's end for longer if the agent dies",
+             at_least=3.0 / SETPOINT_HZ, at_most=3.0, fix=3.0),
+        Rule("BATT_MONITOR", "no battery monitor (0): the agent cannot judge its energy",
+             at_least=1),
+        Rule("BATT_CAPACITY", "the agent's energy rule reads the battery's capacity (mAh) "
+             "here: set the real battery's", at_least=1),
+    ]  # fmt: skip
+    return rules + [Rule(name, why) for name, why in SHOWN]

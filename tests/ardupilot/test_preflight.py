@@ -1,0 +1,125 @@
+"""Preflight on real ArduCopter 4.5.5 SITL and on the stand-in, as the OCU's hub does it: the
+same factory parameters fail the same rules on both; ``refuse`` changes nothing, ``correct``
+sets the profile and a fresh read gives it back; a parameter set by another ground station
+afterwards (the autopilot tells every link) makes the verdict stale.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ocu import ardupilot
+from ocu.config import load_mission
+from ocu.demo import free_udp_ports
+from ocu.fleet.fleet import Fleet
+from ocu.link.hub import LinkHub
+from ocu.preflight.check import Preflight
+from ocu.preflight.params import read_params
+from ocu.preflight.profile import safe_profile
+from ocu.service.events import EventLog
+from ocu.store import Database
+from tests.ardupilot.conftest import arducopters
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "configs" / "example.toml"
+LAT0, LON0 = 47.3977, 8.5456
+#: what factory ArduCopter 4.5.5 fails: RTL on RC loss, RTL while dead reckoning, RTL on a
+#: fence breach, an altitude fence at 100 m under the example plan's 110 m legs
+FACTORY_FAILS = {"FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ACTION", "FENCE_ALT_MAX"}
+
+
+@dataclass
+class Autopilot:
+    url: str  #: the OCU's link to it
+    other: str  #: another ground station's link (pymavlink)
+
+
+@pytest.fixture(params=["arducopter", "stand-in"])
+def autopilot(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Autopilot]:
+    if request.param == "arducopter":
+        with arducopters([(LAT0, LON0)], tmp_path) as (inst,):
+            yield Autopilot(inst.url(0), f"tcp:127.0.0.1:{ardupilot.port(inst.index, 2)}")
+        return
+    ocu_port, base = free_udp_ports(2)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sitl", "--vehicles", "1", "--home", f"{LAT0},{LON0}",
+         "--base-port", str(base), "--out", f"127.0.0.1:{ocu_port}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        yield Autopilot(f"udpin:127.0.0.1:{ocu_port}", f"udpout:127.0.0.1:{base}")
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+@pytest.fixture
+def ground(autopilot: Autopilot, tmp_path: Path) -> Iterator[tuple[LinkHub, Fleet, EventLog]]:
+    hub = LinkHub([autopilot.url], sysid=255)
+    fleet = Fleet(lost_after_s=30.0)
+    hub.add_listener(fleet.handle)
+    db = Database(tmp_path / "pf.sqlite")
+    hub.start()
+    try:
+        deadline = time.monotonic() + 60
+        while fleet.get(1) is None or fleet.get(1).autopilot is None:
+            assert time.monotonic() < deadline, "no HEARTBEAT from the autopilot"
+            time.sleep(0.1)
+        yield hub, fleet, EventLog(db)
+    finally:
+        hub.close()
+        db.close()
+
+
+def _preflight(ground: tuple[LinkHub, Fleet, EventLog], mode: Any) -> Preflight:
+    hub, fleet, events = ground
+    pf = Preflight(hub=hub, fleet=fleet, events=events, rules=safe_profile(
+        load_mission(EXAMPLE)), mode=mode)  # fmt: skip
+    hub.add_listener(pf.on_message)
+    return pf
+
+
+def test_refuse_then_correct_then_a_change_behind_the_ocus_back(
+    autopilot: Autopilot, ground: tuple[LinkHub, Fleet, EventLog]
+) -> None:
+    hub = ground[0]
+    refuse = _preflight(ground, "refuse")
+    with pytest.raises(Exception, match="FS_THR_ENABLE = 1 "):
+        refuse.require(1)
+    v = refuse.verdicts[1]
+    assert v.state == "refused" and not v.changed
+    assert {d["name"] for d in v.differences} == FACTORY_FAILS
+    assert read_params(hub, 1, ["FS_THR_ENABLE"])["FS_THR_ENABLE"][0] == 1  # untouched
+    refuse.close()
+
+    correct = _preflight(ground, "correct")
+    v = correct.require(1)
+    assert v.state == "corrected" and {c["name"] for c in v.changed} == FACTORY_FAILS
+    back = {n: val for n, (val, _) in read_params(hub, 1, sorted(FACTORY_FAILS)).items()}
+    assert back == {"FS_THR_ENABLE": 0, "FS_DR_ENABLE": 1, "FENCE_ACTION": 2,
+                    "FENCE_ALT_MAX": 120}  # fmt: skip
+    assert _preflight(ground, "refuse").require(1).state == "passed"  # a fresh check agrees
+
+    # another ground station sets an RTL failsafe: the autopilot tells every link
+    other = mavutil.mavlink_connection(autopilot.other, source_system=250, source_component=190)
+    try:
+        deadline = time.monotonic() + 30
+        while not correct.pending(1):
+            assert time.monotonic() < deadline, "the change behind the OCU's back went unseen"
+            other.mav.param_set_send(1, 1, b"FS_GCS_ENABLE", 1, mavlink.MAV_PARAM_TYPE_INT8)
+            time.sleep(0.5)
+    finally:
+        other.close()
+    v = correct.require(1)  # what the next launch asks: checked again, corrected again
+    assert v.state == "corrected" and [c["name"] for c in v.changed] == ["FS_GCS_ENABLE"]
+    correct.close()
