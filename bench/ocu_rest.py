@@ -6,8 +6,9 @@ Starts ``sitl`` with N vehicles streaming telemetry to a real ``ocu serve`` proc
 with k = N; one sitl process and MAVLink link per ``--per-link`` drones, the links' system ids
 told apart by ``?id_offset=``), then sends an open-loop 100 requests/s mix of GET
 /api/drones, /api/coverage, /api/health and /api/plan for the given time and reports latency
-percentiles, with the telemetry rate the OCU took in meanwhile (so a figure is never bought by
-less load).
+percentiles (once every airframe has its preflight verdict: the steady state after start-up;
+how long that took is reported too), with the telemetry rate the OCU took in meanwhile (so a
+figure is never bought by less load).
 
 ``--sitl-nice N`` runs the stand-in vehicles at niceness N. In the field they are other
 computers; here they share this machine's two cores with the OCU, and the scheduler's slices
@@ -132,6 +133,14 @@ def main() -> None:
             if n >= args.drones:
                 break
             time.sleep(0.5)
+        heard = time.monotonic()
+        deadline = heard + 600  # start-up ends with every airframe's preflight verdict
+        while time.monotonic() < deadline:
+            verdicts = httpx.get(ocu.url + "/api/preflight").json()["airframes"]
+            if sum(v["state"] in ("passed", "corrected") for v in verdicts.values()) >= k:
+                break
+            time.sleep(0.5)
+        preflight_s = time.monotonic() - heard
         latencies: list[float] = []
         by_path: dict[str, list[float]] = {p: [] for p in MIX}
         errors = 0
@@ -202,6 +211,7 @@ def main() -> None:
             json.dumps(
                 {
                     "drones_live": airframes,
+                    "preflight_all_s": round(preflight_s, 1),
                     "links": links,
                     "requests": len(lat),
                     "errors": errors,
