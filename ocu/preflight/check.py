@@ -9,7 +9,9 @@ differed and a fresh read gave every value back) or else it is refused, saying e
 PARAM_VALUE to every link when anyone changes a parameter: a change to a profile parameter
 after the check makes the verdict stale, and the airframe is checked again before its next
 launch. Checks run on their own few threads, so a thousand airframes appearing at once do not
-hold up launches or commands.
+hold up launches or commands. The same threads measure the failsafe path the profile chooses,
+landing in place, against the plan (:mod:`ocu.safety.descent`), and say before any launch when
+it is not clear of the other drones' legs from everywhere on the route.
 """
 
 from __future__ import annotations
@@ -29,8 +31,10 @@ from ocu.errors import OcuError, PreflightRefused
 from ocu.fleet.fleet import Fleet
 from ocu.link.endpoint import Message
 from ocu.link.hub import LinkHub
+from ocu.planning.plan import Plan
 from ocu.preflight.params import AUTOPILOT, param_name, read_params, same, write_param
 from ocu.preflight.profile import Rule, safe_profile
+from ocu.safety.descent import DescentReport, descent_clearance
 from ocu.service.events import EventLog
 
 log = logging.getLogger("ocu.preflight")
@@ -66,6 +70,22 @@ class Verdict:
         ]
         return f"airframe {self.sysid} fails its preflight: " + "; ".join(parts)
 
+    def note(self) -> str:
+        """One line for the page: what was set, or what fails (the reasons: /api/preflight)."""
+        if self.state == "corrected":
+            return "set " + ", ".join(
+                f"{c['name']} {c['from']:g} → {c['to']:g}" for c in self.changed
+            )
+        if self.state in ("refused", "unanswered"):
+            return (
+                "; ".join(
+                    f"{d['name']} = {_show(d['value'])} (wants {d['wants']})"
+                    for d in self.differences
+                )
+                or "no parameter read was answered"
+            )
+        return ""
+
     def json(self) -> dict[str, Any]:
         return {
             "state": self.state, "at": self.at, "differences": self.differences,
@@ -82,7 +102,7 @@ class Preflight:
 
     def __init__(
         self, *, hub: LinkHub, fleet: Fleet, events: EventLog, rules: list[Rule], mode: Mode,
-        clock: Callable[[], float] = time.time,
+        plan: Plan, clock: Callable[[], float] = time.time,
     ) -> None:  # fmt: skip
         self.hub, self.fleet, self.events = hub, fleet, events
         self.rules, self.mode, self.clock = rules, mode, clock
@@ -91,9 +111,15 @@ class Preflight:
         self._running: dict[int, Future[Verdict]] = {}
         self._lock = threading.Lock()
         self._pool = ThreadPoolExecutor(max_workers=PARALLEL, thread_name_prefix="ocu-preflight")
+        self._plan = plan
+        #: landing in place from the plan's legs (ocu.safety.descent); None while measured
+        self.descent: DescentReport | None = None
+        self._measure_soon(plan, said=False)
 
     def on_plan(self, event: PlanChanged) -> None:
-        """A new plan: its profile (speeds, altitudes, mode); every verdict is judged again."""
+        """Any plan: its landing-in-place paths are measured again; a new plan also brings its
+        profile (speeds, altitudes, mode), and every verdict is judged again."""
+        self._measure_soon(event.mission.plan, said=event.cause == "edit")
         if event.cause != "new":
             return
         config = event.mission.plan.config
@@ -103,6 +129,28 @@ class Preflight:
             for v in self.verdicts.values():
                 v.state = "stale"
                 self._publish(v)
+
+    def _measure_soon(self, plan: Plan, *, said: bool) -> None:
+        """Measure ``plan``'s descents on the pool (12 s for 1000 drones here); an unsafe
+        result is said once per new plan (``said``: not again for each edit)."""
+        with self._lock:
+            self._plan, self.descent = plan, None
+        self._pool.submit(self._measure, plan, said)
+
+    def _measure(self, plan: Plan, said: bool) -> None:
+        try:
+            report = descent_clearance(plan)
+        except Exception:
+            log.exception("measuring the landing-in-place paths")
+            return
+        with self._lock:
+            if self._plan is not plan:
+                return  # a newer plan is being measured
+            self.descent = report
+        if not report.safe and not said:
+            self.events.emit("warning", "landing_in_place", report.words(plan.legs)
+                             + " (the failsafe action for a critical battery, no position "
+                             "estimate, GPS loss and a fence breach)")  # fmt: skip
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
@@ -235,9 +283,8 @@ class Preflight:
     def _publish(self, v: Verdict) -> None:
         """(lock held) The verdict on the airframe, where the drones document shows it."""
         af = self.fleet.get(v.sysid)
-        if af is not None:
-            af.preflight = {"state": v.state, "at": v.at, "differences": v.differences,
-                            "changed": v.changed}  # fmt: skip
+        if af is not None:  # short: the drones document carries it for every airframe, twice
+            af.preflight = {"state": v.state, "note": v.note()}
 
     def _say(self, v: Verdict) -> None:
         if v.state == "corrected":
@@ -254,6 +301,9 @@ class Preflight:
     def json(self) -> dict[str, Any]:
         with self._lock:
             verdicts = {str(s): v.json() for s, v in sorted(self.verdicts.items())}
+            plan, descent = self._plan, self.descent
         return {
-            "mode": self.mode, "rules": [r.json() for r in self.rules], "airframes": verdicts,
+            "mode": self.mode, "rules": [r.json() for r in self.rules],
+            "descent": descent.json(plan.legs) if descent is not None else None,
+            "airframes": verdicts,
         }  # fmt: skip

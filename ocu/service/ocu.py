@@ -98,7 +98,7 @@ class OcuService:
         self.site = LaunchSite(fleet=self.fleet, planbook=self.planbook)
         self.preflight = Preflight(
             hub=self.hub, fleet=self.fleet, events=self.events,
-            rules=safe_profile(plan.config), mode=plan.config.preflight,
+            rules=safe_profile(plan.config), mode=plan.config.preflight, plan=plan,
         )  # fmt: skip
         self.hub.add_listener(self.preflight.on_message)
         self.queue = LaunchQueue(

@@ -23,6 +23,7 @@ from ocu.config import load_mission
 from ocu.demo import free_udp_ports
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
+from ocu.planning.plan import build_plan
 from ocu.preflight.check import Preflight
 from ocu.preflight.params import read_params
 from ocu.preflight.profile import safe_profile
@@ -83,8 +84,9 @@ def ground(autopilot: Autopilot, tmp_path: Path) -> Iterator[tuple[LinkHub, Flee
 
 def _preflight(ground: tuple[LinkHub, Fleet, EventLog], mode: Any) -> Preflight:
     hub, fleet, events = ground
-    pf = Preflight(hub=hub, fleet=fleet, events=events, rules=safe_profile(
-        load_mission(EXAMPLE)), mode=mode)  # fmt: skip
+    mission = load_mission(EXAMPLE)
+    pf = Preflight(hub=hub, fleet=fleet, events=events, rules=safe_profile(mission),
+                   mode=mode, plan=build_plan(mission))  # fmt: skip
     hub.add_listener(pf.on_message)
     return pf
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -54,10 +55,14 @@ def refusing(tmp_path: Path) -> Iterator[tuple[OcuService, MemoryAir]]:
     sky.close()
 
 
-def _verdict(ocu: OcuService, sysid: int, *states: str) -> dict | None:
+def _verdict(ocu: OcuService, sysid: int, *states: str) -> dict[str, Any] | None:
+    """The airframe's verdict when it is in one of ``states`` (the page's short form is on
+    the airframe; the whole one is the service's)."""
     af = ocu.fleet.get(sysid)
-    v = af.preflight if af is not None else None
-    return v if v is not None and v["state"] in states else None
+    if af is None or af.preflight is None or af.preflight["state"] not in states:
+        return None
+    v = ocu.preflight.verdicts.get(sysid)
+    return {**v.json(), "note": af.preflight["note"]} if v is not None else None
 
 
 def test_factory_failsafes_are_set_to_the_profile_and_read_back(
@@ -75,6 +80,7 @@ def test_factory_failsafes_are_set_to_the_profile_and_read_back(
     ocu.snapshot.refresh()  # the read model is up to 0.25 s old
     doc = json.loads(ocu.snapshot.get("drones"))
     assert all(a["preflight"]["state"] == "corrected" for a in doc["airframes"])
+    assert "FS_THR_ENABLE 1 → 0" in doc["airframes"][0]["preflight"]["note"]
     said = [e for e in ocu.db.events(limit=200) if e.kind == "preflight_corrected"]
     assert len(said) == len(list(ocu.bindings.items()))
     assert "FS_THR_ENABLE 1 -> 0" in said[0].message

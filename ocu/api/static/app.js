@@ -245,9 +245,7 @@
   function preflightCell(a) {
     const pf = a && a.preflight;
     if (!pf) return `<td class="pf">–</td>`;
-    const why = pf.state === "corrected"
-      ? pf.changed.map((c) => `${c.name} ${c.from} → ${c.to}`).join("; ")
-      : pf.differences.map((x) => `${x.name} = ${x.value ?? "absent"} (wants ${x.wants})`).join("; ");
+    const why = pf.note || "";
     const bad = pf.state === "refused" || pf.state === "unanswered";
     return `<td class="pf${bad ? " pf-bad" : ""}" title="${esc(why)}">${PREFLIGHT[pf.state] || esc(pf.state)}</td>`;
   }
