@@ -4,8 +4,10 @@ mission's safe profile (:mod:`ocu.preflight.profile`), and set them or refuse th
 An airframe is checked when it appears and again each time it reappears after being lost (an
 autopilot that rebooted may hold other parameters), and a launch never starts without a verdict
 of this appearance: ``passed`` (every rule held), ``corrected`` (``correct`` mode set what
-differed and a fresh read gave every value back) or else it is refused, saying each difference
-(``refused``; ``unanswered`` when the autopilot answered no parameter read). ArduCopter sends
+differed and a fresh read of each gave its value back) or else it is refused, saying each difference
+(``refused``; ``unanswered`` when the autopilot answered no parameter read). A check some
+parameters of which went unanswered (a busy link, an autopilot still booting) is made again
+after ``RETRY_S``, so a lost packet never refuses an airframe for good. ArduCopter sends
 PARAM_VALUE to every link when anyone changes a parameter: a change to a profile parameter
 after the check makes the verdict stale, and the airframe is checked again before its next
 launch. Checks run on their own few threads, so a thousand airframes appearing at once do not
@@ -16,6 +18,7 @@ it is not clear of the other drones' legs from everywhere on the route.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -32,7 +35,7 @@ from ocu.fleet.fleet import Fleet
 from ocu.link.endpoint import Message
 from ocu.link.hub import LinkHub
 from ocu.planning.plan import Plan
-from ocu.preflight.params import AUTOPILOT, param_name, read_params, same, write_param
+from ocu.preflight.params import AUTOPILOT, param_name, read_params, same, write_params
 from ocu.preflight.profile import Rule, safe_profile
 from ocu.safety.descent import DescentReport, descent_clearance
 from ocu.service.events import EventLog
@@ -41,7 +44,8 @@ log = logging.getLogger("ocu.preflight")
 
 Mode = Literal["correct", "refuse"]
 State = Literal["checking", "passed", "corrected", "refused", "unanswered", "stale"]
-PARALLEL = 4  #: airframes checked at once
+PARALLEL = 8  #: airframes checked at once (each mostly waits for its autopilot)
+RETRY_S = 10.0  #: wall seconds before a check with parameters unanswered is made again
 ARDUPILOT = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
 
 
@@ -55,6 +59,11 @@ class Verdict:
     values: dict[str, float] = field(default_factory=dict)  #: every profile parameter read
     differences: list[dict[str, Any]] = field(default_factory=list)  #: rules that do not hold
     changed: list[dict[str, Any]] = field(default_factory=list)  #: what correct mode set
+
+    @property
+    def unsure(self) -> bool:
+        """Not every parameter was answered (a busy link, a booting autopilot): asked again."""
+        return self.state == "unanswered" or any(d["value"] is None for d in self.differences)
 
     @property
     def may_launch(self) -> bool:
@@ -102,16 +111,18 @@ class Preflight:
 
     def __init__(
         self, *, hub: LinkHub, fleet: Fleet, events: EventLog, rules: list[Rule], mode: Mode,
-        plan: Plan, clock: Callable[[], float] = time.time,
+        plan: Plan, clock: Callable[[], float] = time.time, retry_s: float = RETRY_S,
     ) -> None:  # fmt: skip
         self.hub, self.fleet, self.events = hub, fleet, events
         self.rules, self.mode, self.clock = rules, mode, clock
+        self.retry_s = retry_s  #: a verdict with parameters unanswered is checked again after
         self._by_name = {r.name: r for r in rules}
         self.verdicts: dict[int, Verdict] = {}
         self._running: dict[int, Future[Verdict]] = {}
         self._lock = threading.Lock()
         self._pool = ThreadPoolExecutor(max_workers=PARALLEL, thread_name_prefix="ocu-preflight")
         self._plan = plan
+        self._closed = False
         #: landing in place from the plan's legs (ocu.safety.descent); None while measured
         self.descent: DescentReport | None = None
         self._measure_soon(plan, said=False)
@@ -153,6 +164,7 @@ class Preflight:
                              "estimate, GPS loss and a fence breach)")  # fmt: skip
 
     def close(self) -> None:
+        self._closed = True
         self._pool.shutdown(wait=False, cancel_futures=True)
 
     # -- when to check -----------------------------------------------------------------------
@@ -166,7 +178,11 @@ class Preflight:
                         v.state = "stale"  # its next appearance is checked afresh
                         self._publish(v)
                     continue
-                due = v is None or v.state == "stale"
+                due = (
+                    v is None
+                    or v.state == "stale"
+                    or (v.unsure and self.clock() - v.at >= self.retry_s)
+                )
                 if due and af.sysid not in self._running and len(self._running) < PARALLEL:
                     self._start(af.sysid)
 
@@ -236,6 +252,9 @@ class Preflight:
             self._running.pop(sysid, None)
             self._publish(v)
         self._say(v)
+        if not self._closed:  # the next airframe due starts now, not at the watch's next turn
+            with contextlib.suppress(RuntimeError):  # (the pool shut down just now)
+                self.tick()
         return v
 
     def _judge(self, sysid: int) -> Verdict:
@@ -255,15 +274,13 @@ class Preflight:
         values = {n: val for n, (val, _) in got.items()}
         changed: list[dict[str, Any]] = []
         if self.mode == "correct":
-            for rule in self._failing(values):
-                if rule.fix is None or rule.name not in got:
-                    continue
-                back = write_param(self.hub, sysid, rule.name, rule.fix, got[rule.name][1])
-                changed.append({"name": rule.name, "from": values[rule.name], "to": back})
-                values[rule.name] = back
-            if changed:  # the verdict is judged on a fresh read of every parameter
-                values = {n: val for n, (val, _) in read_params(
-                    self.hub, sysid, self._by_name).items()}  # fmt: skip
+            fixes = {
+                r.name: (r.fix, got[r.name][1])
+                for r in self._failing(values) if r.fix is not None and r.name in got
+            }  # fmt: skip
+            for name, back in write_params(self.hub, sysid, fixes).items() if fixes else ():
+                changed.append({"name": name, "from": values[name], "to": back})
+                values[name] = back
         failing = self._failing(values)
         state: State = "refused" if failing else ("corrected" if changed else "passed")
         v = Verdict(sysid, state, self.clock(), values=values, changed=changed)

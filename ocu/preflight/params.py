@@ -1,11 +1,13 @@
 """Reading and setting an ArduPilot autopilot's parameters over the hub, by name.
 
-ArduPilot answers PARAM_REQUEST_READ from a short queue: 51 requests sent at once to ArduCopter
-4.5.5 SITL got 19 answers. So at most ``WINDOW`` requests are outstanding, and a name not
-answered within ``TIMEOUT_S`` is asked again, up to ``TRIES`` times; a name never answered is
-absent (an unknown name gets no answer at all). Values are ArduPilot's: the value itself as a
-float, whatever the parameter's type. ArduCopter takes any value PARAM_SET gives (it keeps
-``FS_EKF_ACTION`` = 99), so a set counts only once a fresh read gives the value back.
+ArduPilot answers PARAM_REQUEST_READ from a short queue: 51 requests sent at once to
+ArduCopter 4.5.5 SITL got 19 answers. So at most ``WINDOW`` requests are outstanding (half that
+queue), and a name not answered within ``TIMEOUT_S`` is asked again, up to ``TRIES`` times; a
+name never answered is absent (an unknown name gets no answer at all). Values are ArduPilot's:
+the value itself as a float, whatever the parameter's type. ArduCopter takes any value
+PARAM_SET gives (it keeps ``FS_EKF_ACTION`` = 99), so a set counts only once a fresh read gives
+the value back. The sets of one airframe go out together and are read back together: a check
+costs a few round trips, not one per parameter.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from ocu.errors import CommandError
 from ocu.link.hub import LinkHub
 
 AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
-WINDOW = 5  #: requests outstanding at once
+WINDOW = 10  #: requests outstanding at once
 TIMEOUT_S = 1.0  #: wall seconds before a request is sent again
 TRIES = 3
 
@@ -73,21 +75,32 @@ def read_params(
     return got
 
 
-def write_param(
-    hub: LinkHub, sysid: int, name: str, value: float, ptype: int, *, compid: int = AUTOPILOT
-) -> float:
-    """PARAM_SET, then read back: returns the value the autopilot holds afterwards (raises
-    CommandError when it never says)."""
-    msg = hub.encode("param_set", sysid, compid, name.encode(), float(value), ptype)
+def write_params(
+    hub: LinkHub, sysid: int, wanted: dict[str, tuple[float, int]], *, compid: int = AUTOPILOT
+) -> dict[str, float]:
+    """PARAM_SET each ``name -> (value, MAV_PARAM_TYPE)`` at once (again for those whose echo
+    does not come), then read them all back: returns the values the autopilot holds afterwards
+    (raises CommandError for any it never says)."""
+    todo = dict(wanted)
     w = hub.waiter(sysid, compid, "PARAM_VALUE")
     try:
         for _ in range(TRIES):
-            hub.send(msg, sysid)
-            if hub.next(w, TIMEOUT_S, lambda m: param_name(m.param_id) == name) is not None:
+            for name, (value, ptype) in todo.items():
+                msg = hub.encode("param_set", sysid, compid, name.encode(), float(value), ptype)
+                hub.send(msg, sysid)
+            deadline = time.monotonic() + TIMEOUT_S
+            while todo and time.monotonic() < deadline:
+                echo = hub.next(w, 0.05)
+                if echo is not None:
+                    todo.pop(param_name(echo.param_id), None)
+            if not todo:
                 break
     finally:
         hub.drop(w)
-    back = read_params(hub, sysid, [name], compid=compid).get(name)
-    if back is None:
-        raise CommandError(f"airframe {sysid} did not answer a read of {name} after setting it")
-    return back[0]
+    back = read_params(hub, sysid, wanted, compid=compid)
+    missing = sorted(set(wanted) - set(back))
+    if missing:
+        raise CommandError(
+            f"airframe {sysid} did not answer a read of {', '.join(missing)} after setting it"
+        )
+    return {name: value for name, (value, _) in back.items()}

@@ -47,6 +47,7 @@ class MemoryDrone:
     params: dict[str, float] = field(default_factory=dict)
     commands: list[int] = field(default_factory=list)
     table: Table | None = None
+    params_silent: bool = False  #: the autopilot answers no parameter request (a busy link)
 
     def __post_init__(self) -> None:
         self.autopilot_params = Params(default_specs(), lambda _name, _value: None)
@@ -110,6 +111,8 @@ class MemoryDrone:
             return
         kind = msg.get_type()
         if getattr(msg, "target_component", None) == AUTOPILOT:
+            if self.params_silent:
+                return
             p, name = self.autopilot_params, str(getattr(msg, "param_id", "")).split("\x00")[0]
             i = None
             if kind == "PARAM_REQUEST_READ":

@@ -140,3 +140,27 @@ def test_a_parameter_changed_after_the_check_is_caught_and_checked_again(
     assert drone.autopilot_params["FS_GCS_ENABLE"] == 0
     v = ocu.preflight.require(sysid)  # what a launch asks: this appearance's verdict
     assert v.state == "corrected"
+
+
+def test_an_autopilot_that_did_not_answer_is_asked_again_not_refused_for_good(
+    tmp_path: Path,
+) -> None:
+    settings = load_service(None, {"db_path": tmp_path / "m.sqlite", "mavlink": ["memory:air"]})
+    ocu = OcuService(settings, load_mission(EXAMPLE))
+    ocu.preflight.retry_s = 1.0
+    sky = MemoryAir(ocu.hub.endpoints[0])
+    pads = ocu.planbook.mission.plan.pads_geodetic()
+    for d, sysid in ocu.bindings.items():
+        sky.add(sysid, float(pads[d, 0]), float(pads[d, 1])).params_silent = True
+    ocu.start()
+    try:
+        sysid = ocu.bindings.sysid_of(0)
+        v = wait_for("no answer", lambda: _verdict(ocu, sysid, "unanswered"), 30.0)
+        assert v["note"] == "no parameter read was answered"
+        for d in sky.drones.values():
+            d.params_silent = False  # the link is back
+        v = wait_for("asked again", lambda: _verdict(ocu, sysid, "corrected"), 30.0)
+        assert {c["name"] for c in v["changed"]} == FACTORY_FAILS
+    finally:
+        ocu.stop()
+        sky.close()
