@@ -149,6 +149,8 @@ class Preflight:
         self._pool.submit(self._measure, plan, said)
 
     def _measure(self, plan: Plan, said: bool) -> None:
+        if self._plan is not plan:
+            return  # edited again before its turn: only the newest plan is measured
         try:
             report = descent_clearance(plan)
         except Exception:
@@ -212,8 +214,8 @@ class Preflight:
         with self._lock:
             v = self.verdicts.get(sysid)
             running = self._running.get(sysid)
-            if running is None and (v is None or v.state == "stale"):
-                running = self._start(sysid)
+            if running is None and (v is None or v.state == "stale" or v.unsure):
+                running = self._start(sysid)  # (unsure: a launch asks once more, now)
         if running is not None:
             v = running.result()
         assert v is not None
@@ -222,10 +224,11 @@ class Preflight:
         return v
 
     def pending(self, sysid: int) -> bool:
-        """No verdict of this appearance yet (a launch waits for it)."""
+        """No sure verdict of this appearance yet (a launch waits for it, while parameters
+        that went unanswered are asked again)."""
         with self._lock:
             v = self.verdicts.get(sysid)
-            return sysid in self._running or v is None or v.state == "stale"
+            return sysid in self._running or v is None or v.state == "stale" or v.unsure
 
     def recheck(self, sysid: int) -> None:
         with self._lock:
