@@ -66,6 +66,13 @@ def _children(pid: int) -> set[int]:
     return out
 
 
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")[:120].decode()
+    except OSError:
+        return "(ended)"
+
+
 def _alive(pids: set[int]) -> set[int]:
     alive = set()
     for p in pids:
@@ -91,7 +98,13 @@ def test_nothing_outlives_the_demo(tmp_path: Path, sig: signal.Signals) -> None:
         assert len(children) == 5, children  # sitl + one agent per drone
         proc.send_signal(sig)
         proc.communicate(timeout=60)
-        wait_for("every child of the demo to end", lambda: not _alive(children), 30)
+        # each child ends on its own SIGTERM (from the demo, or from the kernel on kill -9):
+        # five shutdowns at once on a loaded two-core machine; say who is left if one hangs
+        try:
+            wait_for("every child of the demo to end", lambda: not _alive(children), 60)
+        except AssertionError:
+            left = {p: _cmdline(p) for p in _alive(children)}
+            raise AssertionError(f"children outlived the demo: {left}") from None
     finally:
         if proc.poll() is None:
             proc.kill()
