@@ -28,13 +28,19 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
 FACTORY_FAILS = {"FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ACTION", "FENCE_ALT_MAX"}
 
 
-def _fly(tmp_path: Path, mission: MissionConfig) -> tuple[OcuService, MemoryAir]:
+def _fly(
+    tmp_path: Path, mission: MissionConfig, *, silent: bool = False, retry_s: float | None = None
+) -> tuple[OcuService, MemoryAir]:
+    """The service and its memory drones (``silent``: their autopilots answer no parameter
+    request yet)."""
     settings = load_service(None, {"db_path": tmp_path / "m.sqlite", "mavlink": ["memory:air"]})
     ocu = OcuService(settings, mission)
+    if retry_s is not None:
+        ocu.preflight.retry_s = retry_s
     sky = MemoryAir(ocu.hub.endpoints[0])
     pads = ocu.planbook.mission.plan.pads_geodetic()
     for d, sysid in ocu.bindings.items():
-        sky.add(sysid, float(pads[d, 0]), float(pads[d, 1]))
+        sky.add(sysid, float(pads[d, 0]), float(pads[d, 1])).params_silent = silent
     ocu.start()
     return ocu, sky
 
@@ -145,14 +151,7 @@ def test_a_parameter_changed_after_the_check_is_caught_and_checked_again(
 def test_an_autopilot_that_did_not_answer_is_asked_again_not_refused_for_good(
     tmp_path: Path,
 ) -> None:
-    settings = load_service(None, {"db_path": tmp_path / "m.sqlite", "mavlink": ["memory:air"]})
-    ocu = OcuService(settings, load_mission(EXAMPLE))
-    ocu.preflight.retry_s = 1.0
-    sky = MemoryAir(ocu.hub.endpoints[0])
-    pads = ocu.planbook.mission.plan.pads_geodetic()
-    for d, sysid in ocu.bindings.items():
-        sky.add(sysid, float(pads[d, 0]), float(pads[d, 1])).params_silent = True
-    ocu.start()
+    ocu, sky = _fly(tmp_path, load_mission(EXAMPLE), silent=True, retry_s=1.0)
     try:
         sysid = ocu.bindings.sysid_of(0)
         v = wait_for("no answer", lambda: _verdict(ocu, sysid, "unanswered"), 30.0)
