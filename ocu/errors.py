@@ -86,10 +86,18 @@ class CommandError(DroneError):
 class MissionPushError(DroneError):
     """A table push failed: names the system, component and item."""
 
-    def __init__(self, sysid: int, compid: int, item: int | None, reason: str) -> None:
-        where = f"item {item}" if item is not None else "the table"
+    def __init__(
+        self,
+        sysid: int,
+        compid: int,
+        item: int | None,
+        reason: str,
+        *,
+        what: str = "waypoint table",
+    ) -> None:
+        where = f"item {item}: " if item is not None else ""
         super().__init__(
-            f"pushing the waypoint table to system {sysid} component {compid}: {where}: {reason}"
+            f"pushing the {what} to system {sysid} component {compid}: {where}{reason}"
         )
         self.sysid, self.compid, self.item, self.reason = sysid, compid, item, reason
 

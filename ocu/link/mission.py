@@ -1,4 +1,4 @@
-"""Mission protocol client: push the waypoint table to a component, then verify it.
+"""Mission protocol client: push the waypoint table (or a fence) to a component, then verify it.
 
 MAVLink mission protocol (upload): MISSION_COUNT, the receiver asks for each item with
 MISSION_REQUEST_INT, we answer with MISSION_ITEM_INT, it ends with MISSION_ACK. Timeouts as
@@ -22,6 +22,9 @@ from ocu.link.hub import LinkHub
 TIMEOUT_S = 1.5
 ITEM_TIMEOUT_S = 0.25
 RETRIES = 5
+MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+FENCE = mavlink.MAV_MISSION_TYPE_FENCE
+WHAT = {MISSION: "waypoint table", FENCE: "fence", mavlink.MAV_MISSION_TYPE_RALLY: "rally points"}
 
 
 #: frames that mean the same thing: the ``_INT`` variant only says how lat/lon travel.
@@ -43,8 +46,9 @@ class Item:
     alt: float
     command: int = mavlink.MAV_CMD_NAV_WAYPOINT
     frame: int = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    param1: float = 0.0  #: e.g. a fence vertex's vertex count; a waypoint's hold time
 
-    def key(self) -> tuple[int, int, int, int, int, int]:
+    def key(self) -> tuple[int, int, int, int, int, int, float]:
         """What must survive the round trip exactly (lat/lon as 1e-7 degrees, alt as mm; the
         frame by its meaning, see :data:`SAME_FRAME`)."""
         return (
@@ -54,10 +58,11 @@ class Item:
             round(self.lat * 1e7),
             round(self.lon * 1e7),
             round(self.alt * 1000),
+            self.param1,
         )
 
 
-def _item_msg(hub: LinkHub, sysid: int, compid: int, it: Item) -> object:
+def _item_msg(hub: LinkHub, sysid: int, compid: int, it: Item, mission_type: int) -> object:
     return hub.encode(
         "mission_item_int",
         sysid,
@@ -67,14 +72,14 @@ def _item_msg(hub: LinkHub, sysid: int, compid: int, it: Item) -> object:
         it.command,
         0,
         1,
-        0,
+        it.param1,
         0,
         0,
         0,
         round(it.lat * 1e7),
         round(it.lon * 1e7),
         float(it.alt),
-        mavlink.MAV_MISSION_TYPE_MISSION,
+        mission_type,
     )
 
 
@@ -82,16 +87,19 @@ class _Upload:
     """The upload state machine. Requests are answered on the receiving thread the moment they
     arrive (no thread switch per item); the caller only watches the clock for retries."""
 
-    def __init__(self, hub: LinkHub, sysid: int, compid: int, items: list[Item]) -> None:
+    def __init__(
+        self, hub: LinkHub, sysid: int, compid: int, items: list[Item], mission_type: int
+    ) -> None:
         self.hub, self.sysid, self.compid, self.items = hub, sysid, compid, items
-        self.msgs = [_item_msg(hub, sysid, compid, it) for it in items]
+        self.mission_type = mission_type
+        self.msgs = [_item_msg(hub, sysid, compid, it, mission_type) for it in items]
         self.done = threading.Event()
         self.error: MissionPushError | None = None
         self.highest = -1
         self.activity = threading.Event()
 
     def on_message(self, msg: Message) -> None:
-        if getattr(msg, "mission_type", 0) != mavlink.MAV_MISSION_TYPE_MISSION:
+        if getattr(msg, "mission_type", 0) != self.mission_type:
             return
         if msg.get_type() == "MISSION_ACK":
             if msg.type == mavlink.MAV_MISSION_ACCEPTED:
@@ -101,13 +109,23 @@ class _Upload:
                 if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE:
                     return  # an out-of-order item: the transfer goes on
                 name = mavlink.enums["MAV_MISSION_RESULT"][msg.type].name
-                self.error = MissionPushError(self.sysid, self.compid, None, f"refused with {name}")
+                self.error = MissionPushError(
+                    self.sysid,
+                    self.compid,
+                    None,
+                    f"refused with {name}",
+                    what=WHAT[self.mission_type],
+                )
             self.done.set()
             return
         seq = int(msg.seq)
         if not 0 <= seq < len(self.items):
             self.error = MissionPushError(
-                self.sysid, self.compid, seq, "requested an item that does not exist"
+                self.sysid,
+                self.compid,
+                seq,
+                "requested an item that does not exist",
+                what=WHAT[self.mission_type],
             )
             self.done.set()
             return
@@ -116,9 +134,11 @@ class _Upload:
         self.activity.set()
 
 
-def upload(hub: LinkHub, sysid: int, compid: int, items: list[Item]) -> None:
+def upload(
+    hub: LinkHub, sysid: int, compid: int, items: list[Item], *, mission_type: int = MISSION
+) -> None:
     """Upload ``items`` (seq 0..N-1) to (sysid, compid); raises :class:`MissionPushError`."""
-    up = _Upload(hub, sysid, compid, items)
+    up = _Upload(hub, sysid, compid, items, mission_type)
     w = hub.waiter(
         sysid,
         compid,
@@ -128,9 +148,7 @@ def upload(hub: LinkHub, sysid: int, compid: int, items: list[Item]) -> None:
         callback=up.on_message,
     )
     try:
-        count = hub.encode(
-            "mission_count", sysid, compid, len(items), mavlink.MAV_MISSION_TYPE_MISSION
-        )
+        count = hub.encode("mission_count", sysid, compid, len(items), mission_type)
         hub.send(count, sysid)
         silent = 0
         while not up.done.wait(TIMEOUT_S if up.highest < 0 else ITEM_TIMEOUT_S):
@@ -141,7 +159,13 @@ def upload(hub: LinkHub, sysid: int, compid: int, items: list[Item]) -> None:
             silent += 1
             if silent > RETRIES:
                 item = None if up.highest < 0 else up.highest + 1
-                raise MissionPushError(sysid, compid, item, "no answer (timed out after retries)")
+                raise MissionPushError(
+                    sysid,
+                    compid,
+                    item,
+                    "no answer (timed out after retries)",
+                    what=WHAT[mission_type],
+                )
             if up.highest < 0:
                 hub.send(count, sysid)
             else:  # our item or its answer was lost: resend it (a lost final ACK comes again)
@@ -155,8 +179,9 @@ def upload(hub: LinkHub, sysid: int, compid: int, items: list[Item]) -> None:
 class _Download:
     """Read-back: each item received asks for the next one on the receiving thread."""
 
-    def __init__(self, hub: LinkHub, sysid: int, compid: int) -> None:
+    def __init__(self, hub: LinkHub, sysid: int, compid: int, mission_type: int) -> None:
         self.hub, self.sysid, self.compid = hub, sysid, compid
+        self.mission_type = mission_type
         self.count: int | None = None
         self.items: dict[int, Item] = {}
         self.done = threading.Event()
@@ -169,7 +194,7 @@ class _Download:
                 self.sysid,
                 self.compid,
                 seq,
-                mavlink.MAV_MISSION_TYPE_MISSION,
+                self.mission_type,
             ),
             self.sysid,
         )
@@ -179,7 +204,7 @@ class _Download:
         return next((s for s in range(self.count) if s not in self.items), None)
 
     def on_message(self, msg: Message) -> None:
-        if getattr(msg, "mission_type", 0) != mavlink.MAV_MISSION_TYPE_MISSION:
+        if getattr(msg, "mission_type", 0) != self.mission_type:
             return
         if msg.get_type() == "MISSION_COUNT":
             if self.count is None:
@@ -200,6 +225,7 @@ class _Download:
             alt=float(msg.z),
             command=int(msg.command),
             frame=int(msg.frame),
+            param1=float(msg.param1),
         )
         self.activity.set()
         nxt = (
@@ -211,14 +237,12 @@ class _Download:
             self.request(nxt)
 
 
-def download(hub: LinkHub, sysid: int, compid: int) -> list[Item]:
-    """Read the mission of (sysid, compid) back."""
-    dl = _Download(hub, sysid, compid)
+def download(hub: LinkHub, sysid: int, compid: int, *, mission_type: int = MISSION) -> list[Item]:
+    """Read the mission (or the plan of ``mission_type``) of (sysid, compid) back."""
+    dl = _Download(hub, sysid, compid, mission_type)
     w = hub.waiter(sysid, compid, "MISSION_COUNT", "MISSION_ITEM_INT", callback=dl.on_message)
     try:
-        req_list = hub.encode(
-            "mission_request_list", sysid, compid, mavlink.MAV_MISSION_TYPE_MISSION
-        )
+        req_list = hub.encode("mission_request_list", sysid, compid, mission_type)
         hub.send(req_list, sysid)
         silent = 0
         while not dl.done.wait(TIMEOUT_S if dl.count is None else ITEM_TIMEOUT_S):
@@ -229,7 +253,9 @@ def download(hub: LinkHub, sysid: int, compid: int) -> list[Item]:
             silent += 1
             if silent > RETRIES:
                 item = None if dl.count is None else dl.next_missing()
-                raise MissionPushError(sysid, compid, item, "not returned on read-back")
+                raise MissionPushError(
+                    sysid, compid, item, "not returned on read-back", what=WHAT[mission_type]
+                )
             if dl.count is None:
                 hub.send(req_list, sysid)
             else:
@@ -242,7 +268,7 @@ def download(hub: LinkHub, sysid: int, compid: int) -> list[Item]:
                 sysid,
                 compid,
                 mavlink.MAV_MISSION_ACCEPTED,
-                mavlink.MAV_MISSION_TYPE_MISSION,
+                mission_type,
             ),
             sysid,
         )
@@ -252,7 +278,13 @@ def download(hub: LinkHub, sysid: int, compid: int) -> list[Item]:
 
 
 def push_and_verify(
-    hub: LinkHub, sysid: int, compid: int, items: list[Item], *, home_replaced: bool = False
+    hub: LinkHub,
+    sysid: int,
+    compid: int,
+    items: list[Item],
+    *,
+    home_replaced: bool = False,
+    mission_type: int = MISSION,
 ) -> float:
     """Upload, read back, compare item by item. Returns the seconds it took.
 
@@ -260,17 +292,25 @@ def push_and_verify(
     seq 0, so seq 0 is not compared.
     """
     t0 = time.monotonic()
-    upload(hub, sysid, compid, items)
-    back = download(hub, sysid, compid)
+    upload(hub, sysid, compid, items, mission_type=mission_type)
+    back = download(hub, sysid, compid, mission_type=mission_type)
     if len(back) != len(items):
         raise MissionPushError(
-            sysid, compid, None, f"read back {len(back)} items instead of {len(items)}"
+            sysid,
+            compid,
+            None,
+            f"read back {len(back)} items instead of {len(items)}",
+            what=WHAT[mission_type],
         )
     for mine, theirs in zip(items, back, strict=True):
         if home_replaced and mine.seq == 0:
             continue
         if mine.key() != theirs.key():
             raise MissionPushError(
-                sysid, compid, mine.seq, f"read back differs: sent {mine}, got {theirs}"
+                sysid,
+                compid,
+                mine.seq,
+                f"read back differs: sent {mine}, got {theirs}",
+                what=WHAT[mission_type],
             )
     return time.monotonic() - t0
