@@ -88,6 +88,7 @@ class SwarmCore:
         self.streams = Streams(links, seed=opts.seed)
         self.stream_links: list[tuple[Vehicle, Channel]] = []  # by stream row
         self._uploads: set[Vehicle] = set()  # vehicles receiving a mission upload
+        self._fenced: set[Vehicle] = set()  # vehicles whose fence is on (FENCE_ENABLE 1)
         self.vehicles: list[Vehicle] = []
         self.by_sysid: dict[int, list[Vehicle]] = {}
         self.endpoints: list[Endpoint] = []
@@ -122,7 +123,7 @@ class SwarmCore:
         for i, cfg in enumerate(o.configs):
             v = Vehicle(
                 i, cfg, fleet=self.fleet, streams=self.streams, clock=self.clock,
-                speedup=o.speedup, on_mission_busy=self._mission_busy,
+                speedup=o.speedup, on_mission_busy=self._mission_busy, on_fence=self._fence_on,
             )  # fmt: skip
             self.vehicles.append(v)
             self.by_sysid.setdefault(v.sysid, []).append(v)
@@ -168,6 +169,12 @@ class SwarmCore:
         v.channels.append(ch)
         self.links[(v.i, name)] = ch
         return ch
+
+    def _fence_on(self, v: Vehicle, on: bool) -> None:
+        if on:
+            self._fenced.add(v)
+        else:
+            self._fenced.discard(v)
 
     def _mission_busy(self, v: Vehicle, busy: bool) -> None:
         if busy:
@@ -306,6 +313,12 @@ class SwarmCore:
                         v.send_stream(k, ch)
                     except Exception:
                         log.exception("vehicle %d: telemetry %d failed", v.sysid, k)
+        for v in list(self._fenced):
+            if v.alive:
+                try:
+                    v.fence.check(t)
+                except Exception:
+                    log.exception("vehicle %d: fence check failed", v.sysid)
         for v in list(self._uploads):
             try:
                 v.mission.poll()

@@ -280,7 +280,7 @@ class Flight:
             return "AHRS: waiting for home"
         if mode in NEEDS_POSITION and not self.position_ok:
             return "Need Position Estimate"  # a mandatory check, even with ARMING_CHECK 0
-        return None
+        return self.v.fence.prearm_failure()
 
     def _mode_refuses_arming(self) -> str | None:
         mode = self.mode
@@ -365,6 +365,8 @@ class Flight:
         if self.mode not in GUIDED_LIKE or not self.armed or not self.airborne:
             return False
         n, e, u = self.local_of(lat, lon, alt_amsl)
+        if not self.v.fence.allows(n, e):
+            return False  # ArduCopter: "destination outside fence", the target is dropped
         if int(self.v.params["GUID_OPTIONS"]) & GUID_WPNAV:
             self.fly_to_local(n, e, u)
         else:

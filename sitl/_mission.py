@@ -15,7 +15,8 @@ Follows the MAVLink mission protocol as ArduCopter 4.5.5 serves it (MissionItemP
   has set it), even when the count is 0; a request past the end gets MAV_MISSION_ERROR.
 - items read back as ArduPilot stores them (frames, parameters: :mod:`sitl._mission_items`).
 
-Mission, fence and rally plans are stored separately (fence and rally uploads are atomic).
+Mission, fence and rally plans are stored separately (fence and rally uploads are atomic; a
+fence is checked whole before it replaces the old one, :func:`sitl._fence.validate`).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sitl._fence import validate as validate_fence
 from sitl._link import Channel
 from sitl._mission_items import FENCE, MISSION, RALLY, MissionItem, item_from_message, stored_item
 
@@ -227,6 +229,12 @@ class MissionServer:
                     merged[it.seq] = it
                 else:
                     merged.append(it)
+            wrong = validate_fence(merged) if mt == FENCE else None
+            if wrong is not None:  # ArduCopter keeps the fence it had
+                self._say(WARNING, wrong)
+                self._say(WARNING, "Fence validation failed")
+                self._ack(ch, src, mt, mavlink.MAV_MISSION_ERROR)
+                return
             self._commit(mt, merged)
         self._complete(ch, src, mt)
 

@@ -68,7 +68,8 @@ class MissionItem:
         )  # fmt: skip
 
     def float_message(self, target: tuple[int, int], current: bool) -> mavlink.MAVLink_message:
-        scale = 1e-7 if self.frame in GLOBAL_FRAMES else 1.0
+        # ArduCopter 4.5.5 sends a fence point's degE7 unscaled in MISSION_ITEM's float x/y
+        scale = 1e-7 if self.frame in GLOBAL_FRAMES and self.mission_type != FENCE else 1.0
         return M.MAVLink_mission_item_message(
             target[0], target[1], self.seq, self.frame, self.command, int(current),
             self.autocontinue, self.param1, self.param2, self.param3, self.param4,
@@ -213,4 +214,23 @@ def stored_item(item: MissionItem, mission_type: int) -> tuple[int, MissionItem 
         return _stored_mission_item(item)
     allowed = FENCE_COMMANDS if mission_type == FENCE else RALLY_COMMANDS
     result = _check_fence_or_rally(item, allowed)
-    return result, (item if result == M.MAV_MISSION_ACCEPTED else None)
+    if result != M.MAV_MISSION_ACCEPTED:
+        return result, None
+    if mission_type == FENCE:
+        return result, _stored_fence_item(item)
+    return result, item
+
+
+def _stored_fence_item(item: MissionItem) -> MissionItem:
+    """A fence point as ArduCopter 4.5.5 reads it back: frame 0, autocontinue 0, no altitude;
+    a polygon vertex keeps its vertex count (uint8), a circle its radius, a return point only
+    its place."""
+    p1 = item.param1
+    if item.command in (5001, 5002):
+        p1 = _u8(p1)
+    elif item.command == 5000:
+        p1 = 0.0
+    return replace(
+        item, frame=M.MAV_FRAME_GLOBAL, autocontinue=0, z=0.0, param1=p1, param2=0.0,
+        param3=0.0, param4=0.0,
+    )  # fmt: skip

@@ -20,10 +20,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl._auto import MissionRunner
 from sitl._commands import Command, execute
 from sitl._config import VehicleConfig
+from sitl._fence import Fence
 from sitl._fleet import Fleet
 from sitl._flight import Flight, Mode
 from sitl._link import Channel
-from sitl._mission import MISSION, MissionItem, MissionServer
+from sitl._mission import FENCE, MISSION, MissionItem, MissionServer
 from sitl._params import Params, default_specs, param_name
 from sitl._router import Router
 from sitl._streams import Streams
@@ -56,6 +57,7 @@ class Vehicle:
         clock: Clock,
         speedup: float,
         on_mission_busy: Callable[[Vehicle, bool], None] | None = None,
+        on_fence: Callable[[Vehicle, bool], None] | None = None,
     ) -> None:
         self.i = i
         self.config = config
@@ -65,6 +67,8 @@ class Vehicle:
         self._clock = clock
         self.channels: list[Channel] = []
         self.router: Router[Channel] = Router(self.sysid, AUTOPILOT_COMPID)
+        self.fence = Fence(self)
+        self._on_fence = on_fence  #: told when FENCE_ENABLE turns the fence on or off
         self.params = Params(default_specs(), self._param_changed)
         self._init_params(config, speedup)
         self.flight = Flight(self)
@@ -260,6 +264,9 @@ class Vehicle:
     def _plan_changed(self, mission_type: int) -> None:
         if mission_type == MISSION:
             self.runner.mission_changed()
+        elif mission_type == FENCE:
+            self.fence.load(self.mission.items(FENCE))
+            self.statustext(M.MAV_SEVERITY_DEBUG, "Fence Indexed OK")
 
     def _param_changed(self, name: str, value: float) -> None:
         f, k, i = self.fleet, self.fleet.kin, self.i
@@ -297,6 +304,8 @@ class Vehicle:
             )
         elif name == "SIM_GPS_NOISE":
             k.gps_sigma[i] = value
+        elif name == "FENCE_ENABLE" and self._on_fence is not None:
+            self._on_fence(self, value == 1)
 
     # ------------------------------------------------------------------ life and death
     def schedule_reboot(self) -> None:

@@ -49,10 +49,16 @@ READ_BACK_FRAME = {6: 3, 5: 0, 11: 10}  # ArduPilot returns the frames it stores
 
 
 def _same(a: Any, b: Any) -> bool:
-    """``b`` (downloaded) is ``a`` (uploaded) as ArduPilot reads it back."""
-    fields = ("seq", "command", "param1", "param2", "x", "y", "z", "mission_type")
+    """``b`` (downloaded) is ``a`` (uploaded) as ArduPilot reads it back (a fence point: in
+    frame 0, without its altitude, as ArduCopter 4.5.5 returns it)."""
+    fields = ("seq", "command", "param1", "param2", "x", "y", "mission_type")
+    if a.mission_type == 1:
+        return bool(b.frame == 0 and b.z == 0 and all(getattr(a, f) == getattr(b, f)
+                                                       for f in fields))  # fmt: skip
     frame = READ_BACK_FRAME.get(a.frame, a.frame) if a.mission_type == 0 else a.frame
-    return bool(frame == b.frame and all(getattr(a, f) == getattr(b, f) for f in fields))
+    return bool(
+        frame == b.frame and a.z == b.z and all(getattr(a, f) == getattr(b, f) for f in fields)
+    )
 
 
 def test_upload_download_round_trip_with_home_at_seq0(sitl: SitlProcess) -> None:
