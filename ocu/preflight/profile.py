@@ -15,7 +15,10 @@ battery's capacity) and why. The failsafe choices, per failsafe:
 - battery critical (``BATT_FS_CRT_ACT`` 0 or 1), no position estimate (``FS_EKF_ACTION`` 1 or
   3), GPS lost while dead reckoning (``FS_DR_ENABLE`` 0 or 1): land where it is. No certified
   path can be held then; a landing goes down, never across.
-- fence breach (``FENCE_ACTION`` 0, 2 or 4): report, land or brake — never RTL.
+- fence breach (``FENCE_ACTION`` 2 or 4): land or brake where it is — never RTL. Each drone's
+  fence (``FENCE_ENABLE`` 1, ``FENCE_TYPE`` 5: ceiling and polygon, uploaded at each launch by
+  :mod:`ocu.preflight.fence`) lies the plan's requirement outside its cell's legs and pads, so
+  the drone is that clear of every leg of its cell where it stops.
 
 Parameter values are ArduPilot's: the value itself as a float (an INT8 of 1 is 1.0).
 """
@@ -28,6 +31,7 @@ from typing import Any
 
 from firmware_rules._autopilot import SETPOINT_HZ
 from ocu.config import MissionConfig
+from ocu.safety.fence import ceiling_m
 
 CM = 100.0  #: ArduPilot's speeds are in cm/s
 
@@ -81,8 +85,6 @@ SHOWN: tuple[tuple[str, str], ...] = (
     ("RTL_ALT_FINAL", "where an RTL ends (cm above home)"),
     ("LAND_SPEED", "the last stage of a landing (cm/s)"),
     ("WPNAV_ACCEL", "the horizontal acceleration the agent's reference keeps to (cm/s/s)"),
-    ("FENCE_ENABLE", "the autopilot's own fence"),
-    ("FENCE_TYPE", "fence kinds (bit 0: altitude, 1: circle, 2: polygon)"),
     ("BATT_LOW_VOLT", "low-battery voltage"),
     ("BATT_CRT_VOLT", "critical-battery voltage"),
 )
@@ -90,7 +92,8 @@ SHOWN: tuple[tuple[str, str], ...] = (
 
 def safe_profile(config: MissionConfig) -> list[Rule]:
     """The rules for ArduCopter 4.5 flying ``config``'s plan (judged ones first)."""
-    ceiling = max(config.ceiling_m, config.high_m + config.corridor_m)
+    ceiling = ceiling_m(config)
+    inside = config.separation_m + config.corridor_m  #: a corridor's edge to the fence
     rules = [
         Rule("FS_GCS_ENABLE", "the agent flies its certified cycle without the OCU; on a lost "
              "ground link ArduCopter would RTL, SmartRTL or land across other drones' legs",
@@ -107,8 +110,18 @@ def safe_profile(config: MissionConfig) -> list[Rule]:
              "where it is (2, AltHold, drifts with the wind)", allowed=(1, 3), fix=1),
         Rule("FS_DR_ENABLE", "GPS lost while dead reckoning: land where it is, never RTL (2-6; "
              "ArduCopter's default is 2)", allowed=(0, 1), fix=1),
-        Rule("FENCE_ACTION", "a fence breach must report, land or brake: 1, 3 and 5 start an "
-             "RTL or SmartRTL across other drones' legs", allowed=(0, 2, 4), fix=2),
+        Rule("FENCE_ENABLE", "the OCU gives each drone a fence around its cell and pads "
+             "(ocu.safety.fence): off, nothing stops a drone that leaves them",
+             allowed=(1,), fix=1),
+        Rule("FENCE_TYPE", "the altitude ceiling and the uploaded polygon (1 + 4); the circle "
+             "(2) is FENCE_RADIUS around home, which need not hold the cell", allowed=(5,),
+             fix=5),
+        Rule("FENCE_ACTION", "a drone outside its fence is the requirement clear of its cell's "
+             "legs: land (2) or brake (4) there; 1, 3 and 5 start an RTL or SmartRTL back across "
+             "the legs, 0 only reports", allowed=(2, 4), fix=2),
+        Rule("FENCE_MARGIN", f"ArduCopter's avoidance slows a drone this far inside the fence; "
+             f"the corridor's edge is {inside:g} m inside it, so more would bend a certified "
+             "path", at_most=inside, fix=min(2.0, inside)),
         Rule("FENCE_ALT_MAX", f"the high waypoints fly at {config.high_m:g} m with a "
              f"{config.corridor_m:g} m corridor: a lower altitude fence would fire on a "
              "certified leg", at_least=config.high_m + config.corridor_m, fix=ceiling),

@@ -27,6 +27,7 @@ from firmware_rules import LAUNCH
 from ocu.bus import PlanChanged
 from ocu.errors import AgentSilent, OcuError
 from ocu.preflight.check import Preflight
+from ocu.preflight.fence import Fences
 from ocu.service.access import AccessLegs
 from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
@@ -56,7 +57,7 @@ class LaunchQueue:
         drones: Drones, agents: AgentLink, site: LaunchSite, pool: Executor,
         time_scale: float = 1.0, clock: Callable[[], float] = time.time,
         launch_hold: Callable[[], str | None] = lambda: None,
-        preflight: Preflight | None = None,
+        preflight: Preflight | None = None, fences: Fences | None = None,
     ) -> None:  # fmt: skip
         self.db, self.events, self.planbook, self.bindings = db, events, planbook, bindings
         self.drones, self.agents, self.site, self._pool = drones, agents, site, pool
@@ -66,6 +67,7 @@ class LaunchQueue:
         #: every launch needs its airframe's preflight verdict (None only in the schedule's
         #: own unit tests, which launch nothing; the service always gives one)
         self.preflight = preflight
+        self.fences = fences  #: each launch first gives the airframe its drone's fence
         self.lock = threading.RLock()
         self.pending: dict[int, Scheduled] = {}
         self.launching: set[int] = set()  #: sent to the pool, not yet off the ground
@@ -220,9 +222,12 @@ class LaunchQueue:
             if self.drones.in_flight(drone):
                 self.db.finish_command(s.row, "cancelled", "already in flight")
                 return
+            sysid = self.bindings.sysid_of(drone)
             if self.preflight is not None:  # refused: raises, saying every difference
-                self.preflight.require(self.bindings.sysid_of(drone))
-            self.site.check(drone, self.bindings.sysid_of(drone))
+                self.preflight.require(sysid)
+            if self.fences is not None:  # not read back exactly: raises, saying which point
+                self.fences.upload(sysid, drone)
+            self.site.check(drone, sysid)
             self.agents.prepare(drone)
             with self.lock:  # a STOP during the preparation wins
                 if self.stopping or self._generation.get(drone, 0) != generation:

@@ -34,6 +34,7 @@ from ocu.link.address import unreachable
 from ocu.link.hub import LinkHub
 from ocu.link.signing import Signing
 from ocu.preflight.check import Preflight
+from ocu.preflight.fence import Fences
 from ocu.preflight.profile import safe_profile
 from ocu.safety.envelope import load_envelope
 from ocu.service.agents import AgentLink
@@ -101,11 +102,12 @@ class OcuService:
             rules=safe_profile(plan.config), mode=plan.config.preflight, plan=plan,
         )  # fmt: skip
         self.hub.add_listener(self.preflight.on_message)
+        self.fences = Fences(hub=self.hub, plan=plan)
         self.queue = LaunchQueue(
             db=self.db, events=self.events, planbook=self.planbook, bindings=self.bindings,
             drones=self.drones, agents=self.agents, site=self.site, pool=self._prep_pool,
             time_scale=settings.time_scale, launch_hold=lambda: self.wind.held(),
-            preflight=self.preflight,
+            preflight=self.preflight, fences=self.fences,
         )  # fmt: skip
         recharger: Recharger = Recharger()
         if settings.recharger and settings.recharger.startswith("sitl:"):
@@ -156,6 +158,7 @@ class OcuService:
         on(PlanChanged, self.wind.on_plan)
         on(PlanChanged, self.visits.on_plan)
         on(PlanChanged, self.preflight.on_plan)
+        on(PlanChanged, self.fences.on_plan)
         on(PlanChanged, lambda _: self.snapshot.refresh())  # last: no read sees the old plan
         on(Rebound, lambda _: self.snapshot.refresh())  # nor the old binding
 

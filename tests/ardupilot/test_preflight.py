@@ -36,7 +36,9 @@ EXAMPLE = REPO / "configs" / "example.toml"
 LAT0, LON0 = 47.3977, 8.5456
 #: what factory ArduCopter 4.5.5 fails: RTL on RC loss, RTL while dead reckoning, RTL on a
 #: fence breach, an altitude fence at 100 m under the example plan's 110 m legs
-FACTORY_FAILS = {"FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ACTION", "FENCE_ALT_MAX"}
+FACTORY_FAILS = {
+    "FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION", "FENCE_ALT_MAX",
+}  # fmt: skip
 
 
 @dataclass
@@ -108,8 +110,8 @@ def test_refuse_then_correct_then_a_change_behind_the_ocus_back(
     v = correct.require(1)
     assert v.state == "corrected" and {c["name"] for c in v.changed} == FACTORY_FAILS
     back = {n: val for n, (val, _) in read_params(hub, 1, sorted(FACTORY_FAILS)).items()}
-    assert back == {"FS_THR_ENABLE": 0, "FS_DR_ENABLE": 1, "FENCE_ACTION": 2,
-                    "FENCE_ALT_MAX": 120}  # fmt: skip
+    assert back == {"FS_THR_ENABLE": 0, "FS_DR_ENABLE": 1, "FENCE_ENABLE": 1, "FENCE_TYPE": 5,
+                    "FENCE_ACTION": 2, "FENCE_ALT_MAX": 120}  # fmt: skip
     assert _preflight(ground, "refuse").require(1).state == "passed"  # a fresh check agrees
 
     # another ground station sets an RTL failsafe: the autopilot tells every link

@@ -42,7 +42,10 @@ def test_factory_arducopter_fails_on_its_rtl_failsafes_and_low_fence() -> None:
         r.name for r in safe_profile(BASE)
         if r.judged and (r.name not in factory or not r.holds(factory[r.name]))
     }  # fmt: skip
-    assert failing == {"FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ACTION", "FENCE_ALT_MAX"}
+    assert failing == {
+        "FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION",
+        "FENCE_ALT_MAX",
+    }  # fmt: skip
 
 
 @given(st.sampled_from([1, 2, 3, 4, 5, 6]))

@@ -1,8 +1,9 @@
 """Drones on an in-memory link (``memory:`` endpoint): no socket, no process.
 
-Each :class:`MemoryDrone` is an autopilot (compid 1: HEARTBEAT, a 3-D fix, its position, and
-the stand-in's parameter table, ArduCopter's failsafe defaults included, answering
-PARAM_REQUEST_READ and PARAM_SET as ArduCopter does) and
+Each :class:`MemoryDrone` is an autopilot (compid 1: HEARTBEAT, a 3-D fix, its position, the
+stand-in's parameter table, ArduCopter's failsafe defaults included, answering
+PARAM_REQUEST_READ and PARAM_SET as ArduCopter does, and the stand-in's mission server, so it
+takes and reads back a fence as ArduCopter does) and
 an onboard agent (compid 191) built from the agent's real mission server
 (``firmware_rules._mission_server``): it takes parameters (echoing PARAM_VALUE), answers
 commands with COMMAND_ACK (the result chosen per command) and serves the waypoint table. The
@@ -22,6 +23,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from firmware_rules import AgentState, Table
 from firmware_rules._mission_server import MissionServer
 from ocu.link.endpoint import Endpoint
+from sitl._mission import FENCE
+from sitl._mission import MissionServer as AutopilotMissions
+from sitl._mission_items import MissionItem
 from sitl._params import Params, default_specs
 
 M = mavlink
@@ -60,6 +64,11 @@ class MemoryDrone:
             send=self._send, on_table=self._on_table, check_table=lambda t: None,
             may_clear=lambda: self.state.on_ground, notify=lambda sev, text: None,
         )  # fmt: skip
+        self.missions = AutopilotMissions(
+            reply=lambda msg, _ch: self._send(msg, autopilot=True), clock=time.monotonic,
+            home_item=lambda: MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT),
+            current_seq=lambda: 0, on_change=lambda _mt: None, running=lambda: False,
+        )  # fmt: skip
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"memory drone {self.sysid}")
 
@@ -70,6 +79,10 @@ class MemoryDrone:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
+
+    def fence(self) -> list[MissionItem]:
+        """The fence its autopilot holds."""
+        return self.missions.items(FENCE)
 
     def _on_table(self, table: Table | None) -> None:
         self.table = table
@@ -115,6 +128,9 @@ class MemoryDrone:
                 return
             p, name = self.autopilot_params, str(getattr(msg, "param_id", "")).split("\x00")[0]
             i = None
+            if kind.startswith("MISSION_"):
+                self.missions.handle(msg, None)
+                return
             if kind == "PARAM_REQUEST_READ":
                 i = p.lookup(name, msg.param_index)
             elif kind == "PARAM_SET":

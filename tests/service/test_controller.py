@@ -35,8 +35,10 @@ def _service(db: Path) -> OcuService:
 def _agents_heard(ocu: OcuService, *sysids: int, fix: bool = True) -> None:
     """Airframes whose autopilot and agent were just heard (as the fleet records them), each
     standing on the pad of the drone it is bound to with a 3-D fix (``fix``), its preflight
-    passed (no autopilot answers parameter reads here; tests/service/test_preflight.py and
-    tests/ardupilot/test_preflight.py fly the check itself)."""
+    passed and no fence to upload (no autopilot answers parameter reads or the fence protocol
+    here; tests/service/test_preflight.py, tests/service/test_fence_upload.py and
+    tests/ardupilot/test_preflight.py and test_fence.py fly both)."""
+    ocu.queue.fences = None
     now = time.time()
     pads = ocu.planbook.mission.plan.pads_geodetic()
     for s in sysids:

@@ -4,8 +4,9 @@ a change made behind the OCU's back is caught before the next launch.
 
 The drones' autopilots hold the stand-in's parameter table with ArduCopter 4.5.5's defaults,
 so they fail the profile as a factory ArduCopter does: RTL on RC loss (FS_THR_ENABLE 1), RTL
-while dead reckoning (FS_DR_ENABLE 2), RTL on a fence breach (FENCE_ACTION 1), an altitude
-fence at 100 m under the plan's 110 m legs.
+while dead reckoning (FS_DR_ENABLE 2), the fence off (FENCE_ENABLE 0) with its circle on
+(FENCE_TYPE 7), RTL on a fence breach (FENCE_ACTION 1), an altitude fence at 100 m under the
+plan's 110 m legs.
 """
 
 from __future__ import annotations
@@ -25,7 +26,9 @@ from tests.service.memory_agent import MemoryAir, MemoryDrone
 from tests.service.ocu_process import wait_for
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
-FACTORY_FAILS = {"FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ACTION", "FENCE_ALT_MAX"}
+FACTORY_FAILS = {
+    "FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION", "FENCE_ALT_MAX",
+}  # fmt: skip
 
 
 def _fly(

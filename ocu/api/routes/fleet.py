@@ -11,6 +11,7 @@ from fastapi.responses import JSONResponse, Response
 
 from ocu.api.deps import Ocu, Token
 from ocu.api.documents import send
+from ocu.errors import NotInPlan
 
 router = APIRouter(prefix="/api", tags=["fleet"])
 
@@ -31,8 +32,24 @@ async def coverage(ocu: Ocu, request: Request) -> Response:
 @router.get("/preflight")
 def preflight(ocu: Ocu) -> dict[str, Any]:
     """The safe profile (each parameter's rule and why), the mode (``correct`` or
-    ``refuse``) and every airframe's preflight verdict."""
-    return ocu.preflight.json()
+    ``refuse``) and every airframe's preflight verdict, and the fence each airframe was
+    last given (the fences themselves: ``/api/fence``)."""
+    out = ocu.preflight.json()
+    out["fence"] = {"margin_m": ocu.planbook.mission.plan.requirement_m,
+                    "airframes": ocu.fences.json(drones=[])["airframes"]}  # fmt: skip
+    return out
+
+
+@router.get("/fence")
+def fence(ocu: Ocu, drone: int | None = None) -> dict[str, Any]:
+    """Each drone's fence (or one drone's): its points, ceiling, how far inside it the
+    drone's legs are (``inner_m``) and how far a landing on its edge is from any other drone's
+    leg (``breach_m``, safe when it keeps the plan's requirement); and what each airframe was
+    last given."""
+    plan = ocu.planbook.mission.plan
+    if drone is not None and not 0 <= drone < plan.drones:
+        raise NotInPlan(f"drone {drone} is not in this plan (0..{plan.drones - 1})")
+    return ocu.fences.json(drones=None if drone is None else [drone])
 
 
 @router.post("/preflight/{sysid}", status_code=202, dependencies=[Token])
