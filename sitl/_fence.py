@@ -44,8 +44,34 @@ CIRCLE_INCLUSION = M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
 CIRCLE_EXCLUSION = M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
 
 
-def validate(items: list[MissionItem]) -> str | None:
-    """ArduCopter's check of a whole fence plan: None, or what it says is wrong."""
+STORAGE_BYTES = 560  #: fitted: one polygon of 69 points fits ArduCopter SITL's, of 70 not
+
+
+def _stored_bytes(items: list[MissionItem]) -> int:
+    """The size of a fence in AC_PolyFence_loader's storage (a header, each polygon's type and
+    count then 8 bytes a point, a circle 13, a return point 9, an end marker)."""
+    size, i = 5, 0
+    while i < len(items):
+        it = items[i]
+        if it.command in (POLY_INCLUSION, POLY_EXCLUSION):
+            count = max(int(it.param1), 1)
+            size += 2 + 8 * count
+            i += count
+            continue
+        size += 13 if it.command in (CIRCLE_INCLUSION, CIRCLE_EXCLUSION) else 9
+        i += 1
+    return size
+
+
+def validate(items: list[MissionItem]) -> list[str]:
+    """ArduCopter's check of a whole fence plan: what it says is wrong (nothing: accepted)."""
+    if _stored_bytes(items) > STORAGE_BYTES:
+        return ["Fence exceeds storage size"]
+    wrong = _shape_error(items)
+    return [] if wrong is None else [wrong, "Fence validation failed"]
+
+
+def _shape_error(items: list[MissionItem]) -> str | None:
     i = 0
     while i < len(items):
         it = items[i]

@@ -37,7 +37,7 @@ log = logging.getLogger("sitl.mission")
 
 __all__ = ["FENCE", "MISSION", "RALLY", "MissionItem", "MissionServer", "plan_id"]
 
-MAX_ITEMS = {MISSION: 650, FENCE: 200, RALLY: 50}  # ArduCopter SITL: "Only 650 items ..."
+MAX_ITEMS = {MISSION: 650, FENCE: 70, RALLY: 50}  # ArduCopter SITL: "Only 650 items ..."
 REQUEST_RETRY_S = 1.0
 UPLOAD_TIMEOUT_S = 8.0
 INFO = mavlink.MAV_SEVERITY_INFO
@@ -229,10 +229,10 @@ class MissionServer:
                     merged[it.seq] = it
                 else:
                     merged.append(it)
-            wrong = validate_fence(merged) if mt == FENCE else None
-            if wrong is not None:  # ArduCopter keeps the fence it had
-                self._say(WARNING, wrong)
-                self._say(WARNING, "Fence validation failed")
+            wrong = validate_fence(merged) if mt == FENCE else []
+            if wrong:  # ArduCopter keeps the fence it had
+                for text in wrong:
+                    self._say(WARNING, text)
                 self._ack(ch, src, mt, mavlink.MAV_MISSION_ERROR)
                 return
             self._commit(mt, merged)
