@@ -12,9 +12,11 @@ hull of those points, where ``margin`` is the plan's requirement (separation + 2
   breach action, landing where it is (:mod:`ocu.preflight.profile`: ``FENCE_ACTION`` 2), comes
   down clear of every drone of the cell flying its corridor.
 
-The polygon is the intersection of ``SIDES`` half-planes, each tangent to the hull grown by the
-margin, so it contains that grown hull whatever the cell's shape and has few vertices (an
-autopilot stores a few dozen). Both figures are measured on the polygon actually built, not
+The polygon is the intersection of half-planes, each tangent to the hull grown by the margin, so
+it contains that grown hull whatever the cell's shape and has few vertices (ArduCopter stores
+69): one along each of the hull's longest edges (so a long straight side is not cut across) and
+``SIDES`` evenly turned ones around its corners. How much wider than the grown hull it is
+(``wide_m``) is measured too. Both figures are measured on the polygon actually built, not
 assumed: ``inner_m``, the least plan-view distance from the drone's own legs and pad to the
 fence's edge; ``breach_m``, the least distance from a landing just outside the fence (a
 vertical from the ceiling to the ground anywhere on its edge) to any *other* drone's leg. Legs
@@ -37,8 +39,8 @@ from ocu.errors import PlanError
 from ocu.planning.plan import Plan
 
 FloatArr = np.ndarray[Any, np.dtype[np.float64]]
-SIDES = 32  #: half-planes: the fence is at most (R + margin)(1/cos(pi/SIDES) - 1) too wide
-MAX_VERTICES = 70  #: ArduCopter 4.5 SITL stores this many fence points (more is refused)
+SIDES = 32  #: evenly turned half-planes (the rounded corners of the grown hull)
+MAX_VERTICES = 69  #: ArduCopter 4.5.5 SITL stores one polygon of 69 points, not of 70
 
 
 @dataclass(frozen=True)
@@ -46,10 +48,11 @@ class Fence:
     """One drone's inclusion fence and its measured figures."""
 
     drone: int
-    ring: FloatArr  #: (SIDES, 2) ENU vertices, counter-clockwise, not closed
-    latlon: FloatArr  #: (SIDES, 2) the same in degrees
+    ring: FloatArr  #: (m, 2) ENU vertices, counter-clockwise, not closed (m <= MAX_VERTICES)
+    latlon: FloatArr  #: (m, 2) the same in degrees
     ceiling_m: float  #: the altitude fence above home (FENCE_ALT_MAX)
     margin_m: float  #: the distance asked for between the hull and the fence
+    wide_m: float  #: how far the fence's farthest point is outside the grown hull
     inner_m: float  #: least plan-view distance from the drone's own legs and pad to the edge
     breach_m: float  #: least distance from a landing on the edge to another drone's leg
     breach_leg: int | None  #: the leg of that distance (index in plan.legs)
@@ -63,6 +66,7 @@ class Fence:
         return {
             "drone": self.drone, "vertices": [[float(a), float(b)] for a, b in self.latlon],
             "ceiling_m": self.ceiling_m, "margin_m": self.margin_m,
+            "wide_m": round(self.wide_m, 3),
             "inner_m": round(self.inner_m, 3), "breach_m": round(self.breach_m, 3),
             "breach_near": near, "breach_safe": self.breach_safe(plan),
         }  # fmt: skip
@@ -84,9 +88,21 @@ def ceiling_m(config: MissionConfig) -> float:
 
 
 def _tangent_polygon(points: FloatArr, margin: float, sides: int) -> FloatArr:
-    """The polygon of ``sides`` half-planes ``x . u_i <= max_p(p . u_i) + margin``."""
-    theta = (np.arange(sides) + 0.5) * (2.0 * math.pi / sides)
-    u = np.column_stack([np.cos(theta), np.sin(theta)])
+    """The polygon of half-planes ``x . u_i <= max_p(p . u_i) + margin``: ``sides`` evenly
+    turned directions and the outward normals of the hull's longest edges, at most
+    MAX_VERTICES in all."""
+    theta = list((np.arange(sides) + 0.5) * (2.0 * math.pi / sides))
+    hull = shapely.MultiPoint(points).convex_hull
+    if isinstance(hull, shapely.Polygon):
+        ring = np.asarray(shapely.geometry.polygon.orient(hull, 1.0).exterior.coords)[:-1]
+        edge = np.roll(ring, -1, axis=0) - ring
+        longest = np.argsort(-np.hypot(edge[:, 0], edge[:, 1]))[: MAX_VERTICES - sides]
+        # counter-clockwise ring: the outward normal of an edge points to its right
+        theta += [math.atan2(-edge[i, 0], edge[i, 1]) % (2.0 * math.pi) for i in longest]
+    angles = np.sort(np.asarray(theta) % (2.0 * math.pi))
+    apart = np.diff(angles, append=angles[0] + 2.0 * math.pi) > 1e-6
+    angles = angles[apart]  # (an edge's normal on an even direction: one line, not two)
+    u = np.column_stack([np.cos(angles), np.sin(angles)])
     h = (points @ u.T).max(axis=0) + margin
     # vertex i: where the lines of half-planes i and i + 1 meet
     u2, h2 = np.roll(u, -1, axis=0), np.roll(h, -1)
@@ -122,6 +138,8 @@ def fence_for(plan: Plan, drone: int, *, margin_m: float | None = None) -> Fence
     ring = _tangent_polygon(points, margin, SIDES)
     poly = shapely.Polygon(ring)
     edge = poly.exterior
+    grown = shapely.MultiPoint(points).convex_hull.buffer(margin, quad_segs=32)
+    wide = float(np.max(shapely.distance(grown, shapely.points(ring))))
     legs = plan.legs
     tracks = _tracks(plan)
     mine = np.flatnonzero(legs.owner == drone)  # what this drone flies: its cycle and access
@@ -141,6 +159,6 @@ def fence_for(plan: Plan, drone: int, *, margin_m: float | None = None) -> Fence
     latlon = plan.frame.to_geodetic(np.column_stack([ring, np.zeros(len(ring))]))[:, :2]
     return Fence(
         drone=drone, ring=ring, latlon=np.asarray(latlon, dtype=np.float64),
-        ceiling_m=ceiling_m(plan.config), margin_m=margin, inner_m=inner, breach_m=breach,
-        breach_leg=leg,
+        ceiling_m=ceiling_m(plan.config), margin_m=margin, wide_m=wide, inner_m=inner,
+        breach_m=breach, breach_leg=leg,
     )  # fmt: skip

@@ -6,11 +6,8 @@ afterwards (the autopilot tells every link) makes the verdict stale.
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,9 +15,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ocu import ardupilot
 from ocu.config import load_mission
-from ocu.demo import free_udp_ports
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 from ocu.planning.plan import build_plan
@@ -28,8 +23,7 @@ from ocu.preflight.check import Preflight
 from ocu.preflight.params import read_params
 from ocu.preflight.profile import safe_profile
 from ocu.service.events import EventLog
-from ocu.store import Database
-from tests.ardupilot.conftest import arducopters
+from tests.ardupilot.conftest import Autopilot, ground_station, one_autopilot
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "configs" / "example.toml"
@@ -41,47 +35,16 @@ FACTORY_FAILS = {
 }  # fmt: skip
 
 
-@dataclass
-class Autopilot:
-    url: str  #: the OCU's link to it
-    other: str  #: another ground station's link (pymavlink)
-
-
 @pytest.fixture(params=["arducopter", "stand-in"])
 def autopilot(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Autopilot]:
-    if request.param == "arducopter":
-        with arducopters([(LAT0, LON0)], tmp_path) as (inst,):
-            yield Autopilot(inst.url(0), f"tcp:127.0.0.1:{ardupilot.port(inst.index, 2)}")
-        return
-    ocu_port, base = free_udp_ports(2)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sitl", "--vehicles", "1", "--home", f"{LAT0},{LON0}",
-         "--base-port", str(base), "--out", f"127.0.0.1:{ocu_port}"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    try:
-        yield Autopilot(f"udpin:127.0.0.1:{ocu_port}", f"udpout:127.0.0.1:{base}")
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+    with one_autopilot(request.param, (LAT0, LON0), tmp_path) as ap:
+        yield ap
 
 
 @pytest.fixture
 def ground(autopilot: Autopilot, tmp_path: Path) -> Iterator[tuple[LinkHub, Fleet, EventLog]]:
-    hub = LinkHub([autopilot.url], sysid=255)
-    fleet = Fleet(lost_after_s=30.0)
-    hub.add_listener(fleet.handle)
-    db = Database(tmp_path / "pf.sqlite")
-    hub.start()
-    try:
-        deadline = time.monotonic() + 60
-        while fleet.get(1) is None or fleet.get(1).autopilot is None:
-            assert time.monotonic() < deadline, "no HEARTBEAT from the autopilot"
-            time.sleep(0.1)
-        yield hub, fleet, EventLog(db)
-    finally:
-        hub.close()
-        db.close()
+    with ground_station(autopilot, tmp_path / "pf.sqlite") as g:
+        yield g
 
 
 def _preflight(ground: tuple[LinkHub, Fleet, EventLog], mode: Any) -> Preflight:

@@ -43,3 +43,18 @@ def test_a_recheck_needs_the_token_and_a_heard_airframe(ocu: OcuProcess) -> None
     assert httpx.post(f"{ocu.url}/api/preflight/7").status_code == 401
     r = httpx.post(f"{ocu.url}/api/preflight/7", headers=ocu.auth())
     assert r.status_code == 404 and "has not been heard" in r.json()["detail"]
+
+
+def test_every_drones_fence_is_served_with_its_measured_clearances(ocu: OcuProcess) -> None:
+    doc = httpx.get(f"{ocu.url}/api/fence").json()
+    requirement = doc["margin_m"]
+    assert requirement == 9.0 and len(doc["drones"]) == 4 and doc["airframes"] == {}
+    for f in doc["drones"]:
+        # the legs and pad inside by the margin, a landing on the edge clear of the cell
+        assert f["inner_m"] >= requirement - 1e-3 and f["breach_safe"] is True
+        assert 3 <= len(f["vertices"]) <= 70 and f["ceiling_m"] == 120.0
+    one = httpx.get(f"{ocu.url}/api/fence", params={"drone": 2}).json()
+    assert [f["drone"] for f in one["drones"]] == [2] and one["drones"][0] == doc["drones"][2]
+    r = httpx.get(f"{ocu.url}/api/fence", params={"drone": 4})
+    assert r.status_code == 404 and "drone 4 is not in this plan" in r.json()["detail"]
+    assert httpx.get(f"{ocu.url}/api/preflight").json()["fence"]["margin_m"] == requirement

@@ -18,6 +18,8 @@ from ocu.config import load_mission
 from ocu.errors import ConfigError
 from ocu.link.endpoint import Endpoint
 from ocu.planning.waypoint_table import agent_parameters, waypoint_table
+from ocu.preflight.fence import fence_items
+from ocu.safety.fence import fence_for
 from ocu.service.ocu import OcuService
 from ocu.settings import load_service
 from tests.service.memory_agent import MemoryAir
@@ -56,11 +58,16 @@ def test_a_launch_gives_the_agent_its_identity_and_table_then_starts_it(
     plan = ocu.planbook.mission.plan
     assert drone.params == {k: float(v) for k, v in agent_parameters(plan, 2).items()}
     assert drone.table is not None and drone.table.crc == waypoint_table(plan).crc
+    # its autopilot holds drone 2's fence, as the OCU built it, read back point by point
+    want = [(round(i.lat * 1e7), round(i.lon * 1e7), i.param1)
+            for i in fence_items(fence_for(plan, 2))]  # fmt: skip
+    assert [(f.x, f.y, f.param1) for f in drone.fence()] == want
+    assert ocu.fences.uploaded[ocu.bindings.sysid_of(2)]["drone"] == 2
     wait_for("the drone in flight", lambda: ocu.drones.in_flight(2), 10.0)
     (row,) = [c for c in ocu.db.commands(kind="launch_scheduled") if c.drone == 2]
     assert row.status == "accepted"
     others = [d for s, d in sky.drones.items() if s != ocu.bindings.sysid_of(2)]
-    assert all(not d.commands and d.table is None for d in others)  # nothing reached them
+    assert all(not d.commands and d.table is None and not d.fence() for d in others)
 
 
 def test_a_refused_land_now_is_reported_failed(air: tuple[OcuService, MemoryAir]) -> None:
