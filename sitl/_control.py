@@ -107,6 +107,7 @@ class Controls:
         if v.flight.armed or v.flight.airborne:
             raise ControlError(f"vehicle {v.sysid} must be disarmed on the ground to recharge")
         v.fleet.batt.recharge(v.i)
+        v.failsafes.reset_battery()
 
     def place(self, v: Vehicle, lat: object, lon: object) -> None:
         if v.flight.armed or v.flight.airborne:

@@ -24,11 +24,13 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl._clock import SimClock
 from sitl._config import VehicleConfig
 from sitl._errors import ConfigError, SitlError
+from sitl._failsafe import CHECK_HZ as FAILSAFE_HZ
 from sitl._fleet import Fleet
 from sitl._link import Addr, Channel, Endpoint, split_frames
 from sitl._record import Recorder
@@ -89,6 +91,7 @@ class SwarmCore:
         self.stream_links: list[tuple[Vehicle, Channel]] = []  # by stream row
         self._uploads: set[Vehicle] = set()  # vehicles receiving a mission upload
         self._fenced: set[Vehicle] = set()  # vehicles whose fence is on (FENCE_ENABLE 1)
+        self._failsafe_at = 0.0
         self.vehicles: list[Vehicle] = []
         self.by_sysid: dict[int, list[Vehicle]] = {}
         self.endpoints: list[Endpoint] = []
@@ -313,6 +316,14 @@ class SwarmCore:
                         v.send_stream(k, ch)
                     except Exception:
                         log.exception("vehicle %d: telemetry %d failed", v.sysid, k)
+        if t >= self._failsafe_at:  # the failsafes of every armed vehicle
+            self._failsafe_at = t + 1.0 / FAILSAFE_HZ
+            f = self.fleet
+            for i in np.flatnonzero(f.armed & f.alive).tolist():
+                try:
+                    vs[i].failsafes.check(t)
+                except Exception:
+                    log.exception("vehicle %d: failsafe check failed", vs[i].sysid)
         for v in list(self._fenced):
             if v.alive:
                 try:

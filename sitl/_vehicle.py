@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl._auto import MissionRunner
 from sitl._commands import Command, execute
 from sitl._config import VehicleConfig
+from sitl._failsafe import Failsafes
 from sitl._fence import Fence
 from sitl._fleet import Fleet
 from sitl._flight import Flight, Mode
@@ -68,6 +69,7 @@ class Vehicle:
         self.channels: list[Channel] = []
         self.router: Router[Channel] = Router(self.sysid, AUTOPILOT_COMPID)
         self.fence = Fence(self)
+        self.failsafes = Failsafes(self)
         self._on_fence = on_fence  #: told when FENCE_ENABLE turns the fence on or off
         self.params = Params(default_specs(), self._param_changed)
         self._init_params(config, speedup)
@@ -158,7 +160,10 @@ class Vehicle:
             self.forwarded += 1
         if not decision.local:
             return
-        handler = _HANDLERS.get(msg.get_type())
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.failsafes.heard(msg.get_srcSystem(), self.now)
+        handler = _HANDLERS.get(kind)
         if handler is not None:
             handler(self, msg, ch)
         elif self.mission.handle(msg, ch):
@@ -331,6 +336,7 @@ class Vehicle:
         self.flight = Flight(self)
         self.flight.mode = Mode.STABILIZE
         self.runner = MissionRunner(self)
+        self.failsafes = Failsafes(self)
         for ch in self.channels:
             self.streams.reset(ch.stream_row, self.now)
             ch.mav.seq = 0
