@@ -10,16 +10,12 @@ refuses a destination outside, and its avoidance stops a velocity short of the e
 
 from __future__ import annotations
 
-import contextlib
-import math
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import pytest
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.config import load_mission
@@ -33,12 +29,12 @@ from ocu.preflight.fence import Fences, fence_items
 from ocu.preflight.profile import safe_profile
 from ocu.service.events import EventLog
 from tests.ardupilot.conftest import Autopilot, ground_station, one_autopilot
+from tests.ardupilot.gcs import Gcs
 
 REPO = Path(__file__).resolve().parents[2]
 PLAN: Plan = build_plan(load_mission(REPO / "configs" / "example.toml"))
 DRONE = 0
 PAD = (float(PLAN.pads_geodetic()[DRONE, 0]), float(PLAN.pads_geodetic()[DRONE, 1]))
-LAND = 9
 M_PER_DEG = 111_320.0
 
 
@@ -72,60 +68,6 @@ def test_the_ocus_fence_is_taken_and_read_back_and_a_bad_one_refused(
     assert [b.key() for b in again] == [i.key() for i in fence_items(fence)]  # the old stays
 
 
-class Gcs:
-    """Another ground station's link, flying the drone by hand (pymavlink)."""
-
-    def __init__(self, url: str) -> None:
-        self.m = mavutil.mavlink_connection(url, source_system=250, source_component=190)
-        self.texts: list[str] = []
-
-    def close(self) -> None:
-        self.m.close()
-
-    def wait(self, what: str, test: Callable[[Any], bool], timeout: float = 120.0) -> Any:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            self.m.mav.heartbeat_send(6, 8, 0, 0, 0)  # (the stand-in learns where we are)
-            msg = self.m.recv_match(blocking=True, timeout=0.2)
-            if msg is None or msg.get_srcSystem() != 1:
-                continue
-            if msg.get_type() == "STATUSTEXT":
-                self.texts.append(str(msg.text))
-            if test(msg):
-                return msg
-        raise AssertionError(f"timed out waiting for {what}; texts: {self.texts[-8:]}")
-
-    def drain(self, seconds: float) -> None:
-        """Read (and keep the texts of) what arrives for ``seconds``."""
-        end = time.monotonic() + seconds
-        with contextlib.suppress(AssertionError):
-            self.wait("nothing", lambda m: False, timeout=max(0.0, end - time.monotonic()))
-
-    def command(self, cmd: int, *params: float) -> int:
-        p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
-        self.m.mav.command_long_send(1, 1, cmd, 0, *p)
-        ack = self.wait(f"the ack of {cmd}", lambda m: m.get_type() == "COMMAND_ACK"
-                        and m.command == cmd, timeout=10)  # fmt: skip
-        return int(ack.result)
-
-    def take_off(self, alt: float) -> None:
-        self.wait("the autopilot", lambda m: m.get_type() == "HEARTBEAT")
-        # positions only, and few: the stand-in runs several times faster than the wall clock,
-        # and a full socket buffer would drop the very answers awaited
-        self.m.mav.request_data_stream_send(1, 1, mavlink.MAV_DATA_STREAM_POSITION, 2, 1)
-        deadline = time.monotonic() + 180
-        while True:  # the EKF is ready some 30 simulated seconds after boot
-            self.m.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)  # GUIDED
-            if self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0:
-                # at once: ArduCopter disarms after DISARM_DELAY on the ground
-                assert self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt) == 0
-                break
-            assert time.monotonic() < deadline, f"never armed: {self.texts[-5:]}"
-            self.drain(1.0)
-        self.wait(f"{alt:g} m", lambda m: m.get_type() == "GLOBAL_POSITION_INT"
-                  and m.relative_alt > (alt - 1.5) * 1000)  # fmt: skip
-
-
 def _shifted(items: list[Any], metres_north: float) -> list[Any]:
     return [replace(i, lat=i.lat + metres_north / M_PER_DEG) for i in items]
 
@@ -150,21 +92,8 @@ def test_a_breach_lands_the_drone_where_it_is(
 
         # a fence 1 km north: the drone is outside it now
         push_and_verify(hub, 1, 1, _shifted(fence_items(fence), 1000.0), mission_type=FENCE)
-        gcs.wait("LAND", lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
-                 and m.custom_mode == LAND)  # fmt: skip
-        at = gcs.wait("a position", lambda m: m.get_type() == "GLOBAL_POSITION_INT")
+        gcs.lands_straight_down()
         assert "Fence Breached" in gcs.texts
-        down = gcs.wait("disarmed on the ground", lambda m: m.get_type() == "HEARTBEAT"
-                        and m.get_srcComponent() == 1
-                        and not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)  # fmt: skip
-        assert down.custom_mode == LAND
-        end = gcs.wait("a position", lambda m: m.get_type() == "GLOBAL_POSITION_INT")
-        drift = math.hypot(
-            (end.lat - at.lat) / 1e7 * M_PER_DEG,
-            (end.lon - at.lon) / 1e7 * M_PER_DEG * math.cos(math.radians(PAD[0])),
-        )
-        assert drift < 3.0, f"the landing went {drift:.1f} m sideways"  # straight down
-        assert end.relative_alt < 1000
 
         assert gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) != 0
         gcs.wait("the arming refusal", lambda m: m.get_type() == "STATUSTEXT"
