@@ -225,14 +225,14 @@ class Fence:
         if now < self._next_check:
             return
         self._next_check = now + 1.0 / CHECK_HZ
-        if not self.enabled:
-            self.breaches = 0
+        fl = self.v.flight
+        if not self.enabled or not fl.armed:  # (disarmed it only matters to arming, which
+            self.breaches = 0  # checks for itself)
             return
         now_out = self.outside(*self._here())
         new = now_out & ~self.breaches
         self.breaches = now_out
-        fl = self.v.flight
-        if not new or not fl.armed:
+        if not new:
             return
         self.breach_count += 1
         self.v.statustext(M.MAV_SEVERITY_NOTICE, "Fence Breached")
