@@ -29,7 +29,7 @@ from ocu.link.hub import LinkHub
 from ocu.link.mission import FENCE, Item, push_and_verify
 from ocu.planning.plan import Plan
 from ocu.preflight.params import AUTOPILOT
-from ocu.safety.fence import Fence, fence_for
+from ocu.safety.fence import Fence, FloatArr, fence_for
 
 VERTEX = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 
@@ -71,15 +71,21 @@ class Fences:
                     self._fences[drone] = f
         return f
 
-    def upload(self, sysid: int, drone: int) -> Fence:
+    def upload(self, sysid: int, drone: int, *, start: FloatArr | None = None) -> Fence:
         """Give airframe ``sysid`` drone ``drone``'s fence and read it back (raises
-        MissionPushError saying which point failed)."""
-        f = self.fence(drone)
+        MissionPushError saying which point failed). ``start``: where the airframe stands when
+        it launches off its pad (ENU), which the fence must hold too."""
+        if start is None:
+            f = self.fence(drone)
+        else:
+            with self._lock:
+                plan = self._plan
+            f = fence_for(plan, drone, start=start)
         seconds = push_and_verify(self.hub, sysid, AUTOPILOT, fence_items(f), mission_type=FENCE)
         with self._lock:
             self.uploaded[sysid] = {
                 "drone": drone, "at": self.clock(), "points": len(f.latlon),
-                "seconds": round(seconds, 3),
+                "seconds": round(seconds, 3), "off_pad": start is not None,
             }  # fmt: skip
         return f
 

@@ -123,8 +123,14 @@ def _tracks(plan: Plan) -> Any:
     return cached
 
 
-def fence_for(plan: Plan, drone: int, *, margin_m: float | None = None) -> Fence:
-    """Drone ``drone``'s fence in ``plan`` (margin: the plan's requirement unless given)."""
+def fence_for(
+    plan: Plan, drone: int, *, margin_m: float | None = None, start: FloatArr | None = None
+) -> Fence:
+    """Drone ``drone``'s fence in ``plan`` (margin: the plan's requirement unless given).
+
+    ``start``: where the airframe stands when it launches off the pad (a spare carried out, a
+    drone that landed elsewhere): the fence holds it too, or the autopilot would refuse to arm
+    there (its launch path was judged clear by :mod:`ocu.safety.launch_path`)."""
     cell, _ = plan.cell_of(drone)
     margin = plan.requirement_m if margin_m is None else margin_m
     if margin <= plan.config.corridor_m:
@@ -134,7 +140,7 @@ def fence_for(plan: Plan, drone: int, *, margin_m: float | None = None) -> Fence
         )
     pad = plan.pads[drone, :2]
     pads = plan.pads[cell.first_drone : cell.first_drone + cell.k, :2]
-    points = np.vstack([cell.xy, pads])
+    points = np.vstack([cell.xy, pads] + ([] if start is None else [np.asarray(start)[None, :2]]))
     ring = _tangent_polygon(points, margin, SIDES)
     poly = shapely.Polygon(ring)
     edge = poly.exterior
@@ -148,6 +154,8 @@ def fence_for(plan: Plan, drone: int, *, margin_m: float | None = None) -> Fence
         float(shapely.distance(edge, shapely.Point(*pad))),
         float(np.min(shapely.distance(edge, tracks[mine]))) if len(mine) else math.inf,
     )
+    if start is not None:  # its launch from there is its own first leg
+        inner = min(inner, float(shapely.distance(edge, shapely.Point(*np.asarray(start)[:2]))))
     if not bool(np.all(inside)) or not poly.contains(shapely.Point(*pad)):
         inner = 0.0  # cannot happen for a hull grown by a margin > 0: said, not assumed
     others = np.flatnonzero(legs.owner != drone)

@@ -7,7 +7,8 @@ them for good. A drone the operator stopped or recalled is *held*: nothing relau
 the operator launches it again. A due launch first waits, said once per cause, for its agent
 to be heard, its airframe's preflight verdict (:mod:`ocu.preflight`) and its 3-D GPS fix; a
 refused preflight fails the launch with the differences; its launch path is checked from
-where it stands.
+where it stands; then its airframe gets the drone's fence (:mod:`ocu.preflight.fence`, holding
+where it stands when that is off the pad), then its table.
 
 Time comes from the injected ``clock`` (wall seconds), so the queue runs on simulated time in
 tests; the work of a launch (preparation, MISSION_START) runs on the given pool.
@@ -22,6 +23,8 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
+
+import numpy as np
 
 from firmware_rules import LAUNCH
 from ocu.bus import PlanChanged
@@ -225,9 +228,10 @@ class LaunchQueue:
             sysid = self.bindings.sysid_of(drone)
             if self.preflight is not None:  # refused: raises, saying every difference
                 self.preflight.require(sysid)
+            path = self.site.check(drone, sysid)
             if self.fences is not None:  # not read back exactly: raises, saying which point
-                self.fences.upload(sysid, drone)
-            self.site.check(drone, sysid)
+                start = None if path.from_pad else np.array(path.start)
+                self.fences.upload(sysid, drone, start=start)
             self.agents.prepare(drone)
             with self.lock:  # a STOP during the preparation wins
                 if self.stopping or self._generation.get(drone, 0) != generation:

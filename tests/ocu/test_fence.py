@@ -73,6 +73,23 @@ def test_the_fence_travels_as_arducopter_reads_it_back() -> None:
     assert [(i.lat, i.lon) for i in items] == [tuple(p) for p in f.latlon.tolist()]
 
 
+@settings(max_examples=20, deadline=None)
+@given(st.floats(0.0, 2 * math.pi), st.floats(20.0, 300.0))
+def test_an_airframe_launching_off_its_pad_stands_inside_its_fence(
+    bearing: float, away: float
+) -> None:
+    """A spare carried out, or a drone that landed elsewhere: ArduCopter arms only inside its
+    fence, so the fence holds where it stands (by the margin), and its legs as before."""
+    plan = _plan(4, 2, 250.0, "site", 2.0, 5.0)
+    pad = plan.pads[1, :2]
+    start = pad + away * np.array([math.cos(bearing), math.sin(bearing)])
+    f = fence_for(plan, 1, start=start)
+    poly = shapely.Polygon(f.ring)
+    assert poly.contains(shapely.Point(*start))
+    assert poly.exterior.distance(shapely.Point(*start)) >= plan.requirement_m - 1e-6
+    assert f.inner_m >= plan.requirement_m - 1e-6  # (its own legs and pad too)
+
+
 def test_a_fence_inside_the_corridor_is_refused() -> None:
     plan = _plan(4, 2, 250.0, "site", 2.0, 5.0)
     with pytest.raises(PlanError, match="inside the corridor"):

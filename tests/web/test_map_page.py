@@ -292,7 +292,6 @@ def test_launch_button_launches_and_k_drones_move(page: Page) -> None:
 
 def test_drag_keeping_the_certificate_is_accepted(page: Page) -> None:
     before = page.api("/api/plan")["cells"][0]["vertices"][2]
-    x, y = page.to_pixel(before["lat"], before["lon"])
     result, text = page.drag_vertex(2, -10, 0)  # vertex 2 is the westmost: a little further out
     assert result == "accepted", text
     after = page.api("/api/plan")
@@ -301,8 +300,11 @@ def test_drag_keeping_the_certificate_is_accepted(page: Page) -> None:
     assert after["clearance"]["ok"]
     shown = f"{after['clearance']['min_m']:.2f}"
     assert shown in text and shown in page.el("#cert").text  # the new clearance is shown
+    # against where the old place is drawn now: a drag tried again (drag_vertex) may have
+    # panned the map first
+    ox, oy = page.to_pixel(before["lat"], before["lon"])
     nx, ny = page.to_pixel(v2["lat"], v2["lon"])
-    assert nx == pytest.approx(x - 10, abs=3) and ny == pytest.approx(y, abs=3)
+    assert nx == pytest.approx(ox - 10, abs=3) and ny == pytest.approx(oy, abs=3)
 
 
 def test_drag_breaking_convexity_is_rejected_and_snaps_back(page: Page) -> None:
