@@ -318,6 +318,8 @@ def test_drag_breaking_convexity_is_rejected_and_snaps_back(page: Page) -> None:
     box = page.vertex(2).rect
     mx, my = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
     map_box = page.el("#map").rect
+    # the marker is back where its place is drawn now (a retried drag may have panned the map)
+    x, y = page.to_pixel(v2["lat"], v2["lon"])
     assert mx - map_box["x"] == pytest.approx(x, abs=3) and my - map_box["y"] == pytest.approx(
         y, abs=3
     )
