@@ -45,6 +45,19 @@ def _boot_s(gcs: Gcs) -> float:
     return float(msg.time_boot_ms) / 1000.0
 
 
+def _fixed_at(gcs: Gcs, fix: Any, t: float) -> None:
+    """The fix came at ``t`` s after boot: the GPS_RAW_INT before ``fix`` had none and was sent
+    before ``t``, ``fix`` at or after it, one stream interval (1 s) apart. The stream's phase is
+    set by when the ask arrived, which a loaded machine moves, so ``fix`` itself may come up to
+    a second after ``t``."""
+    before = [g for g in gcs.history("GPS_RAW_INT", src=1) if g.fix_type < 3]
+    assert before, "no GPS_RAW_INT without a fix came before the fix"
+    last = before[-1].time_usec / 1e6
+    first = fix.time_usec / 1e6
+    assert last - 0.05 <= t <= first + 0.05, (last, first)  # 0.05: one physics step
+    assert first - last == pytest.approx(1.0, abs=0.1)
+
+
 def _until_boot(gcs: Gcs, t: float) -> Any:
     return gcs.recv(
         "SYSTEM_TIME", src=1, ask=False, timeout=10, cond=lambda m: m.time_boot_ms >= t * 1000
@@ -58,7 +71,8 @@ def test_default_start_up_is_arducopters(gcs: Gcs) -> None:
     assert gcs.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
     assert _said(gcs, "Arm: AHRS: waiting for home")
     fix = gcs.recv("GPS_RAW_INT", src=1, ask=False, timeout=5, cond=lambda g: g.fix_type >= 3)
-    assert fix is not None and fix.time_usec / 1e6 == pytest.approx(10.0, abs=0.2)
+    assert fix is not None
+    _fixed_at(gcs, fix, 10.0)
     home = gcs.recv("HOME_POSITION", src=1, ask=False, timeout=5)  # unasked, when it is set
     assert home is not None and home.time_usec / 1e6 == pytest.approx(20.0, abs=0.2)
     assert gcs.history("GPS_GLOBAL_ORIGIN", src=1)
