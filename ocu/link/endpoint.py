@@ -27,6 +27,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from firmware_rules import advance_signing
 from ocu.errors import ConfigError
 from ocu.link.address import parse_link
+from ocu.link.decode import Decoder
 from ocu.link.frames import split
 from ocu.link.signing import Signing
 from ocu.link.tlog import TlogWriter
@@ -65,6 +66,7 @@ class Endpoint:
         self.url = url
         url, self.id_offset = parse_link(url)  #: added to system ids: airframe ids (address.py)
         self.mav = new_mavlink(source_system, source_component)
+        self._decoder = Decoder(self.mav)  # whole frames, fast (pymavlink's objects)
         self._handler = handler
         self._tlog = tlog
         self._lock = threading.Lock()
@@ -214,7 +216,7 @@ class Endpoint:
             msgs = []
             for frame in frames:
                 try:
-                    msgs.append(self.mav.decode(frame))
+                    msgs.append(self._decoder.decode(frame))
                 except mavlink.MAVError:
                     self.rx_bad += 1  # a bad CRC or signature: parse_buffer's BAD_DATA
             self._deliver(msgs, addr)
