@@ -20,21 +20,24 @@ import asyncio
 from typing import Any
 
 import uvicorn
-from uvicorn.protocols.http.h11_impl import H11Protocol
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 HEADER_TIMEOUT_S = 10.0
 LIMIT_CONCURRENCY = 200
 KEEP_ALIVE_S = 5.0
 
 
-class _HeadTimeout(H11Protocol):
-    """uvicorn's h11 protocol plus a deadline for each request head."""
+class _HeadDeadline:
+    """A deadline for each request head (a mixin over uvicorn's HTTP/1.1 protocol)."""
 
     header_timeout_s = HEADER_TIMEOUT_S
+    cycle: Any
+    loop: asyncio.AbstractEventLoop
+    transport: asyncio.Transport
 
-    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+    def connection_made(self, transport: asyncio.Transport) -> None:
         self._head_timer: asyncio.TimerHandle | None = None
-        super().connection_made(transport)
+        super().connection_made(transport)  # type: ignore[misc]
         self._arm_head()
 
     def _arm_head(self) -> None:
@@ -46,24 +49,33 @@ class _HeadTimeout(H11Protocol):
             self._head_timer.cancel()
             self._head_timer = None
 
-    def handle_events(self) -> None:
-        super().handle_events()
+    def _head_came(self) -> None:
         if self.cycle is not None and not self.cycle.response_complete:
             self._disarm_head()  # a whole head came: the request runs
 
     def on_response_complete(self) -> None:
-        super().on_response_complete()
+        super().on_response_complete()  # type: ignore[misc]
         if not self.transport.is_closing() and (self.cycle is None or self.cycle.response_complete):
             self._arm_head()  # the next head, if any, has the same time
 
     def connection_lost(self, exc: Exception | None) -> None:
         self._disarm_head()
-        super().connection_lost(exc)
+        super().connection_lost(exc)  # type: ignore[misc]
 
     def _head_expired(self) -> None:
         self._head_timer = None
         if self.cycle is None or self.cycle.response_complete:
             self.transport.close()
+
+
+class _HttpToolsHeadTimeout(_HeadDeadline, HttpToolsProtocol):  # type: ignore[misc]
+    """uvicorn's httptools protocol: the request head parsed in C. With 1000 live drones the
+    pure-Python h11 parser was a third of the API's time under the GIL, which the MAVLink
+    threads share (py-spy, ``bench/ocu_rest.py``)."""
+
+    def on_headers_complete(self) -> None:
+        super().on_headers_complete()
+        self._head_came()
 
 
 def server_config(
@@ -75,7 +87,7 @@ def server_config(
     header_timeout_s: float = HEADER_TIMEOUT_S,
     limit_concurrency: int = LIMIT_CONCURRENCY,
 ) -> uvicorn.Config:
-    protocol = type("HeadTimeout", (_HeadTimeout,), {"header_timeout_s": header_timeout_s})
+    protocol = type("HeadTimeout", (_HttpToolsHeadTimeout,), {"header_timeout_s": header_timeout_s})
     return uvicorn.Config(
         app,
         host=host,
