@@ -4,9 +4,8 @@ Every flow goes through the :mod:`bus <ocu.bus>`, wired in :meth:`OcuService._wi
 else: a position goes endpoint -> hub -> fleet -> bus -> safety watch (-> event log ->
 stream); an accepted vertex edit goes route -> plan book -> bus -> safety watch and table
 pusher. Its background thread sweeps the fleet for lost airframes, keeps telemetry rates and
-the wind watch, and runs the launch queue and the recharge policy. After a restart (the log
-holds an earlier run) it says once, as a ``recovered`` event, when every bound drone is heard
-again and how many seconds after the start that was.
+the wind watch, and runs the launch queue, the recharge policy and, after a restart, the
+:mod:`recovery <ocu.service.recovery>` watch.
 """
 
 from __future__ import annotations
@@ -48,6 +47,7 @@ from ocu.service.maintenance import Recharger, SitlRecharger
 from ocu.service.operator import Operator
 from ocu.service.planbook import PlanBook
 from ocu.service.recharge import RechargePolicy
+from ocu.service.recovery import Recovery
 from ocu.service.safety import SafetyWatch
 from ocu.service.snapshot import Snapshot
 from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
@@ -66,7 +66,7 @@ class OcuService:
         self.db = Database(settings.db_path)
         self.events = EventLog(self.db)
         self.bus = Bus()
-        self._recovered = not self.db.events(limit=1)  #: a fresh database: nothing to recover
+        restart = bool(self.db.events(limit=1))  #: the log holds an earlier run
         envelope = load_envelope(settings.envelope) if settings.envelope else None
         self.planbook = PlanBook(self.db, self.events, mission, envelope, self.bus)
         plan = self.planbook.mission.plan
@@ -92,6 +92,10 @@ class OcuService:
         self._prep_pool = ThreadPoolExecutor(max_workers=16, thread_name_prefix="ocu-prep")
         self._cmd_pool = ThreadPoolExecutor(max_workers=16, thread_name_prefix="ocu-cmd")
         self.drones = Drones(self.fleet, self.bindings)
+        self.recovery = Recovery(
+            restart=restart, started_at=self.started_at, fleet=self.fleet,
+            bindings=self.bindings, drones=self.drones, events=self.events,
+        )  # fmt: skip
         self.agents = AgentLink(
             hub=self.hub, fleet=self.fleet, planbook=self.planbook, db=self.db,
             events=self.events, bindings=self.bindings, pool=self._prep_pool,
@@ -168,8 +172,7 @@ class OcuService:
 
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> OcuService:
-        if not self._recovered:  # a restart: a bound airframe that stays silent is lost
-            self.fleet.expect(sorted({s for _, s in self.bindings.items()}))
+        self.recovery.expect()
         self.hub.start()
         self._thread = threading.Thread(target=self._watch, name="ocu watch", daemon=True)
         self._thread.start()
@@ -202,30 +205,10 @@ class OcuService:
                 self.wind.tick()
                 self.queue.tick()
                 self.recharge.tick()
-                if not self._recovered:
-                    self._check_recovered()
+                self.recovery.check()
                 self._save_signing_timestamp()
             except Exception:  # the watcher must survive anything
                 log.exception("watch loop")
-
-    def _check_recovered(self) -> None:
-        """After a restart: once every bound drone is heard again (a position from its autopilot
-        and a state from its agent), log how long it took, once."""
-        states: dict[str, str] = {}
-        for d, sysid in self.bindings.items():
-            af = self.fleet.get(sysid)
-            if af is None or af.lost or not af.position_time or af.agent.state_code is None:
-                return
-            states[str(d)] = af.agent.label
-        self._recovered = True
-        took = time.time() - self.started_at
-        airborne = sum(1 for d in self.bindings.drones() if self.drones.in_flight(d))
-        self.events.emit(
-            "info", "recovered",
-            f"fleet recovered {took:.1f} s after the restart: {len(states)} drones heard, "
-            f"{airborne} in the air",
-            data={"seconds": round(took, 3), "states": states},
-        )  # fmt: skip
 
     def _save_signing_timestamp(self, *, force: bool = False) -> None:
         """Persist the outgoing signing timestamp (every 5 s, and at stop) so a restart never
@@ -264,7 +247,7 @@ class OcuService:
                 f"drones {flying} are flying (or were when last heard): a new "
                 "plan can only be made while nothing flies (STOP them first)"
             )
-        problem = unreachable(self.bindings.first(config.k), self.settings.mavlink)
+        problem = unreachable(self.bindings.first(config.drones), self.settings.mavlink)
         if problem is not None:
             raise ConfigError(problem)
         self.planbook.replace_plan(config)

@@ -384,7 +384,7 @@ def test_recovered_is_said_even_when_an_agent_reports_a_state_this_ocu_does_not_
             af.position_time = time.time()
             af.agent.state, af.agent.state_code = AgentState.FLYING, int(AgentState.FLYING)
         ocu.fleet.airframes[1].agent.state, ocu.fleet.airframes[1].agent.state_code = None, 42
-        ocu._check_recovered()
+        ocu.recovery.check()
         (said,) = [e for e in ocu.db.events(limit=20) if e.kind == "recovered"]
         assert said.data is not None and said.data["states"]["0"] == "state_42"
     finally:
