@@ -21,6 +21,8 @@ K_MAX = 1000
 N_MAX = 2000
 #: the farthest the plan's local frame (a tangent plane at the site) is used for
 REACH_MAX_M = 20_000.0
+#: the most drones a plan of many cells holds (its certificate grows near-linearly: 5 s here)
+DRONES_MAX = 10_000
 
 
 class _Model(BaseModel):
@@ -94,6 +96,25 @@ class PadConfig(_Model):
     altitude_m: float = Field(default=0.0, ge=-500.0, le=1000.0)
 
 
+class CellsConfig(_Model):
+    """Many cells: the swarm tiled over the area as independent circulant cells (issue 15).
+
+    One cell clears its legs by less than (H - L) / (k - 1), so a large swarm flies as many
+    small cells of ``k`` drones and ``n`` vertices each (the mission's ``k`` and ``n`` are then
+    per cell), on circles of ``radius_m`` set out on a hexagonal lattice over the area, spread
+    as far apart as the area allows and never closer than their pads and the separation need.
+    """
+
+    drones: int = Field(
+        ge=3, le=DRONES_MAX, description="drones in all (a multiple of k, the drones per cell)"
+    )
+    radius_m: float = Field(gt=0.0, le=2000.0, description="each cell's circle (m)")
+    coverage_m: float = Field(
+        default=100.0, gt=0.0, le=5000.0,
+        description="the coverage figure: the share of the area within this of a vertex",
+    )  # fmt: skip
+
+
 class MissionConfig(_Model):
     """Everything a plan is built from. Altitudes are metres relative to home (the site)."""
 
@@ -146,6 +167,14 @@ class MissionConfig(_Model):
         ": set them, with read-back (default), or refuse its launch with the differences",
     )
     pads: PadConfig = PadConfig()
+    cells: CellsConfig | None = Field(
+        default=None, description="tile the area with many cells of k drones (k, n per cell)"
+    )
+
+    @property
+    def drones(self) -> int:
+        """Drones in all: ``k``, or ``cells.drones`` for a plan of many cells."""
+        return self.k if self.cells is None else self.cells.drones
 
     @model_validator(mode="after")
     def _method_constraints(self) -> Self:
@@ -179,6 +208,20 @@ class MissionConfig(_Model):
             )
         if self.high_m > self.ceiling_m:
             raise ValueError(f"high_m = {self.high_m} is above ceiling_m = {self.ceiling_m}")
+        if self.cells is not None:
+            total = self.cells.drones
+            if total % self.k:
+                lo, hi = total // self.k * self.k, (total // self.k + 1) * self.k
+                hint = f"{lo} or {hi}" if lo >= self.k else f"{hi}"
+                raise ValueError(
+                    f"cells.drones = {total} is not a multiple of k = {self.k}, the drones per "
+                    f"cell (try cells.drones = {hint})"
+                )
+            if self.pads.layout != "radial":
+                raise ValueError(
+                    "a plan of many cells needs pads.layout = 'radial' (pads beside each cell;"
+                    " one shared site would route every launch across other cells' legs)"
+                )
         return self
 
     @property

@@ -8,6 +8,7 @@ of an evenly spaced cell, computed through its symmetry).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -152,4 +153,104 @@ def advise(
         high_needed_n=hn[1] if hn else None,
         radius_needed_m=rn[0] if rn else None,
         radius_needed_n=rn[1] if rn else None,
+    )
+
+
+#: the cell radii tried for a plan of many cells (m)
+RADII_M: tuple[float, ...] = tuple(float(r) for r in range(20, 401, 5))
+
+
+@dataclass(frozen=True, slots=True)
+class CellShape:
+    """A cell that works on its own: ``k`` drones, ``n`` vertices, ``radius_m``, clearing its
+    legs by ``clearance_m``; ``capacity`` of them fit the area at the densest lattice."""
+
+    k: int
+    n: int
+    radius_m: float
+    clearance_m: float
+    cells: int  #: cells the swarm needs
+    capacity: int
+
+    @property
+    def fits(self) -> bool:
+        return self.capacity >= self.cells
+
+
+@dataclass(frozen=True, slots=True)
+class CellsAdvice:
+    """For each drones-per-cell, the smallest cell that clears the requirement (or none), and
+    the one chosen: the most drones per cell whose cells fit the area."""
+
+    drones: int
+    requirement_m: float
+    shapes: tuple[CellShape, ...]
+    unclear: tuple[int, ...]  #: drones-per-cell no radius tried clears
+    chosen: CellShape | None
+    indivisible: tuple[int, ...] = ()  #: drones-per-cell that do not divide ``drones``
+
+    def words(self) -> str:
+        if self.chosen is not None:
+            c = self.chosen
+            limit = next((s for s in self.shapes if s.k > c.k), None)
+            why = (
+                f"; {limit.k} per cell would need {limit.cells} cells of {limit.radius_m:g} m, "
+                f"and the area holds {limit.capacity}"
+                if limit is not None
+                else ""
+            )
+            if self.unclear and self.unclear[0] > c.k and limit is None:
+                why = f"; {self.unclear[0]} per cell clears no radius at this H - L"
+            return (
+                f"{c.cells} cells of {c.k} drones, n = {c.n}, radius {c.radius_m:g} m: each "
+                f"clears its legs by {c.clearance_m:.2f} m (requirement "
+                f"{self.requirement_m:.2f} m){why}"
+            )
+        if not self.shapes and not self.unclear:
+            tried = ", ".join(str(k) for k in self.indivisible)
+            return f"{self.drones} drones do not split into cells of {tried}: give a multiple"
+        if not self.shapes:
+            return (
+                f"no cell of {min(self.unclear, default=3)} or more drones clears "
+                f"{self.requirement_m:.2f} m at this H - L: raise H - L, or lower the separation"
+            )
+        best = max(self.shapes, key=lambda s: s.capacity / s.cells)
+        return (
+            f"the area is the limit: the best, {best.k} per cell ({best.cells} cells of "
+            f"{best.radius_m:g} m), fits {best.capacity}: enlarge the area or fly fewer drones"
+        )
+
+
+def advise_cells(
+    *, drones: int, low: float, high: float, requirement: float,
+    capacity: Callable[[float], int], ks: Sequence[int] = range(3, 9),
+    ns: Callable[[int], Sequence[int]] = lambda k: (2 * k, 3 * k, 4 * k),
+    radii: Sequence[float] = RADII_M,
+) -> CellsAdvice:  # fmt: skip
+    """For each k in ``ks`` dividing ``drones`` and each n of ``ns(k)``: the smallest radius
+    whose circulation clearance meets ``requirement``; ``capacity(radius)`` says how many such
+    cells the area holds. Chosen: the largest k that fits."""
+    shapes: list[CellShape] = []
+    unclear: list[int] = []
+    indivisible = [k for k in ks if drones % k]
+    for k in ks:
+        if drones % k:
+            continue
+        best: CellShape | None = None
+        for n in ns(k):
+            for r in radii:
+                if best is not None and r >= best.radius_m:
+                    break
+                c = circulation_clearance(k=k, n=n, radius=r, low=low, high=high)
+                if c >= requirement:
+                    best = CellShape(k, n, r, c, drones // k, capacity(r))
+                    break
+        if best is None:
+            unclear.append(k)
+        else:
+            shapes.append(best)
+    fitting = [s for s in shapes if s.fits]
+    chosen = max(fitting, key=lambda s: (s.k, -s.n)) if fitting else None
+    return CellsAdvice(
+        drones, requirement, tuple(shapes), tuple(unclear), chosen, tuple(indivisible)
     )

@@ -21,6 +21,7 @@ from ocu.planning.cell import Cell
 from ocu.planning.geodesy import FloatArray, LocalFrame
 from ocu.planning.leg import IntArray, LegKind, LegSet
 from ocu.planning.pads import place_pads
+from ocu.planning.tiling import Tiling, tile, tiled_cells
 from ocu.planning.vertex import place_on_circle
 
 _MIN_LEG_M = 1e-6  # shorter legs are points a drone does not travel (e.g. pad at altitude L)
@@ -36,6 +37,7 @@ class Plan:
     cells: tuple[Cell, ...]
     pads: FloatArray  #: (drones, 3) pad positions by global drone index
     edits: tuple[tuple[int, int, float, float], ...] = field(default=())  #: (cell, j, lat, lon)
+    tiling: Tiling | None = None  #: where the cells stand, for a plan of many cells
 
     @property
     def drones(self) -> int:
@@ -125,6 +127,28 @@ class Plan:
             base += 2 * c.n
         return out
 
+    def cell_legs(self, cell_index: int) -> IntArray:
+        """Indices of a cell's a1 legs (vertex order), then its a2 legs."""
+        base = self._cell_leg_base[cell_index]
+        return np.arange(base, base + 2 * self.cells[cell_index].n, dtype=np.int64)
+
+    @cached_property
+    def cell_discs(self) -> tuple[FloatArray, FloatArray]:
+        """(centres (cells, 2), reach (cells,)): every vertex of cell c, so every a1/a2 leg
+        of it in plan view, lies within ``reach[c]`` of ``centres[c]``."""
+        centres = np.array([c.center for c in self.cells], dtype=np.float64).reshape(-1, 2)
+        reach = np.array(
+            [float(np.max(np.hypot(*(c.xy - np.asarray(c.center)).T))) for c in self.cells]
+        )
+        return centres, reach
+
+    def cells_near(self, cell_index: int, distance: float) -> IntArray:
+        """The cells (this one too) whose a1/a2 legs may come within ``distance`` of cell
+        ``cell_index``'s, judged by their discs."""
+        centres, reach = self.cell_discs
+        gap = np.hypot(*(centres - centres[cell_index]).T) - reach - reach[cell_index]
+        return np.flatnonzero(gap <= distance).astype(np.int64)
+
     def legs_touching(self, cell_index: int, j: int) -> IntArray:
         """Indices of every leg with an end at vertex j of a cell (what moving j changes)."""
         c = self.cells[cell_index]
@@ -169,6 +193,11 @@ class Plan:
         new.__dict__["legs"] = self.legs.with_points(idx, p0, p1)
         new.__dict__["_cell_leg_base"] = self._cell_leg_base
         new.__dict__["_transit_leg"] = self._transit_leg
+        if len(self.cells) > 1:  # one cell's disc changed: O(cells) copies, not a rebuild
+            centres, reach = self.cell_discs
+            reach = reach.copy()
+            reach[cell_index] = float(np.max(np.hypot(*(moved.xy - np.asarray(c.center)).T)))
+            new.__dict__["cell_discs"] = (centres, reach)
         return new, idx
 
     def _endpoints(self, idx: IntArray, legs: LegSet) -> tuple[FloatArray, FloatArray]:
@@ -217,7 +246,8 @@ def _site_to_area_m(cfg: MissionConfig) -> float:
 
 
 def build_plan(cfg: MissionConfig) -> Plan:
-    """Algorithm 1 steps 1-3 for a mission configuration (one cell)."""
+    """Algorithm 1 steps 1-3 for a mission configuration: one cell on the area's inscribed
+    circle, or many cells tiling the area (``cfg.cells``, :mod:`ocu.planning.tiling`)."""
     try:
         check_swarm(cfg.k, cfg.n)
     except RuleError as exc:
@@ -231,6 +261,16 @@ def build_plan(cfg: MissionConfig) -> Plan:
             "drones fly out and back on one battery)"
         )
     area = resolve_area(cfg.area, frame)
+    if cfg.cells is not None:
+        tiling = tile(
+            area.boundary, cells=cfg.cells.drones // cfg.k, radius=cfg.cells.radius_m,
+            pads=cfg.pads, requirement=cfg.requirement_m,
+            inset=cfg.area.inset_m if cfg.area.polygon_geojson is not None else 0.0,
+        )  # fmt: skip
+        cells = tiled_cells(cfg, tiling)
+        pads = place_pads(cells, cfg.pads, (0.0, 0.0))
+        return Plan(config=cfg, frame=frame, area=area, cells=tuple(cells), pads=pads,
+                    tiling=tiling)  # fmt: skip
     circle = area.circle
     xy = place_on_circle(
         center=circle.center, radius=circle.radius, n=cfg.n, bearing_deg=cfg.bearing_deg

@@ -21,6 +21,7 @@ import numpy as np
 from ocu.planning.geodesy import LocalFrame
 from ocu.planning.leg import LegKind, LegSet
 from ocu.planning.plan import Plan
+from ocu.safety.cells import cells_near
 from ocu.safety.convexity import convexity_problem
 from ocu.safety.nearset import BoolArray, FloatArray, IntArray, NearSet, PairClass
 from ocu.safety.search import all_pairs_near, radius_near
@@ -129,6 +130,19 @@ class ClearanceReport:
         return f"FAIL: minimum clearance {figure:.3f} m{pair} is below {req}. {fix}"
 
 
+def _circulation_columns(
+    plan: Plan, legs: LegSet, changed: IntArray, limit: float
+) -> slice | IntArray:
+    """The a1/a2 legs an edit's moved legs are paired with: all of them in one cell; in a plan
+    of many cells, those of the moved cells and of every cell whose disc comes within
+    ``limit`` of theirs (the others cannot enter the near set)."""
+    if len(plan.cells) == 1:
+        return legs.circulation
+    moved = np.unique(legs.cell[changed])
+    near = np.unique(np.concatenate([plan.cells_near(int(c), limit) for c in moved]))
+    return np.concatenate([plan.cell_legs(int(c)) for c in near])
+
+
 class _LazyKernel:
     """The kernel of an edited plan, made from its parent's only when first needed.
 
@@ -174,15 +188,19 @@ class Clearance:
         legs = plan.legs
         kernel = PairKernel(legs.p0, legs.p1, legs.owner)
         near = {pc: cls._build_class(plan, kernel, legs, pc) for pc in PairClass}
-        symmetric = len(plan.cells) == 1 and is_symmetric(plan.cells[0])
-        method = "symmetric" if symmetric else "all-pairs"
+        if len(plan.cells) > 1:
+            method = "cells"
+        else:
+            method = "symmetric" if is_symmetric(plan.cells[0]) else "all-pairs"
         return cls(plan=plan, near=near, method=method, _legs=legs, _kernel=kernel)
 
     @staticmethod
     def _build_class(plan: Plan, kernel: PairKernel, legs: LegSet, pc: PairClass) -> NearSet:
         circ, acc = legs.indices(legs.circulation), legs.indices(legs.access)
         if pc is PairClass.CIRCULATION:
-            if len(plan.cells) == 1 and is_symmetric(plan.cells[0]):
+            if len(plan.cells) > 1:
+                return cells_near(plan, kernel)
+            if is_symmetric(plan.cells[0]):
                 return symmetric_near(kernel, plan.cells[0], 0)
             return all_pairs_near(kernel, circ, circ)
         span = float(np.ptp(np.concatenate([legs.p0, legs.p1])[:, :2], axis=0).max()) + 1.0
@@ -222,11 +240,13 @@ class Clearance:
             else new_c
         )
         # circulation: moved a1/a2 legs against every a1/a2 leg (moved columns patched below)
-        d2 = base.squared(new_c, circ, mask_owner=False)
+        # that may come within the limit: of every cell, or of the cells near the moved one
+        cols_c = _circulation_columns(new_plan, legs, changed, lim[PairClass.CIRCULATION])
+        d2 = base.squared(new_c, cols_c, mask_owner=False)
         ri, ci = np.nonzero(d2 <= lim[PairClass.CIRCULATION] ** 2 + base.tol_sq)
-        other = legs.owner[rows_c[ri]] != legs.owner[ci + circ.start]
-        ri, ci = ri[other], ci[other]
-        cand = {PairClass.CIRCULATION: [(rows_c[ri], ci + circ.start)]}
+        cj = ci + circ.start if isinstance(cols_c, slice) else cols_c[ci]
+        other = legs.owner[rows_c[ri]] != legs.owner[cj]
+        cand = {PairClass.CIRCULATION: [(rows_c[ri[other]], cj[other])]}
         # access and pads: bounding boxes first
         cand[PairClass.ACCESS] = [
             self._hits(base, new_c, rows_c, acc, lim[PairClass.ACCESS]),
