@@ -9,6 +9,7 @@ import numpy as np
 
 from ocu.planning.plan import Plan
 from ocu.planning.schedule import Schedule, launch_schedule
+from ocu.planning.tiling import coverage_share
 from ocu.safety.clearance import Clearance, ClearanceReport, ClosestPair
 
 
@@ -68,6 +69,27 @@ def clearance_json(r: ClearanceReport) -> dict[str, Any]:
     }
 
 
+def tiling_json(p: Plan) -> dict[str, Any] | None:
+    """A plan of many cells: the lattice and the coverage (None for one cell)."""
+    t, cells = p.tiling, p.config.cells
+    if t is None or cells is None:
+        return None
+    vertices = np.concatenate([c.xy for c in p.cells])
+    return {
+        "cells": len(p.cells),
+        "drones_per_cell": p.cells[0].k,
+        "pitch_m": t.pitch_m,
+        "gap_m": t.gap_m,
+        "densest_pitch_m": t.min_pitch_m,
+        "capacity": t.capacity,
+        "footprint_m": t.footprint_m,
+        "coverage": {
+            "distance_m": cells.coverage_m,
+            "share": coverage_share(p.area.boundary, vertices, cells.coverage_m),
+        },
+    }
+
+
 def mission_json(m: PlannedMission) -> dict[str, Any]:
     p, s = m.plan, m.schedule
     cells = []
@@ -124,4 +146,5 @@ def mission_json(m: PlannedMission) -> dict[str, Any]:
             ],
         },
         "clearance": clearance_json(m.report),
+        "tiling": tiling_json(p),
     }

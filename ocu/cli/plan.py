@@ -4,17 +4,19 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import asdict
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from ocu.cli.render import render_advice, render_summary
+from ocu.cli.render import render_advice, render_cells_advice, render_summary
 from ocu.config import LatLon, load_mission
-from ocu.errors import CertificateError, OcuError
+from ocu.errors import CertificateError, OcuError, PlanError
 from ocu.export.files import export_all
 from ocu.planning.advisor import advise
 from ocu.planning.plan import build_plan
+from ocu.planning.tiling import advise_tiling
 from ocu.safety.envelope import check_corridor, load_envelope
 from ocu.summary import PlannedMission, mission_json
 
@@ -59,12 +61,23 @@ def plan_command(
     wind_limit: Annotated[
         float | None, typer.Option(help="strongest steady wind the mission flies in (m/s)")
     ] = None,
+    drones: Annotated[
+        int | None,
+        typer.Option(help="many cells: drones in all, tiled over the area (--k, --n per cell)"),
+    ] = None,
+    cell_radius: Annotated[
+        float | None, typer.Option(help="many cells: each cell's radius (m; chosen if absent)")
+    ] = None,
+    coverage: Annotated[
+        float | None,
+        typer.Option(help="many cells: the coverage figure's distance to a vertex (m)"),
+    ] = None,
 ) -> None:
     """Plan a mission, certify its clearance and print the summary (exit 2 if it fails)."""
-    if config is None and k is None:
+    if config is None and k is None and drones is None:
         raise OcuError(
             "give --config FILE or the mission as flags (at least --k --n --site "
-            "--center --radius --low --high)"
+            "--center --radius --low --high, or --drones instead of --k --n for many cells)"
         )
     overrides: dict[str, Any] = {
         "k": k,
@@ -85,6 +98,22 @@ def plan_command(
         "pads.layout": pads,
         "wind_limit_mps": wind_limit,
     }
+    if drones is not None or cell_radius is not None or coverage is not None:
+        overrides |= {"cells.drones": drones, "cells.radius_m": cell_radius,
+                      "cells.coverage_m": coverage}  # fmt: skip
+    cells_advice = None
+    if drones is not None and (k is None or n is None or cell_radius is None):
+        one = k or 3  # any valid cell, to read the area, altitudes and requirement from
+        base = overrides | {"k": one, "n": n or 2 * one, "cells.drones": one,
+                            "cells.radius_m": cell_radius or 1.0}  # fmt: skip
+        cells_advice = advise_tiling(
+            load_mission(config, base).model_copy(update={"cells": None}), drones, k=k, n=n,
+            radius=cell_radius,
+        )  # fmt: skip
+        chosen = cells_advice.chosen
+        if chosen is None:
+            raise PlanError(f"no plan of many cells: {cells_advice.words()}")
+        overrides |= {"k": chosen.k, "n": chosen.n, "cells.radius_m": chosen.radius_m}
     cfg = load_mission(config, overrides)
     measured = None
     if envelope is not None:
@@ -102,8 +131,17 @@ def plan_command(
             ceiling=cfg.ceiling_m,
             requirement=cfg.requirement_m,
         )
+    if cfg.cells is not None and advise_ and cells_advice is None:
+        cells_advice = advise_tiling(cfg.model_copy(update={"cells": None}), cfg.cells.drones)
     if as_json:
         doc = mission_json(mission)
+        if cells_advice is not None:
+            doc["cells_advice"] = {
+                "words": cells_advice.words(),
+                "chosen": None if cells_advice.chosen is None else asdict(cells_advice.chosen),
+                "shapes": [asdict(x) | {"fits": x.fits} for x in cells_advice.shapes],
+                "unclear_k": list(cells_advice.unclear),
+            }
         if measured is not None:
             doc["corridor_measured_m"] = round(measured, 3)
         if advice is not None:
@@ -129,6 +167,8 @@ def plan_command(
             )
         if advice is not None:
             render_advice(advice)
+        if cells_advice is not None:
+            render_cells_advice(cells_advice)
     if export is not None:
         if report.ok:
             try:

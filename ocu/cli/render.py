@@ -6,18 +6,28 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from ocu.planning.advisor import Advice
-from ocu.summary import PlannedMission
+from ocu.planning.advisor import Advice, CellsAdvice
+from ocu.summary import PlannedMission, tiling_json
 
 
 def render_summary(m: PlannedMission, console: Console | None = None) -> None:
     con = console or Console()
     p, s, r = m.plan, m.schedule, m.report
-    for c in p.cells:
+    tiling = tiling_json(p)
+    for c in p.cells if tiling is None else p.cells[:1]:
         con.print(
             f"[bold]cell {c.index}[/]: k = {c.k} drones, n = {c.n} vertices, G_{c.n}(1, "
             f"{c.k - 1}); radius {c.radius:.1f} m; L = {c.low:g} m, H = {c.high:g} m; "
             f"pads: {p.config.pads.layout}"
+        )
+    if tiling is not None:
+        cov = tiling["coverage"]
+        con.print(
+            f"[bold]{tiling['cells']} cells[/] like cell 0 ({p.drones} drones) on a hexagonal "
+            f"lattice {tiling['pitch_m']:.1f} m apart: {tiling['gap_m']:.1f} m between "
+            f"neighbouring cells' pads (the area holds {tiling['capacity']} at the densest, "
+            f"{tiling['densest_pitch_m']:.1f} m); coverage: {100 * cov['share']:.1f} % of the "
+            f"area within {cov['distance_m']:g} m of a vertex"
         )
     con.print(
         f"round: {s.round_m.max():.0f} m, {s.round_s.max():.0f} s at "
@@ -67,5 +77,22 @@ def render_advice(a: Advice, console: Console | None = None) -> None:
     table.add_column("meets requirement", justify="center")
     for o in a.options:
         table.add_row(str(o.n), f"{o.clearance_m:.2f}", "yes" if o.ok else "no")
+    con.print(table)
+    con.print(a.words())
+
+
+def render_cells_advice(a: CellsAdvice, console: Console | None = None) -> None:
+    con = console or Console()
+    table = Table(title=f"cells for {a.drones} drones (requirement {a.requirement_m:.2f} m)")
+    for col in ("drones per cell", "n", "radius (m)", "clearance (m)", "cells", "area holds"):
+        table.add_column(col, justify="right")
+    for x in a.shapes:
+        mark = " *" if x == a.chosen else ""
+        table.add_row(
+            f"{x.k}{mark}", str(x.n), f"{x.radius_m:g}", f"{x.clearance_m:.2f}", str(x.cells),
+            str(x.capacity),
+        )  # fmt: skip
+    for k in a.unclear:
+        table.add_row(str(k), "-", "-", "no radius clears", "-", "-")
     con.print(table)
     con.print(a.words())
