@@ -8,7 +8,7 @@ from pathlib import Path
 from ocu.export.geojson import plan_geojson
 from ocu.export.mission import drone_mission
 from ocu.export.qgc import write_qgc
-from ocu.planning.waypoint_table import waypoint_table
+from ocu.planning.waypoint_table import cell_tables
 from ocu.summary import PlannedMission, mission_json
 
 
@@ -21,10 +21,10 @@ def export_all(m: PlannedMission, directory: Path) -> list[Path]:
     summary = directory / "plan.json"
     summary.write_text(json.dumps(mission_json(m), indent=2))
     written.append(summary)
-    table = waypoint_table(m.plan)
+    tables = cell_tables(m.plan)
     cfg = m.plan.config
     for g in range(m.plan.drones):
-        items = drone_mission(m.plan, table, g)
+        items = drone_mission(m.plan, tables[m.plan.cell_of(g)[0].index], g)
         written += write_qgc(
             directory, g, items, cruise_speed=cfg.cruise_speed_mps, hover_speed=cfg.cruise_speed_mps
         )

@@ -30,7 +30,7 @@ class MissionItem:
 
 
 def drone_mission(plan: Plan, table: WaypointTable, drone: int) -> list[MissionItem]:
-    """The looping mission of global drone ``drone``."""
+    """The looping mission of global drone ``drone`` (``table``: its cell's)."""
     cell, i = plan.cell_of(drone)
     home = table.items[0]
     pad = table.items[table.pad_seq(drone)]
@@ -58,11 +58,7 @@ def drone_mission(plan: Plan, table: WaypointTable, drone: int) -> list[MissionI
     ]
     loop_start = len(items)
     for wp in cell.cycle(i):
-        seq = (
-            table.low_seq(cell.index, wp.vertex)
-            if int(wp.level) == 1
-            else table.high_seq(cell.index, wp.vertex)
-        )
+        seq = table.low_seq(wp.vertex) if int(wp.level) == 1 else table.high_seq(wp.vertex)
         t = table.items[seq]
         items.append(
             MissionItem(

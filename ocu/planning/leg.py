@@ -75,15 +75,17 @@ class LegSet:
         return np.asarray(np.linalg.norm(self.p1 - self.p0, axis=-1), dtype=np.float64)
 
     def describe(self, i: int) -> str:
-        """Human words for leg ``i``, e.g. ``"a2 4^2->6^1 (drone 0)"``."""
+        """Human words for leg ``i``, e.g. ``"a2 4^2->6^1 (drone 0)"``; in a plan of many
+        cells the cell too: ``"a2 4^2->6^1 of cell 3 (drone 12)"``."""
         kind = LegKind(int(self.kind[i]))
         owner = int(self.owner[i])
         v = int(self.vertex[i])
+        cell = f" of cell {int(self.cell[i])}" if int(self.cell.max(initial=0)) > 0 else ""
         if kind is LegKind.TAKEOFF:
             return f"takeoff at pad {owner} (drone {owner})"
         if kind is LegKind.TRANSIT:
-            return f"transit pad {owner}->{v}^1 (drone {owner})"
-        return f"{kind.name.lower()} {self.label(i)} (drone {owner})"
+            return f"transit pad {owner}->{v}^1{cell} (drone {owner})"
+        return f"{kind.name.lower()} {self.label(i)}{cell} (drone {owner})"
 
     def label(self, i: int) -> str:
         """``"3^1->4^2"`` for an a1 leg, ``"4^2->6^1"`` for an a2 leg."""

@@ -7,6 +7,7 @@ place it over the area of interest. Pure data; the clearance certificate lives i
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -39,7 +40,7 @@ class Plan:
     edits: tuple[tuple[int, int, float, float], ...] = field(default=())  #: (cell, j, lat, lon)
     tiling: Tiling | None = None  #: where the cells stand, for a plan of many cells
 
-    @property
+    @cached_property
     def drones(self) -> int:
         return sum(c.k for c in self.cells)
 
@@ -48,11 +49,16 @@ class Plan:
         return self.config.requirement_m
 
     def cell_of(self, drone: int) -> tuple[Cell, int]:
-        """(cell, swarm ID within it) of a global drone index."""
-        for c in self.cells:
-            if c.first_drone <= drone < c.first_drone + c.k:
-                return c, drone - c.first_drone
+        """(cell, swarm ID within it) of a global drone index (a bisection: the safety
+        monitor asks for every position)."""
+        if 0 <= drone < self.drones:
+            c = self.cells[bisect_right(self._first_drones, drone) - 1]
+            return c, drone - c.first_drone
         raise PlanError(f"drone {drone} is not in this plan (0..{self.drones - 1})")
+
+    @cached_property
+    def _first_drones(self) -> list[int]:
+        return [c.first_drone for c in self.cells]
 
     # -- legs -------------------------------------------------------------------------------
     @cached_property

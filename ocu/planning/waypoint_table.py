@@ -1,4 +1,6 @@
-"""The waypoint table: every waypoint of the plan in one fixed order, identical for every drone.
+"""The waypoint table: every waypoint of one cell in one fixed order, identical for every drone
+of the cell (a plan of many cells gives each drone only its own cell's table: 2n + k + 1
+items, not the whole swarm's).
 
 This is what the OCU pushes to each drone's agent with the MAVLink mission protocol, so the
 order is part of the wire contract:
@@ -7,13 +9,14 @@ order is part of the wire contract:
 mission seq           item
 ====================  =====================================================================
 0                     home: the maintenance site at ground level (ArduPilot's seq 0)
-1 + 2·(b + j)         vertex j of cell c, low waypoint j^1 (altitude L of the cell)
-2 + 2·(b + j)         vertex j of cell c, high waypoint j^2 (altitude H of the cell)
-1 + 2·V + g           pad of drone g (global index), pad altitude Z
+1 + 2·j               vertex j of the cell, low waypoint j^1 (altitude L of the cell)
+2 + 2·j               vertex j of the cell, high waypoint j^2 (altitude H of the cell)
+1 + 2·n + i           pad of the cell's drone i (swarm ID), pad altitude Z
 ====================  =====================================================================
 
-where b is the number of vertices of the cells before c and V the number of vertices of all
-cells. Altitudes are metres relative to home (MAV_FRAME_GLOBAL_RELATIVE_ALT_INT).
+Altitudes are metres relative to home (MAV_FRAME_GLOBAL_RELATIVE_ALT_INT). The agent's layout
+(:class:`firmware_rules.Layout`) can also place a cell inside a larger table (``SWARM_VBASE``,
+``SWARM_VTOTAL``, ``SWARM_DBASE``); the OCU sets them to 0, n and 0.
 
 The seq arithmetic is written once, in :class:`firmware_rules.Layout` (the agent's side of the
 contract): every seq here — building the table, the agent's SWARM_* parameters, decoding a
@@ -55,11 +58,9 @@ class Place(NamedTuple):
 
 
 def agent_layout(plan: Plan, drone: int) -> Layout:
-    """Drone ``drone``'s (global index) view of the table, as its agent computes it."""
+    """Drone ``drone``'s (global index) view of its cell's table, as its agent computes it."""
     cell, swarm_id = plan.cell_of(drone)
-    vbase = sum(c.n for c in plan.cells[: cell.index])
-    vtotal = sum(c.n for c in plan.cells)
-    return Layout(swarm_id, cell.k, cell.n, vbase=vbase, vtotal=vtotal, dbase=cell.first_drone)
+    return Layout(swarm_id, cell.k, cell.n, vbase=0, vtotal=cell.n, dbase=0)
 
 
 def agent_parameters(plan: Plan, drone: int) -> dict[str, int]:
@@ -73,38 +74,42 @@ def agent_parameters(plan: Plan, drone: int) -> dict[str, int]:
 
 @dataclass(frozen=True, slots=True)
 class WaypointTable:
+    """One cell's table: what each of its drones holds."""
+
     items: tuple[TableItem, ...]
-    layouts: tuple[Layout, ...]  #: per cell: the layout of its drone 0
+    layout: Layout  #: the layout of the cell's drone 0
+    cell: int  #: the cell's index in the plan
+    first_drone: int  #: global index of the cell's drone 0
 
     def __len__(self) -> int:
         return len(self.items)
 
     @property
     def vertices(self) -> int:
-        """V, the vertices of all cells."""
-        return self.layouts[0].vertices
+        """n, the cell's vertices."""
+        return self.layout.vertices
 
-    def low_seq(self, cell: int, j: int) -> int:
-        return self.layouts[cell].low_seq(j)
+    def low_seq(self, j: int) -> int:
+        return self.layout.low_seq(j)
 
-    def high_seq(self, cell: int, j: int) -> int:
-        return self.layouts[cell].high_seq(j)
+    def high_seq(self, j: int) -> int:
+        return self.layout.high_seq(j)
 
     def pad_seq(self, drone: int) -> int:
-        return self.layouts[0].pad_seq + drone  # drone 0 of cell 0 has global index 0
+        """Seq of the pad of drone ``drone`` (global index) of this cell."""
+        if not 0 <= drone - self.first_drone < self.layout.k:
+            raise ValueError(f"drone {drone} is not in cell {self.cell}")
+        return self.layout.pad_seq + drone - self.first_drone
 
     def where(self, seq: int) -> Place | None:
         """The waypoint a seq stands for; None for home (0) and seqs past the table."""
         if not 0 < seq < len(self.items):
             return None
-        first_pad = self.pad_seq(0)
+        first_pad = self.layout.pad_seq
         if seq >= first_pad:
-            return Place(None, None, None, seq - first_pad)
-        for c, lay in enumerate(self.layouts):
-            if lay.low_seq(0) <= seq <= lay.high_seq(lay.n - 1):
-                j, high = divmod(seq - lay.low_seq(0), 2)
-                return Place(c, j, 1 + high, None)
-        return None
+            return Place(self.cell, None, None, self.first_drone + seq - first_pad)
+        j, high = divmod(seq - self.layout.low_seq(0), 2)
+        return Place(self.cell, j, 1 + high, None)
 
     @property
     def crc(self) -> int:
@@ -119,23 +124,36 @@ class WaypointTable:
         )  # fmt: skip
 
 
-def waypoint_table(plan: Plan) -> WaypointTable:
-    """The table of a plan, every item at the seq its layout gives it."""
-    layouts = tuple(agent_layout(plan, c.first_drone) for c in plan.cells)
+def waypoint_table(plan: Plan, cell: int = 0) -> WaypointTable:
+    """The table of one cell of a plan (its drones get only their own cell's), every item at
+    the seq its layout gives it."""
+    c = plan.cells[cell]
+    lay = agent_layout(plan, c.first_drone)
     slots: dict[int, TableItem] = {0: TableItem(0, plan.config.site.lat, plan.config.site.lon,
                                                 0.0, "home")}  # fmt: skip
-    for c, lay in zip(plan.cells, layouts, strict=True):
-        ll = plan.frame.to_geodetic(np.column_stack([c.xy, np.zeros(c.n)]))
-        for j in range(c.n):
-            lat, lon = float(ll[j, 0]), float(ll[j, 1])
-            low, high = lay.low_seq(j), lay.high_seq(j)
-            slots[low] = TableItem(low, lat, lon, c.low, f"c{c.index} {j}^1")
-            slots[high] = TableItem(high, lat, lon, c.high, f"c{c.index} {j}^2")
-    pads = plan.pads_geodetic()
-    for g in range(plan.drones):
+    ll = plan.frame.to_geodetic(np.column_stack([c.xy, np.zeros(c.n)]))
+    for j in range(c.n):
+        lat, lon = float(ll[j, 0]), float(ll[j, 1])
+        low, high = lay.low_seq(j), lay.high_seq(j)
+        slots[low] = TableItem(low, lat, lon, c.low, f"c{c.index} {j}^1")
+        slots[high] = TableItem(high, lat, lon, c.high, f"c{c.index} {j}^2")
+    pads = plan.frame.to_geodetic(plan.pads[c.first_drone : c.first_drone + c.k])
+    for i in range(c.k):
+        g = c.first_drone + i
         seq = agent_layout(plan, g).pad_seq
-        slots[seq] = TableItem(seq, float(pads[g, 0]), float(pads[g, 1]), float(plan.pads[g, 2]),
-                               f"pad {g}")  # fmt: skip
+        slots[seq] = TableItem(seq, float(pads[i, 0]), float(pads[i, 1]),
+                               float(plan.pads[g, 2]), f"pad {g}")  # fmt: skip
     if sorted(slots) != list(range(len(slots))):
         raise AssertionError("the layout leaves a gap in the waypoint table")  # a layout bug
-    return WaypointTable(items=tuple(slots[i] for i in range(len(slots))), layouts=layouts)
+    return WaypointTable(items=tuple(slots[i] for i in range(len(slots))), layout=lay,
+                         cell=c.index, first_drone=c.first_drone)  # fmt: skip
+
+
+def cell_tables(plan: Plan) -> tuple[WaypointTable, ...]:
+    """Every cell's table, by cell index."""
+    return tuple(waypoint_table(plan, c.index) for c in plan.cells)
+
+
+def table_of(plan: Plan, drone: int) -> WaypointTable:
+    """The table drone ``drone`` (global index) holds: its cell's."""
+    return waypoint_table(plan, plan.cell_of(drone)[0].index)

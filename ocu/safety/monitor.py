@@ -28,6 +28,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
+import numpy as np
+
 from ocu.planning.plan import Plan
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.safety.projection import Projection
@@ -87,7 +89,8 @@ class Monitor:
         self._cor_alarms: dict[int, tuple[float, float]] = {}  #: key -> (since, error)
         self._inside: dict[int, int] = {}  #: key -> updates in a row back inside, while alarmed
         self._leg: dict[int, tuple[int | None, int | None]] = {}
-        self._held: dict[int, tuple[tuple[int | None, int | None], Routes]] = {}
+        #: a drone's leg under the plan before an edit, and that plan's routes per cell
+        self._held: dict[int, tuple[tuple[int | None, int | None], tuple[Routes, ...]]] = {}
         self.all_time: tuple[float, Pair, float] | None = None  #: (distance, pair, time)
         self.updates = 0
 
@@ -100,11 +103,15 @@ class Monitor:
         self.cor_clear_m = self.corridor_m * (1.0 - self.hysteresis)
         self.reach_m = max(self.sep_clear_m, self._watch or 2.0 * self.separation_m)
         self.cell_m = self.reach_m
-        self.routes = Routes.of(plan)
-        self.projection = Projection.fit(plan.frame, self.routes.points)
+        #: per cell: its table's routes (a drone holds only its own cell's table)
+        self.routes: tuple[Routes, ...] = tuple(Routes.of(plan, c.index) for c in plan.cells)
+        self.projection = Projection.fit(
+            plan.frame, np.concatenate([r.points for r in self.routes])
+        )
         versions = getattr(self, "_versions", {})
-        versions[waypoint_table(plan).crc] = self.routes
-        while len(versions) > VERSIONS:
+        for c, routes in enumerate(self.routes):
+            versions[waypoint_table(plan, c).crc] = routes
+        while len(versions) > VERSIONS * len(self.routes):  # each cell's last VERSIONS
             del versions[next(iter(versions))]  # the oldest
         self._versions: dict[int, Routes] = versions
 
@@ -141,13 +148,15 @@ class Monitor:
         leg_to: int | None = None,
         leg_rule: int | None = None,
         table_crc: int | None = None,
+        cell: int = 0,
         now: float = 0.0,
     ) -> list[Alarm]:
-        """One position of one airborne drone (relative altitude); returns alarm transitions."""
+        """One position of one airborne drone (relative altitude) of ``cell`` (whose table
+        its leg's seqs are in); returns alarm transitions."""
         p = self.projection.to_enu(lat, lon, alt)
         return self.update_enu(
             key, p, leg_from=leg_from, leg_to=leg_to, leg_rule=leg_rule, table_crc=table_crc,
-            now=now,
+            cell=cell, now=now,
         )  # fmt: skip
 
     def update_enu(
@@ -159,6 +168,7 @@ class Monitor:
         leg_to: int | None = None,
         leg_rule: int | None = None,
         table_crc: int | None = None,
+        cell: int = 0,
         now: float = 0.0,
     ) -> list[Alarm]:
         """:meth:`update` with the position already in the plan's ENU frame."""
@@ -167,7 +177,7 @@ class Monitor:
         self._pos[key] = p
         self._place(key, p)
         self._separation(key, p, now, out)
-        self._cross_track(key, p, (leg_from, leg_to), leg_rule, table_crc, now, out)
+        self._cross_track(key, p, (leg_from, leg_to), leg_rule, table_crc, cell, now, out)
         return out
 
     def remove(self, key: int, *, now: float = 0.0, why: str = "no longer airborne") -> list[Alarm]:
@@ -265,19 +275,22 @@ class Monitor:
         leg: tuple[int | None, int | None],
         rule: int | None,
         table_crc: int | None,
+        cell: int,
         now: float,
         out: list[Alarm],
     ) -> None:
         self._leg[key] = leg
-        routes = self.routes
+        if not 0 <= cell < len(self.routes):
+            cell = 0  # a cell the plan no longer has: its drone's leg is judged as cell 0's
+        routes = self.routes[cell]
         held = self._held.get(key)
         flown = self._versions.get(table_crc) if table_crc is not None else None
         if flown is not None:  # the table the agent says it flies
             routes = flown
             self._held.pop(key, None)
         elif held is not None:
-            if held[0] == leg:
-                routes = held[1]
+            if held[0] == leg and cell < len(held[1]):
+                routes = held[1][cell]
             else:
                 del self._held[key]
         route: Route | None = routes.route(leg[0], leg[1], rule)

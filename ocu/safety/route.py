@@ -50,29 +50,28 @@ class Route:
 
 @dataclass(frozen=True, slots=True)
 class Routes:
-    """ENU positions of every table seq, and the route between any two of them."""
+    """ENU positions of every seq of one cell's table, and the route between any two."""
 
     seq_points: tuple[Vec, ...]
-    first_pad: int  #: seq of pad 0 (1 + 2V)
-    pad_low: tuple[float, ...]  #: per pad (drone): the low altitude L of its cell
+    first_pad: int  #: seq of the cell's pad 0 (1 + 2n)
+    pad_low: tuple[float, ...]  #: per pad (the cell's drone): the cell's low altitude L
 
     @classmethod
-    def of(cls, plan: Plan) -> Routes:
+    def of(cls, plan: Plan, cell: int = 0) -> Routes:
         """ENU points at the seqs :func:`~ocu.planning.waypoint_table.agent_layout` gives."""
-        layouts = [agent_layout(plan, c.first_drone) for c in plan.cells]
+        c = plan.cells[cell]
+        lay = agent_layout(plan, c.first_drone)
         pts: dict[int, Vec] = {0: (0.0, 0.0, 0.0)}  # home: the frame's origin at ground level
-        for c, lay in zip(plan.cells, layouts, strict=True):
-            for j in range(c.n):
-                x, y = float(c.xy[j, 0]), float(c.xy[j, 1])
-                pts[lay.low_seq(j)] = (x, y, float(c.low))
-                pts[lay.high_seq(j)] = (x, y, float(c.high))
-        first_pad = layouts[0].pad_seq  # drone 0's; drone g's is first_pad + g
-        lows = []
-        for g in range(plan.drones):
-            pad = plan.pads[g]
-            pts[first_pad + g] = (float(pad[0]), float(pad[1]), float(pad[2]))
-            lows.append(float(plan.cell_of(g)[0].low))
-        return cls(tuple(pts[i] for i in range(len(pts))), first_pad, tuple(lows))
+        for j in range(c.n):
+            x, y = float(c.xy[j, 0]), float(c.xy[j, 1])
+            pts[lay.low_seq(j)] = (x, y, float(c.low))
+            pts[lay.high_seq(j)] = (x, y, float(c.high))
+        first_pad = lay.pad_seq  # the cell's drone 0's; drone i's is first_pad + i
+        for i in range(c.k):
+            pad = plan.pads[c.first_drone + i]
+            pts[first_pad + i] = (float(pad[0]), float(pad[1]), float(pad[2]))
+        lows = (float(c.low),) * c.k
+        return cls(tuple(pts[i] for i in range(len(pts))), first_pad, lows)
 
     @property
     def points(self) -> FloatArray:

@@ -30,7 +30,7 @@ from ocu.fleet.fleet import AGENT, AUTOPILOT, Fleet
 from ocu.link.command import command_long, result_name, set_param
 from ocu.link.hub import LinkHub
 from ocu.link.mission import Item, push_and_verify
-from ocu.planning.waypoint_table import agent_parameters, waypoint_table
+from ocu.planning.waypoint_table import agent_parameters, table_of
 from ocu.service.bindings import Bindings
 from ocu.service.events import EventLog
 from ocu.service.planbook import PlanBook
@@ -57,8 +57,9 @@ class AgentLink:
         self._lock = threading.Lock()
         self._push_locks: dict[int, threading.Lock] = {}
 
-    def _table_items(self) -> list[Item]:
-        table = waypoint_table(self.planbook.mission.plan)
+    def _table_items(self, drone: int) -> list[Item]:
+        """The items of ``drone``'s table: its cell's (no drone holds the whole swarm's)."""
+        table = table_of(self.planbook.mission.plan, drone)
         return [Item(seq=t.seq, lat=t.lat, lon=t.lon, alt=t.alt) for t in table.items]
 
     def _push_lock(self, sysid: int) -> threading.Lock:
@@ -85,12 +86,13 @@ class AgentLink:
                 "through its autopilot"
             )
 
-    def push_table(self, sysid: int) -> float:
-        """Push the current table to one airframe, verified; one push at a time per airframe,
-        and the table is read after the lock is taken, so the last push carries the last edit."""
+    def push_table(self, sysid: int, drone: int) -> float:
+        """Push ``drone``'s current table to the airframe flying it, verified; one push at a
+        time per airframe, and the table is read after the lock is taken, so the last push
+        carries the last edit."""
         self.require_agent(sysid)
         with self._push_lock(sysid):
-            return push_and_verify(self.hub, sysid, AGENT, self._table_items())
+            return push_and_verify(self.hub, sysid, AGENT, self._table_items(drone))
 
     def prepare(self, drone: int, *, quiet: bool = False) -> float:
         """Give the agent of ``drone`` its identity (parameters) and the table, verified
@@ -102,7 +104,7 @@ class AgentLink:
             self.require_agent(sysid, drone)
             for name, value in params.items():
                 set_param(self.hub, sysid, AGENT, name, float(value))
-            self.push_table(sysid)
+            self.push_table(sysid, drone)
         except (CommandError, MissionPushError, CommandRefused) as exc:
             if quiet:
                 raise
@@ -132,7 +134,7 @@ class AgentLink:
         def push(ds: tuple[int, int]) -> tuple[int, str]:
             d, s = ds
             try:
-                return d, f"ok in {self.push_table(s) * 1e3:.0f} ms"
+                return d, f"ok in {self.push_table(s, d) * 1e3:.0f} ms"
             except MissionPushError as exc:
                 self.events.emit("alarm", "push_failed", str(exc), drone=d, sysid=s)
                 return d, f"failed: {exc.reason}"

@@ -14,7 +14,7 @@ from typing import Any
 
 from ocu.bus import Bus, PlanChanged
 from ocu.config import MissionConfig
-from ocu.errors import CertificateError, Conflict, PlanError
+from ocu.errors import CertificateError, Conflict
 from ocu.planning.plan import build_plan
 from ocu.safety.clearance import Clearance
 from ocu.safety.edit import EditVerdict, check_move
@@ -23,17 +23,6 @@ from ocu.service.document import Document
 from ocu.service.events import EventLog
 from ocu.store import Database
 from ocu.summary import PlannedMission
-
-
-def check_flyable(config: MissionConfig) -> None:
-    """The service flies one cell. A plan of many cells is planned and certified by ``ocu plan``
-    (issue 15); its launch queue, tables and map per cell are not built yet."""
-    if config.cells is not None:
-        raise PlanError(
-            f"this plan tiles {config.cells.drones} drones in cells of {config.k}: plans of many "
-            "cells can be planned and certified (`ocu plan --drones`) but the service does not "
-            "fly them yet; fly one cell (leave out [mission.cells])"
-        )
 
 
 class PlanBook:
@@ -59,7 +48,6 @@ class PlanBook:
         self.plan_id = record.id
         cfg = MissionConfig.model_validate(record.config)
         self.check_corridor(cfg)
-        check_flyable(cfg)
         cert = Clearance.build(build_plan(cfg))
         for edit in db.edits(record.id, accepted_only=True):
             cert = check_move(
@@ -123,7 +111,6 @@ class PlanBook:
         and a corridor narrower than the measured envelope. One new plan is checked at a
         time: a second one meanwhile is refused at once (a client cannot stack up checks)."""
         self.check_corridor(config)
-        check_flyable(config)
         if not self._checking.acquire(blocking=False):
             raise Conflict("another new plan is being checked right now: send this one when "
                            "that one is answered")  # fmt: skip

@@ -85,9 +85,17 @@ class SafetyWatch:
                 alarms = self.monitor.update(
                     af.sysid, af.lat, af.lon, af.alt_rel_m,
                     leg_from=a.leg_from, leg_to=a.leg_to, leg_rule=a.leg_rule,
-                    table_crc=a.table_crc, now=now,
+                    table_crc=a.table_crc, cell=self._cell_of(af.sysid), now=now,
                 )  # fmt: skip
             self._emit(alarms)
+
+    def _cell_of(self, sysid: int) -> int:
+        """The cell whose table the airframe's agent flies (0 for a spare: it flies none)."""
+        drone = self._bindings.drone_of(sysid)
+        plan = self.monitor.plan
+        if drone is None or not 0 <= drone < plan.drones:
+            return 0
+        return plan.cell_of(drone)[0].index
 
     def gone(self, sysid: int, now: float, why: str = "it was lost") -> list[Alarm]:
         """An airframe landed or was lost: forget it; its alarms end (and are logged)."""

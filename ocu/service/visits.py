@@ -10,7 +10,7 @@ from collections.abc import Callable
 from ocu.bus import PlanChanged, WaypointReached
 from ocu.fleet.coverage import Coverage
 from ocu.planning.plan import Plan
-from ocu.planning.waypoint_table import WaypointTable, waypoint_table
+from ocu.planning.waypoint_table import WaypointTable, cell_tables
 from ocu.service.bindings import Bindings
 from ocu.store import Database
 
@@ -24,7 +24,8 @@ class Visits:
         self._start(plan)
 
     def _start(self, plan: Plan) -> None:
-        self.table: WaypointTable = waypoint_table(plan)
+        self._plan = plan
+        self.tables: tuple[WaypointTable, ...] = cell_tables(plan)  #: by cell: seq -> place
         keys = [(c.index, j) for c in plan.cells for j in range(c.n)]
         self.coverage = Coverage(self._db, keys, time_scale=self._time_scale, since=self._clock())
 
@@ -34,8 +35,10 @@ class Visits:
 
     def on_reached(self, event: WaypointReached) -> None:
         drone = self._bindings.drone_of(event.airframe.sysid)
-        place = self.table.where(event.seq)
-        if drone is None or place is None or place.vertex is None:
+        if drone is None or not 0 <= drone < self._plan.drones:
+            return  # a spare: it flies no table
+        place = self.tables[self._plan.cell_of(drone)[0].index].where(event.seq)
+        if place is None or place.vertex is None:
             return  # a spare, home, a pad, or a seq past the table
         assert place.cell is not None and place.level is not None
         self.coverage.visit(

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -138,19 +139,24 @@ class Corridor:
 
 def cross_track(
     truth: Truth,
-    routes: Routes,
+    routes: Routes | Mapping[int, Routes],
     legs: dict[int, list[LegRecord]],
     corridor_m: float,
     gps_sigma_m: dict[int, float] | None = None,
 ) -> Corridor:
     """Cross-track error of every airborne sample against the leg its agent was flying;
-    ``gps_sigma_m``: per airframe, the GPS error (1-sigma) it flew with."""
+    ``routes``: the table's (one cell), or per airframe its cell's (many cells: the seqs an
+    agent reports are in its own cell's table); ``gps_sigma_m``: per airframe, the GPS error
+    (1-sigma) it flew with."""
     out = Corridor(corridor_m=corridor_m)
     for s, sigma in (gps_sigma_m or {}).items():
         out.gps_allowance_m[s] = GPS_SIGMAS * sigma
     dt = np.diff(truth.sim, append=truth.sim[-1])
     errors: list[FloatArray] = []
     for sysid in truth.sysids:
+        flown = routes if isinstance(routes, Routes) else routes.get(sysid)
+        if flown is None:
+            continue  # an airframe that flew no drone's table
         a = truth.column(sysid)
         up = truth.airborne[:, a] & truth.alive[:, a]  # a killed airframe falls: not flown
         record = legs.get(sysid, [])
@@ -163,7 +169,7 @@ def cross_track(
             route = (
                 None
                 if li < 0
-                else routes.route(record[li].from_seq, record[li].to_seq, record[li].rule)
+                else flown.route(record[li].from_seq, record[li].to_seq, record[li].rule)
             )
             if route is None:
                 continue

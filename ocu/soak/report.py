@@ -35,7 +35,12 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
     sep = min_separation(truth, cfg.separation_m)
     legs = {s: read_legs(o.workdir / f"agent_{s}.flight.jsonl") for s in truth.sysids}
     sigma = {g + 1: float(str(a["gps_noise_m"])) for g, a in enumerate(soak.airframes)}
-    corridor = cross_track(truth, Routes.of(plan), legs, cfg.corridor_m, sigma)
+    cells = [Routes.of(plan, c.index) for c in plan.cells]
+    flies = {s: d for d, s in soak.binding.items()} | {
+        r["sysid"]: r["drone"] for r in journal.replacements
+    }  # a spare flies the table of the drone it replaced (one replacement per spare)
+    routes = {s: cells[plan.cell_of(d)[0].index] for s, d in flies.items()}
+    corridor = cross_track(truth, routes, legs, cfg.corridor_m, sigma)
     radius = 5.0
     visits = visit_times(truth, plan, radius_m=radius)
     revisits = revisit_gaps(

@@ -28,7 +28,7 @@ CAPACITY_AH = 3.8
 def expected_arrivals(table: WaypointTable, drone: int, k: int, n: int, rounds: int) -> list[int]:
     """Table seqs reached by rules 1-5: i^1, ``rounds`` cycles back to i^1, then the pad."""
     route = cycle(drone_id=drone, k=k, n=n)
-    seq = [table.low_seq(0, w.vertex) if w.level is Level.LOW else table.high_seq(0, w.vertex)
+    seq = [table.low_seq(w.vertex) if w.level is Level.LOW else table.high_seq(w.vertex)
            for w in route]  # fmt: skip
     return [seq[0], *(seq[1:] + seq[:1]) * rounds, table.pad_seq(drone)]
 

@@ -103,7 +103,7 @@ def test_4_a_vertex_edit_is_adopted_at_the_next_leg_boundary(trio: Stack) -> Non
     r = trio.post("/api/plan/cells/0/vertices/2", {"lat": new_lat, "lon": v2["lon"]})
     assert r.status_code == 200 and r.json()["accepted"], r.text
     table = waypoint_table(build_plan(load_mission(TRIO)))
-    seqs = {table.low_seq(0, 2), table.high_seq(0, 2)}
+    seqs = {table.low_seq(2), table.high_seq(2)}
 
     def adopted(sysid: int) -> bool:
         return any(e["event"] == "table_adopted" for e in trio.agents[sysid].events())

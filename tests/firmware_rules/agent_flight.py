@@ -47,7 +47,7 @@ def waypoint_points(
     out: dict[int, list[tuple[float, float, float]]] = {}
     for table in tables:
         pad = table.items[table.pad_seq(drone)]
-        low = table.items[table.low_seq(0, drone)].alt
+        low = table.items[table.low_seq(drone)].alt
         for it in table.items[1 : 1 + 2 * table.vertices]:
             out.setdefault(it.seq, []).append((it.lat, it.lon, it.alt - pad.alt))
         out.setdefault(table.pad_seq(drone), []).append((pad.lat, pad.lon, low - pad.alt))

@@ -83,7 +83,7 @@ def expected_arrivals(table: WaypointTable, drone: int, k: int, n: int, rounds: 
     route = cycle(drone_id=drone, k=k, n=n)
 
     def seq(w: Waypoint) -> int:
-        return table.low_seq(0, w.vertex) if w.level is Level.LOW else table.high_seq(0, w.vertex)
+        return table.low_seq(w.vertex) if w.level is Level.LOW else table.high_seq(w.vertex)
 
     loop = [seq(w) for w in route[1:]] + [seq(route[0])]
     return [seq(route[0]), *loop * rounds, table.pad_seq(drone)]

@@ -101,7 +101,7 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Flown]:
         for o in links:
             assert o.command(M.MAV_CMD_MISSION_START) == M.MAV_RESULT_ACCEPTED
         # push the edited table while drone 0 is on its way to the vertex that moves
-        target_seq = old.low_seq(0, MOVED_VERTEX)
+        target_seq = old.low_seq(MOVED_VERTEX)
         assert wait_until(
             lambda: (_last_leg(agents[0]) or {}).get("to_seq") == target_seq, 30, 0.005
         )
@@ -166,7 +166,7 @@ def test_the_autopilots_telemetry_shows_the_same_waypoint_sequence(flown: Flown)
 
 def test_a_table_pushed_mid_leg_is_adopted_at_the_next_leg_boundary(flown: Flown) -> None:
     agent, leg = flown.agents[0], flown.push_leg
-    seq = flown.old.low_seq(0, MOVED_VERTEX)
+    seq = flown.old.low_seq(MOVED_VERTEX)
     old_p, new_p = flown.old.items[seq], flown.new.items[seq]
     assert dist((old_p.lat, old_p.lon, 0), (new_p.lat, new_p.lon, 0)) > 8.0
     assert leg["target"][:2] == pytest.approx([old_p.lat, old_p.lon], abs=1e-7)
@@ -192,7 +192,7 @@ def test_a_table_pushed_mid_leg_is_adopted_at_the_next_leg_boundary(flown: Flown
     t_old = [s.t for s in samples if near(s, old_p)]
     t_new = [s.t for s in samples if near(s, new_p)]
     assert t_old and t_new and max(t_old) < min(t_new)
-    high = flown.old.high_seq(0, MOVED_VERTEX)
+    high = flown.old.high_seq(MOVED_VERTEX)
     adopted = [e["t"] for e in flown.agents[2].events("table_adopted")]
     late = [s for s in positions(flown.heard[2]) if adopted and s.t > adopted[0]]
     assert any(near(s, flown.new.items[high]) for s in late)
@@ -211,7 +211,7 @@ def _planned_legs(table: WaypointTable, drone: int) -> list[tuple[np.ndarray, np
     metres around its pad, altitudes relative to home."""
     pad = table.items[table.pad_seq(drone)]
     origin = (pad.lat, pad.lon)
-    low = table.items[table.low_seq(0, drone)].alt - pad.alt
+    low = table.items[table.low_seq(drone)].alt - pad.alt
     above_pad = _local(pad.lat, pad.lon, low, origin)
     seqs = expected_arrivals(table, drone, K, N, rounds=1)  # i^1 ... i^1, pad
     pts = [
@@ -239,7 +239,7 @@ def test_the_flown_track_stays_on_the_planned_legs(flown: Flown) -> None:
     corridor = mission().corridor_m
     for i in range(3):
         pad = flown.old.items[flown.old.pad_seq(i)]
-        low = flown.old.items[flown.old.low_seq(0, i)].alt - pad.alt
+        low = flown.old.items[flown.old.low_seq(i)].alt - pad.alt
         legs = _planned_legs(flown.old, i) + _planned_legs(flown.new, i)
         seen = [_local(p.lat, p.lon, p.alt, (pad.lat, pad.lon)) for p in positions(flown.heard[i])]
         flying = [p for p in seen if p[2] > low - 0.5]  # not the climb or the landing

@@ -398,7 +398,7 @@ def test_waypoint_table_follows_the_documented_order() -> None:
     latlon = plan.vertex_latlon(0)
     for j in range(n):
         lo, hi = table.items[1 + 2 * j], table.items[2 + 2 * j]
-        assert table.low_seq(0, j) == 1 + 2 * j and table.high_seq(0, j) == 2 + 2 * j
+        assert table.low_seq(j) == 1 + 2 * j and table.high_seq(j) == 2 + 2 * j
         assert (lo.name, lo.alt, hi.name, hi.alt) == (f"c0 {j}^1", LOW, f"c0 {j}^2", HIGH)
         assert (lo.lat, lo.lon) == (hi.lat, hi.lon) == pytest.approx(tuple(latlon[j]), abs=1e-12)
     pads = plan.pads_geodetic()

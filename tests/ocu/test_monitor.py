@@ -121,7 +121,7 @@ def test_cross_track_is_the_distance_to_the_reported_leg() -> None:
     table = waypoint_table(PLAN)
     c = PLAN.cells[0]
     a, b = c.low_point(0), c.high_point(1)  # drone 0's a1 leg 0^1 -> 1^2
-    frm, to = table.low_seq(0, 0), table.high_seq(0, 1)
+    frm, to = table.low_seq(0), table.high_seq(1)
     mid = (a + b) / 2
     normal = np.cross(b - a, [0.0, 0.0, 1.0])
     normal /= np.linalg.norm(normal)
@@ -149,7 +149,7 @@ def test_access_legs_follow_the_flown_path() -> None:
     table = waypoint_table(PLAN)
     pad = PLAN.pads[0]
     low = PLAN.cells[0].low
-    pad_seq, first = table.pad_seq(0), table.low_seq(0, 0)
+    pad_seq, first = table.pad_seq(0), table.low_seq(0)
     for z in (pad[2] + 1.0, low / 2, low):  # climbing above the pad (takeoff, then launch)
         p = (float(pad[0]), float(pad[1]), float(z))
         mon.update_enu(1, p, leg_from=pad_seq, leg_to=pad_seq, leg_rule=0)
@@ -205,7 +205,7 @@ def test_edit_keeps_a_drone_on_its_old_leg_until_it_reports_a_new_one() -> None:
     table = waypoint_table(PLAN)
     c = PLAN.cells[0]
     a, b = c.low_point(0), c.high_point(1)
-    frm, to = table.low_seq(0, 0), table.high_seq(0, 1)
+    frm, to = table.low_seq(0), table.high_seq(1)
     mid = _v((a + b) / 2)
     mon.update_enu(1, mid, leg_from=frm, leg_to=to)
     ll = PLAN.vertex_latlon(0)[1]
@@ -216,7 +216,7 @@ def test_edit_keeps_a_drone_on_its_old_leg_until_it_reports_a_new_one() -> None:
     mon.replan(moved.plan)
     mon.update_enu(1, mid, leg_from=frm, leg_to=to)
     assert math.isclose(mon.cross_track()[1] or 0.0, 0.0, abs_tol=1e-9)  # old table still
-    nxt = table.low_seq(0, 4 % c.n)
+    nxt = table.low_seq(4 % c.n)
     mon.update_enu(1, mid, leg_from=to, leg_to=nxt)  # new leg: the new table
     new_b = moved.plan.cells[0].high_point(1)
     want = segment_distance(mid, _v(new_b), _v(c.low_point(4 % c.n)))
@@ -229,7 +229,7 @@ def test_a_corridor_alarm_that_ends_without_coming_back_says_why() -> None:
     table = waypoint_table(PLAN)
     c = PLAN.cells[0]
     a, b = c.low_point(0), c.high_point(1)
-    frm, to = table.low_seq(0, 0), table.high_seq(0, 1)
+    frm, to = table.low_seq(0), table.high_seq(1)
     normal = np.cross(b - a, [0.0, 0.0, 1.0])
     normal /= np.linalg.norm(normal)
     mid = (a + b) / 2
@@ -261,7 +261,7 @@ def test_each_drone_is_judged_on_the_table_it_reports_flying() -> None:
     new_table = waypoint_table(edited)
     assert table.crc != new_table.crc
     mon = Monitor(PLAN)
-    frm, to = table.low_seq(0, 0), table.high_seq(0, 1)  # drone 0's leg 0^1 -> 1^2 (1 moves)
+    frm, to = table.low_seq(0), table.high_seq(1)  # drone 0's leg 0^1 -> 1^2 (1 moves)
     on_old = _v((c.low_point(0) + c.high_point(1)) / 2)
     assert mon.update_enu(1, on_old, leg_from=frm, leg_to=to, table_crc=table.crc) == []
     mon.remove(1)

@@ -140,7 +140,7 @@ def test_a_drone_off_its_leg_raises_a_corridor_alarm(plan: Plan, tmp_path: Path)
     side /= np.linalg.norm(side)
     on = mid + 0.5 * side
     feed.send(_vehicle(1, *_latlon(plan, float(on[0]), float(on[1])), float(on[2])))
-    feed.send(_leg(1, table.low_seq(0, 0), table.high_seq(0, 1)))
+    feed.send(_leg(1, table.low_seq(0), table.high_seq(1)))
     feed.send(_vehicle(1, *_latlon(plan, float(on[0]), float(on[1])), float(on[2])))
     (row,) = feed.watch.json()["cross_track"]
     assert row["drone"] == 0 and row["cross_track_m"] == pytest.approx(0.5, abs=0.02)

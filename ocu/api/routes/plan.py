@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import PurePath
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, Path, Request
+from fastapi import APIRouter, HTTPException, Path, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field
@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from ocu.api.deps import Ocu, Token
 from ocu.api.documents import send
 from ocu.config import MissionConfig
+from ocu.errors import NotInPlan
 from ocu.export.geojson import plan_geojson
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.service.document import Document
@@ -73,9 +74,12 @@ async def read_geojson(ocu: Ocu, request: Request) -> Response:
 
 
 @router.get("/waypoints")
-def read_table(ocu: Ocu) -> list[dict[str, Any]]:
-    """The waypoint table every drone receives, in wire order."""
-    table = waypoint_table(ocu.planbook.mission.plan)
+def read_table(ocu: Ocu, cell: int = Query(0, ge=0)) -> list[dict[str, Any]]:
+    """The waypoint table every drone of a cell receives, in wire order."""
+    plan = ocu.planbook.mission.plan
+    if cell >= len(plan.cells):
+        raise NotInPlan(f"cell {cell} does not exist (0..{len(plan.cells) - 1})")
+    table = waypoint_table(plan, cell)
     return [
         {"seq": t.seq, "lat": t.lat, "lon": t.lon, "alt_m": t.alt, "name": t.name}
         for t in table.items
