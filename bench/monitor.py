@@ -64,9 +64,9 @@ def tracks(
         enu[:, g] = a + t[:, None] * (b - a) + noise
         tail, head = int(legs.vertex[leg]), int(legs.head[leg])
         if int(legs.kind[leg]) == LegKind.A1:
-            seqs.append((table.low_seq(0, tail), table.high_seq(0, head)))
+            seqs.append((table.low_seq(tail), table.high_seq(head)))
         else:
-            seqs.append((table.high_seq(0, tail), table.low_seq(0, head)))
+            seqs.append((table.high_seq(tail), table.low_seq(head)))
     ll = plan.frame.to_geodetic(enu.reshape(-1, 3)).reshape(rounds, k, 3)
     orders = np.array([rng.permutation(k) for _ in range(rounds)])
     return ll, seqs, orders

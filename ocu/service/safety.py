@@ -91,8 +91,10 @@ class SafetyWatch:
 
     def _cell_of(self, sysid: int) -> int:
         """The cell whose table the airframe's agent flies (0 for a spare: it flies none)."""
-        drone = self._bindings.drone_of(sysid)
         plan = self.monitor.plan
+        if len(plan.cells) == 1:
+            return 0  # (every position asks: one cell, no lookup)
+        drone = self._bindings.drone_of(sysid)
         if drone is None or not 0 <= drone < plan.drones:
             return 0
         return plan.cell_of(drone)[0].index
