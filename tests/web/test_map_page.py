@@ -134,7 +134,11 @@ class Page:
 def page(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Page]:
     work = tmp_path_factory.mktemp("web")
     mission = load_mission(EXAMPLE)
-    demo = DemoStack(mission=mission, workdir=work, spares=1, speedup=SPEEDUP).start()
+    # batteries for the whole module: on a slow machine its minutes of wall time are an hour
+    # simulated at x20, and a drone landed for energy no longer moves on the page (CI, once)
+    demo = DemoStack(
+        mission=mission, workdir=work, spares=1, speedup=SPEEDUP, battery_wh=[400.0]
+    ).start()
     ocu = service_for(demo, EXAMPLE, work / "ocu.sqlite", lost_after_s=3.0)
     driver = None
     try:
