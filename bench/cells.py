@@ -17,7 +17,9 @@ import argparse
 import json
 import math
 import statistics
+import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,6 +30,9 @@ from ocu.planning.tiling import advise_tiling
 from ocu.safety.clearance import Clearance
 from ocu.safety.edit import check_move
 from ocu.summary import tiling_json
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from clearance import median_s
 
 SITE = (40.0, -74.0)
 M_PER_DEG_LAT = 111_000.0
@@ -55,15 +60,6 @@ def mission(swarm: int, **cells: Any) -> MissionConfig:
     }  # fmt: skip
     values |= {f"cells.{k}": v for k, v in cells.items()}
     return load_mission(None, values)
-
-
-def median_s(fn: Any, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> None:
