@@ -12,7 +12,8 @@ Policy only: no sockets. :class:`Flight` reads telemetry from an
   (3-D), or it has waited ``SETTLE_S`` of autopilot time there (then it goes on and says how
   far off it was). The line never changes mid-leg: a new table is adopted at the next leg
   boundary, and only return-now / land-now (emergencies) end a leg early.
-- Takeoff climbs straight up to L; the way home is level at L to above the pad, then
+- Takeoff climbs straight up to L and the launch leg starts there, above where the drone took
+  off (its pad, or where a spare stood); the way home is level at L to above the pad, then
   NAV_LAND (see :mod:`firmware_rules._procedures` for the procedures and altitudes).
 """
 
@@ -315,7 +316,11 @@ class Flight(Procedures):
         target = self._pos(to_seq)
         kind = "launch" if step.rule is Rule.LAUNCH else "cycle"
         if step.rule is Rule.LAUNCH:
-            start = start.at(target.alt)  # above the pad at L: the takeoff's end
+            # above where it took off, at L: the takeoff's end. That is its pad, or where a
+            # spare stood (the OCU measured that path, and its fence holds it): a line from the
+            # pad instead would have it chase a reference hundreds of metres off, across its
+            # fence
+            start = (self._takeoff_from or start).at(target.alt)
         self._start(Leg(kind, from_seq, to_seq, step.to, target, int(step.rule), start), now)
         if self.state is not S.FLYING:
             self._set(S.FLYING, now)

@@ -6,8 +6,11 @@ Who publishes what, and who listens (wired in :mod:`ocu.service.ocu`, nowhere el
 - :class:`AirframeLost`: the fleet's sweep -> the safety watch, the journal
 - :class:`WaypointReached`: the agent decoder -> coverage (visits)
 - :class:`AgentSaid`: the agent decoder -> the journal
+- :class:`AutopilotSaid`: the fleet, each autopilot STATUSTEXT -> the journal
 - :class:`PlanChanged`: the plan book -> the safety watch, the table pusher; a new plan also
   -> the bindings, the launch queue, coverage, the wind watch, and last the read snapshot
+- :class:`LaunchFrom`: the launch queue, before each launch -> the safety watch (a spare
+  launched where it stands is judged on the path measured from there, not its pad's)
 - :class:`Rebound`: the binding registry (a spare replaced a drone's airframe) -> the read
   snapshot, remade at once: the answer to a replacement is never followed by a stale read
 
@@ -72,12 +75,33 @@ class AgentSaid:
 
 
 @dataclass(frozen=True, slots=True)
+class AutopilotSaid:
+    """A STATUSTEXT from an airframe's autopilot (component 1): "Fence Breached", "PreArm:
+    ...", "GCS Failsafe", a battery failsafe..."""
+
+    airframe: Airframe
+    severity: int
+    text: str
+    at: float
+
+
+@dataclass(frozen=True, slots=True)
 class PlanChanged:
     """The current plan is another one: an accepted vertex edit (the same drones, a new table
     to push) or a new plan (new drones, bindings and coverage)."""
 
     mission: PlannedMission
     cause: Literal["edit", "new"]
+
+
+@dataclass(frozen=True, slots=True)
+class LaunchFrom:
+    """Airframe ``sysid`` is about to launch as drone ``drone`` from plan-view ENU point
+    ``start`` (None: from the drone's pad, its certified access legs)."""
+
+    sysid: int
+    drone: int
+    start: tuple[float, float] | None
 
 
 @dataclass(frozen=True, slots=True)

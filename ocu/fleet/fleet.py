@@ -3,8 +3,9 @@
 The per-message work is one dict lookup and a few attribute stores: the telemetry ingest
 benchmark runs through :meth:`Fleet.handle`. Each GLOBAL_POSITION_INT taken is published as
 :class:`~ocu.bus.PositionHeard`, each airframe the sweep marks lost as
-:class:`~ocu.bus.AirframeLost`. Agent messages (compid 191) are decoded by
-:mod:`ocu.fleet.agent_link`, which publishes reached waypoints and texts.
+:class:`~ocu.bus.AirframeLost`, each autopilot STATUSTEXT as :class:`~ocu.bus.AutopilotSaid`.
+Agent messages (compid 191) are decoded by :mod:`ocu.fleet.agent_link`, which publishes reached
+waypoints and texts.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ocu.bus import AirframeLost, Bus, PositionHeard
+from ocu.bus import AirframeLost, AutopilotSaid, Bus, PositionHeard
 from ocu.fleet.agent_link import AgentDecoder
 from ocu.fleet.airframe import COPTER_MODES, Airframe
 
@@ -60,6 +61,7 @@ class Fleet:
             "BATTERY_STATUS": _battery,
             "EXTENDED_SYS_STATE": _extended,
             "WIND": _wind,
+            "STATUSTEXT": self._said,
         }
 
     def handle(self, msg: Message, airframe: int | None = None) -> None:
@@ -94,6 +96,10 @@ class Fleet:
             fn(af, msg, now)
             if fn is _position:
                 self._bus.publish(PositionHeard(af, now))
+
+    def _said(self, af: Airframe, msg: Message, now: float) -> None:
+        text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
+        self._bus.publish(AutopilotSaid(af, int(msg.severity), text.rstrip("\x00"), now))
 
     def expect(self, sysids: list[int]) -> None:
         """Airframes that should be out there (bound to drones, from the database after a

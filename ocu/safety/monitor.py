@@ -89,6 +89,8 @@ class Monitor:
         self._cor_alarms: dict[int, tuple[float, float]] = {}  #: key -> (since, error)
         self._inside: dict[int, int] = {}  #: key -> updates in a row back inside, while alarmed
         self._leg: dict[int, tuple[int | None, int | None]] = {}
+        #: key -> the plan-view point its launch left from, when that was not its pad
+        self._origin: dict[int, tuple[float, float]] = {}
         #: a drone's leg under the plan before an edit, and that plan's routes per cell
         self._held: dict[int, tuple[tuple[int | None, int | None], tuple[Routes, ...]]] = {}
         self.all_time: tuple[float, Pair, float] | None = None  #: (distance, pair, time)
@@ -179,6 +181,14 @@ class Monitor:
         self._separation(key, p, now, out)
         self._cross_track(key, p, (leg_from, leg_to), leg_rule, table_crc, cell, now, out)
         return out
+
+    def launched_from(self, key: int, origin: tuple[float, float] | None) -> None:
+        """Drone ``key`` launches from plan-view ENU point ``origin`` (None: from its pad): its
+        takeoff and launch legs are judged from there, until its next launch."""
+        if origin is None:
+            self._origin.pop(key, None)
+        else:
+            self._origin[key] = (float(origin[0]), float(origin[1]))
 
     def remove(self, key: int, *, now: float = 0.0, why: str = "no longer airborne") -> list[Alarm]:
         """A drone no longer airborne (landed, disarmed, lost): its alarms end, saying ``why``
@@ -293,7 +303,7 @@ class Monitor:
                 routes = held[1][cell]
             else:
                 del self._held[key]
-        route: Route | None = routes.route(leg[0], leg[1], rule)
+        route: Route | None = routes.route(leg[0], leg[1], rule, self._origin.get(key))
         if route is None:
             last = self._xte.get(key)
             self._xte[key] = None

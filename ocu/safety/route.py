@@ -10,6 +10,9 @@ level at the low altitude L. So
 - pad -> low waypoint (launch): pad -> above the pad at L -> the waypoint;
 - waypoint -> pad (return and landing): the waypoint -> above the pad at its altitude -> pad.
 
+A drone launched from somewhere else (a spare where it stood: :mod:`ocu.safety.launch_path`)
+flies its takeoff and launch from there: given that ``origin``, those two legs start at it.
+
 A return the agent started mid-leg (rule 0: an emergency) has no planned path: no figure.
 """
 
@@ -80,13 +83,22 @@ class Routes:
     def _is_pad(self, seq: int) -> bool:
         return seq >= self.first_pad
 
-    def route(self, leg_from: int | None, leg_to: int | None, rule: int | None) -> Route | None:
-        """The path of leg (from, to); None without a leg, or for seqs not in the table."""
+    def route(
+        self,
+        leg_from: int | None,
+        leg_to: int | None,
+        rule: int | None,
+        origin: tuple[float, float] | None = None,
+    ) -> Route | None:
+        """The path of leg (from, to); None without a leg, or for seqs not in the table.
+        ``origin``: the plan-view point the drone took off from, when it was not its pad."""
         n = len(self.seq_points)
         if leg_from is None or leg_to is None or not (0 < leg_from < n and 0 < leg_to < n):
             return None
         a, b = self.seq_points[leg_from], self.seq_points[leg_to]
         pad_a, pad_b = self._is_pad(leg_from), self._is_pad(leg_to)
+        if pad_a and origin is not None:
+            a = (origin[0], origin[1], a[2])
         if pad_a and pad_b:
             if leg_from != leg_to:
                 return None

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_rules import LAUNCH
-from ocu.bus import PlanChanged
+from ocu.bus import Bus, LaunchFrom, PlanChanged
 from ocu.errors import AgentSilent, OcuError
 from ocu.preflight.check import Preflight
 from ocu.preflight.fence import Fences
@@ -60,7 +60,7 @@ class LaunchQueue:
         drones: Drones, agents: AgentLink, site: LaunchSite, pool: Executor,
         time_scale: float = 1.0, clock: Callable[[], float] = time.time,
         launch_hold: Callable[[], str | None] = lambda: None,
-        preflight: Preflight | None = None, fences: Fences | None = None,
+        preflight: Preflight | None = None, fences: Fences | None = None, bus: Bus | None = None,
     ) -> None:  # fmt: skip
         self.db, self.events, self.planbook, self.bindings = db, events, planbook, bindings
         self.drones, self.agents, self.site, self._pool = drones, agents, site, pool
@@ -71,6 +71,7 @@ class LaunchQueue:
         #: own unit tests, which launch nothing; the service always gives one)
         self.preflight = preflight
         self.fences = fences  #: each launch first gives the airframe its drone's fence
+        self.bus = bus  #: hears where each launch takes off from (LaunchFrom)
         self.lock = threading.RLock()
         self.pending: dict[int, Scheduled] = {}
         self.launching: set[int] = set()  #: sent to the pool, not yet off the ground
@@ -80,6 +81,11 @@ class LaunchQueue:
         self.closed = False
         self.stopping = db.get_meta("stopping") == "1"  #: STOP-all in force
         self.held: set[int] = set(json.loads(db.get_meta("hold") or "[]"))
+        #: airframe -> (drone, x, y): its last launch left from there, not from its pad
+        self._origins: dict[int, tuple[int, float, float]] = {
+            int(k): (int(v[0]), float(v[1]), float(v[2]))
+            for k, v in json.loads(db.get_meta("launch_origins") or "{}").items()
+        }
         self._resume()
 
     # -- state -------------------------------------------------------------------------------
@@ -121,6 +127,8 @@ class LaunchQueue:
             self.release(None)
             self.set_stopping(False)
             self.db.set_meta("epoch", "")
+            self._origins.clear()
+            self.db.set_meta("launch_origins", "{}")
 
     # -- scheduling --------------------------------------------------------------------------
     def schedule(self, drone: int, due: float, why: str) -> Scheduled | None:
@@ -189,6 +197,28 @@ class LaunchQueue:
         for s in started:
             self._pool.submit(self._launch, s, self._generation.get(s.drone, 0))
 
+    def _takes_off_from(self, sysid: int, drone: int, start: np.ndarray | None) -> None:
+        """Say where airframe ``sysid``'s launch takes off (None: its pad), so its takeoff and
+        launch legs are judged from there; kept, so a restarted OCU judges them alike."""
+        with self.lock:
+            if start is None:
+                self._origins.pop(sysid, None)
+            else:
+                self._origins[sysid] = (drone, float(start[0]), float(start[1]))
+            kept = {str(k): list(v) for k, v in self._origins.items()}
+            self.db.set_meta("launch_origins", json.dumps(kept))
+        if self.bus is not None:
+            origin = None if start is None else (float(start[0]), float(start[1]))
+            self.bus.publish(LaunchFrom(sysid, drone, origin))
+
+    def announce_origins(self) -> None:
+        """(start-up) Say again where the last launches off their pads took off."""
+        with self.lock:
+            kept = dict(self._origins)
+        if self.bus is not None:
+            for sysid, (drone, x, y) in kept.items():
+                self.bus.publish(LaunchFrom(sysid, drone, (x, y)))
+
     def _waits_for(self, s: Scheduled, now: float) -> bool:
         """Does a due launch still wait for its agent (up to AGENT_WAIT_S: it starts after its
         autopilot, or was just restarted) or its GPS fix (up to FIX_WAIT_S)? Said once per
@@ -229,9 +259,10 @@ class LaunchQueue:
             if self.preflight is not None:  # refused: raises, saying every difference
                 self.preflight.require(sysid)
             path = self.site.check(drone, sysid)
+            start = None if path.from_pad else np.array(path.start)
             if self.fences is not None:  # not read back exactly: raises, saying which point
-                start = None if path.from_pad else np.array(path.start)
                 self.fences.upload(sysid, drone, start=start)
+            self._takes_off_from(sysid, drone, start)
             self.agents.prepare(drone)
             with self.lock:  # a STOP during the preparation wins
                 if self.stopping or self._generation.get(drone, 0) != generation:

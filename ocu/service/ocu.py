@@ -19,7 +19,9 @@ from typing import Any
 from ocu.bus import (
     AgentSaid,
     AirframeLost,
+    AutopilotSaid,
     Bus,
+    LaunchFrom,
     PlanChanged,
     PositionHeard,
     Rebound,
@@ -111,7 +113,7 @@ class OcuService:
             db=self.db, events=self.events, planbook=self.planbook, bindings=self.bindings,
             drones=self.drones, agents=self.agents, site=self.site, pool=self._prep_pool,
             time_scale=settings.time_scale, launch_hold=lambda: self.wind.held(),
-            preflight=self.preflight, fences=self.fences,
+            preflight=self.preflight, fences=self.fences, bus=self.bus,
         )  # fmt: skip
         recharger: Recharger = Recharger()
         if settings.recharger and settings.recharger.startswith("sitl:"):
@@ -151,9 +153,11 @@ class OcuService:
         on = self.bus.subscribe
         on(PositionHeard, self.safety.on_position)
         on(AirframeLost, self.safety.on_lost)
+        on(LaunchFrom, self.safety.on_launch)
         on(AirframeLost, self.journal.on_lost)
         on(WaypointReached, self.visits.on_reached)
         on(AgentSaid, self.journal.on_said)
+        on(AutopilotSaid, self.journal.on_autopilot)
         on(PlanChanged, self.safety.on_plan)
         on(PlanChanged, self.agents.on_plan)  # an edit: the new table to every drone
         on(PlanChanged, self.bindings.on_plan)  # a new plan: its drones bound first, then
@@ -173,6 +177,7 @@ class OcuService:
     # -- lifecycle ---------------------------------------------------------------------------
     def start(self) -> OcuService:
         self.recovery.expect()
+        self.queue.announce_origins()  # (a restart: a spare may be in transit from its site)
         self.hub.start()
         self._thread = threading.Thread(target=self._watch, name="ocu watch", daemon=True)
         self._thread.start()

@@ -15,7 +15,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ocu.bus import AirframeLost, PlanChanged, PositionHeard
+from ocu.bus import AirframeLost, LaunchFrom, PlanChanged, PositionHeard
 from ocu.fleet.airframe import Airframe
 from ocu.planning.plan import Plan
 from ocu.safety.monitor import Alarm, Monitor
@@ -61,6 +61,10 @@ class SafetyWatch:
     def on_plan(self, event: PlanChanged) -> None:
         with self._lock:
             self.monitor.replan(event.mission.plan)
+
+    def on_launch(self, event: LaunchFrom) -> None:
+        with self._lock:
+            self.monitor.launched_from(event.sysid, event.start)
 
     def on_lost(self, event: AirframeLost) -> None:
         self.gone(event.airframe.sysid, event.at)

@@ -164,6 +164,34 @@ def test_access_legs_follow_the_flown_path() -> None:
     assert mon.cross_track()[1] is None
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.tuples(coord, coord), st.floats(0.0, 1.0), st.floats(0.0, 5.0))
+def test_a_launch_off_the_pad_is_judged_from_where_it_took_off(
+    origin: tuple[float, float], t: float, off: float
+) -> None:
+    """A spare launched where it stands flies up there, then level to i^1: its takeoff and
+    launch legs are judged on that path, until its next launch says otherwise."""
+    mon = Monitor(PLAN)
+    table = waypoint_table(PLAN)
+    low = float(PLAN.cells[0].low)
+    pad_seq, first = table.pad_seq(0), table.low_seq(0)
+    end = PLAN.cells[0].low_point(0)
+    mon.launched_from(1, origin)
+    up = (origin[0], origin[1], low * t)
+    mon.update_enu(1, up, leg_from=pad_seq, leg_to=pad_seq, leg_rule=0)  # takeoff
+    assert math.isclose(mon.cross_track()[1] or 0.0, 0.0, abs_tol=1e-9)
+    # level at L toward i^1, ``off`` metres above the line
+    at = (origin[0] + t * (end[0] - origin[0]), origin[1] + t * (end[1] - origin[1]), low + off)
+    mon.update_enu(1, at, leg_from=pad_seq, leg_to=first, leg_rule=1)
+    assert math.isclose(mon.cross_track()[1] or 0.0, abs(off), abs_tol=1e-6)
+    # the next launch is from its pad: judged on the pad's access legs again
+    mon.launched_from(1, None)
+    mon.update_enu(1, at, leg_from=pad_seq, leg_to=first, leg_rule=1)
+    pad = PLAN.pads[0]
+    planned = segment_distance(at, (float(pad[0]), float(pad[1]), low), _v(end))
+    assert math.isclose(mon.cross_track()[1] or 0.0, planned, abs_tol=1e-6)
+
+
 @settings(max_examples=200, deadline=None)
 @given(point, point, point)
 def test_segment_distance_matches_dense_sampling(

@@ -387,17 +387,16 @@ def test_page_survives_an_ocu_restart(page: Page) -> None:
         "stream live again", lambda: page.el("#conn").get_attribute("data-state") == "live", 15
     )
 
-    # every drone still flying is shown moving. The spare of the test before flies drone 1 from
-    # where it stood (the site): after the restart its autopilot has been seen to put it in LAND
-    # mid-transit (a defect under investigation, closing note of session 10); the page is
-    # asked to show what the OCU knows, which this test checks for the drones in the air
+    # every drone is shown moving: the spare of the test before flies drone 1 from where it
+    # stood (the site; it was once put in LAND by its fence mid-transit, which
+    # tests/service/test_off_pad_launch.py now guards)
     def flying() -> set[int]:
         return {
             d["drone"] for d in httpx.get(page.ocu.url + "/api/drones").json()["drones"]
             if ((d["airframe"] or {}).get("agent") or {}).get("state") == "flying"
         }  # fmt: skip
 
-    wait_for("the restarted OCU hears its drones flying", lambda: len(flying()) >= K - 1, 20)
+    wait_for("the restarted OCU hears its drones flying", lambda: len(flying()) == K, 20)
     in_air = flying()
     assert page.all_moved(timeout=15, only=in_air)
     # only the refused connections while the OCU was down; no script errors
