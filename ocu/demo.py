@@ -63,6 +63,7 @@ def _write_private(path: Path, text: str) -> None:
         f.write(text)
 
 
+MAX_VEHICLES = 254  #: one MAVLink link: system ids 1..254 (255 is the ground station)
 _PR_SET_PDEATHSIG = 1
 _prctl: Callable[..., int] | None
 try:  # looked up before any fork: the child then only makes the one system call
@@ -142,6 +143,15 @@ class DemoStack:
             raise
 
     def _start(self) -> DemoStack:
+        if self.vehicles > MAX_VEHICLES:
+            drones = self.vehicles - self.spares
+            raise ConfigError(
+                f"the demo flies {self.vehicles} airframes ({drones} drones + {self.spares} "
+                f"spares) on one MAVLink link, whose system ids are 8-bit: at most "
+                f"{MAX_VEHICLES}. Demo a plan of at most {MAX_VEHICLES - self.spares} drones, or "
+                "fly a larger one with `ocu serve` over several links (--mavlink "
+                "udpin:HOST:PORT?id_offset=1000 for the second, and so on)"
+            )
         self.workdir.mkdir(parents=True, exist_ok=True)
         cfg = self.workdir / "sitl.json"
         signed: list[str] = []

@@ -111,3 +111,17 @@ def test_nothing_outlives_the_demo(tmp_path: Path, sig: signal.Signals) -> None:
             proc.communicate()
         for pid in _alive(children):  # what a broken demo left: ours to end, by PID
             os.kill(pid, signal.SIGKILL)
+
+
+def test_a_swarm_past_one_links_system_ids_is_refused_saying_how(tmp_path: Path) -> None:
+    """1000 drones cannot share one link's 8-bit system ids: a clear refusal, nothing started
+    (no sitl process nor work files left behind)."""
+    config = Path(__file__).parents[2] / "configs" / "cells1000.toml"
+    done = subprocess.run(
+        [OCU, "demo", "-c", str(config), "--workdir", str(tmp_path / "w"), "--duration", "1"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "1001 airframes" in done.stderr and "at most 254" in done.stderr
+    assert "id_offset" in done.stderr  # the way out: ocu serve over several links
+    assert not (tmp_path / "w" / "sitl.json").exists()
