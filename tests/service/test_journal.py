@@ -33,7 +33,8 @@ def _feed(tmp_path: Path) -> tuple[Fleet, EventLog, _Clock, mavlink.MAVLink]:
     bus.subscribe(AutopilotSaid, journal.on_autopilot)
     fleet = Fleet(lost_after_s=5.0, bus=bus, clock=clock)
     enc = mavlink.MAVLink(None, srcSystem=3, srcComponent=M.MAV_COMP_ID_AUTOPILOT1)
-    beat = M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 4, 3)
+    quad, apm = M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA
+    beat = M.MAVLink_heartbeat_message(quad, apm, 0, 4, 4, 3)
     _send(fleet, enc, beat)
     return fleet, events, clock, enc
 

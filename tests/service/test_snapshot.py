@@ -56,3 +56,41 @@ def test_a_large_document_is_compressed_once_and_sent_as_gzip_only_to_who_accept
     assert gzip.decompress(doc.gzipped) == doc.body
     assert snap.document("drones") is doc  # made once, not per read
     assert Snapshot(drones=lambda: {"k": 4}, coverage=list).document("drones").gzipped is None
+
+
+def _drones_doc(n: int, lat: float) -> dict[str, Any]:
+    from ocu.fleet.airframe import Airframe
+
+    airframes = []
+    for i in range(n):
+        a = Airframe(sysid=i + 1, first_seen=0.0, lat=lat + i * 1e-5, lon=-74.000123456789)
+        a.alt_rel_m, a.heading_deg, a.battery_pct, a.mode = 31.2345, 181.7, 88, "GUIDED"
+        a.preflight = {"state": "passed", "note": "", "checked_at": 1.0, "differences": []}
+        airframes.append(a.json())
+    drones = [
+        {"drone": i, "cell": 0, "swarm_id": i, "sysid": i + 1, "airframe": airframes[i]}
+        for i in range(n)
+    ]
+    link = {"signed": False, "warning": "unsigned"}
+    return {"at": 1.0, "drones": drones, "airframes": airframes, "spares": [], "link": link}
+
+
+def test_the_page_view_holds_what_the_map_shows_made_once_per_build() -> None:
+    lat = [40.001536699999996]
+    snap = Snapshot(drones=lambda: _drones_doc(50, lat[0]), coverage=lambda: [], period_s=3600.0)
+    first = snap.view("page")
+    assert all(snap.view("page") is first for _ in range(100))  # one build: one view
+    page, full = json.loads(first), json.loads(snap.get("drones"))
+    assert len(first) * 3 < len(snap.get("drones"))  # a fraction of the bytes
+    assert "airframes" not in page and page["link"] == {"warning": "unsigned"}
+    for shown, whole in zip(page["drones"], full["drones"], strict=True):
+        a, w = shown["airframe"], whole["airframe"]
+        assert shown["swarm_id"] == whole["swarm_id"] and a["sysid"] == w["sysid"]
+        assert abs(a["lat"] - w["lat"]) < 1e-7 and abs(a["lon"] - w["lon"]) < 1e-7
+        assert (a["mode"], a["battery_pct"], a["alt_rel_m"]) == ("GUIDED", 88, 31.2)
+        assert a["agent"] == {k: w["agent"][k] for k in ("state", "leg_from", "leg_to")}
+        assert a["preflight"] == {"state": "passed", "note": ""}
+    lat[0] = 41.0
+    snap.refresh()
+    again = json.loads(snap.view("page"))
+    assert again["drones"][0]["airframe"]["lat"] == 41.0

@@ -12,6 +12,7 @@ import json
 import queue
 import weakref
 from collections.abc import AsyncIterator
+from typing import Literal
 
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
@@ -36,6 +37,12 @@ async def stream(
     period: float = Query(
         1.0, ge=MIN_PERIOD_S, le=10.0, description="seconds between drone updates"
     ),
+    view: Literal["full", "page"] = Query(
+        "full",
+        description="the drones document whole (full: as GET /api/drones), or only what the "
+        "map page shows (page: each drone's airframe position, heading, state, leg, battery and "
+        "preflight, the spares and the link's warning; a quarter of the bytes)",
+    ),
 ) -> StreamingResponse:
     """``event: drones`` every ``period`` seconds, ``event: event`` for each logged event."""
     cap = ocu.settings.max_streams
@@ -52,7 +59,8 @@ async def stream(
         try:
             yield b"retry: 1000\n\n"
             while not await request.is_disconnected():
-                yield b"event: drones\ndata: " + ocu.snapshot.get("drones") + b"\n\n"
+                body = ocu.snapshot.get("drones") if view == "full" else ocu.snapshot.view(view)
+                yield b"event: drones\ndata: " + body + b"\n\n"
                 deadline = asyncio.get_running_loop().time() + period
                 while asyncio.get_running_loop().time() < deadline:
                     try:

@@ -9,8 +9,15 @@
  * an HttpOnly session cookie that no script can read (the Content-Security-Policy forbids inline
  * script besides). Requests that change something carry that cookie.
  *
+ * A large swarm (more than LARGE_DRONES drones) is drawn on canvases, not one DOM element each:
+ * the drones on one canvas redrawn per stream frame (a tooltip for the one under the pointer),
+ * legs, pads and vertices through Leaflet's canvas renderer, legs merged per colour and style.
+ * Vertices stay draggable where the view holds at most EDIT_IN_VIEW of them (zoom in to edit),
+ * and the drone table lists at most TABLE_ROWS drones: those in trouble first, then those in view.
+ *
  * window.ocuMap is a small read-only hook for tests and debugging: the Leaflet map, the last plan
- * and drones, and moveVertex(cell, vertex, lat, lon) — the very function a vertex drag calls. */
+ * and drones, and moveVertex(cell, vertex, lat, lon) — the very function a vertex drag calls;
+ * scale() says what the large-swarm drawing shows (drones drawn, frames, editable vertices). */
 "use strict";
 (function () {
   const params = new URLSearchParams(location.search);
@@ -20,8 +27,14 @@
   const $ = (id) => document.getElementById(id);
   const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c]));
 
+  const LARGE_DRONES = 60;  // more than this: canvases, not one DOM marker per drone
+  const EDIT_IN_VIEW = 150;  // draggable vertex markers where the view holds at most this many
+  const TABLE_ROWS = 100;  // drone table rows in a large swarm
+  const FRESH = { fresh: "#1f8f4e", due: "#f0b429", late: "#d1342b", never: "#9aa0a8" };
+
   const state = { plan: null, geo: null, drones: null, coverage: [], vertexMarkers: {}, droneMarkers: {},
-                  lastEventId: 0, connected: false, fitted: false };
+                  vertexDots: {}, lastEventId: 0, connected: false, fitted: false, frames: 0, drawn: 0 };
+  const large = () => !!state.plan && state.plan.cells.reduce((a, c) => a + c.k, 0) > LARGE_DRONES;
 
   // ---- map, scale bar, graticule, optional tiles ----------------------------------------------
   const map = L.map("map", { zoomSnap: 0.25, preferCanvas: false }).setView([0, 0], 2);
@@ -34,6 +47,7 @@
   const gridLayer = L.layerGroup().addTo(map);
   const planLayer = L.layerGroup().addTo(map);
   const droneLayer = L.layerGroup().addTo(map);
+  const renderer = L.canvas({ padding: 0.2 });  // the plan of a large swarm
 
   function drawGrid() {
     gridLayer.clearLayers();
@@ -133,12 +147,18 @@
   function drawPlan() {
     planLayer.clearLayers();
     state.vertexMarkers = {};
+    state.vertexDots = {};
     const feats = state.geo.features;
     const ll = (c) => [c[1], c[0]];
+    const big = large();
+    const merged = {};  // a large swarm's legs: one canvas polyline per colour and style
     for (const f of feats) {
       const p = f.properties;
       if (p.role === "area") {
         planLayer.addLayer(L.geoJSON(f, { interactive: false, style: { color: "#445", weight: 1.5, dashArray: "6 4", fillColor: "#7fa7d9", fillOpacity: 0.08 } }));
+      } else if (p.role === "leg" && big) {
+        const key = color(p.drone) + " " + p.kind;
+        (merged[key] = merged[key] || { drone: p.drone, kind: p.kind, lines: [] }).lines.push(f.geometry.coordinates.map(ll));
       } else if (p.role === "leg") {
         const flying = p.kind === "a1" || p.kind === "a2";
         const line = L.polyline(f.geometry.coordinates.map(ll), { color: color(p.drone), weight: flying ? 3 : 2,
@@ -147,9 +167,17 @@
         planLayer.addLayer(line);
       }
     }
+    for (const m of Object.values(merged)) {
+      const flying = m.kind === "a1" || m.kind === "a2";
+      planLayer.addLayer(L.polyline(m.lines, { renderer, interactive: false, color: color(m.drone),
+        weight: flying ? 2 : 1, opacity: flying ? 0.8 : 0.55, dashArray: flying ? (m.kind === "a2" ? "8 4" : null) : "2 4" }));
+    }
     for (const f of feats) {
       const p = f.properties;
-      if (p.role === "pad") {
+      if (p.role === "pad" && big) {
+        planLayer.addLayer(L.circleMarker(ll(f.geometry.coordinates), { renderer, interactive: false, radius: 2.5,
+          color: color(p.drone), weight: 1, fillColor: "#fff", fillOpacity: 1 }));
+      } else if (p.role === "pad") {
         planLayer.addLayer(L.circleMarker(ll(f.geometry.coordinates), { radius: 5, color: color(p.drone), weight: 2, fillColor: "#fff", fillOpacity: 1 })
           .bindTooltip(`pad of drone ${p.drone}`));
         planLayer.addLayer(L.marker(ll(f.geometry.coordinates), { interactive: false,
@@ -171,10 +199,33 @@
         icon: L.divIcon({ className: "cert-mark", html: `<span id="cert-marker" class="${good ? "good" : "bad"}">min ${c.min_m.toFixed(1)} m</span>`, iconSize: null, iconAnchor: [-10, 6] }) }));
     }
     for (const cell of state.plan.cells) {
-      for (const v of cell.vertices) addVertex(cell, v);
+      for (const v of cell.vertices) {
+        if (!big) { addVertex(cell, v); continue; }
+        const dot = L.circleMarker([v.lat, v.lon], { renderer, interactive: false, radius: 4, color: "#1d2330",
+          weight: 1, fillColor: FRESH.never, fillOpacity: 0.9 });
+        planLayer.addLayer(dot);
+        state.vertexDots[cell.index + ":" + v.vertex] = { dot, cell, v, f: "never" };
+      }
+    }
+    if (big) editableInView();
+    applyCoverage();
+  }
+
+  // a large swarm: draggable markers for the vertices in view, once few enough are
+  function editableInView() {
+    if (!large() || state.dragging) return;
+    const b = map.getBounds();
+    const inView = Object.entries(state.vertexDots).filter(([, d]) => b.contains([d.v.lat, d.v.lon]));
+    const want = new Set(inView.length <= EDIT_IN_VIEW ? inView.map(([key]) => key) : []);
+    for (const key of Object.keys(state.vertexMarkers)) {
+      if (!want.has(key)) { planLayer.removeLayer(state.vertexMarkers[key]); delete state.vertexMarkers[key]; }
+    }
+    for (const key of want) {
+      if (!state.vertexMarkers[key]) addVertex(state.vertexDots[key].cell, state.vertexDots[key].v);
     }
     applyCoverage();
   }
+  map.on("moveend zoomend", editableInView);
 
   function addVertex(cell, v) {
     const key = cell.index + ":" + v.vertex;
@@ -249,23 +300,64 @@
     const bad = pf.state === "refused" || pf.state === "unanswered";
     return `<td class="pf${bad ? " pf-bad" : ""}" title="${esc(why)}">${PREFLIGHT[pf.state] || esc(pf.state)}</td>`;
   }
+  const legText = (ag) => (ag.leg_from != null ? `${ag.leg_from}→${ag.leg_to}` : "–");
+  function tipText(d) {
+    const a = d.airframe, ag = a.agent || {};
+    return `drone ${d.drone} (swarm ID ${d.swarm_id}, sysid ${d.sysid})<br>` +
+      `${a.lost ? "LOST" : esc(ag.state || "–")} · ${esc(a.mode || "")}${a.armed ? " armed" : ""}<br>` +
+      `battery ${a.battery_pct}% · alt ${Number(a.alt_rel_m).toFixed(1)} m · leg ${esc(legText(ag))}` +
+      (a.preflight ? `<br>preflight ${esc(a.preflight.state)}` : "");
+  }
+  function row(d) {
+    const a = d.airframe, ag = (a && a.agent) || {};
+    return `<tr class="${a && a.lost ? "lost" : ""}" data-drone="${d.drone}" data-lat="${a && a.lat != null ? a.lat : ""}" data-lon="${a && a.lon != null ? a.lon : ""}">` +
+      `<td><span class="swatch sw${((d.drone % COLORS.length) + COLORS.length) % COLORS.length}"></span>${d.swarm_id}</td><td>${d.sysid ?? "–"}</td>` +
+      `<td class="st">${a ? (a.lost ? "LOST" : esc(ag.state || a.mode || "–")) : "no airframe"}</td>` +
+      `<td>${a && a.battery_pct != null ? a.battery_pct + "%" : "–"}</td><td>${esc(legText(ag))}</td>` +
+      `<td>${a && a.alt_rel_m != null ? a.alt_rel_m.toFixed(0) + " m" : "–"}</td>` +
+      `<td>${a && a.heading_deg != null ? a.heading_deg.toFixed(0) + "°" : "–"}</td>` +
+      preflightCell(a) + `</tr>`;
+  }
+  // a large swarm's table: the drones in trouble first, then those in view, TABLE_ROWS at most
+  function trouble(d) {
+    const a = d.airframe;
+    if (!a || a.lost) return true;
+    const st = (a.agent || {}).state, pf = (a.preflight || {}).state;
+    return st === "override" || st === "aborted" || pf === "refused" || pf === "unanswered";
+  }
+  function listed(doc) {
+    if (!large()) return { drones: doc.drones, note: "" };
+    const b = map.getBounds();
+    const bad = doc.drones.filter(trouble);
+    const seen = doc.drones.filter((d) => !trouble(d) && d.airframe.lat != null && b.contains([d.airframe.lat, d.airframe.lon]));
+    const drones = bad.concat(seen).slice(0, TABLE_ROWS);
+    return { drones, note: `${drones.length} of ${doc.drones.length}: in trouble first, then in view` };
+  }
   function updateDrones(doc) {
     state.drones = doc;
+    state.frames += 1;
+    const shown = listed(doc);
+    const rows = shown.drones.map(row).join("");
+    if (rows !== state.rows) { $("drones").tBodies[0].innerHTML = rows; state.rows = rows; }
+    if ($("drones-note").textContent !== shown.note) $("drones-note").textContent = shown.note;
+    if (large()) {
+      droneLayer.clearLayers();
+      state.droneMarkers = {};
+      drawDrones();
+    } else {
+      markDrones(doc);
+    }
+    fillSpares(doc.spares || []);
+    const warn = $("link-warning"), text = (doc.link && doc.link.warning) || "";
+    warn.hidden = !text;
+    if (warn.textContent !== text) warn.textContent = text ? "⚠ " + text : "";
+  }
+  function markDrones(doc) {  // a small swarm: a DOM marker each, with its tag
     const seen = new Set();
-    const rows = [];
     for (const d of doc.drones) {
       const a = d.airframe;
       const key = String(d.drone);
       seen.add(key);
-      const ag = (a && a.agent) || {};
-      const leg = ag.leg_from != null ? `${ag.leg_from}→${ag.leg_to}` : "–";
-      rows.push(`<tr class="${a && a.lost ? "lost" : ""}" data-drone="${d.drone}" data-lat="${a && a.lat != null ? a.lat : ""}" data-lon="${a && a.lon != null ? a.lon : ""}">` +
-        `<td><span class="swatch sw${((d.drone % COLORS.length) + COLORS.length) % COLORS.length}"></span>${d.swarm_id}</td><td>${d.sysid ?? "–"}</td>` +
-        `<td class="st">${a ? (a.lost ? "LOST" : esc(ag.state || a.mode || "–")) : "no airframe"}</td>` +
-        `<td>${a && a.battery_pct != null ? a.battery_pct + "%" : "–"}</td><td>${esc(leg)}</td>` +
-        `<td>${a && a.alt_rel_m != null ? a.alt_rel_m.toFixed(0) + " m" : "–"}</td>` +
-        `<td>${a && a.heading_deg != null ? a.heading_deg.toFixed(0) + "°" : "–"}</td>` +
-        preflightCell(a) + `</tr>`);
       if (!a || a.lat == null) continue;
       let m = state.droneMarkers[key];
       const html = droneIcon(d);
@@ -280,20 +372,79 @@
         const el = m.getElement();
         if (el && el.innerHTML !== html) el.innerHTML = html;
       }
-      m.setTooltipContent(`drone ${d.drone} (swarm ID ${d.swarm_id}, sysid ${d.sysid})<br>` +
-        `${a.lost ? "LOST" : esc(ag.state || "–")} · ${esc(a.mode || "")}${a.armed ? " armed" : ""}<br>` +
-        `battery ${a.battery_pct}% · alt ${Number(a.alt_rel_m).toFixed(1)} m · leg ${esc(leg)}` +
-        (a.preflight ? `<br>preflight ${esc(a.preflight.state)}` : ""));
+      m.setTooltipContent(tipText(d));
     }
     for (const key of Object.keys(state.droneMarkers)) {
       if (!seen.has(key)) { droneLayer.removeLayer(state.droneMarkers[key]); delete state.droneMarkers[key]; }
     }
-    $("drones").tBodies[0].innerHTML = rows.join("");
-    fillSpares(doc.spares || []);
-    const warn = $("link-warning"), text = (doc.link && doc.link.warning) || "";
-    warn.hidden = !text;
-    if (warn.textContent !== text) warn.textContent = text ? "⚠ " + text : "";
   }
+
+  // ---- a large swarm's drones: one canvas over the map, redrawn per frame and per move ---------
+  map.createPane("drones").style.zIndex = 450;  // above the plan, below markers and tooltips
+  map.getPane("drones").style.pointerEvents = "none";
+  const droneCanvas = L.DomUtil.create("canvas", "drone-canvas", map.getPane("drones"));
+  let drawnPoints = [];  // [x, y, drone] of the last drawing, for the pointer's tooltip
+  const hoverTip = L.tooltip({ direction: "top", offset: [0, -10] });
+  function drawDrones() {
+    const size = map.getSize(), dpr = window.devicePixelRatio || 1;
+    if (droneCanvas.width !== Math.round(size.x * dpr) || droneCanvas.height !== Math.round(size.y * dpr)) {
+      droneCanvas.width = Math.round(size.x * dpr); droneCanvas.height = Math.round(size.y * dpr);
+      droneCanvas.style.width = size.x + "px"; droneCanvas.style.height = size.y + "px";
+    }
+    L.DomUtil.setPosition(droneCanvas, map.containerPointToLayerPoint([0, 0]));  // over the view
+    const ctx = droneCanvas.getContext("2d");
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    ctx.clearRect(0, 0, size.x, size.y);
+    drawnPoints = [];
+    if (!large() || !state.drones) { state.drawn = 0; return; }
+    const byFill = {};
+    for (const d of state.drones.drones) {
+      const a = d.airframe;
+      if (!a || a.lat == null) continue;
+      const p = map.latLngToContainerPoint([a.lat, a.lon]);
+      if (p.x < -12 || p.y < -12 || p.x > size.x + 12 || p.y > size.y + 12) continue;
+      drawnPoints.push([p.x, p.y, d]);
+      const fill = a.lost ? "#777" : color(d.drone);
+      (byFill[fill] = byFill[fill] || []).push([p.x, p.y, (Number(a.heading_deg || 0) * Math.PI) / 180]);
+    }
+    ctx.lineWidth = 1;
+    ctx.strokeStyle = "#111";
+    for (const [fill, marks] of Object.entries(byFill)) {  // one path per colour
+      ctx.beginPath();
+      for (const [x, y, h] of marks) {
+        const c = Math.cos(h), s = Math.sin(h);
+        const at = (u, v) => [x + u * c - v * s, y + u * s + v * c];  // the arrow, turned
+        ctx.moveTo(...at(0, -9)); ctx.lineTo(...at(6, 7)); ctx.lineTo(...at(0, 3)); ctx.lineTo(...at(-6, 7));
+        ctx.closePath();
+      }
+      ctx.fillStyle = fill;
+      ctx.fill();
+      ctx.stroke();
+    }
+    if (drawnPoints.length <= LARGE_DRONES) {  // zoomed in: each says who it is
+      ctx.font = "11px sans-serif";
+      ctx.fillStyle = "#1d2330";
+      for (const [x, y, d] of drawnPoints) {
+        ctx.fillText(`#${d.swarm_id} · ${d.sysid ?? "–"}${d.airframe.lost ? " LOST" : ""}`, x + 10, y - 6);
+      }
+    }
+    state.drawn = drawnPoints.length;
+  }
+  map.on("move zoom resize", () => { if (large()) drawDrones(); });
+  map.on("mousemove", (e) => {
+    if (!large()) return;
+    let best = null, within = 100;  // (10 px)^2
+    for (const p of drawnPoints) {
+      const dx = p[0] - e.containerPoint.x, dy = p[1] - e.containerPoint.y;
+      if (dx * dx + dy * dy < within) { within = dx * dx + dy * dy; best = p[2]; }
+    }
+    if (best) {
+      hoverTip.setLatLng([best.airframe.lat, best.airframe.lon]).setContent(tipText(best));
+      if (!map.hasLayer(hoverTip)) hoverTip.addTo(map);
+    } else if (map.hasLayer(hoverTip)) {
+      map.removeLayer(hoverTip);
+    }
+  });
 
   // ---- coverage freshness ----------------------------------------------------------------------
   function freshness(v) {
@@ -303,10 +454,13 @@
   }
   function applyCoverage() {
     for (const v of state.coverage) {
-      const m = state.vertexMarkers[v.cell + ":" + v.vertex];
+      const key = v.cell + ":" + v.vertex;
+      const dot = state.vertexDots[key];
+      const f = freshness(v);
+      if (dot && dot.f !== f) { dot.f = f; dot.dot.setStyle({ fillColor: FRESH[f] }); }
+      const m = state.vertexMarkers[key];
       const el = m && m.getElement() && m.getElement().querySelector(".vtx");
       if (!el) continue;
-      const f = freshness(v);
       el.classList.remove("fresh", "due", "late", "never");
       el.classList.add(f);
       el.dataset.freshness = f;
@@ -355,7 +509,8 @@
   }
   function connect() {
     const period = params.get("period") || "0.5";
-    es = new EventSource(`/api/stream?period=${encodeURIComponent(period)}`);
+    // (view=page: only what this page shows, a quarter of the whole document's bytes)
+    es = new EventSource(`/api/stream?view=page&period=${encodeURIComponent(period)}`);
     es.onopen = () => { setConn(true); catchUpEvents(); if (!state.plan) loadPlan().catch(() => {}); };
     es.addEventListener("drones", (m) => { if (!state.connected) setConn(true); updateDrones(JSON.parse(m.data)); });
     es.addEventListener("event", (m) => addEvent(JSON.parse(m.data)));
@@ -396,7 +551,10 @@
   $("btn-stop").onclick = () => command("STOP", "/api/commands/stop", { drones: null });
   $("btn-land-now").onclick = () => command("LAND NOW", "/api/commands/land-now", { drones: null });
 
-  window.ocuMap = { map, state, moveVertex, loadPlan };
+  const scale = () => ({ large: large(), frames: state.frames, drawn: state.drawn,
+    editable: Object.keys(state.vertexMarkers).length, dots: Object.keys(state.vertexDots).length,
+    rows: $("drones").tBodies[0].rows.length, markers: Object.keys(state.droneMarkers).length });
+  window.ocuMap = { map, state, moveVertex, loadPlan, scale };
   loadPlan().catch((e) => message($("edit-msg"), "plan not loaded: " + e, true));
   connect();
   setInterval(pollCoverage, 2000);
