@@ -85,7 +85,7 @@ def tiling_json(p: Plan) -> dict[str, Any] | None:
         "footprint_m": t.footprint_m,
         "coverage": {
             "distance_m": cells.coverage_m,
-            "share": coverage_share(p.area.boundary, vertices, cells.coverage_m),
+            "share": coverage_share(p.area.boundary, vertices, cells.coverage_m, p.area.holes),
         },
     }
 

@@ -25,11 +25,15 @@ def plan_geojson(plan: Plan, report: ClearanceReport) -> dict[str, Any]:
     ring = frame.to_geodetic(
         np.column_stack([plan.area.boundary, np.zeros(len(plan.area.boundary))])
     )
+    holes = [
+        frame.to_geodetic(np.column_stack([h, np.zeros(len(h))])) for h in plan.area.holes
+    ]  # the area's rings: its outline, then what it leaves out
+    rings = [[_pt(p)[:2] for p in r] for r in [ring, *holes]]
     feats.append(
         {
             "type": "Feature",
             "properties": {"role": "area"},
-            "geometry": {"type": "Polygon", "coordinates": [[_pt(p)[:2] for p in ring]]},
+            "geometry": {"type": "Polygon", "coordinates": rings},
         }
     )
     site = plan.config.site

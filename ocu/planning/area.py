@@ -34,6 +34,12 @@ class Area:
 
     boundary: FloatArray  #: (m, 2) closed ring of the area (a polygon of the circle if none)
     circle: Circle
+    holes: tuple[FloatArray, ...] = ()  #: (m, 2) closed rings the area leaves out
+
+    @property
+    def polygon(self) -> Polygon:
+        """The area as one shapely polygon, its holes left out."""
+        return Polygon(self.boundary, list(self.holes)).buffer(0)
 
 
 def _load_geojson(source: Path | dict[str, Any]) -> dict[str, Any]:
@@ -111,7 +117,7 @@ def polygon_area(source: Path | dict[str, Any], frame: LocalFrame, *, inset_m: f
             f"the inset {inset_m} m leaves no room: the largest circle in the area has radius "
             f"{line.length:.1f} m"
         )
-    return Area(boundary=enu, circle=Circle((float(cx), float(cy)), radius))
+    return Area(boundary=enu, circle=Circle((float(cx), float(cy)), radius), holes=tuple(holes))
 
 
 def circle_area(center_enu: tuple[float, float], radius: float) -> Area:

@@ -272,6 +272,7 @@ def build_plan(cfg: MissionConfig) -> Plan:
             area.boundary, cells=cfg.cells.drones // cfg.k, radius=cfg.cells.radius_m,
             pads=cfg.pads, requirement=cfg.requirement_m,
             inset=cfg.area.inset_m if cfg.area.polygon_geojson is not None else 0.0,
+            holes=area.holes,
         )  # fmt: skip
         cells = tiled_cells(cfg, tiling)
         pads = place_pads(cells, cfg.pads, (0.0, 0.0))

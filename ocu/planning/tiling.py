@@ -18,6 +18,7 @@ cells; the bound only makes the tiling certify by construction.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,29 +78,38 @@ def lattice(region: Polygon | MultiPolygon, pitch: float) -> FloatArray:
     return np.column_stack([x[inside], y[inside]])
 
 
-def _region(boundary: FloatArray, radius: float, inset: float) -> Polygon | MultiPolygon:
-    """Where a cell's centre may stand: every vertex inside the area, less the inset."""
+def _region(
+    boundary: FloatArray, radius: float, inset: float, holes: Sequence[FloatArray] = (),
+    reach: float = 0.0,
+) -> Polygon | MultiPolygon:  # fmt: skip
+    """Where a cell's centre may stand: every vertex inside the area, less the inset, and the
+    whole cell with its pads (``reach`` from its centre) clear of the area's holes."""
     region = Polygon(boundary).buffer(0).buffer(-(inset + radius))
+    if holes:
+        around = max(reach, radius) + inset
+        region = region.difference(shapely.union_all([Polygon(h).buffer(around) for h in holes]))
     assert isinstance(region, Polygon | MultiPolygon)
     return region
 
 
 def capacity(
-    boundary: FloatArray, *, radius: float, pads: PadConfig, requirement: float, inset: float = 0.0
-) -> int:
+    boundary: FloatArray, *, radius: float, pads: PadConfig, requirement: float,
+    inset: float = 0.0, holes: Sequence[FloatArray] = (),
+) -> int:  # fmt: skip
     """How many cells of ``radius`` the area holds at the densest lattice."""
     densest = 2.0 * footprint_m(radius, pads) + requirement
-    return len(lattice(_region(boundary, radius, inset), densest))
+    reach = footprint_m(radius, pads)
+    return len(lattice(_region(boundary, radius, inset, holes, reach), densest))
 
 
 def tile(
     boundary: FloatArray, *, cells: int, radius: float, pads: PadConfig, requirement: float,
-    inset: float = 0.0, site: tuple[float, float] = (0.0, 0.0),
+    inset: float = 0.0, site: tuple[float, float] = (0.0, 0.0), holes: Sequence[FloatArray] = (),
 ) -> Tiling:  # fmt: skip
-    """Centres for ``cells`` cells of ``radius`` inside the area ``boundary`` (an ENU ring):
-    the widest hexagonal lattice that still holds them all."""
-    region = _region(boundary, radius, inset)
+    """Centres for ``cells`` cells of ``radius`` inside the area ``boundary`` (an ENU ring)
+    and outside its ``holes``: the widest hexagonal lattice that still holds them all."""
     foot = footprint_m(radius, pads)
+    region = _region(boundary, radius, inset, holes, foot)
     densest = 2.0 * foot + requirement
     capacity = len(lattice(region, densest))
     if capacity < cells:
@@ -139,10 +149,12 @@ def tiled_cells(cfg: MissionConfig, tiling: Tiling) -> list[Cell]:
     return out
 
 
-def coverage_share(boundary: FloatArray, vertices: FloatArray, distance: float) -> float:
-    """The share of the area within ``distance`` of some vertex (plan view; each disc a
-    64-sided polygon, so the share is at most 0.2 % low)."""
-    area = Polygon(boundary).buffer(0)
+def coverage_share(
+    boundary: FloatArray, vertices: FloatArray, distance: float, holes: Sequence[FloatArray] = ()
+) -> float:
+    """The share of the area (its holes left out) within ``distance`` of some vertex (plan
+    view; each disc a 64-sided polygon, so the share is at most 0.2 % low)."""
+    area = Polygon(boundary, list(holes)).buffer(0)
     if area.area <= 0.0 or len(vertices) == 0:
         return 0.0
     reach = shapely.union_all(shapely.buffer(shapely.points(vertices), distance, quad_segs=16))
@@ -161,8 +173,9 @@ def advise_tiling(
 
     def holds(r: float) -> int:
         return capacity(
-            area.boundary, radius=r, pads=base.pads, requirement=base.requirement_m, inset=inset
-        )
+            area.boundary, radius=r, pads=base.pads, requirement=base.requirement_m, inset=inset,
+            holes=area.holes,
+        )  # fmt: skip
 
     return advise_cells(
         drones=drones, low=base.low_m, high=base.high_m, requirement=base.requirement_m,

@@ -143,3 +143,46 @@ def test_coverage_is_the_share_of_the_area_near_a_vertex() -> None:
     quarter = coverage_share(square, np.array([[0.0, 0.0]]), 50.0)
     assert quarter == pytest.approx(math.pi * 50**2 / 4 / 100**2, rel=2e-3)  # 64-gon discs
     assert coverage_share(square, np.zeros((0, 2)), 50.0) == 0.0
+
+
+def _square(lat: float, lon: float, half_m: float) -> list[list[float]]:
+    dlat = half_m / 111_195.0
+    dlon = dlat / math.cos(math.radians(lat))
+    return [
+        [lon - dlon, lat - dlat], [lon + dlon, lat - dlat], [lon + dlon, lat + dlat],
+        [lon - dlon, lat + dlat], [lon - dlon, lat - dlat],
+    ]  # fmt: skip
+
+
+@pytest.mark.parametrize("hole_m", [0.0, 300.0])
+def test_a_hole_in_the_area_holds_no_cell_and_no_pad_and_is_not_area(hole_m: float) -> None:
+    """A polygon's holes (a lake, a building, a no-fly zone) are left out: no vertex nor pad of
+    any cell within them, and the coverage share is of the area around them."""
+    from ocu.config import load_mission
+    from ocu.summary import tiling_json
+    from tests.ocu.conftest import BASE
+
+    lat, lon = 40.012, -74.0
+    rings = [_square(lat, lon, 900.0)] + ([_square(lat, lon, hole_m)] if hole_m else [])
+    values = {k: v for k, v in BASE.items() if not k.startswith("area.")}
+    values |= {f"cells.{k}": v for k, v in {"drones": 36, "radius_m": 60.0}.items()}
+    values |= {"k": 3, "n": 6, "low_m": 25.0, "high_m": 115.0, "separation_m": 6.0}
+    values |= {"pads.offset_m": 10.0, "pads.layout": "radial", "reach_m": 20_000.0}
+    values["area.polygon_geojson"] = {"type": "Polygon", "coordinates": rings}
+    plan = build_plan(load_mission(None, values))
+    assert len(plan.cells) == 12 and len(plan.area.holes) == (1 if hole_m else 0)
+    if hole_m:
+        hole = Polygon(plan.area.holes[0])
+        assert hole.area == pytest.approx((2 * hole_m) ** 2, rel=0.01)
+        for c in plan.cells:
+            assert not shapely.intersects_xy(hole, c.xy[:, 0], c.xy[:, 1]).any()
+        pads = plan.pads[:, :2]
+        assert not shapely.intersects_xy(hole, pads[:, 0], pads[:, 1]).any()
+        legs = shapely.linestrings(np.stack([plan.legs.p0[:, :2], plan.legs.p1[:, :2]], axis=1))
+        assert not shapely.intersects(hole, legs).any()  # circulation and access alike
+    coverage = tiling_json(plan)["coverage"]
+    share, reach = coverage["share"], coverage["distance_m"]
+    vertices = shapely.points(np.vstack([c.xy for c in plan.cells]))
+    near = shapely.union_all(shapely.buffer(vertices, reach, quad_segs=16))
+    area = plan.area.polygon
+    assert share == pytest.approx(area.intersection(near).area / area.area, abs=1e-9)
