@@ -42,8 +42,11 @@ class Operator:
         self.planbook, self.events, self.site = planbook, events, site
         self._prep_pool, self._cmd_pool = prep_pool, cmd_pool
 
-    def launch(self, drones: list[int] | None = None) -> list[Scheduled]:
-        """Step 5: launch every drone on the plan's schedule, or the given ones at once."""
+    def launch(
+        self, drones: list[int] | None = None, *, on_schedule: bool = False
+    ) -> list[Scheduled]:
+        """Step 5: launch every drone on the plan's schedule, or the given ones at once (on
+        their own slots of the schedule with ``on_schedule``: a cell launched by itself)."""
         mission = self.planbook.mission
         if not mission.report.ok:
             raise Conflict("the plan fails its certificate: nothing is launched")
@@ -58,6 +61,11 @@ class Operator:
                 if not any(q.drones.in_flight(d) for d in self.bindings.drones()):
                     q.db.set_meta("epoch", str(now))  # the phase every relaunch keeps
                 todo = [(s.drone, now + s.launch_s / q.time_scale) for s in mission.schedule.slots]
+            elif on_schedule:
+                chosen = set(drones)
+                slots = [s for s in mission.schedule.slots if s.drone in chosen]
+                first = min((s.launch_s for s in slots), default=0.0)
+                todo = [(s.drone, now + (s.launch_s - first) / q.time_scale) for s in slots]
             else:
                 todo = [(d, now) for d in drones]
             q.release(drones)

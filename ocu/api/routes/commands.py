@@ -21,10 +21,15 @@ router = APIRouter(prefix="/api/commands", tags=["commands"], dependencies=[Toke
 
 
 class Target(BaseModel):
-    """Which drones: ``drones`` omitted or null means all of them."""
+    """Which drones: ``drones``, or every drone of ``cells``; neither (or null) means all."""
 
     model_config = ConfigDict(extra="forbid")
     drones: list[StrictInt] | None = Field(default=None, description="global drone indices")
+    cells: list[StrictInt] | None = Field(
+        default=None,
+        description="cell indices: every drone of these cells (a launch puts them on the "
+        "plan's schedule, as a launch of all does); not with drones",
+    )
 
 
 class Replacement(BaseModel):
@@ -46,10 +51,27 @@ def _check(ocu: Ocu, drones: list[int] | None) -> list[int] | None:
     return drones
 
 
+def _targets(ocu: Ocu, target: Target) -> list[int] | None:
+    """The drones a command goes to (None: all), checked against the plan."""
+    if target.cells is None:
+        return _check(ocu, target.drones)
+    if target.drones is not None:
+        raise HTTPException(422, "give drones or cells, not both")
+    plan = ocu.planbook.mission.plan
+    bad = [c for c in target.cells if not 0 <= c < len(plan.cells)]
+    if bad:
+        raise HTTPException(422, f"cells {bad} are not in the plan (0..{len(plan.cells) - 1})")
+    return sorted(
+        {c.first_drone + i for c in (plan.cells[j] for j in target.cells) for i in range(c.k)}
+    )
+
+
 @router.post("/launch")
 def launch(ocu: Ocu, target: Target) -> dict[str, Any]:
-    """Step 5: all drones on the plan's launch schedule, or the given ones now."""
-    scheduled = ocu.operator.launch(_check(ocu, target.drones))
+    """Step 5: all drones, or every drone of the given cells, on the plan's launch schedule;
+    the given drones now."""
+    drones = _targets(ocu, target)
+    scheduled = ocu.operator.launch(drones, on_schedule=target.cells is not None)
     return {"scheduled": [{"drone": s.drone, "at": s.due} for s in scheduled]}
 
 
@@ -74,19 +96,19 @@ _FAILED: dict[int | str, dict[str, Any]] = {
 @router.post("/stop", responses=_FAILED)
 def stop(ocu: Ocu, target: Target) -> Any:
     """Step 9: land at the pad on the next pass home (the paper's STOP); no relaunch."""
-    return _answer("STOP", ocu.operator.stop(_check(ocu, target.drones)))
+    return _answer("STOP", ocu.operator.stop(_targets(ocu, target)))
 
 
 @router.post("/land-now", responses=_FAILED)
 def land_now(ocu: Ocu, target: Target) -> Any:
     """Emergency: land where it is."""
-    return _answer("LAND NOW", ocu.operator.land_now(_check(ocu, target.drones)))
+    return _answer("LAND NOW", ocu.operator.land_now(_targets(ocu, target)))
 
 
 @router.post("/return-now", responses=_FAILED)
 def return_now(ocu: Ocu, target: Target) -> Any:
     """Emergency: fly straight back to the pad and land (not deconflicted)."""
-    return _answer("RETURN NOW", ocu.operator.return_now(_check(ocu, target.drones)))
+    return _answer("RETURN NOW", ocu.operator.return_now(_targets(ocu, target)))
 
 
 @router.post("/replace")
