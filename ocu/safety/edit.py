@@ -48,9 +48,7 @@ def check_move(
     problem = moved_convexity_problem(
         plan.cells[cell].xy, moved.cells[cell].xy, vertex, before[cell]
     )
-    cert.__dict__["convexity"] = tuple(
-        problem if c.index == cell else before[c.index] for c in moved.cells
-    )
+    cert.__dict__["convexity"] = (*before[:cell], problem, *before[cell + 1 :])
     report = cert.report(worst=1)
     elapsed = time.perf_counter() - t0
     if problem is not None:

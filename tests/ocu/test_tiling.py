@@ -186,3 +186,51 @@ def test_a_hole_in_the_area_holds_no_cell_and_no_pad_and_is_not_area(hole_m: flo
     near = shapely.union_all(shapely.buffer(vertices, reach, quad_segs=16))
     area = plan.area.polygon
     assert share == pytest.approx(area.intersection(near).area / area.area, abs=1e-9)
+
+
+def _pairs(cert: Clearance, pc: PairClass) -> set[tuple[int, int]]:
+    ns = cert.near[pc]
+    return {(min(int(a), int(b)), max(int(a), int(b))) for a, b in zip(ns.i, ns.j, strict=True)}
+
+
+@settings(
+    max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    steps=st.lists(
+        st.tuples(st.integers(0, 100), st.integers(0, 100), st.floats(-15, 15), st.floats(-15, 15)),
+        min_size=1, max_size=3,
+    ),
+)  # fmt: skip
+def test_an_edit_among_packed_cells_finds_every_near_pair_a_rebuild_finds(
+    make_plan: MakePlan, steps: list[tuple[int, int, float, float]]
+) -> None:
+    """Cells packed so close that legs of every kind pair across cells: the edit check looks at
+    the near cells' legs only, and must still find every pair within each near set's limit."""
+    plan = _cells(
+        make_plan, k=3, n=6, cells__drones=21, cells__radius_m=60.0, separation_m=0.5,
+        corridor_m=0.0, pads__offset_m=0.5, area__radius_m=183.0,
+    )  # fmt: skip
+    cert = Clearance.build(plan)
+    legs = plan.legs
+    across = {
+        pc: bool((legs.cell[cert.near[pc].i] != legs.cell[cert.near[pc].j]).any())
+        for pc in PairClass
+    }
+    assert across[PairClass.CIRCULATION] and across[PairClass.ACCESS]  # the case is exercised
+    for raw_cell, raw_j, de, dn in steps:
+        cell = raw_cell % len(plan.cells)
+        j = raw_j % plan.cells[cell].n
+        xy = cert.plan.cells[cell].xy[j] + np.array([de, dn])
+        lat, lon, _ = cert.plan.frame.to_geodetic(np.array([xy[0], xy[1], 0.0]))
+        verdict = check_move(cert, cell=cell, vertex=j, lat=float(lat), lon=float(lon))
+        full = Clearance.build(verdict.plan)
+        for pc in PairClass:
+            limit = min(verdict.clearance.near[pc].limit, full.near[pc].limit)
+            mine = {p for p in _pairs(verdict.clearance, pc)}
+            theirs = _pairs(full, pc)
+            d = {(min(int(a), int(b)), max(int(a), int(b))): float(x) for a, b, x in
+                 zip(full.near[pc].i, full.near[pc].j, full.near[pc].d, strict=True)}  # fmt: skip
+            assert {p for p in theirs if d[p] <= limit} <= mine, pc
+            assert verdict.clearance.class_min(pc) == pytest.approx(full.class_min(pc), abs=1e-9)
+        cert = verdict.clearance
