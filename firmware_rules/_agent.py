@@ -125,7 +125,9 @@ class Agent:
         self._texts = 0  #: STATUSTEXTs sent: the id of a text sent in chunks
         self._refused, self._refused_noted = 0, 0.0
         self._lock = threading.Lock()
-        self._stop = threading.Event()
+        #: a plain flag, not an Event: a signal handler sets it (request_stop), and an Event's
+        #: lock taken again by a second signal inside the first handler deadlocks (sitl did)
+        self._stopping = False
         self._thread: threading.Thread | None = None
 
     # ---------------------------------------------------------------------- lifecycle
@@ -138,7 +140,7 @@ class Agent:
     def run(self) -> None:
         """Run until :meth:`close` (or :meth:`request_stop`) is called."""
         try:
-            while not self._stop.is_set():
+            while not self._stopping:
                 msgs = self.link.poll(TICK_S)
                 with self._lock:
                     now = time.monotonic()
@@ -152,10 +154,11 @@ class Agent:
                 self._log_file = None
 
     def request_stop(self) -> None:
-        self._stop.set()
+        """End :meth:`run` within a tick: from any thread or a signal handler (no lock)."""
+        self._stopping = True
 
     def close(self) -> None:
-        self._stop.set()
+        self._stopping = True
         if self._thread is not None:
             self._thread.join(5.0)
             self._thread = None

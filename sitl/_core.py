@@ -99,7 +99,9 @@ class SwarmCore:
         self._timers: list[tuple[float, int, Callable[[], None]]] = []
         self._timer_seq = itertools.count()
         self._calls: queue.SimpleQueue[tuple[Callable[[], Any], Future[Any]]] = queue.SimpleQueue()
-        self._stop = threading.Event()
+        #: set by request_stop: a plain flag, as a signal handler may set it while this very
+        #: thread is inside a lock (an Event's lock taken twice deadlocked sitl on SIGTERM)
+        self._stopping = False
         self._sel = selectors.DefaultSelector()
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
@@ -225,7 +227,9 @@ class SwarmCore:
         return fut.result(timeout)
 
     def request_stop(self) -> None:
-        self._stop.set()
+        """End the loop: from any thread, or from a signal handler (it takes no lock, so a
+        second signal arriving inside the first handler cannot deadlock it)."""
+        self._stopping = True
         with contextlib.suppress(OSError):
             self._wake_w.send(b"x")
 
@@ -235,7 +239,7 @@ class SwarmCore:
         self._thread = threading.current_thread()
         clock = self.clock
         clock.restart()
-        while not self._stop.is_set():
+        while not self._stopping:
             now = time.monotonic()
             wake = clock.next_due_wall()
             if self._timers:

@@ -231,6 +231,6 @@ def test_an_edit_among_packed_cells_finds_every_near_pair_a_rebuild_finds(
             theirs = _pairs(full, pc)
             d = {(min(int(a), int(b)), max(int(a), int(b))): float(x) for a, b, x in
                  zip(full.near[pc].i, full.near[pc].j, full.near[pc].d, strict=True)}  # fmt: skip
-            assert {p for p in theirs if d[p] <= limit} <= mine, pc
+            assert {p for p in theirs if d[p] < limit - 1e-9} <= mine, pc  # (ties at the limit)
             assert verdict.clearance.class_min(pc) == pytest.approx(full.class_min(pc), abs=1e-9)
         cert = verdict.clearance

@@ -92,3 +92,33 @@ def test_port_layout_out_and_config(tmp_path: Path) -> None:
         assert p.proc.returncode == 0
     finally:
         listener.close()
+
+
+_REENTRANT_STOP = """
+import signal, time
+from sitl import Swarm
+core = Swarm(vehicles=1, home=(47.0, 8.0, 400.0), base_port=0).open()
+signal.signal(signal.SIGALRM, lambda *_: core.request_stop())
+signal.setitimer(signal.ITIMER_REAL, 2e-4, 2e-4)  # a stop signal every 0.2 ms
+end = time.monotonic() + 1.0
+while time.monotonic() < end:  # ... arriving inside request_stop itself, again and again
+    core.request_stop()
+signal.setitimer(signal.ITIMER_REAL, 0)
+core.close()
+print("ok")
+"""
+
+
+def test_a_stop_signal_inside_a_stop_cannot_deadlock_sitl() -> None:
+    """Ctrl-C reaches every process of the terminal's group and a parent's death signal can come
+    on top: sitl's handler (request_stop) once took an Event's lock, and a second signal that
+    arrived inside the first handler waited on that lock forever (``ocu demo`` killed with -9
+    left sitl running). Here stop signals keep interrupting request_stop itself."""
+    try:
+        res = subprocess.run(
+            [sys.executable, "-c", _REENTRANT_STOP], cwd=REPO, capture_output=True, text=True,
+            timeout=60,
+        )  # fmt: skip
+    except subprocess.TimeoutExpired:
+        pytest.fail("request_stop deadlocked when a signal arrived inside it")
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr[-2000:]
