@@ -13,6 +13,7 @@ REPEAT_S = 60.0
 WARNING = 4  #: MAV_SEVERITY_WARNING: autopilot texts this severe or worse are written
 #: texts written whatever their severity: what the autopilot did on its own to a drone
 ACTED = ("Fence Breached", "Failsafe", "failsafe")
+KEPT = 1000  #: texts remembered beyond this: the ones older than REPEAT_S are forgotten
 
 
 class Journal:
@@ -46,6 +47,8 @@ class Journal:
         if last is not None and e.at - last < REPEAT_S:
             return
         self._written[key] = e.at
+        if len(self._written) > KEPT:  # texts carry figures ("used 1234 mAh"): keep it bounded
+            self._written = {k: t for k, t in self._written.items() if e.at - t < REPEAT_S}
         level = "alarm" if acted or e.severity <= 2 else "warning"
         self.events.emit(
             level, "autopilot", f"{self.bindings.who(sysid)} autopilot: {e.text}",

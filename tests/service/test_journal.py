@@ -11,7 +11,7 @@ from ocu.bus import AutopilotSaid, Bus
 from ocu.fleet.fleet import Fleet
 from ocu.service.bindings import Bindings
 from ocu.service.events import EventLog
-from ocu.service.journal import REPEAT_S, Journal
+from ocu.service.journal import KEPT, REPEAT_S, Journal
 from ocu.store import Database
 
 M = mavlink
@@ -73,3 +73,18 @@ def test_warnings_are_written_once_per_repeat_and_chatter_not_at_all(tmp_path: P
         ("alarm", "GCS Failsafe"),
         ("alarm", "PreArm: vehicle outside fence"),
     ]
+
+
+def test_texts_with_figures_in_them_do_not_grow_the_memory_without_end(tmp_path: Path) -> None:
+    """Battery warnings carry their figures, so no two are alike: a long flight must not keep
+    every one it ever saw (the texts older than REPEAT_S are forgotten)."""
+    db = Database(tmp_path / "ocu.sqlite")
+    journal = Journal(EventLog(db), Bindings(db, drones=4, configured={}))
+    from ocu.fleet.airframe import Airframe
+
+    af = Airframe(sysid=3, first_seen=0.0)
+    for i in range(3 * KEPT):
+        text = f"Battery 1 is low 14.{i % 100:02d}V used {i} mAh"
+        journal.on_autopilot(AutopilotSaid(af, M.MAV_SEVERITY_WARNING, text, at=float(i)))
+    assert len(journal._written) <= KEPT + 1
+    assert len(EventLog(db).recent(limit=5000)) == 3 * KEPT  # each one written, once
