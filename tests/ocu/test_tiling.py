@@ -17,7 +17,7 @@ from ocu.errors import ConfigError, PlanError
 from ocu.planning.plan import Plan, build_plan
 from ocu.planning.tiling import advise_tiling, coverage_share
 from ocu.safety.clearance import Clearance
-from ocu.safety.edit import check_move
+from ocu.safety.edit import EditVerdict, check_move
 from ocu.safety.nearset import PairClass
 from tests.ocu.conftest import MakeConfig, MakePlan
 from tests.ocu.test_clearance import brute_force
@@ -64,10 +64,7 @@ def test_cells_stand_inside_the_area_apart_and_certify_as_all_pairs(
 def test_cells_close_enough_to_pair_across_are_certified_across(make_plan: MakePlan) -> None:
     """With no separation to speak of the lattice packs cells so close that a1/a2 legs of
     neighbouring cells are among the closest pairs: the cross-cell search must find them."""
-    plan = _cells(
-        make_plan, k=3, n=6, cells__drones=21, cells__radius_m=60.0, separation_m=0.5,
-        corridor_m=0.0, pads__offset_m=0.5, area__radius_m=183.0,
-    )  # fmt: skip
+    plan = _packed(make_plan)
     cert = Clearance.build(plan)
     ns = cert.near[PairClass.CIRCULATION]
     across = plan.legs.cell[ns.i] != plan.legs.cell[ns.j]
@@ -75,6 +72,25 @@ def test_cells_close_enough_to_pair_across_are_certified_across(make_plan: MakeP
     assert cert.class_min(PairClass.CIRCULATION) == pytest.approx(
         brute_force(plan, PairClass.CIRCULATION), abs=1e-9
     )
+
+
+def _edit(cert: Clearance, raw_cell: int, raw_j: int, de: float, dn: float) -> EditVerdict:
+    """Move vertex ``raw_j`` of cell ``raw_cell`` (both taken modulo what the plan has) by
+    (de, dn) metres through the edit check."""
+    plan = cert.plan
+    cell = raw_cell % len(plan.cells)
+    j = raw_j % plan.cells[cell].n
+    xy = plan.cells[cell].xy[j] + np.array([de, dn])
+    lat, lon, _ = plan.frame.to_geodetic(np.array([xy[0], xy[1], 0.0]))
+    return check_move(cert, cell=cell, vertex=j, lat=float(lat), lon=float(lon))
+
+
+def _packed(make_plan: MakePlan) -> Plan:
+    """Cells packed so close (no separation to speak of) that legs pair across cells."""
+    return _cells(
+        make_plan, k=3, n=6, cells__drones=21, cells__radius_m=60.0, separation_m=0.5,
+        corridor_m=0.0, pads__offset_m=0.5, area__radius_m=183.0,
+    )  # fmt: skip
 
 
 @settings(
@@ -92,11 +108,7 @@ def test_an_edit_in_any_cell_checks_as_a_rebuild(
     plan = _cells(make_plan, k=3, n=6, cells__drones=12, cells__radius_m=50.0)
     cert = Clearance.build(plan)
     for raw_cell, raw_j, de, dn in steps:
-        cell = raw_cell % len(plan.cells)
-        j = raw_j % plan.cells[cell].n
-        xy = cert.plan.cells[cell].xy[j] + np.array([de, dn])
-        lat, lon, _ = cert.plan.frame.to_geodetic(np.array([xy[0], xy[1], 0.0]))
-        verdict = check_move(cert, cell=cell, vertex=j, lat=float(lat), lon=float(lon))
+        verdict = _edit(cert, raw_cell, raw_j, de, dn)
         full = Clearance.build(verdict.plan)
         for pc in PairClass:
             assert verdict.clearance.class_min(pc) == pytest.approx(full.class_min(pc), abs=1e-9)
@@ -207,10 +219,7 @@ def test_an_edit_among_packed_cells_finds_every_near_pair_a_rebuild_finds(
 ) -> None:
     """Cells packed so close that legs of every kind pair across cells: the edit check looks at
     the near cells' legs only, and must still find every pair within each near set's limit."""
-    plan = _cells(
-        make_plan, k=3, n=6, cells__drones=21, cells__radius_m=60.0, separation_m=0.5,
-        corridor_m=0.0, pads__offset_m=0.5, area__radius_m=183.0,
-    )  # fmt: skip
+    plan = _packed(make_plan)
     cert = Clearance.build(plan)
     legs = plan.legs
     across = {
@@ -219,11 +228,7 @@ def test_an_edit_among_packed_cells_finds_every_near_pair_a_rebuild_finds(
     }
     assert across[PairClass.CIRCULATION] and across[PairClass.ACCESS]  # the case is exercised
     for raw_cell, raw_j, de, dn in steps:
-        cell = raw_cell % len(plan.cells)
-        j = raw_j % plan.cells[cell].n
-        xy = cert.plan.cells[cell].xy[j] + np.array([de, dn])
-        lat, lon, _ = cert.plan.frame.to_geodetic(np.array([xy[0], xy[1], 0.0]))
-        verdict = check_move(cert, cell=cell, vertex=j, lat=float(lat), lon=float(lon))
+        verdict = _edit(cert, raw_cell, raw_j, de, dn)
         full = Clearance.build(verdict.plan)
         for pc in PairClass:
             limit = min(verdict.clearance.near[pc].limit, full.near[pc].limit)
