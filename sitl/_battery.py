@@ -37,6 +37,8 @@ class Batteries:
         self.v_climb: FloatArr = np.full(n, 2.5)
         self.drain_factor: FloatArr = np.ones(n)
         self.failed: BoolArr = np.zeros(n, dtype=bool)
+        #: Wh per second flowing in while on a charger (0: off it); arming takes it off
+        self.charge_wh_s: FloatArr = np.zeros(n)
         self.power_w: FloatArr = np.zeros(n)
         self.current_a: FloatArr = np.zeros(n)
 
@@ -86,6 +88,8 @@ class Batteries:
         power *= self.drain_factor
         had = self.energy_wh > 0
         self.energy_wh = np.maximum(self.energy_wh - power * dt / 3600.0, 0.0)
+        if self.charge_wh_s.any():
+            self._charge(dt, motors)
         volts = self.voltage_array()
         self.current_a = np.where(powered, power / np.maximum(volts, 1.0), 0.0)
         self.consumed_mah += self.current_a * dt / 3.6
@@ -121,7 +125,25 @@ class Batteries:
     def empty(self, i: int) -> bool:
         return bool(self.failed[i] or self.energy_wh[i] <= 0.0)
 
-    def recharge(self, i: int) -> None:
-        self.energy_wh[i] = self.capacity_wh[i]
-        self.consumed_mah[i] = 0.0
+    def recharge(self, i: int, seconds: float = 0.0) -> None:
+        """A full battery at once (``seconds`` 0: a battery swap), or charged from where it is
+        at the rate that fills an empty one in ``seconds`` (a charger), until full or armed."""
         self.failed[i] = False
+        if seconds <= 0.0:
+            self.energy_wh[i] = self.capacity_wh[i]
+            self.consumed_mah[i] = 0.0
+            self.charge_wh_s[i] = 0.0
+        else:
+            self.charge_wh_s[i] = self.capacity_wh[i] / seconds
+
+    def charging(self, i: int) -> bool:
+        return bool(self.charge_wh_s[i] > 0.0)
+
+    def _charge(self, dt: float, motors: BoolArr) -> None:
+        on = (self.charge_wh_s > 0.0) & ~motors & ~self.failed
+        self.charge_wh_s[~on] = 0.0
+        filled = np.minimum(self.energy_wh + self.charge_wh_s * dt, self.capacity_wh)
+        gained = np.where(on, filled - self.energy_wh, 0.0)
+        self.energy_wh += gained
+        mah = gained / np.maximum(self.cells * CELL_NOMINAL_V, 1e-9) * 1000.0
+        self.consumed_mah = np.maximum(self.consumed_mah - mah, 0.0)

@@ -18,7 +18,9 @@ are 0..100):
   (fields not given are kept)
 - ``battery`` {sysid, drain_factor?, to_percent?, fail?}: drain faster, set the charge, or
   fail the battery (power lost: a flying vehicle falls)
-- ``recharge`` {sysid}: full battery (only when disarmed on the ground)
+- ``recharge`` {sysid, seconds?}: full battery (only when disarmed on the ground); with
+  ``seconds``, on a charger that fills an empty battery in that many simulated seconds (arming
+  takes it off the charger)
 - ``place`` {sysid, lat, lon}: carry a vehicle disarmed on the ground to another spot (a person
   moving a spare to a lost drone's pad)
 - ``clear`` {sysid?, link?}: clear faults (of one link, one vehicle, or every vehicle)
@@ -103,10 +105,14 @@ class Controls:
         v.fleet.batt.failed[v.i] = True
         v.flight.on_battery_empty()
 
-    def recharge(self, v: Vehicle) -> None:
+    def recharge(self, v: Vehicle, seconds: object = 0.0) -> None:
         if v.flight.armed or v.flight.airborne:
             raise ControlError(f"vehicle {v.sysid} must be disarmed on the ground to recharge")
-        v.fleet.batt.recharge(v.i)
+        if not isinstance(seconds, int | float) or isinstance(seconds, bool) or not (
+            math.isfinite(seconds) and seconds >= 0.0
+        ):
+            raise ControlError(f"recharge seconds must be a number >= 0, got {seconds!r}")
+        v.fleet.batt.recharge(v.i, float(seconds))
         v.failsafes.reset_battery()
 
     def place(self, v: Vehicle, lat: object, lon: object) -> None:
@@ -191,6 +197,7 @@ class Controls:
                 "voltage": b.voltage_of(i),
                 "failed": bool(b.failed[i]),
                 "drain_factor": float(b.drain_factor[i]),
+                "charging": b.charging(i),
             },
             "mission": {
                 "count": len(v.mission.plans[0]),
@@ -270,7 +277,7 @@ class ControlServer:
                 c.fail_battery(v)
             return None
         if cmd == "recharge":
-            return c.recharge(need())
+            return c.recharge(need(), request.pop("seconds", 0.0))
         if cmd == "place":
             return c.place(need(), request.pop("lat", None), request.pop("lon", None))
         if cmd == "pause":

@@ -290,10 +290,13 @@ class Swarm:
         _, c = self._need()
         self._on(sysid, index, c.fail_battery)
 
-    def recharge(self, sysid: int | None = None, *, index: int | None = None) -> None:
-        """Full battery; only while disarmed on the ground (else :class:`ControlError`)."""
+    def recharge(
+        self, sysid: int | None = None, *, index: int | None = None, seconds: float = 0.0
+    ) -> None:
+        """Full battery (with ``seconds``: charged at the rate that fills an empty one in that
+        time); only while disarmed on the ground (else :class:`ControlError`)."""
         _, c = self._need()
-        self._on(sysid, index, c.recharge)
+        self._on(sysid, index, lambda v: c.recharge(v, seconds))
 
     def clear_faults(self, sysid: int | None = None, *, index: int | None = None) -> None:
         """Clear every fault of one vehicle, or of all vehicles when none is given."""

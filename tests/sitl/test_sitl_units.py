@@ -58,6 +58,30 @@ def test_battery_energy_follows_power() -> None:
     assert b.soc_of(2) == 1.0 and b.consumed_mah[2] == 0.0
 
 
+def test_a_charger_fills_the_battery_at_its_rate_until_full_or_armed() -> None:
+    b = Batteries(2)
+    for i in range(2):
+        b.configure(
+            i, capacity_wh=100, cells=4, p_hover=200, p_cruise=260, p_climb=350, v_cruise=10,
+            v_climb=2.5,
+        )  # fmt: skip
+        b.energy_wh[i] = 20.0
+        b.consumed_mah[i] = b.capacity_mah(i) * 0.8
+        b.recharge(i, seconds=1000.0)  # empty to full in 1000 s: 0.1 Wh/s
+    zero = np.zeros((2, 3))
+    off, armed = np.zeros(2, dtype=bool), np.array([False, True])
+    for _ in range(100):  # 100 s on the charger; vehicle 1 is armed (off the charger) at once
+        b.step(1.0, airborne=off, motors=armed, powered=np.ones(2, bool), vel=zero,
+               wind=np.zeros((2, 2)))  # fmt: skip
+    assert b.energy_wh[0] == pytest.approx(20.0 + 10.0 - 100 * 3.0 / 3600, abs=1e-6)
+    assert b.consumed_mah[0] < b.capacity_mah(0) * 0.8
+    assert not b.charging(1) and b.energy_wh[1] < 20.0  # armed: no charge, idle draw
+    for _ in range(1000):
+        b.step(1.0, airborne=off, motors=off, powered=np.ones(2, bool), vel=zero,
+               wind=np.zeros((2, 2)))  # fmt: skip
+    assert b.energy_wh[0] == pytest.approx(100.0) and b.charging(0)  # held full
+
+
 def test_router_follows_ardupilot_rules() -> None:
     r: Router[str] = Router(sysid=1, compid=1)
     r.learn(255, 190, "gcs")
