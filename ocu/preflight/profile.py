@@ -125,14 +125,17 @@ def safe_profile(config: MissionConfig) -> list[Rule]:
         Rule("FENCE_ALT_MAX", f"the high waypoints fly at {config.high_m:g} m with a "
              f"{config.corridor_m:g} m corridor: a lower altitude fence would fire on a "
              "certified leg", at_least=config.high_m + config.corridor_m, fix=ceiling),
-        Rule("WPNAV_SPEED", f"the agent's reference is capped at it: below the plan's "
-             f"{config.cruise_speed_mps:g} m/s every leg takes longer than the schedule's time "
-             "division assumes", at_least=config.cruise_speed_mps * CM,
-             fix=config.cruise_speed_mps * CM),
-        Rule("WPNAV_SPEED_UP", f"the plan climbs at {config.climb_speed_mps:g} m/s",
-             at_least=config.climb_speed_mps * CM, fix=config.climb_speed_mps * CM),
-        Rule("WPNAV_SPEED_DN", f"the plan descends at {config.descent_speed_mps:g} m/s",
-             at_least=config.descent_speed_mps * CM, fix=config.descent_speed_mps * CM),
+        Rule("WPNAV_SPEED", f"the agent's reference is capped at it, and the schedule's phases "
+             f"(its stagger, every relaunch and swap) hold only while every drone flies the "
+             f"plan's {config.cruise_speed_mps:g} m/s: slower, legs take longer than the time "
+             "division assumes; faster, its rounds are shorter and it drifts off its phase",
+             allowed=(config.cruise_speed_mps * CM,), fix=config.cruise_speed_mps * CM),
+        Rule("WPNAV_SPEED_UP", f"the plan climbs at {config.climb_speed_mps:g} m/s (its phases "
+             "hold only at the plan's speeds)", allowed=(config.climb_speed_mps * CM,),
+             fix=config.climb_speed_mps * CM),
+        Rule("WPNAV_SPEED_DN", f"the plan descends at {config.descent_speed_mps:g} m/s (its "
+             "phases hold only at the plan's speeds)", allowed=(config.descent_speed_mps * CM,),
+             fix=config.descent_speed_mps * CM),
         Rule("ANGLE_MAX", "the corridor was measured at ArduCopter's default 30 degree lean; "
              "less authority against the wind widens it", at_least=3000, fix=3000),
         Rule("GUID_TIMEOUT", f"the agent sends {SETPOINT_HZ:g} setpoints/s: a shorter timeout "

@@ -45,6 +45,7 @@ def test_factory_arducopter_fails_on_its_rtl_failsafes_and_low_fence() -> None:
     assert failing == {
         "FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION",
         "FENCE_ALT_MAX",
+        "WPNAV_SPEED",  # 10 m/s: faster than the plan's 8, its rounds would drift off phase
     }  # fmt: skip
 
 
