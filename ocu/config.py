@@ -115,6 +115,34 @@ class CellsConfig(_Model):
     )  # fmt: skip
 
 
+class AirframeConfig(_Model):
+    """The airframes' energy and turnaround: what the recharge rotation and its advisor
+    (``ocu plan --advise``) plan with. In flight the onboard energy rule decides from what
+    each battery really used; these figures only forecast."""
+
+    battery_wh: float = Field(
+        default=80.0, gt=0.0, le=100_000.0, description="battery energy of one airframe (Wh)"
+    )
+    power_w: float = Field(
+        default=220.0, gt=0.0, le=100_000.0,
+        description="electric power one airframe draws flying level at the plan's speed (W)",
+    )  # fmt: skip
+    climb_power_w: float = Field(
+        default=300.0, gt=0.0, le=100_000.0,
+        description="electric power one airframe draws climbing at the plan's climb speed (W)",
+    )  # fmt: skip
+    charge_s: float = Field(
+        default=0.0, ge=0.0, le=7 * 86_400.0,
+        description="time on a charger from empty to full (s); a battery swap: its minutes; "
+        "0: ready again at once",
+    )  # fmt: skip
+    spares: int = Field(
+        default=0, ge=0, le=10_000,
+        description="spare airframes at the maintenance site (besides one per drone): the "
+        "advisor's starting count",
+    )  # fmt: skip
+
+
 class MissionConfig(_Model):
     """Everything a plan is built from. Altitudes are metres relative to home (the site)."""
 
@@ -167,6 +195,7 @@ class MissionConfig(_Model):
         ": set them, with read-back (default), or refuse its launch with the differences",
     )
     pads: PadConfig = PadConfig()
+    airframe: AirframeConfig = AirframeConfig()
     cells: CellsConfig | None = Field(
         default=None, description="tile the area with many cells of k drones (k, n per cell)"
     )

@@ -46,7 +46,7 @@ class Schedule:
         return float(self.revisit_s.max()) if self.revisit_s.size else 0.0
 
 
-def _cycle_times(
+def cycle_times(
     cell: Cell, drone_id: int, plan: Plan
 ) -> tuple[list[tuple[int, int]], FloatArray, float, float]:
     """Waypoints (vertex, level) of a drone's cycle, arrival offsets from i^1, round s and m."""
@@ -89,7 +89,7 @@ def launch_schedule(plan: Plan, conflicts: tuple[tuple[int, int], ...] = ()) -> 
         low_at = np.zeros(n)  # arrival offset of the low visitor from its i^1
         high_at = np.zeros(n)
         for i in range(k):
-            route, arrive, rs, rm = _cycle_times(cell, i, plan)
+            route, arrive, rs, rm = cycle_times(cell, i, plan)
             round_s[cell.first_drone + i] = rs
             round_m[cell.first_drone + i] = rm
             for (v, level), t in zip(route, arrive, strict=True):

@@ -1,0 +1,127 @@
+"""The recharge rotation's rules (ocu.planning.rotation) against brute force on simulated time."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from ocu.planning.rotation import (
+    Duty,
+    SharedPasses,
+    departure_s,
+    neighbours,
+    plan_departures,
+    retire_now,
+    unvisited,
+)
+
+T = 600.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    left=st.floats(0.0, 1.0), cost=st.floats(0.01, 0.6), need=st.floats(0.05, 0.9),
+    share=st.floats(0.0, 1.0),
+)  # fmt: skip
+def test_the_forecast_departure_is_the_first_pass_the_energy_rule_turns_home(
+    left: float, cost: float, need: float, share: float
+) -> None:
+    now, nxt = 1000.0, 1000.0 + share * T
+    got = departure_s(now_s=now, next_pass_s=nxt, round_s=T, left=left, round_cost=cost, need=need)
+    have, m = left - cost * share, 0  # the rule, pass by pass: home at the first short one
+    while have - m * cost >= need:
+        m += 1
+    assert math.isclose(got, nxt + m * T, abs_tol=1e-6)
+
+
+def _passes(phase: float, x: float, leave: int, away: int, horizon: float) -> list[float]:
+    """A drone passing i^1 at phase + m T: its passes over a vertex x after i^1, for every round
+    it flew (none while its ID is away, from pass ``leave`` for ``away`` rounds)."""
+    out = []
+    m = 0
+    while phase + m * T < horizon:
+        if not leave <= m < leave + away or (x == 0.0 and m == leave):  # i^1: passed, then left
+            out.append(phase + m * T + x)
+        m += 1
+    return out
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    phase_b=st.floats(0.0, T - 1.0), x=st.floats(0.0, T - 1.0), y=st.floats(0.0, T - 1.0),
+    ma=st.integers(2, 8), mb=st.integers(2, 8), ka=st.integers(1, 3), kb=st.integers(1, 3),
+)  # fmt: skip
+def test_shared_passes_say_exactly_when_a_vertex_misses_two_passes_in_a_row(
+    phase_b: float, x: float, y: float, ma: int, mb: int, ka: int, kb: int
+) -> None:
+    s = (phase_b + y - x) % T  # from a's pass to b's, when both fly
+    assume(0.1 * T < s < 0.9 * T)  # passes alternate a, b (a staggered cell)
+    wa = (ma * T, ma * T + ka * T)
+    wb = (phase_b + mb * T, phase_b + mb * T + kb * T)
+    horizon = 14 * T
+    times = sorted(_passes(0.0, x, ma, ka, horizon) + _passes(phase_b, y, mb, kb, horizon))
+    gaps = np.diff([t for t in times if T <= t <= horizon - 2 * T])
+    rule = SharedPasses(T, {(0, 1): [(x, y)]})
+    assert rule(0, wa, 1, wb) == bool(gaps.max() > T + 1e-6)
+    assert rule(1, wb, 0, wa) == rule(0, wa, 1, wb)  # either way round
+
+
+def _ring(k: int):  # type: ignore[no-untyped-def]
+    return lambda d: neighbours(0, k, d)
+
+
+def _judge(k: int) -> SharedPasses:
+    """Neighbours half a round apart at their one shared vertex (the staggered schedule)."""
+    return SharedPasses(T, {(a, (a + 1) % k): [(0.25 * T, 0.75 * T)] for a in range(k)})
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    k=st.integers(3, 12), data=st.data(),
+)  # fmt: skip
+def test_planned_departures_come_at_passes_never_later_than_the_battery_says(
+    k: int, data: st.DataObject
+) -> None:
+    duties = {}
+    for d in range(k):
+        nxt = data.draw(st.floats(0.0, T)) + 10 * T
+        rounds = data.draw(st.integers(0, 6))
+        duties[d] = Duty(d, T, nxt + rounds * T, None, nxt)
+    plan = plan_departures(duties, _ring(k), clashes=_judge(k))
+    for d, duty in duties.items():
+        at = plan[d]
+        assert at is not None and duty.depart_s is not None and duty.next_pass_s is not None
+        assert at <= duty.depart_s + 1e-9  # the onboard decision is never delayed
+        m = (at - duty.next_pass_s) / T
+        assert m >= -1e-9 and abs(m - round(m)) < 1e-9  # a pass of its own
+    told = retire_now(duties, _ring(k), clashes=_judge(k))
+    assert all(abs(plan[d] - duties[d].next_pass_s) < 1e-6 for d in told)  # type: ignore[operator]
+
+
+@given(k=st.integers(3, 12))
+def test_forecasts_that_do_not_clash_land_nobody_early(k: int) -> None:
+    # each drone leaves two rounds after the one before it: never together
+    duties = {d: Duty(d, T, 2 * T * (d + 1) + 10 * T, None, 10 * T) for d in range(k)}
+    assert retire_now(duties, _ring(k), clashes=_judge(k)) == []
+    assert plan_departures(duties, _ring(k), clashes=_judge(k)) == {
+        d: x.depart_s for d, x in duties.items()
+    }
+
+
+@given(k=st.sampled_from([4, 6, 8, 10, 20]), rounds=st.integers(3, 6))
+def test_drones_due_home_together_are_staggered_apart(k: int, rounds: int) -> None:
+    """Launched together with equal batteries every drone would leave at the same pass, and
+    every vertex would wait a round and a half; planned, no neighbours are away together."""
+    duties = {d: Duty(d, T, 10 * T + rounds * T, None, 10 * T) for d in range(k)}
+    judge = _judge(k)
+    pairs = [(d, (d + 1) % k) for d in range(k)]
+    assert len(unvisited(duties, pairs, judge)) == k  # as forecast: every pair clashes
+    plan = plan_departures(duties, _ring(k), clashes=judge)
+    placed = {d: Duty(d, T, plan[d], (plan[d] or 0.0) + T) for d in duties}
+    assert unvisited(placed, pairs, judge) == []
+    told = retire_now(duties, _ring(k), clashes=judge)  # those due at the next pass, now
+    assert told == [d for d in duties if plan[d] == 10 * T]
+    assert len(told) < k  # the last to leave keeps its battery's forecast
