@@ -18,6 +18,7 @@ import numpy as np
 from ocu.planning.geodesy import FloatArray
 from ocu.planning.leg import LegKind
 from ocu.planning.plan import Plan
+from ocu.planning.timing import leg_seconds
 from ocu.safety.segment import segment_distance
 
 
@@ -37,6 +38,7 @@ class LaunchPath:
     min_m: float  #: the path's clearance from every other drone's legs (inf: no other legs)
     requirement_m: float
     nearest: str  #: which leg is nearest, for the operator
+    seconds: float = 0.0  #: flying time from the takeoff to i^1 (the timing model's)
 
     @property
     def ok(self) -> bool:
@@ -72,7 +74,9 @@ def launch_path(plan: Plan, drone: int, start: FloatArray) -> LaunchPath:
             best = float(d[j])
             kind = LegKind(int(legs.kind[idx])).name.lower()
             name = f"drone {int(legs.owner[idx])}'s {kind} leg from vertex {int(legs.vertex[idx])}"
+    ends = np.array([s, above]), np.array([above, first])
+    seconds = float(leg_seconds(ends[0], ends[1], plan.config).sum())
     return LaunchPath(
         drone=drone, start=(float(s[0]), float(s[1]), float(s[2])), from_pad=from_pad,
-        min_m=best, requirement_m=plan.requirement_m, nearest=name,
+        min_m=best, requirement_m=plan.requirement_m, nearest=name, seconds=seconds,
     )  # fmt: skip

@@ -37,6 +37,7 @@ from ocu.service.bindings import Bindings
 from ocu.service.drones import Drones
 from ocu.service.events import EventLog
 from ocu.service.launch_site import LaunchSite
+from ocu.service.phases import Phases
 from ocu.service.planbook import PlanBook
 from ocu.store import Database
 
@@ -79,6 +80,10 @@ class LaunchQueue:
         self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
         self._generation: dict[int, int] = {}  #: bumped by a cancel: ends launches in flight
         self.closed = False
+        #: each drone's phase as flown (relaunches keep it); told of every launch
+        self.phases = Phases(planbook=planbook, bindings=bindings, db=db, time_scale=time_scale)
+        #: told of every failed launch (drone, reason): the recharge rotation hears refusals
+        self.on_failed: Callable[[int, str], None] | None = None
         self.stopping = db.get_meta("stopping") == "1"  #: STOP-all in force
         self.held: set[int] = set(json.loads(db.get_meta("hold") or "[]"))
         #: airframe -> (drone, x, y): its last launch left from there, not from its pad
@@ -93,6 +98,18 @@ class LaunchQueue:
         """Scheduled or being launched right now."""
         with self.lock:
             return drone in self.pending or drone in self.launching
+
+    def next_phase(self, drone: int, now: float, *, access_s: float | None = None) -> float:
+        """The next launch instant that puts the drone on its cycle at its phase
+        (:meth:`ocu.service.phases.Phases.next_launch`): every relaunch, swap and replacement
+        keeps the stagger."""
+        return self.phases.next_launch(drone, now, access_s=access_s)
+
+    def due(self, drone: int) -> float | None:
+        """When the drone's scheduled launch is due (None: none is scheduled)."""
+        with self.lock:
+            s = self.pending.get(drone)
+            return None if s is None else s.due
 
     def hold(self, drones: list[int] | None) -> None:
         with self.lock:
@@ -259,6 +276,7 @@ class LaunchQueue:
             if self.preflight is not None:  # refused: raises, saying every difference
                 self.preflight.require(sysid)
             path = self.site.check(drone, sysid)
+            self.phases.launched(drone, self.clock(), path.seconds)
             start = None if path.from_pad else np.array(path.start)
             if self.fences is not None:  # not read back exactly: raises, saying which point
                 self.fences.upload(sysid, drone, start=start)
@@ -284,3 +302,5 @@ class LaunchQueue:
             self.events.emit("alarm", "launch_failed", reason, drone=drone)
             with self.lock:
                 self.launching.discard(drone)
+            if self.on_failed is not None:
+                self.on_failed(drone, reason)

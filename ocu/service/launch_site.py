@@ -72,3 +72,13 @@ class LaunchSite:
             return 0.0
         pad = self.planbook.mission.plan.pads[drone]
         return float(np.hypot(path.start[0] - pad[0], path.start[1] - pad[1]))
+
+    def pad_under(self, sysid: int) -> int | None:
+        """The drone whose pad airframe ``sysid`` stands on (None: on none, or not known)."""
+        start = self.position(sysid)
+        if start is None:
+            return None
+        plan = self.planbook.mission.plan
+        d = np.hypot(plan.pads[:, 0] - start[0], plan.pads[:, 1] - start[1])
+        g = int(np.argmin(d))
+        return g if float(d[g]) <= pad_tolerance_m(plan) else None

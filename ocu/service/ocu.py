@@ -34,6 +34,7 @@ from ocu.fleet.fleet import Fleet
 from ocu.link.address import unreachable
 from ocu.link.hub import LinkHub
 from ocu.link.signing import Signing
+from ocu.planning.endurance import advise_spares, rotation_json
 from ocu.preflight.check import Preflight
 from ocu.preflight.fence import Fences
 from ocu.preflight.profile import safe_profile
@@ -117,12 +118,18 @@ class OcuService:
         )  # fmt: skip
         recharger: Recharger = Recharger()
         if settings.recharger and settings.recharger.startswith("sitl:"):
-            recharger = SitlRecharger(settings.recharger.removeprefix("sitl:"))
+            recharger = SitlRecharger(
+                settings.recharger.removeprefix("sitl:"), charge_s=mission.airframe.charge_s,
+                site=(mission.site.lat, mission.site.lon), drones=plan.drones,
+            )  # fmt: skip
         self.recharge = RechargePolicy(
             queue=self.queue, bindings=self.bindings, planbook=self.planbook, db=self.db,
             events=self.events, site=self.site, recharger=recharger, pool=self._cmd_pool,
-            persistent=settings.persistent,
+            persistent=settings.persistent, fleet=self.fleet, agents=self.agents,
         )  # fmt: skip
+        self.queue.on_failed = self.recharge.on_launch_failed
+        self._advice: tuple[Any, dict[str, Any]] | None = None  #: (plan id, the advice)
+        self._advice_lock = threading.Lock()
         self.operator = Operator(
             queue=self.queue, agents=self.agents, bindings=self.bindings, fleet=self.fleet,
             planbook=self.planbook, events=self.events, site=self.site,
@@ -156,12 +163,14 @@ class OcuService:
         on(LaunchFrom, self.safety.on_launch)
         on(AirframeLost, self.journal.on_lost)
         on(WaypointReached, self.visits.on_reached)
+        on(WaypointReached, self.queue.phases.on_reached)
         on(AgentSaid, self.journal.on_said)
         on(AutopilotSaid, self.journal.on_autopilot)
         on(PlanChanged, self.safety.on_plan)
         on(PlanChanged, self.agents.on_plan)  # an edit: the new table to every drone
         on(PlanChanged, self.bindings.on_plan)  # a new plan: its drones bound first, then
         on(PlanChanged, self.queue.on_plan)  # ... launches, holds, STOP and epoch forgotten
+        on(PlanChanged, self.queue.phases.on_plan)
         on(PlanChanged, self.recharge.on_plan)
         on(PlanChanged, self.wind.on_plan)
         on(PlanChanged, self.visits.on_plan)
@@ -241,7 +250,19 @@ class OcuService:
         """Every drone of the plan with its airframe, the spares, the safety figures."""
         return self.drones.json(self.planbook.mission.plan) | {
             "safety": self.safety.json(), "link": self.hub.auth(),
+            "rotation": self.recharge.json(self.queue.clock()),
         }  # fmt: skip
+
+    def rotation_json(self) -> dict[str, Any]:
+        """The rotation's forecast now, and the advice for this plan (made once per plan)."""
+        plan_id = self.planbook.plan_id
+        with self._advice_lock:
+            if self._advice is None or self._advice[0] != plan_id:
+                advice = advise_spares(self.planbook.mission.plan)
+                self._advice = (plan_id, rotation_json(advice))
+            made = self._advice[1]
+        spares = sum(1 for s in list(self.fleet.airframes) if self.bindings.drone_of(s) is None)
+        return self.recharge.json(self.queue.clock()) | {"spares_heard": spares, "advice": made}
 
     # -- plan changes ------------------------------------------------------------------------
     def new_plan(self, config: MissionConfig) -> None:

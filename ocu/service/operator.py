@@ -148,10 +148,16 @@ class Operator:
             self.bindings.bind(drone, sysid)  # first: a spare taken meanwhile cancels nothing
             self.queue.cancel("replaced", [drone])
             self.queue.release([drone])
+        now = self.queue.clock()
+        # at the lost drone's phase (the stagger holds), unless nothing flies yet
+        flying = self.queue.db.get_meta("epoch") is not None
+        due = self.queue.next_phase(drone, now, access_s=path.seconds) if flying else now
+        when = f"launching in {(due - now) * self.queue.time_scale:.0f} s, at its phase"
         self.events.emit(
             "warning", "replace",
-            f"drone {drone}: airframe {sysid} replaces airframe {old}; {path.describe()}",
-            drone=drone, sysid=sysid,
-            data={"launch_path_min_m": None if path.from_pad else round(path.min_m, 3)},
+            f"drone {drone}: airframe {sysid} replaces airframe {old}, {when}; "
+            f"{path.describe()}", drone=drone, sysid=sysid,
+            data={"launch_path_min_m": None if path.from_pad else round(path.min_m, 3),
+                  "due_in_s": round((due - now) * self.queue.time_scale, 1)},
         )  # fmt: skip
-        self.queue.schedule(drone, self.queue.clock(), "replacement")
+        self.queue.schedule(drone, due, "replacement")

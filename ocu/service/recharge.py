@@ -1,19 +1,60 @@
-"""The recharge policy (Algorithm 1, step 8): with persistent flying on, a drone that landed on
-its pad is recharged at the maintenance site and relaunched at its phase.
+"""The recharge rotation (Algorithm 1, steps 7-8): persistent flight through recharges.
 
-Only from its certified pad: a drone that landed anywhere else (land-now, a failsafe, a pilot,
-a forged command) is held, said once, until the operator carries it to its pad and launches it.
+With persistent flying on, a drone that landed on its pad is flown again at its phase, by the
+first charged airframe: a **spare** standing charged at the site takes its swarm ID and
+launches so that it reaches i^1 one round after the tired airframe left it (the paper's
+"replace with the same ID", planned ahead: the tired airframe is on its pad by then), and the
+tired one goes to a charger and becomes a spare; with no spare ready, its own airframe is
+charged and relaunched at its phase. Each airframe charges for its used share of
+``airframe.charge_s``.
+
+The **stagger** (:mod:`ocu.planning.rotation`): every second, each drone's departure is
+forecast from what its agent reports (battery left, the cost of a round, what another round
+needs) and its i^1 passes; when two neighbours would be away so close together that a vertex
+they share misses two passes in a row, the one leaving first is told to land at an earlier
+pass (a STOP for that drone alone: it lands at its next pass home). The onboard energy
+decision stays the last word: a drone that must land, lands. What cannot be kept apart is
+forecast and raised as an alarm.
+
+An airframe whose full battery cannot fly one round with the reserve (the figures its agent
+reported: what another round needs at i^1 and the way out) is refused once, saying so, and not
+asked again until the plan changes or the operator launches it.
+
+Only from its certified pad (or a few metres off it, wind and GPS, when the launch path from
+there clears every other drone's legs): a drone that landed anywhere else (land-now, a
+failsafe, a pilot, a forged command) is held, said once, until the operator carries it to its
+pad and launches it.
 Nothing is relaunched while STOP or a launch hold is in force, nor a drone the operator holds.
-Time comes from the launch queue's clock.
+Time comes from the launch queue's clock (wall seconds; mission seconds are ``time_scale``
+times longer).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from concurrent.futures import Executor
+from typing import Any
 
-from firmware_rules import AgentState
+from firmware_rules import STOP, AgentState, EnergyPolicy
 from ocu.bus import PlanChanged
+from ocu.errors import OcuError
+from ocu.fleet.airframe import Airframe
+from ocu.fleet.fleet import Fleet
+from ocu.planning.endurance import access_seconds, cell_pattern, shapes, shared_passes, sortie
+from ocu.planning.rotation import (
+    Alone,
+    Duty,
+    IndexFn,
+    Pattern,
+    SharedPasses,
+    departure_s,
+    neighbours,
+    planned,
+    retire_now,
+    unvisited,
+)
+from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
 from ocu.service.events import EventLog
 from ocu.service.launch_queue import LaunchQueue
@@ -25,26 +66,63 @@ from ocu.store import Database
 log = logging.getLogger("ocu.recharge")
 
 RECHARGE_RETRY_S = 30.0  #: ask the maintenance site again if the battery has not filled
-CHARGED_PCT = 95  #: battery at or above this: charged, relaunched at its phase
+CHARGED_PCT = 95  #: battery at or above this: charged, flown again
+NEAR_PAD_M = 5.0  #: landed this close to its pad, it flies again from there if that path clears
+STAGGER_EVERY_S = 1.0  #: how often the departures are forecast and staggered (wall)
+TOO_LOW = "battery too low to launch"  #: the agent's refusal of a launch it cannot fly
 
 
 class RechargePolicy:
     def __init__(
         self, *, queue: LaunchQueue, bindings: Bindings, planbook: PlanBook, db: Database,
         events: EventLog, site: LaunchSite, recharger: Recharger, pool: Executor,
-        persistent: bool,
+        persistent: bool, fleet: Fleet | None = None, agents: AgentLink | None = None,
     ) -> None:  # fmt: skip
         self.persistent = persistent  #: off: landed drones stay landed
         self.queue, self.bindings, self.planbook, self.db = queue, bindings, planbook, db
         self.events, self.site, self.recharger, self._pool = events, site, recharger, pool
+        self.fleet, self.agents = fleet, agents
         self.asked: dict[int, float] = {}  #: drone -> when its recharge was last asked for
+        self._asked_pct: dict[int, int] = {}  #: drone -> its battery then (or since, filling)
         self._off_pad_said: set[int] = set()  #: drones held off their pads, alarm raised
+        self.unfit: dict[int, dict[str, Any]] = {}  #: sysid -> why it cannot fly a round
+        self.charging: dict[int, float] = {}  #: sysid of a spare -> when sent to a charger
+        self.told: dict[int, float] = {}  #: drone -> when told to land at its next pass
+        self.left_at: dict[int, float] = {}  #: drone -> when its ID left its cycle
+        self.forecast: dict[int, Duty] = {}  #: drone -> its planned departure and return
+        self._alone_said: dict[tuple[int, int], float] = {}
+        self._stagger_at = 0.0
+        self._free: list[float] = []  #: when each free airframe is charged (last stagger)
+        self._plan_changed()
+
+    # -- plan and passes ---------------------------------------------------------------------
+    def _plan_changed(self) -> None:
+        mission = self.planbook.mission
+        self._judges: dict[int, SharedPasses] = shared_passes(mission.plan, mission.schedule)
+        self._patterns: dict[tuple[int, int], Pattern | None] = {}
+        af = mission.plan.config.airframe
+        access = access_seconds(mission.plan)  # one drone per cell: its drones fly alike
+        self._profile_rounds = max(1, min(
+            sortie(shapes(mission.plan, c.first_drone, mission.schedule, access),
+                   battery_wh=af.battery_wh, power_w=af.power_w, climb_power_w=af.climb_power_w,
+                   climb_speed_mps=mission.plan.config.climb_speed_mps).rounds
+            for c in mission.plan.cells
+        ))  # fmt: skip
 
     def on_plan(self, event: PlanChanged) -> None:
+        self._plan_changed()
+        self.unfit.clear()  # a new plan or an edit: another round, asked again
         if event.cause == "new":
             self.asked.clear()
             self._off_pad_said.clear()
+            self.told.clear()
+            self.left_at.clear()
+            self.forecast = {}
 
+    def _round_wall(self, drone: int) -> float:
+        return self.queue.phases.round_wall(drone)
+
+    # -- the tick ----------------------------------------------------------------------------
     def tick(self) -> None:
         q = self.queue
         if not self.persistent or q.stopping or q.launch_hold() is not None:
@@ -56,23 +134,150 @@ class RechargePolicy:
                 continue
             if q.queued(d) or d in q.held or not self._on_its_pad(d, sysid):
                 continue
-            asked = self.asked.get(d)
-            if asked is None or now - asked > RECHARGE_RETRY_S / q.time_scale:
-                self.asked[d] = now
-                self._pool.submit(self._recharge, d, sysid)
+            self._landed(d, sysid, af, now)
+        if now - self._stagger_at >= STAGGER_EVERY_S / max(q.time_scale, 1.0):
+            self._stagger_at = now
+            self._charge_spares()
+            try:
+                self.stagger(now)
+            except Exception:
+                log.exception("stagger")
+
+    def _landed(self, d: int, sysid: int, af: Airframe, now: float) -> None:
+        """Drone d's airframe is on its pad: a spare takes its ID, or it charges and flies."""
+        q = self.queue
+        self.told.pop(d, None)
+        self.left_at.setdefault(d, now)
+        if self._swap(d, sysid, now):
+            return
+        if sysid in self.unfit:
+            return
+        asked = self.asked.get(d)
+        pct = af.battery_pct or 0
+        stalled = asked is not None and pct <= self._asked_pct.get(d, 0)
+        if asked is None or (stalled and now - asked > RECHARGE_RETRY_S / q.time_scale):
+            self._pool.submit(self._recharge, d, sysid, asked is None)
+            self.asked[d] = now
+            self._asked_pct[d] = pct
+            return
+        if pct > self._asked_pct.get(d, 0):  # filling: the charger has it
+            self.asked[d], self._asked_pct[d] = now, pct
+        if (af.battery_pct or 0) >= CHARGED_PCT:
+            if not self._fit(d, sysid, af):
+                return
+            self.asked.pop(d, None)
+            due = self.next_phase(d, now)
+            if q.schedule(d, due, "relaunch after recharge") is not None:
+                text = f"drone {d} relaunches in {(due - now) * q.time_scale:.0f} s, at its phase"
+                self.events.emit("info", "relaunch", text, drone=d, sysid=sysid)
+
+    def _swap(self, drone: int, tired: int, now: float) -> bool:
+        """Give drone ``drone``'s ID to a charged spare, if one can launch for it."""
+        for sysid, af in self._spares():
+            if not self._fit(None, sysid, af):
+                continue  # refused (once): its battery cannot fly a round
+            under = self.site.pad_under(sysid)
+            if under is not None and under != drone:
+                continue  # carried to another drone's pad: kept for that drone
+            path = self.site.path(drone, sysid)
+            if path is None or not path.ok:
                 continue
-            if (af.battery_pct or 0) >= CHARGED_PCT:
-                self.asked.pop(d, None)
-                due = self.next_phase(d, now)
-                if q.schedule(d, due, "relaunch after recharge") is not None:
-                    text = f"drone {d} relaunches in {due - now:.0f} s, at its phase"
-                    self.events.emit("info", "relaunch", text, drone=d, sysid=sysid)
+            with self.queue.lock:
+                self.bindings.bind(drone, sysid)
+                self.queue.cancel("swapped", [drone])
+            self.charging.pop(sysid, None)
+            self.asked.pop(drone, None)
+            due = self.next_phase(drone, now, access_s=path.seconds)
+            self.queue.schedule(drone, due, "swap")
+            self.charging[tired] = now
+            self._pool.submit(self._to_charger, tired)
+            self.events.emit(
+                "info", "swap",
+                f"drone {drone}: charged airframe {sysid} takes its ID, launching in "
+                f"{(due - now) * self.queue.time_scale:.0f} s to reach its first waypoint at its "
+                f"phase; airframe {tired} "
+                f"goes to a charger ({path.describe()})", drone=drone, sysid=sysid,
+                data={"tired": tired, "due_in_s": round((due - now) * self.queue.time_scale, 1)},
+            )  # fmt: skip
+            return True
+        return False
+
+    def _spares(self, *, charged: bool = True) -> list[tuple[int, Airframe]]:
+        """Unbound airframes on the ground, heard, not refused (``charged``: and charged);
+        fullest first."""
+        if self.fleet is None:
+            return []
+        out = []
+        for sysid, af in list(self.fleet.airframes.items()):
+            if self.bindings.drone_of(sysid) is not None or af.lost or sysid in self.unfit:
+                continue
+            if af.armed or af.agent.state is None or not af.agent.state.on_ground:
+                continue
+            if charged and (af.battery_pct or 0) < CHARGED_PCT:
+                continue
+            out.append((sysid, af))
+        out.sort(key=lambda x: (-(x[1].battery_pct or 0), x[0]))
+        return out
+
+    def _charge_spares(self) -> None:
+        """A spare standing low (it came back from a sortie on another pad): to a charger."""
+        for sysid, af in self._spares(charged=False):
+            if (af.battery_pct or 0) < CHARGED_PCT and sysid not in self.charging:
+                self.charging[sysid] = self.queue.clock()
+                self._pool.submit(self._to_charger, sysid)
+
+    def _fit(self, drone: int | None, sysid: int, af: Airframe) -> bool:
+        """Can this charged battery fly one round? Its agent's figures from its last flight
+        (what another round needs at i^1, and the way out) against what the autopilot says the
+        battery holds now; said once."""
+        a = af.agent
+        if a.energy_need is None or a.energy_back is None or af.battery_pct is None:
+            return True
+        ret = max(EnergyPolicy().return_factor, 1.0)
+        need = a.energy_need + a.energy_back / ret  # the agent's own launch check
+        have = af.battery_pct / 100.0
+        if have >= need or not math.isfinite(need):
+            return True
+        self.refuse(sysid, drone, need=need, have=have)
+        return False
+
+    def refuse(self, sysid: int, drone: int | None, *, need: float, have: float) -> None:
+        """Airframe ``sysid`` cannot fly one round: refused once, with the figures."""
+        if sysid in self.unfit:
+            return
+        self.unfit[sysid] = {"need": round(need, 4), "have": round(have, 4), "drone": drone}
+        who = f"airframe {sysid}" + (f" (drone {drone})" if drone is not None else "")
+        self.events.emit(
+            "alarm", "cannot_fly",
+            f"{who} cannot fly one round with the reserve: the launch and a round need "
+            f"{need:.0%} of its battery, and charged it holds {have:.0%}. It is not launched "
+            "again: fit a bigger battery, or fly a plan with a shorter round",
+            drone=drone, sysid=sysid, data={"need": round(need, 4), "have": round(have, 4)},
+        )  # fmt: skip
+
+    def on_launch_failed(self, drone: int, reason: str) -> None:
+        """A launch its agent refused for energy: that airframe is refused, once."""
+        if TOO_LOW not in reason:
+            return
+        sysid = self.bindings.sysid_of(drone)
+        af = self.queue.drones.airframe(drone)
+        a = af.agent if af is not None else None
+        need = float("nan")
+        if a is not None and a.energy_need is not None and a.energy_back is not None:
+            need = a.energy_need + a.energy_back / max(EnergyPolicy().return_factor, 1.0)
+        pct = af.battery_pct if af is not None else None
+        self.refuse(sysid, drone, need=need, have=float("nan") if pct is None else pct / 100.0)
+
+    def release(self, sysids: list[int]) -> None:
+        """The operator launches these airframes: asked again."""
+        for s in sysids:
+            self.unfit.pop(s, None)
 
     def _on_its_pad(self, drone: int, sysid: int) -> bool:
         away = self.site.away_from_pad_m(drone, sysid)
         if away is None:
             return False  # not known yet: asked again next tick
-        if away == 0.0:
+        if away == 0.0 or (away <= NEAR_PAD_M and self._clear_from_here(drone, sysid)):
             self._off_pad_said.discard(drone)
             return True
         self.queue.hold([drone])
@@ -86,7 +291,13 @@ class RechargePolicy:
             )  # fmt: skip
         return False
 
-    def _recharge(self, drone: int, sysid: int) -> None:
+    def _clear_from_here(self, drone: int, sysid: int) -> bool:
+        """A landing a little off its pad (wind, GPS): flown again from there when that launch
+        path is certified clear (judged as a launch off its pad)."""
+        path = self.site.path(drone, sysid)
+        return path is not None and path.ok
+
+    def _recharge(self, drone: int, sysid: int, say: bool = True) -> None:
         who = f"drone {drone} (airframe {sysid})"
         try:
             done = self.recharger.recharge(sysid)
@@ -96,18 +307,212 @@ class RechargePolicy:
                 "warning", "recharge", f"{who}: recharge failed: {exc}", drone=drone, sysid=sysid
             )
             return
-        if done:
+        if done and say:
             self.events.emit(
-                "info", "recharge", f"{who} recharged at the maintenance site",
+                "info", "recharge", f"{who} charging at the maintenance site",
                 drone=drone, sysid=sysid,
             )  # fmt: skip
 
-    def next_phase(self, drone: int, now: float) -> float:
-        """The next launch instant that puts the drone back at its scheduled phase."""
-        mission = self.planbook.mission
-        slot = next(s for s in mission.schedule.slots if s.drone == drone)
-        period = float(mission.schedule.round_s[drone])
-        epoch = float(self.db.get_meta("epoch") or now)
+    def _to_charger(self, sysid: int) -> None:
+        try:
+            done = self.recharger.to_charger(sysid)
+        except Exception:
+            log.exception("airframe %d to a charger", sysid)
+            done = False
+        if not done:
+            self.charging.pop(sysid, None)  # asked again when it is seen low
+            return
+        self.events.emit(
+            "info", "recharge", f"airframe {sysid} on a charger (a spare)", sysid=sysid
+        )
+
+    def next_phase(self, drone: int, now: float, *, access_s: float | None = None) -> float:
+        """See :meth:`LaunchQueue.next_phase`."""
+        return self.queue.next_phase(drone, now, access_s=access_s)
+
+    # -- the stagger -------------------------------------------------------------------------
+    def duties(self, now: float) -> dict[int, Duty]:
+        """Every drone as the rotation sees it, on the wall clock."""
+        q = self.queue
+        out: dict[int, Duty] = {}
+        for d, _sysid in self.bindings.items():
+            af = q.drones.airframe(d)
+            if af is None:
+                continue
+            t = self._round_wall(d)
+            seen = q.phases.last(d)
+            a = af.agent
+            if a.state is AgentState.FLYING and seen is not None and not af.lost:
+                self.left_at.pop(d, None)
+                nxt = seen.at + t
+                while nxt < now:
+                    nxt += t  # a pass not reported (link down): its phase holds
+                told = d in self.told or a.stop_pending
+                dep: float | None = nxt if told else None
+                if not told and None not in (a.energy_left, a.energy_round, a.energy_need):
+                    assert a.energy_left is not None and a.energy_round is not None
+                    assert a.energy_need is not None
+                    dep = departure_s(
+                        now_s=now, next_pass_s=nxt, round_s=t, left=a.energy_left,
+                        round_cost=a.energy_round, need=a.energy_need,
+                    )  # fmt: skip
+                out[d] = Duty(d, t, dep, None, nxt, told)
+            elif d in self.left_at:
+                due = q.due(d)
+                back = None if due is None else due + self._access_wall(d)
+                out[d] = Duty(d, t, self.left_at[d], back)
+            elif a.state in (AgentState.RETURNING, AgentState.LANDING) and seen is not None:
+                self.left_at[d] = seen.at
+                out[d] = Duty(d, t, seen.at, None)
+        return out
+
+    def _access_wall(self, drone: int) -> float:
+        slot = next(s for s in self.planbook.mission.schedule.slots if s.drone == drone)
+        return slot.access_s / self.queue.time_scale + self.queue.phases.delay()
+
+    def _away(self, duty: Duty, at: float) -> float:
+        """How long a departure at ``at`` leaves the ID away: until the first airframe no drone
+        flies (charged now, or once its charger has filled it) can launch to reach i^1 at the
+        drone's phase, at least a round (as the advisor flies it: ocu.planning.endurance)."""
+        if not self._free:
+            return math.inf
+        access = self._access_wall(duty.drone)
+        m = max(1, math.ceil((self._free[0] + access - at) / duty.round_s - 1e-9))
+        return m * duty.round_s
+
+    def _pool_ready(self, now: float) -> list[float]:
+        """When each airframe no drone flies holds a charged battery (wall clock), soonest
+        first: charged ones now, those on a charger once it has filled them."""
+        charge = self.planbook.mission.plan.config.airframe.charge_s / self.queue.time_scale
+        out = []
+        for _sysid, af in self._spares(charged=False):
+            pct = af.battery_pct or 0
+            out.append(now + max(CHARGED_PCT - pct, 0) / 100.0 * charge)
+        return sorted(out)
+
+    def stagger(self, now: float) -> None:
+        duties = self.duties(now)
+        plan = self.planbook.mission.plan
+        self._free = self._pool_ready(now)
+        by_cell: dict[int, dict[int, Duty]] = {}
+        alone: list[Alone] = []
+        for d, x in duties.items():
+            by_cell.setdefault(plan.cell_of(d)[0].index, {})[d] = x
+        for cell in plan.cells:
+            judge = self._judges[cell.index]
+            mine = by_cell.get(cell.index)
+            if not mine:
+                continue
+
+            def ring(d: int, c: Any = cell) -> tuple[int, int]:
+                return neighbours(c.first_drone, c.k, d)
+
+            rota = self._rota(cell.index)
+            for d in retire_now(mine, ring, away_s=self._away, clashes=judge, rota=rota):
+                self._retire(d, mine[d], now)
+            fc = planned(mine, ring, away_s=self._away, clashes=judge, rota=rota)
+            self.forecast.update(fc)
+            cell_pairs = [
+                (cell.first_drone + i, cell.first_drone + (i + 1) % cell.k) for i in range(cell.k)
+            ]
+            alone += unvisited(fc, cell_pairs, judge)
+        self._say_alone(alone, now)
+
+    def _say_alone(self, alone: list[Alone], now: float) -> None:
+        """One alarm for the pairs newly forecast away together (each said again at most
+        every ten rounds)."""
+        quiet = 10 * self._round_wall(0) if self.planbook.mission.plan.drones else 0.0
+        new = [a for a in alone if now - self._alone_said.get(a.drones, -math.inf) >= quiet]
+        if not new:
+            return
+        for a in new:
+            self._alone_said[a.drones] = now
+        first = min(new, key=lambda a: a.from_s)
+        pairs = ", ".join(f"{a}-{b}" for a, b in (x.drones for x in new[:12]))
+        more = f" and {len(new) - 12} more" if len(new) > 12 else ""
+        self.events.emit(
+            "alarm", "coverage_forecast",
+            f"coverage forecast: {len(new)} pair(s) of neighbours will be away together (drones "
+            f"{pairs}{more}; the first{self._in(first.from_s, now)}), so the vertices they share "
+            "will wait more than a round: not enough charged airframes take over in time and "
+            "no earlier landing keeps them apart (add spares or chargers: ocu plan --advise)",
+            drone=first.drones[0], data={"pairs": [list(x.drones) for x in new]},
+        )  # fmt: skip
+
+    def _rota(self, cell: int) -> tuple[Pattern, IndexFn] | None:
+        """The cell's rotation pattern for the shortest sortie its airframes fly (as their
+        agents measured it; before that, as the airframe profile forecasts it)."""
+        longest = self._shortest_sortie()
+        key = (cell, longest)
+        if key not in self._patterns:
+            m = self.planbook.mission
+            self._patterns[key] = cell_pattern(m.plan, m.schedule, cell, longest)
+        got = self._patterns[key]
+        return None if got is None else (got, self.queue.phases.index_at)
+
+    def _shortest_sortie(self) -> int:
+        """Rounds the weakest airframe (not refused) flies from a full battery."""
+        rounds = []
+        for sysid, af in list(self.fleet.airframes.items()) if self.fleet is not None else []:
+            a = af.agent
+            if sysid in self.unfit or a.energy_round is None or a.energy_need is None:
+                continue
+            if a.energy_round <= 0.0 or not math.isfinite(a.energy_round):
+                continue
+            back = 0.0 if a.energy_back is None else a.energy_back / 2.0
+            have = 1.0 - back  # launched full: the way out costs about half the way back
+            if have >= a.energy_need:
+                rounds.append(math.floor((have - a.energy_need) / a.energy_round) + 1)
+        if not rounds:
+            return self._profile_rounds
+        return max(1, min(rounds))
+
+    def _in(self, at: float, now: float) -> str:
+        ahead = (at - now) * self.queue.time_scale
+        return " now" if ahead <= 0.0 else f" in {ahead:.0f} s"
+
+    def _retire(self, drone: int, duty: Duty, now: float) -> None:
+        self.told[drone] = now
+        assert duty.next_pass_s is not None
+        early = "" if duty.depart_s is None else (
+            f", {max(0, round((duty.depart_s - duty.next_pass_s) / duty.round_s))} round(s) "
+            "before its battery would"
+        )  # fmt: skip
+        self.events.emit(
+            "info", "stagger",
+            f"drone {drone} lands at its next pass home"
+            f"{self._in(duty.next_pass_s, now)}"
+            f"{early}, so that it and its neighbours are not away together",
+            drone=drone,
+        )  # fmt: skip
+        if self.agents is not None:
+            self._pool.submit(self._stop_one, drone)
+
+    def _stop_one(self, drone: int) -> None:
+        assert self.agents is not None
+        try:
+            self.agents.command(drone, "stop", STOP)
+        except OcuError as exc:
+            self.told.pop(drone, None)  # asked again at the next stagger
+            log.info("stagger STOP of drone %d: %s", drone, exc)
+
+    def json(self, now: float) -> dict[str, Any]:
+        """Per drone: its planned departure and return; per airframe refused, why."""
         scale = self.queue.time_scale
-        k = max(0.0, (now - epoch - slot.launch_s / scale) / (period / scale))
-        return epoch + (slot.launch_s + period * float(int(k) + 1)) / scale
+        drones = []
+        for d, duty in sorted(self.forecast.items()):
+            drones.append({
+                "drone": d,
+                "next_pass_in_s": None if duty.next_pass_s is None
+                else round((duty.next_pass_s - now) * scale, 1),
+                "departs_in_s": None if duty.depart_s is None or math.isinf(duty.depart_s)
+                else round((duty.depart_s - now) * scale, 1),
+                "back_in_s": None if duty.back_s is None or math.isinf(duty.back_s)
+                else round((duty.back_s - now) * scale, 1),
+                "told": duty.told,
+            })  # fmt: skip
+        return {
+            "drones": drones,
+            "unfit": {str(s): v for s, v in self.unfit.items()},
+            "charging": sorted(self.charging),
+        }

@@ -57,9 +57,14 @@ def page_view(doc: dict[str, Any]) -> dict[str, Any]:
         for d in doc["drones"]
     ]  # fmt: skip
     link = doc.get("link") or {}
+    spares = set(doc["spares"])
     return {
         "at": doc["at"], "drones": drones, "spares": doc["spares"],
-        "link": {"warning": link.get("warning")},
+        "link": {"warning": link.get("warning")}, "rotation": doc.get("rotation"),
+        "spare_battery": {
+            a["sysid"]: a["battery_pct"] for a in doc.get("airframes", ())
+            if a["sysid"] in spares
+        },
     }  # fmt: skip
 
 

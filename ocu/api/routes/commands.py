@@ -72,6 +72,8 @@ def launch(ocu: Ocu, target: Target) -> dict[str, Any]:
     the given drones now."""
     drones = _targets(ocu, target)
     scheduled = ocu.operator.launch(drones, on_schedule=target.cells is not None)
+    # an operator's launch asks again an airframe the rotation refused
+    ocu.recharge.release([ocu.bindings.sysid_of(s.drone) for s in scheduled])
     return {"scheduled": [{"drone": s.drone, "at": s.due} for s in scheduled]}
 
 

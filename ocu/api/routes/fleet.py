@@ -29,6 +29,15 @@ async def coverage(ocu: Ocu, request: Request) -> Response:
     return send(ocu.snapshot.document("coverage"), request)
 
 
+@router.get("/rotation")
+def rotation(ocu: Ocu) -> dict[str, Any]:
+    """The recharge rotation: per drone its forecast departure (``departs_in_s``: when its ID
+    lands to change airframe, ``told`` when staggered) and return, the airframes on chargers
+    and those refused as unable to fly a round; and the advisor's figures for this plan and its
+    airframe profile (spares and chargers continuous coverage needs, the gap with fewer)."""
+    return ocu.rotation_json()
+
+
 @router.get("/preflight")
 def preflight(ocu: Ocu) -> dict[str, Any]:
     """The safe profile (each parameter's rule and why), the mode (``correct`` or

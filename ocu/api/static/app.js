@@ -276,7 +276,11 @@
   }
   function fillSpares(spares) {
     const sel = $("replace-sysid"), keep = sel.value;
-    const html = spares.map((s) => `<option value="${s}">sysid ${s}</option>`).join("") || '<option value="">none</option>';
+    const rot = (state.drones && state.drones.rotation) || {}, unfit = rot.unfit || {};
+    const pct = (state.drones && state.drones.spare_battery) || {};
+    const label = (s) => `sysid ${s}` + (unfit[s] ? " (cannot fly a round)"
+      : (rot.charging || []).includes(s) ? ` (charging${pct[s] != null ? " " + pct[s] + "%" : ""})` : "");
+    const html = spares.map((s) => `<option value="${s}">${esc(label(s))}</option>`).join("") || '<option value="">none</option>';
     if (sel.innerHTML !== html) { sel.innerHTML = html; if (spares.map(String).includes(keep)) sel.value = keep; }
   }
 
@@ -308,6 +312,16 @@
       `battery ${a.battery_pct}% · alt ${Number(a.alt_rel_m).toFixed(1)} m · leg ${esc(legText(ag))}` +
       (a.preflight ? `<br>preflight ${esc(a.preflight.state)}` : "");
   }
+  // the recharge rotation's forecast: when a drone's ID next changes airframe
+  function swapCell(d) {
+    const rot = (state.drones && state.drones.rotation) || {};
+    const f = (rot.byDrone || {})[d.drone];
+    if (!f || f.departs_in_s == null) return `<td class="swap">–</td>`;
+    const mins = Math.max(0, f.departs_in_s) / 60;
+    const back = f.back_in_s == null ? "no charged airframe yet" : `back in ${(Math.max(0, f.back_in_s) / 60).toFixed(0)} min`;
+    const why = `${f.told ? "lands at its next pass (staggered)" : "lands for energy"} in ${mins.toFixed(0)} min; ${back}`;
+    return `<td class="swap${f.told ? " told" : ""}" title="${esc(why)}">${mins.toFixed(0)}′</td>`;
+  }
   function row(d) {
     const a = d.airframe, ag = (a && a.agent) || {};
     return `<tr class="${a && a.lost ? "lost" : ""}" data-drone="${d.drone}" data-lat="${a && a.lat != null ? a.lat : ""}" data-lon="${a && a.lon != null ? a.lon : ""}">` +
@@ -316,7 +330,7 @@
       `<td>${a && a.battery_pct != null ? a.battery_pct + "%" : "–"}</td><td>${esc(legText(ag))}</td>` +
       `<td>${a && a.alt_rel_m != null ? a.alt_rel_m.toFixed(0) + " m" : "–"}</td>` +
       `<td>${a && a.heading_deg != null ? a.heading_deg.toFixed(0) + "°" : "–"}</td>` +
-      preflightCell(a) + `</tr>`;
+      preflightCell(a) + swapCell(d) + `</tr>`;
   }
   // a large swarm's table: the drones in trouble first, then those in view, TABLE_ROWS at most
   function trouble(d) {
@@ -334,6 +348,10 @@
     return { drones, note: `${drones.length} of ${doc.drones.length}: in trouble first, then in view` };
   }
   function updateDrones(doc) {
+    const rot = doc.rotation || {};
+    rot.byDrone = {};
+    for (const f of rot.drones || []) rot.byDrone[f.drone] = f;
+    doc.rotation = rot;
     state.drones = doc;
     state.frames += 1;
     const shown = listed(doc);

@@ -1,0 +1,133 @@
+"""The recharge rotation flown (real sitl, agents and ``ocu serve`` at x20): a charged spare takes
+a tired drone's ID and reaches i^1 at the drone's phase, the tired airframe goes to a charger
+(the stand-in's crew) and becomes a spare; an airframe whose battery cannot fly one round is
+refused once, with the figures, and never asked to launch again.
+
+The defect it guards (issue 16): with 20-30 Wh batteries every drone landed "for energy", and
+the OCU then asked it to launch every 25 s for 80 simulated minutes, each time answered
+"battery too low to launch"."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from ocu.config import load_mission
+from ocu.demo import DemoStack
+from ocu.planning.plan import build_plan
+from ocu.planning.schedule import launch_schedule
+from ocu.planning.waypoint_table import waypoint_table
+from ocu.soak.service import service_for
+from tests.service.ocu_process import wait_for
+from tests.service.test_demo_e2e import EXAMPLE, Stack
+
+SPEEDUP = 20.0
+CHARGE_S = 600.0  #: simulated seconds on the charger from empty to full
+WEAK = 3  #: airframe 3 (drone 2) carries a battery that cannot fly one round
+#: drones 0, 1, 3 fly ~3 rounds a sortie; spares 5 and 6 stand charged at the site
+BATTERIES = [60.0, 60.0, 12.0, 60.0, 60.0, 60.0]
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Stack, Path]]:
+    work = tmp_path_factory.mktemp("rotation")
+    mission_file = work / "mission.toml"
+    mission_file.write_text(
+        EXAMPLE.read_text(encoding="utf-8")
+        + f"\n[mission.airframe]\nbattery_wh = 60.0\ncharge_s = {CHARGE_S}\n",
+        encoding="utf-8",
+    )
+    demo = DemoStack(
+        mission=load_mission(mission_file), workdir=work, spares=2, speedup=SPEEDUP,
+        per_vehicle=[{"battery_wh": b} for b in BATTERIES],
+    ).start()  # fmt: skip
+    ocu = service_for(demo, mission_file, work / "ocu.sqlite", lost_after_s=3.0)
+    try:
+        ocu.start()
+        yield Stack(demo, ocu), work
+    finally:
+        ocu.stop()
+        demo.stop()
+
+
+def _events(stack: Stack) -> list[dict[str, Any]]:
+    return list(stack.get("/api/events?after=0&limit=5000"))
+
+
+def _kinds(stack: Stack, kind: str) -> list[dict[str, Any]]:
+    return [e for e in _events(stack) if e["kind"] == kind]
+
+
+def _arrivals(work: Path, sysid: int, seq: int) -> list[float]:
+    """When (wall) airframe ``sysid``'s agent reached table seq ``seq``."""
+    out = []
+    path = work / f"agent_{sysid}.flight.jsonl"
+    for line in path.read_text(encoding="utf-8").splitlines():
+        rec = json.loads(line)
+        if rec.get("event") == "arrived" and rec.get("seq") == seq:
+            out.append(float(rec["t"]))
+    return out
+
+
+def test_a_spare_takes_a_tired_drones_id_at_its_phase_and_a_weak_airframe_is_refused_once(
+    flown: tuple[Stack, Path],
+) -> None:
+    stack, work = flown
+    wait_for("6 airframes", lambda: len(stack.get("/api/drones")["airframes"]) == 6, 20)
+    assert stack.post("/api/commands/launch", {}).status_code == 200
+    # the weak airframe flies out, turns home at i^1 and is refused once it is seen charged
+    refused = wait_for("airframe 3 refused", lambda: _kinds(stack, "cannot_fly"), 90)
+    assert [e["sysid"] for e in refused] == [WEAK], refused
+    assert "cannot fly one round with the reserve" in refused[0]["message"]
+    assert "%" in refused[0]["message"]  # with the figures: what a round needs, what it holds
+    rot = stack.get("/api/rotation")
+    assert str(WEAK) in rot["unfit"] and rot["unfit"][str(WEAK)]["need"] > 1.0
+    # a charged spare took a tired drone's ID (drone 2's, whose airframe cannot fly, or one
+    # whose sortie ended), and the tired airframe went to a charger
+    swaps = wait_for("a swap", lambda: _kinds(stack, "swap"), 120)
+    swap = swaps[0]
+    drone, spare, tired = swap["drone"], swap["sysid"], swap["data"]["tired"]
+    assert spare in (5, 6)
+    wait_for(
+        f"airframe {tired} on a charger",
+        lambda: stack.control(cmd="state", sysid=tired)["result"]["battery"]["charging"],
+        30,
+    )
+    # the spare reaches the drone's first waypoint i^1 at the phase the tired airframe would
+    # have passed there had it flown on (its own passes: rounds run longer than the model's)
+    plan = build_plan(load_mission(work / "mission.toml"))
+    home_seq = waypoint_table(plan).low_seq(drone)
+    arrived = wait_for(f"spare {spare} at i^1", lambda: _arrivals(work, spare, home_seq), 90)
+    passes = _arrivals(work, tired, home_seq)
+    passes = [t for t in passes if t < arrived[0]]
+    assert len(passes) >= 2, passes  # the tired airframe flew at least a round
+    round_wall = passes[-1] - passes[-2]
+    model = float(launch_schedule(plan).round_s[drone]) / SPEEDUP
+    assert model <= round_wall < 1.5 * model  # flown rounds: the model's, and a little more
+    rounds = (arrived[0] - passes[-1]) / round_wall
+    assert rounds >= 0.99  # never at i^1 before the tired airframe could have left it
+    off = abs(rounds - round(rounds)) * round_wall * SPEEDUP  # simulated seconds off its phase
+    assert off < 0.1 * model * SPEEDUP, (rounds, off)
+
+    # over the rest of the flight the weak airframe is never asked to launch again
+    def turned_over() -> bool:
+        return len(_kinds(stack, "swap")) + len(_kinds(stack, "relaunch")) >= 3
+
+    wait_for("two more swaps or relaunches", turned_over, 120)
+    after = refused[0]["id"]
+    asked = [
+        e for e in _events(stack)
+        if e["id"] > after and e.get("sysid") == WEAK and e["kind"] in ("launch", "launch_failed")
+    ]  # fmt: skip
+    assert asked == [], asked
+    assert len(_kinds(stack, "cannot_fly")) == 1
+    rot = stack.get("/api/rotation")
+    assert rot["advice"]["advised_spares"] is not None or rot["advice"]["unfit_airframes"] == []
+    flying = [d for d in rot["drones"] if d["next_pass_in_s"] is not None]
+    assert flying and all(d["departs_in_s"] is not None for d in flying)
+    assert all(math.isfinite(d["departs_in_s"]) for d in flying)
