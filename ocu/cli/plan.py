@@ -15,6 +15,7 @@ from ocu.config import LatLon, load_mission
 from ocu.errors import CertificateError, OcuError, PlanError
 from ocu.export.files import export_all
 from ocu.planning.advisor import advise
+from ocu.planning.endurance import ADVISE_HOURS, advise_spares, rotation_json
 from ocu.planning.plan import build_plan
 from ocu.planning.tiling import advise_tiling
 from ocu.safety.envelope import check_corridor, load_envelope
@@ -53,7 +54,14 @@ def plan_command(
     pads: Annotated[str | None, typer.Option(help="pad layout: radial or site")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     export: Annotated[Path | None, typer.Option(help="write GeoJSON, QGC files, PNG here")] = None,
-    advise_: Annotated[bool, typer.Option("--advise", help="advise on n, H - L, radius")] = False,
+    advise_: Annotated[
+        bool,
+        typer.Option(
+            "--advise",
+            help="advise on n, H - L, radius, and the spares and chargers "
+            "persistent coverage needs through recharges ([mission.airframe])",
+        ),
+    ] = False,
     envelope: Annotated[
         Path | None,
         typer.Option(help="measured corridor envelope (ocu envelope): refuse a corridor below it"),
@@ -131,6 +139,7 @@ def plan_command(
             ceiling=cfg.ceiling_m,
             requirement=cfg.requirement_m,
         )
+    rotation = advise_spares(mission.plan, hours=ADVISE_HOURS) if advise_ and report.ok else None
     if cfg.cells is not None and advise_ and cells_advice is None:
         cells_advice = advise_tiling(cfg.model_copy(update={"cells": None}), cfg.cells.drones)
     if as_json:
@@ -144,6 +153,8 @@ def plan_command(
             }
         if measured is not None:
             doc["corridor_measured_m"] = round(measured, 3)
+        if rotation is not None:
+            doc["rotation_advice"] = rotation_json(rotation)
         if advice is not None:
             doc["advice"] = {
                 "best_n": advice.best.n,
@@ -169,6 +180,11 @@ def plan_command(
             render_advice(advice)
         if cells_advice is not None:
             render_cells_advice(cells_advice)
+        if rotation is not None:
+            typer.echo(
+                f"recharge rotation ({ADVISE_HOURS:g} h, {cfg.airframe.battery_wh:g} Wh "
+                f"airframes, {cfg.airframe.charge_s:g} s to charge): {rotation.words()}"
+            )
     if export is not None:
         if report.ok:
             try:

@@ -40,6 +40,10 @@ class LegRecord:
     rule: int | None
 
 
+#: agent states that end a flight's last leg (landed) or begin a new flight (a launch)
+FLIGHT_ENDS = frozenset({"landed", "aborted", "waiting_gps", "idle"})
+
+
 def read_legs(path: Path) -> list[LegRecord]:
     """The legs in an agent's flight log, in order; unreadable lines are skipped."""
     out: list[LegRecord] = []
@@ -50,7 +54,13 @@ def read_legs(path: Path) -> list[LegRecord]:
             rec = json.loads(line)
         except ValueError:
             continue  # a line torn by a kill
-        if isinstance(rec, dict) and rec.get("event") == "leg":
+        if not isinstance(rec, dict):
+            continue
+        if rec.get("event") == "state" and rec.get("state") in FLIGHT_ENDS:
+            # a flight ends (or the next begins): no leg is flown until the next leg record,
+            # so an airframe flown again (a swap, a replacement) is not judged on its last leg
+            out.append(LegRecord(float(rec["t"]), -1, -1, None))
+        elif rec.get("event") == "leg":
             rule = rec.get("rule")
             out.append(
                 LegRecord(
@@ -168,7 +178,7 @@ def cross_track(
             sel = up & (which == li)
             route = (
                 None
-                if li < 0
+                if li < 0 or record[li].from_seq < 0
                 else flown.route(record[li].from_seq, record[li].to_seq, record[li].rule)
             )
             if route is None:

@@ -1,12 +1,17 @@
 """The soak harness: the whole system faster than real time, with faults, recorded.
 
 It starts ``sitl`` (recording ground truth) with heterogeneous airframes, wind and GPS noise,
-one agent process per airframe, and ``ocu serve`` as a child process; launches every drone on
-its own at a random instant; then plays the fault plan (:mod:`ocu.soak.faults`) while it
-keeps a journal (:mod:`ocu.soak.journal`) of what it asked for and what the OCU said. Faults:
+one agent process per airframe, and ``ocu serve`` as a child process; launches the swarm on
+the plan's staggered schedule (one launch-all, as an operator would; ``launch="random"``:
+every drone on its own at a random instant); then plays the fault plan
+(:mod:`ocu.soak.faults`) while it keeps a journal (:mod:`ocu.soak.journal`) of what it asked for
+and what the OCU said. Recharges are the OCU's own (:mod:`ocu.service.recharge`): spares at the
+site take tired drones' IDs, each landed airframe charges for ``airframe.charge_s`` of the
+mission file. Which airframe flies which drone is read from the OCU. Faults:
 
 - ``kill``: the drone's airframe dies in the air; once the OCU reports it lost, the harness
-  carries a spare to the lost drone's pad and asks the OCU to replace it (as an operator would);
+  carries a charged spare to the lost drone's pad and asks the OCU to replace it (as an
+  operator would);
 - ``link_cut`` / ``link_loss``: the airframe's ground link is cut, or drops 30 % of packets,
   for a while (the drone flies on: its agent is onboard);
 - ``ocu_kill``: ``ocu serve`` is killed with SIGKILL, its database checked (on a copy) while it
@@ -33,6 +38,7 @@ from firmware_rules import AgentState
 from ocu.config import MissionConfig, load_mission
 from ocu.demo import DemoStack
 from ocu.errors import OcuError
+from ocu.planning.endurance import SparesAdvice, advise_spares
 from ocu.planning.plan import build_plan
 from ocu.planning.schedule import launch_schedule
 from ocu.safety.launch_path import pad_tolerance_m
@@ -55,9 +61,12 @@ class SoakOptions:
     speedup: float = 20.0
     spares: int = 1
     seed: int = 1
+    launch: str = "schedule"  #: "schedule": launch-all on the plan's schedule; "random"
     rates: FaultRates = field(default_factory=FaultRates)
     battery_wh: tuple[float, float] = (60.0, 110.0)  #: per airframe, uniform in this range
-    speed_spread: float = 0.15  #: horizontal/vertical speeds vary by up to +-15 %
+    #: horizontal/vertical speed limits up to +15 % above the plan's (the preflight sets the
+    #: plan's own: its phases hold only at the plan's speeds)
+    speed_spread: float = 0.15
     wind_mps: float = 5.0  #: steady wind up to this speed, from a random direction
     wind_fixed: bool = False  #: every airframe gets exactly ``wind_mps`` (ocu envelope)
     gust_mps: float = 1.0
@@ -84,14 +93,15 @@ class Soak:
         self.round_s = float(self.schedule.round_s.max())
         self.k = self.plan.drones
         self.journal = Journal()
-        self.rng = random.Random(opts.seed)
-        self.binding = {d: d + 1 for d in range(self.k)}
-        self.spares = [self.k + 1 + i for i in range(opts.spares)]
+        self.binding = {d: d + 1 for d in range(self.k)}  #: drone -> airframe, as the OCU says
+        self.spares = opts.spares  #: spare airframes left for losses
+        self.sysids = list(range(1, self.k + opts.spares + 1))
         self.to_replace: list[int] = []
         self.refusals: dict[int, int] = {}  #: drone -> refused replacements so far
         self.checks: list[_Check] = []
         self.undo: list[tuple[float, dict[str, Any]]] = []  #: (run time, control command)
         self.cut: set[int] = set()  #: airframes whose ground link is cut right now
+        self.flew: dict[int, int] = {d + 1: d for d in range(self.k)}  #: airframe -> drone
         self.carried: dict[int, int] = {}  #: spare sysid -> drone whose pad it was carried to
         self.t0 = 0.0  #: recording time at which the fault plan starts
         self.stack: DemoStack | None = None
@@ -103,15 +113,17 @@ class Soak:
         self.airframes: list[dict[str, object]] = []  #: per airframe (sysid g + 1) as flown
 
     # ------------------------------------------------------------------------------ set-up
-    def vehicle_overrides(self) -> list[dict[str, object]]:
-        o, rng = self.opts, self.rng
+    def vehicle_overrides(self, count: int | None = None) -> list[dict[str, object]]:
+        """Airframe g's figures (sysid g + 1), drawn in order from the seed: the first
+        airframes are the same whatever the count."""
+        o, rng = self.opts, random.Random(self.opts.seed)
         out: list[dict[str, object]] = []
         m = self.mission
 
         def vary(value: float) -> float:
-            return round(value * (1.0 + rng.uniform(-o.speed_spread, o.speed_spread)), 3)
+            return round(value * (1.0 + rng.uniform(0.0, o.speed_spread)), 3)
 
-        for g in range(self.k + o.spares):
+        for g in range(self.k + o.spares if count is None else count):
             wind = o.wind_mps if o.wind_fixed else round(rng.uniform(0.0, o.wind_mps), 2)
             out.append({  # airframe g is sysid g + 1
                 "speed_h": vary(m.cruise_speed_mps),
@@ -125,6 +137,17 @@ class Soak:
                 "seed": o.seed * 1000 + g,
             })  # fmt: skip
         return out
+
+    def advice(self, spares: int | None = None) -> SparesAdvice:
+        """The recharge advisor for this run's airframes: every spare count up to the advised
+        one (``spares``: that count alone)."""
+        top = 2 * self.k if spares is None else spares
+        drawn = self.vehicle_overrides(self.k + top)
+        batteries = [float(str(a["battery_wh"])) for a in drawn]
+        return advise_spares(
+            self.plan, batteries_wh=batteries, hours=self.opts.sim_s / 3600.0,
+            spares_from=0 if spares is None else spares, spares_max=top,
+        )  # fmt: skip
 
     def start(self) -> None:
         o = self.opts
@@ -202,6 +225,9 @@ class Soak:
         waiting = fault_plan(
             drones=self.k, sim_s=o.sim_s, round_s=self.round_s, rates=o.rates, seed=o.seed
         )
+        if o.launch == "schedule":  # one launch-all at once; each drone at its slot
+            waiting = [a for a in waiting if a.kind != "launch"]
+            waiting.insert(0, Action(0.0, "launch"))
         started = time.monotonic()
         last_poll = 0.0
         self.t0 = self.sim_time()
@@ -218,6 +244,7 @@ class Soak:
                 last_poll = time.monotonic()
                 try:
                     self.poll_events()
+                    self.read_bindings()
                     self.replace_lost()
                 except (httpx.HTTPError, ValueError, KeyError):
                     self.journal.unreachable += 1  # a busy OCU: next second
@@ -255,6 +282,15 @@ class Soak:
         """Do one action; an action that cannot happen yet comes back, a little later."""
         later = Action(now + 10.0, act.kind, act.drone, act.seconds, act.percent)
         entry = {"sim_s": round(self.t0 + now, 1), **act.as_dict()}  # recording time
+        if act.kind == "launch" and act.drone is None:
+            r = self.post("/api/commands/launch", {})
+            if r is None:
+                return later
+            for slot in self.schedule.slots:  # journaled per drone, due at its slot
+                one = {**entry, "drone": slot.drone}
+                self.command(one, r, self.binding[slot.drone], after_s=slot.launch_s)
+                self.journal.actions.append({**one, "at_s": round(now + slot.launch_s, 1)})
+            return None
         if act.kind == "launch":
             assert act.drone is not None
             r = self.post("/api/commands/launch", {"drones": [act.drone]})
@@ -274,7 +310,7 @@ class Soak:
             at = self.sim_time()
             entry["sim_s"] = round(at, 1)
             self.journal.losses.append({"sim_s": at, "drone": act.drone, "sysid": sysid})
-            if self.spares:
+            if self.spares > len(self.to_replace):
                 self.to_replace.append(act.drone)
             entry["sysid"] = sysid
         elif act.kind in ("link_cut", "link_loss"):
@@ -296,7 +332,9 @@ class Soak:
         return None
 
     # ------------------------------------------------------------------------------ commands
-    def command(self, entry: dict[str, Any], r: httpx.Response, sysid: int) -> None:
+    def command(
+        self, entry: dict[str, Any], r: httpx.Response, sysid: int, after_s: float = 0.0
+    ) -> None:
         rec = {
             "sim_s": entry["sim_s"], "kind": entry.get("kind", "replace"),
             "drone": entry.get("drone"), "sysid": sysid, "status": r.status_code, "effect": None,
@@ -306,7 +344,7 @@ class Soak:
             rec["effect"] = "refused"
         self.journal.commands.append(rec)
         if r.status_code == 200:  # the drone must leave the ground within a launch's time
-            deadline = float(entry["sim_s"]) + 120.0 + self.round_s
+            deadline = float(entry["sim_s"]) + after_s + 120.0 + self.round_s
             self.checks.append(_Check(rec, sysid, deadline))
 
     def settle_checks(self, sim: float) -> None:
@@ -322,14 +360,40 @@ class Soak:
                 continue
             self.checks.remove(c)
 
-    def replace_lost(self) -> None:
-        """An operator's move: a drone the OCU reports lost gets a spare airframe, carried first
-        to the lost drone's pad (from there its launch flies the certified access legs; the OCU
-        refuses a spare whose launch path from elsewhere is not clear). One at a time."""
-        if not self.to_replace or not self.spares:
-            return
-        d, spare = self.to_replace[0], self.spares[0]
+    def read_bindings(self) -> None:
+        """Which airframe flies which drone, as the OCU says (its rotation swaps them)."""
         view = self.get("/api/drones")
+        for x in view["drones"]:
+            self.binding[x["drone"]] = int(x["sysid"])
+            self.flew[int(x["sysid"])] = x["drone"]
+
+    def _free_spare(self, view: dict[str, Any], d: int) -> int | None:
+        """A charged airframe no drone flies (the one already carried to d's pad first)."""
+        carried = [s for s, to in self.carried.items() if to == d]
+        free = set(view["spares"])
+        for s in carried:
+            if s in free:
+                return s
+        ready = [
+            a["sysid"] for a in view["airframes"]
+            if a["sysid"] in free and not a["lost"] and (a["battery_pct"] or 0) >= 95
+            and a["sysid"] not in self.carried
+        ]  # fmt: skip
+        return min(ready) if ready else None
+
+    def replace_lost(self) -> None:
+        """An operator's move: a drone the OCU reports lost gets a charged spare airframe,
+        carried first to the lost drone's pad (from there its launch flies the certified access
+        legs; the OCU refuses a spare whose launch path from elsewhere is not clear). One at a
+        time."""
+        if not self.to_replace:
+            return
+        d = self.to_replace[0]
+        view = self.get("/api/drones")
+        spare_or_none = self._free_spare(view, d)
+        if spare_or_none is None:
+            return  # none charged yet
+        spare = spare_or_none
         drone: dict[str, Any] = next((x for x in view["drones"] if x["drone"] == d), {})
         if not (drone.get("airframe") or {}).get("lost"):
             return  # not yet reported lost
@@ -351,7 +415,8 @@ class Soak:
         sim = round(self.sim_time(), 1)
         self.command({"sim_s": sim, "kind": "replace", "drone": d}, r, spare)
         if r.status_code == 200:
-            self.spares.pop(0)
+            self.spares -= 1
+            self.carried.pop(spare, None)
             self.binding[d] = spare
             self.to_replace.pop(0)
             self.journal.replacements.append({"sim_s": sim, "drone": d, "sysid": spare})

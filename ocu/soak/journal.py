@@ -34,6 +34,24 @@ class Journal:
     wall_s: float = 0.0
     sim_s: float = 0.0
 
+    def _of(self, kind: str) -> list[dict[str, Any]]:
+        return [e for e in self.events.values() if e["kind"] == kind]
+
+    @property
+    def swaps(self) -> int:
+        """Charged airframes the OCU gave a tired drone's ID (its rotation)."""
+        return len(self._of("swap"))
+
+    @property
+    def staggered(self) -> int:
+        """Drones the OCU landed early so that neighbours are not away together."""
+        return len(self._of("stagger"))
+
+    @property
+    def refused(self) -> list[int]:
+        """Airframes the OCU refused as unable to fly one round."""
+        return sorted({int(e["sysid"]) for e in self._of("cannot_fly") if e.get("sysid")})
+
     def keep(self, got: dict[int, dict[str, Any]]) -> None:
         """Compare what the OCU shows now with everything it showed before, then keep it."""
         self.compare(got)

@@ -21,7 +21,7 @@ from ocu.safety.route import Routes
 from ocu.soak.corridor import cross_track, read_legs
 from ocu.soak.harness import Soak, SoakOptions
 from ocu.soak.journal import Journal
-from ocu.soak.revisit import coverage_after_loss, revisit_gaps, visit_times
+from ocu.soak.revisit import coverage_after_loss, revisit_gaps, steady_gaps, visit_times
 from ocu.soak.separation import min_separation
 from ocu.soak.truth import load_truth
 
@@ -36,9 +36,9 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
     legs = {s: read_legs(o.workdir / f"agent_{s}.flight.jsonl") for s in truth.sysids}
     sigma = {g + 1: float(str(a["gps_noise_m"])) for g, a in enumerate(soak.airframes)}
     cells = [Routes.of(plan, c.index) for c in plan.cells]
-    flies = {s: d for d, s in soak.binding.items()} | {
-        r["sysid"]: r["drone"] for r in journal.replacements
-    }  # a spare flies the table of the drone it replaced (one replacement per spare)
+    # an airframe flies the table of the last drone the OCU had it fly (a spare swapped in, or
+    # one that replaced a loss); every drone of a cell shares the cell's routes
+    flies = soak.flew | {r["sysid"]: r["drone"] for r in journal.replacements}
     routes = {s: cells[plan.cell_of(d)[0].index] for s, d in flies.items()}
     corridor = cross_track(truth, routes, legs, cfg.corridor_m, sigma)
     radius = 5.0
@@ -47,6 +47,12 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
         visits, truth, drones=plan.drones, round_s=soak.round_s,
         staggered_s=soak.schedule.worst_revisit_s, radius_m=radius,
     )  # fmt: skip
+    steady_from = soak.t0 + max(s.cycle_start_s for s in soak.schedule.slots) + soak.round_s
+    steady = steady_gaps(
+        visits, truth, drones=plan.drones, from_s=steady_from, until_s=soak.t0 + journal.sim_s,
+        round_s=soak.round_s,
+    )  # fmt: skip
+    predicted = soak.advice(o.spares).outcome(o.spares)
     after_loss = [
         coverage_after_loss(plan, soak.round_s, journal.replacements, truth, visits, loss)
         for loss in journal.losses
@@ -95,6 +101,26 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
         "separation": sep.as_dict(),
         "corridor": corridor.as_dict(),
         "revisits": revisits.as_dict(),
+        "rotation": {
+            "launch": o.launch,
+            "charge_s": cfg.airframe.charge_s,
+            "steady": steady.as_dict(),
+            "predicted_worst_gap_s": None if predicted is None else round(predicted.worst_gap_s, 1),
+            "predicted_over_round": None
+            if predicted is None
+            else round(predicted.worst_gap_s / soak.round_s, 3),
+            "measured_over_predicted": None
+            if predicted is None or not predicted.worst_gap_s
+            else round(steady.worst_s / predicted.worst_gap_s, 3),
+            "full_fleet_over_staggered_theory": round(
+                revisits.worst_full_fleet_s / soak.schedule.worst_revisit_s, 3
+            )
+            if soak.schedule.worst_revisit_s
+            else None,
+            "swaps": journal.swaps,
+            "staggered": journal.staggered,
+            "refused_airframes": journal.refused,
+        },
         "coverage_after_loss": after_loss,
         "commands": {
             "issued": len(journal.commands),
@@ -141,6 +167,18 @@ def render(report: dict[str, Any]) -> str:
         f"{v['theory_round_s']} s; staggered theory {v['theory_staggered_worst_s']} s); "
         f"never visited: {v['never_visited'] or 'none'}",
     ]
+    rot = report.get("rotation")
+    if rot is not None:
+        st = rot["steady"]
+        lines.append(
+            f"rotation ({rot['launch']} launch, charge {rot['charge_s']:g} s): from "
+            f"{st['from_sim_s']:.0f} s worst gap {st['worst_gap_s']} s = {st['worst_over_round']} "
+            f"x the round at {st['worst_vertex']} (advisor predicted {rot['predicted_worst_gap_s']}"
+            f" s), rounds unvisited {st['rounds_unvisited']}; whole fleet up: "
+            f"{rot['full_fleet_over_staggered_theory']} x the staggered theory; "
+            f"{rot['swaps']} swaps, {rot['staggered']} stagger landings, refused airframes "
+            f"{rot['refused_airframes'] or 'none'}"
+        )
     for a in report["coverage_after_loss"]:
         judged = "" if a["judged"] else " (the run ended inside that round)"
         lines.append(

@@ -196,3 +196,63 @@ def coverage_after_loss(
         "missed_while_a_visitor_flew": failed,
         "missed_with_both_visitors_down": both_down,
     }
+
+
+@dataclass(frozen=True, slots=True)
+class Steady:
+    """Revisit gaps once the whole swarm was first on its cycles, to the end of the run:
+    what the recharge rotation keeps (recharges, swaps and losses included)."""
+
+    from_s: float
+    until_s: float
+    round_s: float
+    worst_s: float
+    worst_vertex: str
+    rounds_unvisited: int  #: (vertex, round of the run from ``from_s``) with no visit
+    worst_full_fleet_s: float = 0.0  #: of the gaps during which every drone was airborne
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "from_sim_s": round(self.from_s, 1), "until_sim_s": round(self.until_s, 1),
+            "worst_gap_s": round(self.worst_s, 1), "worst_vertex": self.worst_vertex,
+            "worst_over_round": round(self.worst_s / self.round_s, 3) if self.round_s else None,
+            "rounds_unvisited": self.rounds_unvisited,
+            "worst_gap_full_fleet_s": round(self.worst_full_fleet_s, 1),
+        }  # fmt: skip
+
+
+def steady_gaps(
+    visits: Visits, truth: Truth, *, drones: int, from_s: float, until_s: float, round_s: float
+) -> Steady:
+    """The worst gap between visits (the edges of the span count as visits: a vertex nobody
+    visits after ``from_s`` waits the whole span), the worst of those during which ``drones``
+    airframes flew throughout (the staggered schedule's own figure), and rounds without a
+    visit."""
+    worst, where, empty, full = 0.0, "", 0, 0.0
+    flying = (truth.airborne & truth.alive).sum(axis=1)
+    rounds = np.arange(from_s, until_s - round_s, round_s)
+    for (c, j), vs in visits.items():
+        t = np.array([x for x, _ in vs if from_s <= x <= until_s])
+        edges = np.concatenate([[from_s], t, [until_s]])
+        gaps = np.diff(edges)
+        g = float(gaps.max())
+        if g > worst:
+            worst, where = g, f"{c}:{j}"
+        for t0, gap in zip(t[:-1].tolist(), gaps[1:-1].tolist(), strict=True):
+            if gap <= full:
+                continue
+            s0, s1 = np.searchsorted(truth.sim, [t0, t0 + gap])
+            if s1 > s0 and int(flying[s0:s1].min()) >= drones:
+                full = gap
+        if rounds.size:
+            i = np.searchsorted(t, rounds)
+            empty += (
+                int(
+                    np.sum(
+                        (i >= t.size) | (t[np.minimum(i, max(t.size - 1, 0))] >= rounds + round_s)
+                    )
+                )
+                if t.size
+                else int(rounds.size)
+            )
+    return Steady(from_s, until_s, round_s, worst, where, empty, full)
