@@ -464,7 +464,7 @@ def advise_spares(
     def ok(spares: int) -> bool:
         return fly(spares).worst_gap_s <= GAP_TARGET * t
 
-    if not unfit[: plan.drones + spares_from]:
+    if not any(i < plan.drones + spares_from for i in unfit):
         # doubling, then bisection: the gap falls (not strictly) as spares are added
         lo, hi = spares_from, spares_from
         step = 1

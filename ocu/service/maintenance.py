@@ -23,6 +23,11 @@ class Recharger:
         spare from then on); True once done."""
         return False
 
+    def carry(self, *, tired: int, spare: int, lat: float, lon: float) -> bool:
+        """Take airframe ``tired`` off a pad to a charger, then carry charged ``spare`` onto
+        that pad (at ``lat``, ``lon``); True once done (people: the event log asks them)."""
+        return False
+
 
 class SitlRecharger(Recharger):
     """Recharges a ``sitl`` vehicle through its JSON control channel (UDP, loopback)."""
@@ -64,3 +69,6 @@ class SitlRecharger(Recharger):
             return False
         lat, lon = spot
         return self._call(cmd="place", sysid=sysid, lat=lat, lon=lon) and self.recharge(sysid)
+
+    def carry(self, *, tired: int, spare: int, lat: float, lon: float) -> bool:
+        return self.to_charger(tired) and self._call(cmd="place", sysid=spare, lat=lat, lon=lon)

@@ -88,6 +88,8 @@ class RechargePolicy:
         self.unfit: dict[int, dict[str, Any]] = {}  #: sysid -> why it cannot fly a round
         self.charging: dict[int, float] = {}  #: sysid of a spare -> when sent to a charger
         self.told: dict[int, float] = {}  #: drone -> when told to land at its next pass
+        #: drone -> (the spare the crew carries to its pad, when asked)
+        self._bringing: dict[int, tuple[int, float]] = {}
         self.left_at: dict[int, float] = {}  #: drone -> when its ID left its cycle
         self.forecast: dict[int, Duty] = {}  #: drone -> its planned departure and return
         self._alone_said: dict[tuple[int, int], float] = {}
@@ -117,6 +119,7 @@ class RechargePolicy:
             self._off_pad_said.clear()
             self.told.clear()
             self.left_at.clear()
+            self._bringing.clear()
             self.forecast = {}
 
     def _round_wall(self, drone: int) -> float:
@@ -132,7 +135,12 @@ class RechargePolicy:
             af = q.drones.airframe(d)
             if af is None or af.lost or af.agent.state is not AgentState.LANDED:
                 continue
-            if q.queued(d) or d in q.held or not self._on_its_pad(d, sysid):
+            if q.queued(d) or d in q.held:
+                continue
+            if d in self._bringing:  # its airframe is being carried off its pad
+                self._swap(d, sysid, now)
+                continue
+            if not self._on_its_pad(d, sysid):
                 continue
             self._landed(d, sysid, af, now)
         if now - self._stagger_at >= STAGGER_EVERY_S / max(q.time_scale, 1.0):
@@ -172,35 +180,89 @@ class RechargePolicy:
                 self.events.emit("info", "relaunch", text, drone=d, sysid=sysid)
 
     def _swap(self, drone: int, tired: int, now: float) -> bool:
-        """Give drone ``drone``'s ID to a charged spare, if one can launch for it."""
+        """Give drone ``drone``'s ID to a charged spare: one whose launch from where it stands
+        clears every other drone's legs, or else one the crew carries to the drone's pad (the
+        tired airframe to a charger first). True once a spare is bound or being carried."""
+        carrying = self._bringing.get(drone)
+        if carrying is not None:
+            return self._carried(drone, tired, carrying, now)
+        fit = []
+        promised = {s for s, _ in self._bringing.values()}
         for sysid, af in self._spares():
+            if sysid in promised:
+                continue  # being carried to another drone's pad
             if not self._fit(None, sysid, af):
                 continue  # refused (once): its battery cannot fly a round
             under = self.site.pad_under(sysid)
             if under is not None and under != drone:
                 continue  # carried to another drone's pad: kept for that drone
+            fit.append(sysid)
             path = self.site.path(drone, sysid)
             if path is None or not path.ok:
                 continue
-            with self.queue.lock:
-                self.bindings.bind(drone, sysid)
-                self.queue.cancel("swapped", [drone])
-            self.charging.pop(sysid, None)
-            self.asked.pop(drone, None)
-            due = self.next_phase(drone, now, access_s=path.seconds)
-            self.queue.schedule(drone, due, "swap")
-            self.charging[tired] = now
+            self._bind_spare(drone, sysid, tired, path.seconds, path.describe(), now)
             self._pool.submit(self._to_charger, tired)
-            self.events.emit(
-                "info", "swap",
-                f"drone {drone}: charged airframe {sysid} takes its ID, launching in "
-                f"{(due - now) * self.queue.time_scale:.0f} s to reach its first waypoint at its "
-                f"phase; airframe {tired} "
-                f"goes to a charger ({path.describe()})", drone=drone, sysid=sysid,
-                data={"tired": tired, "due_in_s": round((due - now) * self.queue.time_scale, 1)},
-            )  # fmt: skip
             return True
-        return False
+        if not fit:
+            return False
+        spare = fit[0]  # no launch from where it stands clears: carried to the pad
+        self._bringing[drone] = (spare, now)
+        self.charging[tired] = now
+        lat, lon, _ = (float(x) for x in self.planbook.mission.plan.pads_geodetic()[drone])
+        self._pool.submit(self._carry, tired, spare, lat, lon)
+        self.events.emit(
+            "info", "swap_carry",
+            f"drone {drone}: carry charged airframe {spare} to its pad "
+            f"({self.site.pad_text(drone)}) once airframe {tired} is off it to a charger: no "
+            f"launch from where {spare} stands clears every other drone's legs",
+            drone=drone, sysid=spare,
+            data={"tired": tired},
+        )  # fmt: skip
+        return True
+
+    def _carried(self, drone: int, tired: int, carrying: tuple[int, float], now: float) -> bool:
+        spare, asked = carrying
+        af = self.fleet.get(spare) if self.fleet is not None else None
+        if af is None or af.lost or self.bindings.drone_of(spare) is not None:
+            self._bringing.pop(drone, None)  # gone or taken: choose again
+            return False
+        if self.site.pad_under(spare) != drone or self.site.pad_under(tired) == drone:
+            if now - asked > RECHARGE_RETRY_S / self.queue.time_scale:  # ask the crew again
+                lat, lon, _ = (float(x) for x in self.planbook.mission.plan.pads_geodetic()[drone])
+                self._bringing[drone] = (spare, now)
+                self._pool.submit(self._carry, tired, spare, lat, lon)
+            return True
+        path = self.site.path(drone, spare)
+        if path is None:
+            return True
+        self._bringing.pop(drone, None)
+        self._bind_spare(drone, spare, tired, path.seconds, path.describe(), now)
+        return True
+
+    def _bind_spare(
+        self, drone: int, sysid: int, tired: int, access_s: float, how: str, now: float
+    ) -> None:
+        with self.queue.lock:
+            self.bindings.bind(drone, sysid)
+            self.queue.cancel("swapped", [drone])
+        self.charging.pop(sysid, None)
+        self.charging[tired] = now
+        self.asked.pop(drone, None)
+        due = self.next_phase(drone, now, access_s=access_s)
+        self.queue.schedule(drone, due, "swap")
+        self.events.emit(
+            "info", "swap",
+            f"drone {drone}: charged airframe {sysid} takes its ID, launching in "
+            f"{(due - now) * self.queue.time_scale:.0f} s to reach its first waypoint at its "
+            f"phase; airframe {tired} goes to a charger ({how})", drone=drone, sysid=sysid,
+            data={"tired": tired, "due_in_s": round((due - now) * self.queue.time_scale, 1)},
+        )  # fmt: skip
+
+    def _carry(self, tired: int, spare: int, lat: float, lon: float) -> None:
+        try:
+            self.recharger.carry(tired=tired, spare=spare, lat=lat, lon=lon)
+        except Exception:
+            log.exception("carrying airframe %d to a pad", spare)
 
     def _spares(self, *, charged: bool = True) -> list[tuple[int, Airframe]]:
         """Unbound airframes on the ground, heard, not refused (``charged``: and charged);

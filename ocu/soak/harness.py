@@ -375,10 +375,15 @@ class Soak:
             if s in free:
                 return s
         ready = [
-            a["sysid"] for a in view["airframes"]
-            if a["sysid"] in free and not a["lost"] and (a["battery_pct"] or 0) >= 95
+            a["sysid"]
+            for a in view["airframes"]
+            if a["sysid"] in free
+            and not a["lost"]
+            and (a["battery_pct"] or 0) >= 95
             and a["sysid"] not in self.carried
-        ]  # fmt: skip
+            and a["lat"] is not None
+            and not any(self._near_pad(g, a["lat"], a["lon"]) for g in range(self.k) if g != d)
+        ]  # fmt: skip  (one the OCU's rotation carried to another drone's pad is kept for it)
         return min(ready) if ready else None
 
     def replace_lost(self) -> None:
