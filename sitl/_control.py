@@ -108,8 +108,10 @@ class Controls:
     def recharge(self, v: Vehicle, seconds: object = 0.0) -> None:
         if v.flight.armed or v.flight.airborne:
             raise ControlError(f"vehicle {v.sysid} must be disarmed on the ground to recharge")
-        if not isinstance(seconds, int | float) or isinstance(seconds, bool) or not (
-            math.isfinite(seconds) and seconds >= 0.0
+        if (
+            not isinstance(seconds, int | float)
+            or isinstance(seconds, bool)
+            or not (math.isfinite(seconds) and seconds >= 0.0)
         ):
             raise ControlError(f"recharge seconds must be a number >= 0, got {seconds!r}")
         v.fleet.batt.recharge(v.i, float(seconds))

@@ -276,7 +276,7 @@ class LaunchQueue:
             if self.preflight is not None:  # refused: raises, saying every difference
                 self.preflight.require(sysid)
             path = self.site.check(drone, sysid)
-            self.phases.launched(drone, self.clock(), path.seconds)
+            self.phases.launched(drone, sysid, self.clock(), path.seconds)
             start = None if path.from_pad else np.array(path.start)
             if self.fences is not None:  # not read back exactly: raises, saying which point
                 self.fences.upload(sysid, drone, start=start)

@@ -45,7 +45,9 @@ class Phases:
         self.planbook, self.bindings, self.db, self.time_scale = planbook, bindings, db, time_scale
         self._lock = threading.Lock()
         self.passes: dict[int, Pass] = {}  #: drone -> its last i^1 pass
-        self._launched: dict[int, tuple[float, float]] = {}  #: drone -> (when, model access)
+        #: drone -> (when, model access, whether its delay is a sample)
+        self._launched: dict[int, tuple[float, float, bool]] = {}
+        self._flown: set[int] = set()  #: airframes launched since this OCU started
         self._delays: deque[float] = deque(maxlen=DELAYS_KEPT)  #: wall seconds late at i^1
         self._tables = cell_tables(planbook.mission.plan)
 
@@ -80,7 +82,7 @@ class Phases:
         nominal = float(self.planbook.mission.schedule.round_s[drone]) / self.time_scale
         with self._lock:
             launched = self._launched.pop(drone, None)
-            if launched is not None:  # its first pass after a launch: how late the model was
+            if launched is not None and launched[2]:  # its first pass after a launch
                 self._delays.append(event.at - launched[0] - launched[1])
             seen = self.passes.get(drone)
             measured = None if seen is None else seen.round_s
@@ -103,11 +105,14 @@ class Phases:
             return 0
         return seen.index + round((at - seen.at) / self.round_wall(drone))
 
-    def launched(self, drone: int, at: float, access_s: float) -> None:
-        """A launch of ``drone`` left at ``at`` (wall) on a flight of ``access_s`` mission
-        seconds to i^1 by the model."""
+    def launched(self, drone: int, sysid: int, at: float, access_s: float) -> None:
+        """A launch of ``drone`` (airframe ``sysid``) left at ``at`` (wall) on a flight of
+        ``access_s`` mission seconds to i^1 by the model. An airframe's first launch waits for
+        its autopilot to start up (the EKF, its GPS): not a sample of a launch's delay."""
         with self._lock:
-            self._launched[drone] = (at, access_s / self.time_scale)
+            sample = sysid in self._flown
+            self._flown.add(sysid)
+            self._launched[drone] = (at, access_s / self.time_scale, sample)
 
     def delay(self) -> float:
         """How much later than the model a launch reaches i^1 (wall seconds, median)."""

@@ -108,7 +108,7 @@ def test_with_spares_enough_no_vertex_waits_more_than_a_round_and_without_them_i
 
 
 def test_the_advised_spares_are_the_fewest_that_keep_every_gap_within_target() -> None:
-    plan, sch, _ = _soak20()
+    plan = _soak20()[0]
     a = advise_spares(plan, hours=4.0)
     assert a.advised is not None
     best, fewer = a.outcome(a.advised), a.outcome(a.advised - 1)
@@ -130,7 +130,7 @@ def test_plan_advise_says_what_persistent_coverage_needs() -> None:
 
 
 def test_an_airframe_that_cannot_fly_a_round_is_named_by_the_advisor() -> None:
-    plan, _, _ = _soak20()
+    plan = _soak20()[0]
     a = advise_spares(plan, batteries_wh=[230.0] * 5 + [40.0] + [230.0] * 14, hours=1.0)
     assert a.unfit == (5,) and a.advised is None
     assert "cannot fly one round" in a.words()

@@ -87,6 +87,7 @@ def test_a_spare_takes_a_tired_drones_id_at_its_phase_and_a_weak_airframe_is_ref
     assert "%" in refused[0]["message"]  # with the figures: what a round needs, what it holds
     rot = stack.get("/api/rotation")
     assert str(WEAK) in rot["unfit"] and rot["unfit"][str(WEAK)]["need"] > 1.0
+
     # a charged spare took a tired drone's ID, and the tired airframe went to a charger
     def tired_swaps() -> list[dict[str, Any]]:  # a sortie that ended, not the weak airframe's
         return [e for e in _kinds(stack, "swap") if e["data"]["tired"] != WEAK]

@@ -26,6 +26,8 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
         (["--kills", "2", "--spares", "1"], "fewer than --kills"),
         (["--battery-wh", "90", "40"], "MIN <= MAX"),
         (["--gps-noise", "-1", "1"], "cannot be negative"),
+        (["--battery-wh", "20", "30"], "cannot fly one round"),  # and says the least that can
+        (["--launch", "sometimes"], "'schedule' or 'random'"),
     ],
 )
 def test_bad_soak_options_exit_2_with_the_reason(

@@ -13,6 +13,7 @@ from ocu.soak.harness import SoakOptions
 from ocu.soak.report import render, run_soak
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+SOAK20 = Path(__file__).resolve().parents[2] / "configs" / "soak20.toml"
 
 
 def _soak(workdir: Path, minutes: float, rates: FaultRates, seed: int) -> dict[str, Any]:
@@ -71,3 +72,30 @@ def test_hour_long_soak_keeps_every_promise(tmp_path: Path) -> None:
     rates = FaultRates(kills=2, link_cuts=4, lossy_links=4, ocu_kills=3)
     report = _soak(tmp_path, minutes=60, rates=rates, seed=7)
     _assert_promises_kept(report, rates)
+
+
+@pytest.mark.slow
+def test_eight_hours_of_recharges_leave_no_vertex_waiting_more_than_a_round(tmp_path: Path) -> None:
+    """soak20 for 8 simulated hours with the advised spares (and one per loss), batteries of
+    195-265 Wh charged for their used share of 30 minutes, the usual faults: every vertex is
+    revisited within 1.1 rounds throughout, recharges and swaps included (issue 16)."""
+    rates = FaultRates(kills=1, link_cuts=2, lossy_links=2, ocu_kills=2)
+    base = SoakOptions(
+        mission_path=SOAK20, workdir=tmp_path, sim_s=8 * 3600.0, speedup=10.0, spares=1,
+        seed=20, rates=rates, battery_wh=(195.5, 264.5), wind_mps=3.0, gust_mps=0.5,
+        gps_noise_m=(0.02, 0.05),
+    )  # fmt: skip
+    from dataclasses import replace
+
+    from ocu.soak.harness import Soak
+
+    advised = Soak(base).advice().advised
+    assert advised is not None
+    report = run_soak(replace(base, spares=advised + rates.kills))
+    print(render(report))
+    rot = report["rotation"]
+    assert rot["swaps"] > 20
+    assert rot["steady"]["worst_over_round"] <= 1.1, rot
+    assert rot["steady"]["rounds_unvisited"] == 0, rot
+    assert rot["full_fleet_over_staggered_theory"] <= 1.15, rot
+    assert report["passed"], report["checks"]
