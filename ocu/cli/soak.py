@@ -72,6 +72,7 @@ def soak_command(
 
     Exits 1 when a criterion fails (separation, corridor, coverage after a loss, commands or
     data lost, recovery after a SIGKILL over 5 s), 2 on bad input."""
+    need_soak_extra("ocu soak")  # imported below, so a plain install's `ocu` starts
     from ocu.config import load_mission
     from ocu.planning.plan import build_plan
 
@@ -99,7 +100,6 @@ def soak_command(
     if not 0 < battery_wh[0] <= battery_wh[1]:
         raise OcuError(f"--battery-wh needs 0 < MIN <= MAX, got {battery_wh[0]} {battery_wh[1]}")
     _flies_a_round(build_plan(mission), battery_wh[0])
-    need_soak_extra("ocu soak")  # imported below, so a plain install's `ocu` starts
     from ocu.soak.faults import FaultRates
     from ocu.soak.harness import SoakOptions
     from ocu.soak.report import render, run_soak

@@ -130,6 +130,7 @@ class OcuService:
         self.queue.on_failed = self.recharge.on_launch_failed
         self._advice: tuple[Any, dict[str, Any]] | None = None  #: (plan id, the advice)
         self._advice_lock = threading.Lock()
+        self._advising: Any = None  #: the plan id whose advice is being made
         self.operator = Operator(
             queue=self.queue, agents=self.agents, bindings=self.bindings, fleet=self.fleet,
             planbook=self.planbook, events=self.events, site=self.site,
@@ -254,15 +255,30 @@ class OcuService:
         }  # fmt: skip
 
     def rotation_json(self) -> dict[str, Any]:
-        """The rotation's forecast now, and the advice for this plan (made once per plan)."""
+        """The rotation's forecast now, and the advice for this plan: made once per plan, in
+        the background (a plan of many cells takes a while to fly for eight hours); until it is
+        made, ``advice`` says ``{"computing": true}``."""
         plan_id = self.planbook.plan_id
         with self._advice_lock:
-            if self._advice is None or self._advice[0] != plan_id:
-                advice = advise_spares(self.planbook.mission.plan)
-                self._advice = (plan_id, rotation_json(advice))
-            made = self._advice[1]
+            made = self._advice[1] if self._advice and self._advice[0] == plan_id else None
+            if made is None and self._advising != plan_id:
+                self._advising = plan_id
+                threading.Thread(
+                    target=self._advise, args=(plan_id,), name="ocu advice", daemon=True
+                ).start()
         spares = sum(1 for s in list(self.fleet.airframes) if self.bindings.drone_of(s) is None)
-        return self.recharge.json(self.queue.clock()) | {"spares_heard": spares, "advice": made}
+        return self.recharge.json(self.queue.clock()) | {
+            "spares_heard": spares, "advice": made if made is not None else {"computing": True},
+        }  # fmt: skip
+
+    def _advise(self, plan_id: Any) -> None:
+        try:
+            advice = rotation_json(advise_spares(self.planbook.mission.plan))
+        except Exception:
+            log.exception("recharge advice")
+            advice = {"error": "the advisor failed: see the log"}
+        with self._advice_lock:
+            self._advice = (plan_id, advice)
 
     # -- plan changes ------------------------------------------------------------------------
     def new_plan(self, config: MissionConfig) -> None:

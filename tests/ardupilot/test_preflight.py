@@ -29,9 +29,11 @@ REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "configs" / "example.toml"
 LAT0, LON0 = 47.3977, 8.5456
 #: what factory ArduCopter 4.5.5 fails: RTL on RC loss, RTL while dead reckoning, RTL on a
-#: fence breach, an altitude fence at 100 m under the example plan's 110 m legs
+#: fence breach, an altitude fence at 100 m under the example plan's 110 m legs, and 10 m/s
+#: waypoint speed against the plan's 8 (faster, it would drift off the schedule's phase)
 FACTORY_FAILS = {
     "FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION", "FENCE_ALT_MAX",
+    "WPNAV_SPEED",
 }  # fmt: skip
 
 
@@ -74,7 +76,7 @@ def test_refuse_then_correct_then_a_change_behind_the_ocus_back(
     assert v.state == "corrected" and {c["name"] for c in v.changed} == FACTORY_FAILS
     back = {n: val for n, (val, _) in read_params(hub, 1, sorted(FACTORY_FAILS)).items()}
     assert back == {"FS_THR_ENABLE": 0, "FS_DR_ENABLE": 1, "FENCE_ENABLE": 1, "FENCE_TYPE": 5,
-                    "FENCE_ACTION": 2, "FENCE_ALT_MAX": 120}  # fmt: skip
+                    "FENCE_ACTION": 2, "FENCE_ALT_MAX": 120, "WPNAV_SPEED": 800}  # fmt: skip
     assert _preflight(ground, "refuse").require(1).state == "passed"  # a fresh check agrees
 
     # another ground station sets an RTL failsafe: the autopilot tells every link

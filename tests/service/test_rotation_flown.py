@@ -128,8 +128,11 @@ def test_a_spare_takes_a_tired_drones_id_at_its_phase_and_a_weak_airframe_is_ref
     ]  # fmt: skip
     assert asked == [], asked
     assert len(_kinds(stack, "cannot_fly")) == 1
+    advice = wait_for(
+        "the advice", lambda: (a := stack.get("/api/rotation")["advice"]).get("words") and a, 60
+    )
+    assert "spare" in advice["words"] or "cannot fly" in advice["words"]
     rot = stack.get("/api/rotation")
-    assert rot["advice"]["advised_spares"] is not None or rot["advice"]["unfit_airframes"] == []
     flying = [d for d in rot["drones"] if d["next_pass_in_s"] is not None]
     assert flying and all(d["departs_in_s"] is not None for d in flying)
     assert all(math.isfinite(d["departs_in_s"]) for d in flying)

@@ -304,6 +304,22 @@ def test_launch_button_launches_and_k_drones_move(page: Page) -> None:
         for d in page.api("/api/drones")["drones"]
     }
     assert all(s not in (None, "idle") for s in states.values()), states
+    # once on their cycles, the table shows when each drone's ID next lands to change airframe
+    # (the recharge rotation's forecast, as /api/rotation has it)
+    swaps = wait_for(
+        "the swap forecast in the table",
+        lambda: page.js(
+            "return [...document.querySelectorAll('#drones tbody td.swap')]"
+            ".filter(c => c.textContent.endsWith('′')).map(c => [c.closest('tr').dataset.drone,"
+            " c.textContent, c.title])"
+        ),
+        60,
+    )
+    forecast = {d["drone"]: d for d in page.api("/api/rotation")["drones"]}
+    drone, text, title = swaps[0]
+    assert "lands" in title and "min" in title, title
+    minutes = float(text.rstrip("′"))
+    assert abs(minutes - forecast[int(drone)]["departs_in_s"] / 60.0) <= 2.0, (text, forecast)
     ARTIFACTS.mkdir(exist_ok=True)
     time.sleep(1.0)
     page.d.save_screenshot(str(ARTIFACTS / "web-map.png"))

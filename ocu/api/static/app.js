@@ -322,12 +322,20 @@
     const why = `${f.told ? "lands at its next pass (staggered)" : "lands for energy"} in ${mins.toFixed(0)} min; ${back}`;
     return `<td class="swap${f.told ? " told" : ""}" title="${esc(why)}">${mins.toFixed(0)}′</td>`;
   }
+  // an airframe the rotation refused: its battery cannot fly one round (said once, not relaunched)
+  function batteryCell(d, a) {
+    const pct = a && a.battery_pct != null ? a.battery_pct + "%" : "–";
+    const bad = (((state.drones && state.drones.rotation) || {}).unfit || {})[d.sysid];
+    if (!bad) return `<td>${pct}</td>`;
+    const why = `cannot fly one round: a launch and a round need ${Math.round(100 * bad.need)}% of its battery, it holds ${Math.round(100 * bad.have)}%`;
+    return `<td class="pf-bad" title="${esc(why)}">${pct} ✗</td>`;
+  }
   function row(d) {
     const a = d.airframe, ag = (a && a.agent) || {};
     return `<tr class="${a && a.lost ? "lost" : ""}" data-drone="${d.drone}" data-lat="${a && a.lat != null ? a.lat : ""}" data-lon="${a && a.lon != null ? a.lon : ""}">` +
       `<td><span class="swatch sw${((d.drone % COLORS.length) + COLORS.length) % COLORS.length}"></span>${d.swarm_id}</td><td>${d.sysid ?? "–"}</td>` +
       `<td class="st">${a ? (a.lost ? "LOST" : esc(ag.state || a.mode || "–")) : "no airframe"}</td>` +
-      `<td>${a && a.battery_pct != null ? a.battery_pct + "%" : "–"}</td><td>${esc(legText(ag))}</td>` +
+      batteryCell(d, a) + `<td>${esc(legText(ag))}</td>` +
       `<td>${a && a.alt_rel_m != null ? a.alt_rel_m.toFixed(0) + " m" : "–"}</td>` +
       `<td>${a && a.heading_deg != null ? a.heading_deg.toFixed(0) + "°" : "–"}</td>` +
       preflightCell(a) + swapCell(d) + `</tr>`;
