@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from firmware_rules import EnergyLog, EnergyPolicy, LegShape, estimate
+from ocu.planning.cell import Cell
 from ocu.planning.leg import LegKind
 from ocu.planning.plan import Plan
 from ocu.planning.rotation import (
@@ -40,6 +41,7 @@ from ocu.planning.timing import leg_seconds
 
 GAP_TARGET = 1.1  #: continuous coverage: every revisit gap within this many rounds
 ADVISE_HOURS = 8.0  #: how long the advisor flies the rotation
+MAX_PERIOD = 24  #: the longest rotation period planned (rounds): longer sorties fly 23
 CHARGED = 0.95  #: the share of a full battery at which an airframe flies again
 
 
@@ -174,6 +176,7 @@ class SparesAdvice:
     advised: int | None  #: fewest spares keeping every gap within GAP_TARGET rounds
     staggered_s: float  #: the schedule's worst revisit gap, every drone up
     unfit: tuple[int, ...] = ()  #: airframes that cannot fly one round with the reserve
+    cells: int = 1  #: many cells: the figures are one cell's, its spares its own
 
     def outcome(self, spares: int) -> Outcome | None:
         return next((o for o in self.outcomes if o.spares == spares), None)
@@ -207,10 +210,11 @@ class SparesAdvice:
             if o.spares < self.advised
         ][:4]
         less = f"; with fewer spares the worst gap is {', '.join(fewer)}" if fewer else ""
+        per = f" per cell (cell 0 flown; {self.cells} cells alike)" if self.cells > 1 else ""
         return (
-            f"{head}; {self.advised} spare airframe(s) and {best.chargers} charger(s) keep "
-            f"every gap within {best.worst_gap_s:.0f} s ({best.worst_gap_s / t:.2f} rounds) "
-            f"over {self.hours:g} h{less}"
+            f"{head}; {self.advised} spare airframe(s) and {best.chargers} charger(s){per} "
+            f"keep every gap within {best.worst_gap_s:.0f} s ({best.worst_gap_s / t:.2f} "
+            f"rounds) over {self.hours:g} h{less}"
         )
 
 
@@ -268,7 +272,7 @@ def cell_pattern(plan: Plan, schedule: Schedule, cell_index: int, longest: int) 
         ]
 
     ring = [cell.first_drone + i for i in range(cell.k)]
-    for period in range(longest + 1, 1, -1):
+    for period in range(min(longest, MAX_PERIOD - 1) + 1, 1, -1):
         got = pattern(period, ring, t, offsets)
         if got is not None:
             return got
@@ -283,26 +287,33 @@ def pass_index(schedule: Schedule) -> dict[int, tuple[float, float]]:
 
 def fly_rotation(
     plan: Plan, sorties: Sequence[Sortie], *, spares: int, hours: float, charge_s: float,
-    schedule: Schedule | None = None,
+    schedule: Schedule | None = None, only_cell: int | None = None,
 ) -> Outcome:  # fmt: skip
-    """Fly the rotation for ``hours`` with airframes ``sorties[:drones + spares]``."""
+    """Fly the rotation for ``hours`` with airframes ``sorties[:drones + spares]`` (the
+    spares' from index ``drones`` on); ``only_cell``: that cell's drones alone, with its
+    spares."""
     sch = schedule or launch_schedule(plan)
     drones = plan.drones
     t_round = sch.round_s
     out_s, back_s = access_seconds(plan)
     end = hours * 3600.0
-    frames = [_Airframe() for _ in range(drones + spares)]
+    mine = [c for c in plan.cells if only_cell is None or c.index == only_cell]
+    members = {c.first_drone + i for c in mine for i in range(c.k)}
+    frames = {g: _Airframe() for g in sorted(members)}
+    frames |= {drones + i: _Airframe() for i in range(spares)}
     slots: dict[int, _Slot] = {}
     heap: list[tuple[float, int]] = []
     for first in sch.slots:
         g = first.drone
+        if g not in members:
+            continue
         frames[g].slot = g
         frames[g].have = 1.0 - sorties[g].out_cost
         slots[g] = _Slot(g, first.cycle_start_s)
         heapq.heappush(heap, (first.cycle_start_s, g))
-    cell_of = {d: plan.cell_of(d)[0] for d in range(drones)}
+    cell_of = {d: plan.cell_of(d)[0] for d in members}
     judges = shared_passes(plan, sch)
-    longest = max(1, min(s.rounds for s in sorties[: drones + spares]))
+    longest = max(1, min(sorties[i].rounds for i in frames))
     origin = pass_index(sch)
 
     def index(d: int, at: float) -> int:
@@ -310,7 +321,7 @@ def fly_rotation(
 
     rotas = {
         c.index: (p, index)
-        for c in plan.cells
+        for c in mine
         if (p := cell_pattern(plan, sch, c.index, longest)) is not None
     }
 
@@ -322,7 +333,7 @@ def fly_rotation(
         """The first pass (after ``after``) some free airframe can fly d's ID from, and it."""
         best: tuple[float, int] | None = None
         t = float(t_round[d])
-        for i, f in enumerate(frames):
+        for i, f in frames.items():
             if f.slot is not None:
                 continue
             m = max(1, math.ceil((f.ready_s + out_s[d] - after) / t - 1e-9))
@@ -390,19 +401,19 @@ def fly_rotation(
         rota = rotas.get(cell.index)
         for g in retire_now(duties, ring, away_s=away, clashes=judges[cell.index], rota=rota):
             slots[g].told = True
-    gaps = _gaps(plan, sch, slots, end)
+    gaps = _gaps(plan, sch, slots, end, mine)
     worst = max(gaps, key=lambda x: x[0])
     busy = max((sum(1 for a, b in charging if a <= x < b) for x, _ in charging), default=0)
     return Outcome(spares, worst[0], worst[1], busy, swaps, early, sum(g[2] for g in gaps))
 
 
 def _gaps(
-    plan: Plan, sch: Schedule, slots: dict[int, _Slot], end: float
+    plan: Plan, sch: Schedule, slots: dict[int, _Slot], end: float, cells: Sequence[Cell]
 ) -> list[tuple[float, tuple[int, int], int]]:
     """Per vertex: worst gap between visits, its key, rounds of the schedule without one."""
     out = []
     start = max(s.cycle_start_s for s in sch.slots) + float(sch.round_s.max())
-    for cell in plan.cells:
+    for cell in cells:
         times: list[list[float]] = [[] for _ in range(cell.n)]
         for i in range(cell.k):
             g = cell.first_drone + i
@@ -435,7 +446,8 @@ def advise_spares(
     cfg = plan.config.airframe
     sch = launch_schedule(plan)
     t = float(sch.round_s.max())
-    top = spares_max if spares_max is not None else max(2 * plan.drones, 4)
+    per = plan.cells[0].k if len(plan.cells) > 1 else plan.drones
+    top = spares_max if spares_max is not None else max(2 * per, 4)
     cap = list(batteries_wh) if batteries_wh is not None else []
     cap += [cfg.battery_wh] * (plan.drones + top - len(cap))
     access = access_seconds(plan)
@@ -454,11 +466,14 @@ def advise_spares(
     tried: dict[int, Outcome] = {}
     advised = None
 
+    one = 0 if len(plan.cells) > 1 else None  # many cells fly alike: one, with its own spares
+
     def fly(spares: int) -> Outcome:
         if spares not in tried:
             tried[spares] = fly_rotation(
-                plan, sorties, spares=spares, hours=hours, charge_s=cfg.charge_s, schedule=sch
-            )
+                plan, sorties, spares=spares, hours=hours, charge_s=cfg.charge_s, schedule=sch,
+                only_cell=one,
+            )  # fmt: skip
         return tried[spares]
 
     def ok(spares: int) -> bool:
@@ -487,6 +502,7 @@ def advise_spares(
         advised,
         sch.worst_revisit_s,
         tuple(i for i in unfit if i < plan.drones + (advised or 0)),
+        cells=len(plan.cells),
     )
 
 

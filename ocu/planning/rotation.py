@@ -175,25 +175,40 @@ def pattern(
         )  # fmt: skip
 
     ok = [[fits(drones[i], drones[(i + 1) % k], d) for d in range(period)] for i in range(k)]
-    # a ring: fix slot 0 of the first drone (slots are relative), walk, close the ring
-    reach: list[dict[int, int]] = [{0: -1}]
-    for i in range(1, k):
-        nxt: dict[int, int] = {}
-        for c_prev in reach[-1]:
-            for c in range(period):
-                if c not in nxt and ok[i - 1][(c - c_prev) % period]:
-                    nxt[c] = c_prev
-        if not nxt:
-            return None
-        reach.append(nxt)
-    last = next((c for c in reach[-1] if ok[k - 1][(0 - c) % period]), None)
-    if last is None:
+
+    def cost(c: int) -> int:  # rounds a first sortie of period - 1 rounds loses at slot c
+        return (period - 1 - c) % period
+
+    # a ring: try every slot of the first drone, walk keeping the cheapest way to each slot,
+    # close the ring; the cheapest pattern lets the first sorties fly longest
+    best: tuple[int, list[int]] | None = None
+    for c0 in range(period):
+        reach: list[dict[int, tuple[int, int]]] = [{c0: (cost(c0), -1)}]
+        for i in range(1, k):
+            nxt: dict[int, tuple[int, int]] = {}
+            for c_prev, (total, _) in reach[-1].items():
+                for c in range(period):
+                    if ok[i - 1][(c - c_prev) % period]:
+                        got = total + cost(c)
+                        if c not in nxt or got < nxt[c][0]:
+                            nxt[c] = (got, c_prev)
+            if not nxt:
+                return None
+            reach.append(nxt)
+        ends = [(t, c) for c, (t, _) in reach[-1].items() if ok[k - 1][(c0 - c) % period]]
+        if not ends:
+            continue
+        total, last = min(ends)
+        if best is not None and best[0] <= total:
+            continue
+        slots = [0] * k
+        slots[-1] = last
+        for i in range(k - 1, 0, -1):
+            slots[i - 1] = reach[i][slots[i]][1]
+        best = (total, slots)
+    if best is None:
         return None
-    slots = [0] * k
-    slots[-1] = last
-    for i in range(k - 1, 0, -1):
-        slots[i - 1] = reach[i][slots[i]]
-    return Pattern(period, {d: c for d, c in zip(drones, slots, strict=True)})
+    return Pattern(period, {d: c for d, c in zip(drones, best[1], strict=True)})
 
 
 def _window_clash(duties: Mapping[int, Duty]) -> ClashFn:
@@ -216,7 +231,9 @@ def plan_departures(
     drone keeps its forecast if its window is clear of every neighbour's placed so far, else
     takes the latest earlier pass that is (its forecast again when none is: the clash is then
     forecast by :func:`unvisited`). With a ``rota`` (a :class:`Pattern` and each pass's
-    index), a drone leaves at the latest pass its pattern allows before its forecast."""
+    index), a drone leaves at the latest clear pass its pattern allows before its forecast:
+    proactively, since clashes left to appear do not die out (flown on simulated time, the
+    worst gap stays 1.5 rounds however many spares)."""
     placed: dict[int, tuple[float, float]] = {}
     out: dict[int, float | None] = {}
     movable = []
@@ -240,8 +257,15 @@ def plan_departures(
             if rota is not None and not rota[0].allows(d.drone, rota[1](d.drone, at)):
                 continue
             w = _gone(d, at, away_s)
-            if rota is not None or not any(judge(d.drone, w, b, bw) for b, bw in near):
+            if not any(judge(d.drone, w, b, bw) for b, bw in near):
                 return w[0]
+        if rota is not None and m >= 1:
+            # no slot before its forecast: leaving at the pass just before a slot, the next
+            # sortie could never reach it (it would have to fly a whole period); one pass
+            # earlier, it can
+            at = d.next_pass_s + m * d.round_s
+            if rota[0].allows(d.drone, rota[1](d.drone, at) + 1):
+                return at - d.round_s
         return None
 
     movable.sort(key=lambda d: (-(d.depart_s or 0.0), d.drone))

@@ -49,6 +49,7 @@ class Phases:
         self._launched: dict[int, tuple[float, float, bool]] = {}
         self._flown: set[int] = set()  #: airframes launched since this OCU started
         self._delays: deque[float] = deque(maxlen=DELAYS_KEPT)  #: wall seconds late at i^1
+        self._first_delays: deque[float] = deque(maxlen=DELAYS_KEPT)  #: of first launches
         self._tables = cell_tables(planbook.mission.plan)
 
     def on_plan(self, event: PlanChanged) -> None:
@@ -82,8 +83,9 @@ class Phases:
         nominal = float(self.planbook.mission.schedule.round_s[drone]) / self.time_scale
         with self._lock:
             launched = self._launched.pop(drone, None)
-            if launched is not None and launched[2]:  # its first pass after a launch
-                self._delays.append(event.at - launched[0] - launched[1])
+            if launched is not None:  # its first pass after a launch: how late the model was
+                late = event.at - launched[0] - launched[1]
+                (self._delays if launched[2] else self._first_delays).append(late)
             seen = self.passes.get(drone)
             measured = None if seen is None else seen.round_s
             flown = launched is None  # (a round, not a launch's arrival)
@@ -115,9 +117,13 @@ class Phases:
             self._launched[drone] = (at, access_s / self.time_scale, sample)
 
     def delay(self) -> float:
-        """How much later than the model a launch reaches i^1 (wall seconds, median)."""
+        """How much later than the model a launch reaches i^1 (wall seconds): the median of
+        launches of airframes flown before; until there are any, the least late first launch
+        (the others waited on their autopilots starting up)."""
         with self._lock:
-            return statistics.median(self._delays) if self._delays else 0.0
+            if self._delays:
+                return statistics.median(self._delays)
+            return min(self._first_delays, default=0.0)
 
     def next_launch(self, drone: int, now: float, *, access_s: float | None = None) -> float:
         """The next launch instant (wall) that brings the drone to i^1 at its phase, for a

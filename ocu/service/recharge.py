@@ -513,17 +513,20 @@ class RechargePolicy:
         return None if got is None else (got, self.queue.phases.index_at)
 
     def _shortest_sortie(self) -> int:
-        """Rounds the weakest airframe (not refused) flies from a full battery."""
+        """Rounds the weakest airframe (not refused) flies from a full battery, from the round
+        its agent measured (the profile's forecast until one has)."""
         rounds = []
         for sysid, af in list(self.fleet.airframes.items()) if self.fleet is not None else []:
             a = af.agent
             if sysid in self.unfit or a.energy_round is None or a.energy_need is None:
                 continue
+            if not a.rounds:  # before its first round its agent has only a prior (pessimistic)
+                continue
             if a.energy_round <= 0.0 or not math.isfinite(a.energy_round):
                 continue
             back = 0.0 if a.energy_back is None else a.energy_back / 2.0
             have = 1.0 - back  # launched full: the way out costs about half the way back
-            if have >= a.energy_need:
+            if have >= a.energy_need:  # (one that cannot fly a round is refused, not counted)
                 rounds.append(math.floor((have - a.energy_need) / a.energy_round) + 1)
         if not rounds:
             return self._profile_rounds
