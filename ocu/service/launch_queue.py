@@ -65,7 +65,7 @@ class LaunchQueue:
     ) -> None:  # fmt: skip
         self.db, self.events, self.planbook, self.bindings = db, events, planbook, bindings
         self.drones, self.agents, self.site, self._pool = drones, agents, site, pool
-        self.time_scale = time_scale  #: mission seconds per wall second
+        self._time_scale = time_scale
         self.clock = clock
         self.launch_hold = launch_hold  #: why launches are held now (None: they are not)
         #: every launch needs its airframe's preflight verdict (None only in the schedule's
@@ -92,6 +92,16 @@ class LaunchQueue:
             for k, v in json.loads(db.get_meta("launch_origins") or "{}").items()
         }
         self._resume()
+
+    @property
+    def time_scale(self) -> float:
+        """Mission seconds per wall second (the phases keep the same)."""
+        return self._time_scale
+
+    @time_scale.setter
+    def time_scale(self, scale: float) -> None:
+        self._time_scale = scale
+        self.phases.time_scale = scale
 
     # -- state -------------------------------------------------------------------------------
     def queued(self, drone: int) -> bool:

@@ -399,8 +399,8 @@ class RechargePolicy:
         out: dict[int, Duty] = {}
         for d, _sysid in self.bindings.items():
             af = q.drones.airframe(d)
-            if af is None:
-                continue
+            if af is None or d in q.held:
+                continue  # (a drone the operator holds or stopped is not the rotation's)
             t = self._round_wall(d)
             seen = q.phases.last(d)
             a = af.agent
@@ -433,13 +433,15 @@ class RechargePolicy:
         return slot.access_s / self.queue.time_scale + self.queue.phases.delay()
 
     def _away(self, duty: Duty, at: float) -> float:
-        """How long a departure at ``at`` leaves the ID away: until the first airframe no drone
-        flies (charged now, or once its charger has filled it) can launch to reach i^1 at the
-        drone's phase, at least a round (as the advisor flies it: ocu.planning.endurance)."""
-        if not self._free:
-            return math.inf
+        """How long a departure at ``at`` leaves the ID away: until the first airframe can
+        launch to reach i^1 at the drone's phase — one no drone flies (charged now, or once
+        its charger has filled it), or its own once landed and charged — at least a round (as
+        the advisor flies it: ocu.planning.endurance)."""
         access = self._access_wall(duty.drone)
-        m = max(1, math.ceil((self._free[0] + access - at) / duty.round_s - 1e-9))
+        charge = self.planbook.mission.plan.config.airframe.charge_s / self.queue.time_scale
+        own = at + access + (1.0 - EnergyPolicy().reserve) * charge  # landed, then charged
+        ready = min(self._free[0], own) if self._free else own
+        m = max(1, math.ceil((ready + access - at) / duty.round_s - 1e-9))
         return m * duty.round_s
 
     def _pool_ready(self, now: float) -> list[float]:

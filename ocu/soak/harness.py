@@ -299,6 +299,9 @@ class Soak:
             self.command(entry, r, self.binding[act.drone])
         elif act.kind == "kill":
             assert act.drone is not None
+            act = self._flying_instead(act)  # (its drone may be down, changing airframe)
+            assert act.drone is not None
+            entry["drone"] = act.drone
             sysid = self.binding[act.drone]
             state = self.truth(sysid)
             if not (state["alive"] and state["airborne"]) or act.drone in self.to_replace:
@@ -330,6 +333,20 @@ class Soak:
             self.crash_ocu(act.seconds, entry)
         self.journal.actions.append(entry)
         return None
+
+    def _flying_instead(self, act: Action) -> Action:
+        """A kill aimed at a drone whose airframe is on the ground (landed to change airframe,
+        say) goes to the next drone that is in the air: the fault plan kills an airframe in
+        flight, whichever ID it flies."""
+        assert act.drone is not None
+        for i in range(self.k):
+            d = (act.drone + i) % self.k
+            if d in self.to_replace:
+                continue
+            state = self.truth(self.binding[d])
+            if state["alive"] and state["airborne"]:
+                return Action(act.at_s, act.kind, d, act.seconds, act.percent)
+        return act
 
     # ------------------------------------------------------------------------------ commands
     def command(

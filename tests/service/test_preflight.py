@@ -26,8 +26,11 @@ from tests.service.memory_agent import MemoryAir, MemoryDrone
 from tests.service.ocu_process import wait_for
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+#: ArduCopter's factory values the safe profile changes (WPNAV_SPEED: its 10 m/s against the
+#: plan's 8, which the schedule's phases need)
 FACTORY_FAILS = {
     "FS_THR_ENABLE", "FS_DR_ENABLE", "FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION", "FENCE_ALT_MAX",
+    "WPNAV_SPEED",
 }  # fmt: skip
 
 
