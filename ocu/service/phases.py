@@ -100,6 +100,11 @@ class Phases:
                 index = seen.index + max(1, round((event.at - seen.at) / (measured or nominal)))
             self.passes[drone] = Pass(event.at, measured, index)
 
+    def arriving(self, drone: int) -> bool:
+        """Launched, and not yet at i^1: not on its cycle."""
+        with self._lock:
+            return drone in self._launched
+
     def index_at(self, drone: int, at: float) -> int:
         """The index of the drone's pass at ``at`` (wall), counted on from its last."""
         seen = self.last(drone)

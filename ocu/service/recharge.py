@@ -198,14 +198,17 @@ class RechargePolicy:
                 continue  # carried to another drone's pad: kept for that drone
             fit.append(sysid)
             path = self.site.path(drone, sysid)
-            if path is None or not path.ok:
+            # only from the drone's own pad: launches from elsewhere are not time-divided
+            # against each other (two spares from the site came within 0.19 m at L in the
+            # 8-hour soak), the pads' access legs are
+            if path is None or not path.from_pad:
                 continue
             self._bind_spare(drone, sysid, tired, path.seconds, path.describe(), now)
             self._pool.submit(self._to_charger, tired)
             return True
         if not fit:
             return False
-        spare = fit[0]  # no launch from where it stands clears: carried to the pad
+        spare = fit[0]  # carried to the pad
         self._bringing[drone] = (spare, now)
         self.charging[tired] = now
         lat, lon, _ = (float(x) for x in self.planbook.mission.plan.pads_geodetic()[drone])
@@ -213,8 +216,8 @@ class RechargePolicy:
         self.events.emit(
             "info", "swap_carry",
             f"drone {drone}: carry charged airframe {spare} to its pad "
-            f"({self.site.pad_text(drone)}) once airframe {tired} is off it to a charger: no "
-            f"launch from where {spare} stands clears every other drone's legs",
+            f"({self.site.pad_text(drone)}) once airframe {tired} is off it to a charger: a spare "
+            "launches from its drone's pad only (time-divided with the other pads)",
             drone=drone, sysid=spare,
             data={"tired": tired},
         )  # fmt: skip
@@ -416,7 +419,8 @@ class RechargePolicy:
             t = self._round_wall(d)
             seen = q.phases.last(d)
             a = af.agent
-            if a.state is AgentState.FLYING and seen is not None and not af.lost:
+            on_cycle = seen is not None and not q.phases.arriving(d)  # (not on its way out)
+            if a.state is AgentState.FLYING and on_cycle and seen is not None and not af.lost:
                 self.left_at.pop(d, None)
                 nxt = seen.at + t
                 while nxt < now:
