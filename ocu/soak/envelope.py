@@ -68,6 +68,7 @@ def fly_in_wind(
     random direction); its report."""
     soak = SoakOptions(
         mission_path=mission_path, workdir=workdir, sim_s=sim_s, speedup=speedup, spares=0,
+        launch="random",  # each drone within the launch window: every one flies its rounds
         seed=seed, rates=NO_FAULTS, battery_wh=(5000.0, 5000.0), wind_mps=wind, wind_fixed=True,
         gust_mps=gust, gps_noise_m=(gps_noise, gps_noise), speed_spread=speed_spread,
     )  # fmt: skip

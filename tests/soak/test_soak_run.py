@@ -18,9 +18,15 @@ SOAK20 = Path(__file__).resolve().parents[2] / "configs" / "soak20.toml"
 
 def _soak(workdir: Path, minutes: float, rates: FaultRates, seed: int) -> dict[str, Any]:
     opts = SoakOptions(
-        mission_path=EXAMPLE, workdir=workdir, sim_s=minutes * 60, speedup=20.0,
-        spares=rates.kills, seed=seed, rates=rates,
-    )  # fmt: skip
+        mission_path=EXAMPLE,
+        workdir=workdir,
+        sim_s=minutes * 60,
+        speedup=20.0,
+        spares=rates.kills,
+        seed=seed,
+        rates=rates,
+        launch="random",
+    )  # fmt: skip  (random launches: a replacement then flies at once, within the check's time)
     report = run_soak(opts)
     print(render(report))
     return report
