@@ -54,14 +54,29 @@ class LaunchPath:
         )
 
 
+def path_segments(plan: Plan, drone: int, start: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The two legs of drone ``drone``'s launch from ENU point ``start``, as (starts, ends) of
+    shape (2, 3): straight up to L, then level to its first low waypoint i^1."""
+    cell, i = plan.cell_of(drone)
+    s = np.asarray(start, dtype=np.float64)
+    above = np.array([s[0], s[1], cell.low])
+    return np.array([s, above]), np.array([above, cell.low_point(i)])
+
+
+def between_paths_m(plan: Plan, a: LaunchPath, b: LaunchPath) -> float:
+    """The least distance between two launch paths (each flown from where it starts)."""
+    a0, a1 = path_segments(plan, a.drone, np.array(a.start))
+    b0, b1 = path_segments(plan, b.drone, np.array(b.start))
+    d, _, _ = segment_distance(a0[:, None, :], a1[:, None, :], b0[None, :, :], b1[None, :, :])
+    return float(d.min())
+
+
 def launch_path(plan: Plan, drone: int, start: FloatArray) -> LaunchPath:
     """The clearance of drone ``drone``'s launch flown from ENU point ``start``."""
-    cell, i = plan.cell_of(drone)
-    first = cell.low_point(i)
     pad = plan.pads[drone]
     s = np.asarray(start, dtype=np.float64)
     from_pad = float(np.hypot(*(s[:2] - pad[:2]))) <= pad_tolerance_m(plan)
-    above = np.array([s[0], s[1], cell.low])
+    (_, above), (_, first) = path_segments(plan, drone, s)
     legs = plan.legs
     others = legs.owner != drone
     p0, p1 = legs.p0[others], legs.p1[others]
@@ -74,8 +89,7 @@ def launch_path(plan: Plan, drone: int, start: FloatArray) -> LaunchPath:
             best = float(d[j])
             kind = LegKind(int(legs.kind[idx])).name.lower()
             name = f"drone {int(legs.owner[idx])}'s {kind} leg from vertex {int(legs.vertex[idx])}"
-    ends = np.array([s, above]), np.array([above, first])
-    seconds = float(leg_seconds(ends[0], ends[1], plan.config).sum())
+    seconds = float(leg_seconds(*path_segments(plan, drone, s), plan.config).sum())
     return LaunchPath(
         drone=drone, start=(float(s[0]), float(s[1]), float(s[2])), from_pad=from_pad,
         min_m=best, requirement_m=plan.requirement_m, nearest=name, seconds=seconds,

@@ -2,11 +2,20 @@
 legs conflict (the certificate's ``access_conflicts``: too close for the separation when both
 are on them) are never on those legs at once. A drone is on them while its agent is waiting
 for GPS, arming, taking off, returning or landing, and for its access time after its launch
-was sent (until its agent says it is up)."""
+was sent (until its agent says it is up).
+
+A launch from somewhere other than the drone's pad (a replacement where the spare stands, a
+relaunch near the pad) flies a path of its own, up to L and level to i^1. It was measured
+against every plan leg before it was allowed (:mod:`ocu.safety.launch_path`), so it cannot meet
+a drone on its certified legs, but two such paths were measured against nothing: they are
+time-divided with each other here, unless they clear the plan's requirement."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from firmware_rules import AgentState
+from ocu.safety.launch_path import LaunchPath, between_paths_m
 from ocu.service.drones import Drones
 from ocu.service.planbook import PlanBook
 
@@ -14,7 +23,18 @@ ON_ACCESS = frozenset({
     AgentState.WAITING_GPS, AgentState.ARMING, AgentState.TAKING_OFF, AgentState.RETURNING,
     AgentState.LANDING,
 })  # fmt: skip
+CLIMBING = frozenset({AgentState.WAITING_GPS, AgentState.ARMING, AgentState.TAKING_OFF})
 MARGIN_S = 1.0  #: wall seconds added to a launched drone's access time
+UNHEARD_S = 30.0  #: wall seconds an unheard drone's own launch path is kept busy for
+
+
+@dataclass(slots=True)
+class _OffPad:
+    """A launch flying its own path (not from its pad) and when it was seen at L."""
+
+    path: LaunchPath
+    since: float  #: wall time the launch started (or the OCU restarted under it)
+    up_at: float | None = None  #: wall time its agent was first heard flying (at L)
 
 
 class AccessLegs:
@@ -22,6 +42,51 @@ class AccessLegs:
         self.planbook, self.drones, self.time_scale = planbook, drones, time_scale
         self._launched_at: dict[int, float] = {}
         self._table: tuple[object, dict[int, set[int]]] = (None, {})
+        self._off_pad: dict[int, _OffPad] = {}  #: drone -> the own path its launch flies
+
+    def flies(self, path: LaunchPath, now: float) -> None:
+        """The drone's launch starting now flies ``path`` (from its pad: its access legs). A
+        restarted OCU says it again of each last launch off a pad: it may still be under way."""
+        if path.from_pad:
+            self._off_pad.pop(path.drone, None)
+        else:
+            self._off_pad[path.drone] = _OffPad(path, since=now)
+
+    def _on_own_path(self, drone: int, starting: set[int], now: float) -> LaunchPath | None:
+        """The off-pad path ``drone`` is flying now (None: none). It is on it from its launch
+        until it has flown the path's time after it was heard at L (level to i^1)."""
+        op = self._off_pad.get(drone)
+        if op is None:
+            return None
+        if drone in starting:
+            return op.path
+        state = self.drones.state(drone)
+        if state in CLIMBING:
+            return op.path
+        if state is None and now - op.since < op.path.seconds / self.time_scale + UNHEARD_S:
+            return op.path  # not heard since a restart of the OCU: it may be on its way
+        if state is AgentState.FLYING:
+            op.up_at = now if op.up_at is None else op.up_at
+            if now - op.up_at < op.path.seconds / self.time_scale + MARGIN_S:
+                return op.path
+        del self._off_pad[drone]  # flown (or the launch failed): its path is free
+        return None
+
+    def watch(self, starting: set[int], now: float) -> None:
+        """(every tick) Note when each own-path launch is first heard at L; forget those flown."""
+        for o in list(self._off_pad):
+            self._on_own_path(o, starting, now)
+
+    def crossing(self, path: LaunchPath, starting: set[int], now: float) -> int | None:
+        """Another drone flying its own launch path too close to ``path`` (None: none)."""
+        if path.from_pad:
+            return None
+        plan = self.planbook.mission.plan
+        for o in list(self._off_pad):
+            other = None if o == path.drone else self._on_own_path(o, starting, now)
+            if other is not None and between_paths_m(plan, path, other) < path.requirement_m:
+                return o
+        return None
 
     def launched(self, drone: int, at: float) -> None:
         """Its launch was sent at ``at`` (wall seconds): on its launch legs from now."""

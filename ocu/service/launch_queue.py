@@ -31,6 +31,7 @@ from ocu.bus import Bus, LaunchFrom, PlanChanged
 from ocu.errors import AgentSilent, OcuError
 from ocu.preflight.check import Preflight
 from ocu.preflight.fence import Fences
+from ocu.safety.launch_path import launch_path
 from ocu.service.access import AccessLegs
 from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
@@ -78,6 +79,7 @@ class LaunchQueue:
         self.launching: set[int] = set()  #: sent to the pool, not yet off the ground
         self.access = AccessLegs(planbook, drones, time_scale)  #: the time division
         self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
+        self._crossing_said: dict[int, str] = {}  #: drone -> the crossing it was told it waits for
         self._generation: dict[int, int] = {}  #: bumped by a cancel: ends launches in flight
         self.closed = False
         #: each drone's phase as flown (relaunches keep it); told of every launch
@@ -92,6 +94,7 @@ class LaunchQueue:
             for k, v in json.loads(db.get_meta("launch_origins") or "{}").items()
         }
         self._resume()
+        self._restore_paths()
 
     @property
     def time_scale(self) -> float:
@@ -211,8 +214,7 @@ class LaunchQueue:
             for s in sorted(due, key=lambda x: x.due):
                 if self._waits_for(s, now):
                     self.pending[s.drone] = Scheduled(s.drone, now + 0.5, s.row)
-                elif self.access.busy(s.drone, {x.drone for x in started} | self.launching, now):
-                    # a drone whose launch/landing legs conflict is on them: wait (time division)
+                elif self._access_busy(s.drone, {x.drone for x in started} | self.launching, now):
                     self.pending[s.drone] = Scheduled(s.drone, now + 1.0, s.row)
                 else:
                     del self.pending[s.drone]
@@ -221,8 +223,33 @@ class LaunchQueue:
             for d in list(self.launching):  # in progress until its agent has taken it on
                 if self.drones.in_flight(d):
                     self.launching.discard(d)
+            self.access.watch({x.drone for x in started} | self.launching, now)
         for s in started:
             self._pool.submit(self._launch, s, self._generation.get(s.drone, 0))
+
+    def _access_busy(self, drone: int, starting: set[int], now: float) -> bool:
+        """Must the drone's launch wait (time division)? A drone whose launch/landing legs
+        conflict with its own is on them, or (a launch off its pad) another drone is flying an
+        own launch path too close to the one this launch would fly. (Under ``self.lock``.)"""
+        if self.access.busy(drone, starting, now):
+            return True
+        path = self.site.path(drone, self.bindings.sysid_of(drone))
+        if path is None:
+            return False  # no position: the launch fails its path check, saying so
+        other = self.access.crossing(path, starting, now)
+        if other is not None:
+            cause = (
+                f"launch of drone {drone} waits for drone {other}, whose own launch path (not "
+                f"from its pad) passes within {path.requirement_m:.2f} m of the one this "
+                "launch flies"
+            )
+            if self._crossing_said.get(drone) != cause:
+                self.events.emit("warning", "launch_waits", cause, drone=drone)
+            self._crossing_said[drone] = cause
+            return True
+        self._crossing_said.pop(drone, None)
+        self.access.flies(path, now)
+        return False
 
     def _takes_off_from(self, sysid: int, drone: int, start: np.ndarray | None) -> None:
         """Say where airframe ``sysid``'s launch takes off (None: its pad), so its takeoff and
@@ -237,6 +264,14 @@ class LaunchQueue:
         if self.bus is not None:
             origin = None if start is None else (float(start[0]), float(start[1]))
             self.bus.publish(LaunchFrom(sysid, drone, origin))
+
+    def _restore_paths(self) -> None:
+        """(start-up) The last launches off their pads may still be under way: their own paths
+        stay time-divided until their agents say otherwise."""
+        plan = self.planbook.mission.plan
+        for sysid, (drone, x, y) in self._origins.items():
+            if drone in self.bindings and self.bindings.sysid_of(drone) == sysid:
+                self.access.flies(launch_path(plan, drone, np.array([x, y, 0.0])), self.clock())
 
     def announce_origins(self) -> None:
         """(start-up) Say again where the last launches off their pads took off."""
@@ -286,6 +321,8 @@ class LaunchQueue:
             if self.preflight is not None:  # refused: raises, saying every difference
                 self.preflight.require(sysid)
             path = self.site.check(drone, sysid)
+            with self.lock:
+                self.access.flies(path, self.clock())
             self.phases.launched(drone, sysid, self.clock(), path.seconds)
             start = None if path.from_pad else np.array(path.start)
             if self.fences is not None:  # not read back exactly: raises, saying which point

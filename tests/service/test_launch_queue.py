@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -25,6 +26,7 @@ from ocu.config import MissionConfig, load_mission
 from ocu.fleet.airframe import Airframe
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
+from ocu.safety.launch_path import launch_path
 from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
 from ocu.service.drones import Drones
@@ -179,6 +181,74 @@ def test_drones_whose_access_legs_conflict_launch_one_after_the_other(tmp_path: 
             assert started[second] - started[first] >= access[first], (a, b, started)
     finally:
         stand.close()
+
+
+def _stand_at(stand: Stand, drone: int, enu: tuple[float, float]) -> None:
+    """Drone ``drone``'s airframe stands at ENU ``enu`` (on the ground, 3-D fix)."""
+    frame = stand.planbook.mission.plan.frame
+    lat, lon, _ = (float(x) for x in frame.to_geodetic([enu[0], enu[1], 0.0]))
+    af = stand.fleet.airframes[stand.bindings.sysid_of(drone)]
+    af.lat, af.lon = lat, lon
+
+
+def test_launches_off_their_pads_whose_paths_cross_fly_one_after_the_other(
+    stand: Stand,
+) -> None:
+    """Two spares standing 3 m apart off their pads (the site): each path up to L and over to
+    its i^1 was measured against the plan's legs only, not against the other. Due together,
+    the second waits (said once) until the first has flown its path; a third, standing far
+    from both, is not held up by them."""
+    stand.on_pads()
+    plan = stand.planbook.mission.plan
+    base = plan.pads[0][:2] + np.array([0.0, -60.0])
+    _stand_at(stand, 0, (float(base[0]), float(base[1])))
+    _stand_at(stand, 1, (float(base[0]) + 3.0, float(base[1])))
+    paths = {d: stand.site.path(d, stand.bindings.sysid_of(d)) for d in (0, 1)}
+    assert all(p is not None and not p.from_pad for p in paths.values())
+    for d in (0, 1, 2):
+        stand.queue.schedule(d, T0, "test")
+    access = {x.drone: x.access_s for x in stand.planbook.mission.schedule.slots}
+    _run(stand, T0 + 3 * max(access.values()) + 60.0)
+    started = dict((d, t) for t, d in stand.pool.launches())
+    assert sorted(started) == [0, 1, 2]
+    first, second = sorted((0, 1), key=lambda d: started[d])
+    p = paths[first]
+    assert p is not None
+    assert started[second] - started[first] >= access[first] + p.seconds, started
+    assert started[2] == pytest.approx(T0), "a launch from its pad waits for no own path"
+    waits = [e for e in stand.db.events(limit=50) if e.kind == "launch_waits"]
+    assert len(waits) == 1 and f"waits for drone {first}" in waits[0].message
+
+
+def test_a_restarted_ocu_keeps_an_own_launch_path_under_way_busy(stand: Stand) -> None:
+    """The OCU restarted while drone 0 was flying its launch from off its pad (kept in the
+    database). Until its agent is heard, a crossing launch off the pad waits; once it is heard
+    on its cycle past its path's time, the crossing launch goes."""
+    stand.on_pads()
+    base = stand.planbook.mission.plan.pads[0][:2] + np.array([0.0, -60.0])
+    x, y = float(base[0]), float(base[1])
+    stand.db.set_meta("launch_origins", f'{{"{stand.bindings.sysid_of(0)}": [0, {x}, {y}]}}')
+    stand.db.close()
+    again = Stand(stand.db_path, stand.mission, now=stand.now)
+    try:
+        again.on_pads()
+        _stand_at(again, 1, (x + 3.0, y))
+        again.fleet.airframes[again.bindings.sysid_of(0)].agent.state = None
+        again.queue.schedule(1, T0, "test")
+        again.queue.tick()
+        assert again.pool.launches() == []  # drone 0 unheard: it may be on its path
+        again.heard(0, AgentState.FLYING)
+        heard = again.clock()
+        path = launch_path(again.planbook.mission.plan, 0, np.array([x, y, 0.0]))
+        assert not path.from_pad
+        while not again.pool.launches():
+            again.now[0] += 0.25
+            again.queue.tick()
+        ((started, _),) = again.pool.launches()
+        assert started - heard >= path.seconds  # heard at L: then its path's time
+    finally:
+        again.close()
+    stand.db = Database(stand.db_path)  # for the fixture's close
 
 
 def test_a_due_launch_waits_for_its_agent_then_is_tried(stand: Stand) -> None:
