@@ -124,6 +124,25 @@ class LaunchQueue:
             s = self.pending.get(drone)
             return None if s is None else s.due
 
+    def prepare_ahead(self, drone: int) -> None:
+        """A launch due later (launch-all, a swap) is prepared now, on the pool: its airframe's
+        preflight verdict, then its table. Problems show early and the launch leaves on time;
+        what fails here is tried, and said, at the launch itself."""
+        self._pool.submit(self._prepare_ahead, drone, self._generation.get(drone, 0))
+
+    def _prepare_ahead(self, drone: int, generation: int) -> None:
+        try:
+            sysid = self.bindings.sysid_of(drone)
+            if self.preflight is not None:
+                self.preflight.require(sysid)
+            if self._generation.get(drone, 0) == generation:  # not cancelled meanwhile
+                self.agents.prepare(drone, quiet=True)
+        except OcuError as exc:
+            log.info("early preparation of drone %d failed (%s); retried at launch", drone, exc)
+        except Exception:
+            if not self.closed:
+                log.exception("early preparation of drone %d; retried at launch", drone)
+
     def hold(self, drones: list[int] | None) -> None:
         with self.lock:
             self.held.update(self.bindings.drones() if drones is None else drones)

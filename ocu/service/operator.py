@@ -18,7 +18,7 @@ import logging
 from concurrent.futures import Executor
 
 from firmware_rules import LAND_NOW, RETURN_NOW, STOP
-from ocu.errors import CommandRefused, Conflict, OcuError
+from ocu.errors import CommandRefused, Conflict
 from ocu.fleet.fleet import Fleet
 from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
@@ -76,16 +76,8 @@ class Operator:
         )  # fmt: skip
         for s in out:
             if s.due - now > EARLY_PREPARE_S:
-                self._prep_pool.submit(self._prepare_early, s.drone)
+                self.queue.prepare_ahead(s.drone)
         return out
-
-    def _prepare_early(self, drone: int) -> None:
-        try:
-            self.agents.prepare(drone, quiet=True)
-        except OcuError as exc:
-            log.info("early preparation of drone %d failed (%s); retried at launch", drone, exc)
-        except Exception:
-            log.exception("early preparation of drone %d; retried at launch", drone)
 
     def stop(self, drones: list[int] | None = None) -> dict[int, str]:
         """Step 9: every drone lands at its pad on its next pass home; nothing relaunches."""

@@ -253,7 +253,7 @@ class RechargePolicy:
         self.asked.pop(drone, None)
         due = self.next_phase(drone, now, access_s=access_s)
         self.queue.schedule(drone, due, "swap")
-        self._pool.submit(self._prepare_early, drone, sysid)
+        self.queue.prepare_ahead(drone)  # its preflight and table now: it leaves on time
         self.events.emit(
             "info", "swap",
             f"drone {drone}: charged airframe {sysid} takes its ID, launching in "
@@ -262,16 +262,7 @@ class RechargePolicy:
             data={"tired": tired, "due_in_s": round((due - now) * self.queue.time_scale, 1)},
         )  # fmt: skip
 
-    def _prepare_early(self, drone: int, sysid: int) -> None:
-        """A spare's first launch checks its parameters and takes its table: done now, so the
-        launch at its phase leaves on time."""
-        try:
-            if self.queue.preflight is not None:
-                self.queue.preflight.require(sysid)
-            if self.agents is not None:
-                self.agents.prepare(drone, quiet=True)
-        except Exception as exc:  # retried, and said, at the launch itself
-            log.info("early preparation of drone %d (airframe %d): %s", drone, sysid, exc)
+        self.queue.prepare_ahead(drone)  # its preflight and table now: it leaves on time
 
     def _carry(self, tired: int, spare: int, lat: float, lon: float) -> None:
         try:
