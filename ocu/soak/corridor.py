@@ -38,6 +38,7 @@ class LegRecord:
     from_seq: int
     to_seq: int
     rule: int | None
+    crc: int | None = None  #: the CRC of the table its seqs are in (None: not said)
 
 
 #: agent states that end a flight's last leg (landed) or begin a new flight (a launch)
@@ -49,6 +50,7 @@ def read_legs(path: Path) -> list[LegRecord]:
     out: list[LegRecord] = []
     if not path.exists():
         return out
+    crc: int | None = None  # the table in force (an airframe flown for two cells has two)
     for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
         try:
             rec = json.loads(line)
@@ -56,6 +58,9 @@ def read_legs(path: Path) -> list[LegRecord]:
             continue  # a line torn by a kill
         if not isinstance(rec, dict):
             continue
+        event = rec.get("event")
+        if (event == "table" and not rec.get("pending")) or event == "table_adopted":
+            crc = int(rec["crc"]) or None
         if rec.get("event") == "state" and rec.get("state") in FLIGHT_ENDS:
             # a flight ends (or the next begins): no leg is flown until the next leg record,
             # so an airframe flown again (a swap, a replacement) is not judged on its last leg
@@ -68,6 +73,7 @@ def read_legs(path: Path) -> list[LegRecord]:
                     int(rec["from_seq"]),
                     int(rec["to_seq"]),
                     int(rule) if isinstance(rule, int) else None,
+                    crc,
                 )
             )
     return out
@@ -153,11 +159,14 @@ def cross_track(
     legs: dict[int, list[LegRecord]],
     corridor_m: float,
     gps_sigma_m: dict[int, float] | None = None,
+    by_table: Mapping[int, Routes] | None = None,
 ) -> Corridor:
     """Cross-track error of every airborne sample against the leg its agent was flying;
     ``routes``: the table's (one cell), or per airframe its cell's (many cells: the seqs an
-    agent reports are in its own cell's table); ``gps_sigma_m``: per airframe, the GPS error
-    (1-sigma) it flew with."""
+    agent reports are in its own cell's table); ``by_table``: per table CRC, its cell's routes,
+    which judge each leg whose record says its table (a spare that served two cells is judged
+    on each cell's table in turn); ``gps_sigma_m``: per airframe, the GPS error (1-sigma) it
+    flew with."""
     out = Corridor(corridor_m=corridor_m)
     for s, sigma in (gps_sigma_m or {}).items():
         out.gps_allowance_m[s] = GPS_SIGMAS * sigma
@@ -165,7 +174,8 @@ def cross_track(
     errors: list[FloatArray] = []
     for sysid in truth.sysids:
         flown = routes if isinstance(routes, Routes) else routes.get(sysid)
-        if flown is None:
+        tables = by_table or {}
+        if flown is None and not tables:
             continue  # an airframe that flew no drone's table
         a = truth.column(sysid)
         up = truth.airborne[:, a] & truth.alive[:, a]  # a killed airframe falls: not flown
@@ -176,10 +186,12 @@ def cross_track(
         err = np.full(truth.samples, np.nan)
         for li in np.unique(which[up]):
             sel = up & (which == li)
+            leg = record[li] if li >= 0 else None
+            table = None if leg is None else tables.get(leg.crc or 0, flown)
             route = (
                 None
-                if li < 0 or record[li].from_seq < 0
-                else flown.route(record[li].from_seq, record[li].to_seq, record[li].rule)
+                if leg is None or leg.from_seq < 0 or table is None
+                else table.route(leg.from_seq, leg.to_seq, leg.rule)
             )
             if route is None:
                 continue

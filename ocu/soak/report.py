@@ -16,6 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from ocu.planning.waypoint_table import waypoint_table
 from ocu.safety.clearance import Clearance
 from ocu.safety.route import Routes
 from ocu.soak.corridor import cross_track, read_legs
@@ -40,7 +41,9 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
     # one that replaced a loss); every drone of a cell shares the cell's routes
     flies = soak.flew | {r["sysid"]: r["drone"] for r in journal.replacements}
     routes = {s: cells[plan.cell_of(d)[0].index] for s, d in flies.items()}
-    corridor = cross_track(truth, routes, legs, cfg.corridor_m, sigma)
+    # ... but each leg is judged on the table its agent says it flew (by the table's CRC)
+    by_table = {waypoint_table(plan, c.index).crc: cells[c.index] for c in plan.cells}
+    corridor = cross_track(truth, routes, legs, cfg.corridor_m, sigma, by_table)
     radius = 5.0
     visits = visit_times(truth, plan, radius_m=radius)
     revisits = revisit_gaps(

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from ocu.config import load_mission
 from ocu.planning.plan import build_plan
+from ocu.planning.waypoint_table import waypoint_table
 from ocu.safety.route import Routes
 from ocu.soak.corridor import LegRecord, cross_track, read_legs
 from ocu.soak.revisit import coverage_after, revisit_gaps, visit_times
@@ -18,6 +19,7 @@ from ocu.soak.separation import closest_approach, min_separation, time_within
 from ocu.soak.truth import COLUMNS, Truth, load_truth
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+CELLS = EXAMPLE.with_name("cells25.toml")
 coord = st.floats(-500, 500, allow_nan=False)
 vec = st.tuples(coord, coord, coord)
 
@@ -111,6 +113,39 @@ def test_cross_track_against_the_reported_leg(tmp_path: Path) -> None:
     # no leg reported yet: the whole flight is counted as unplanned, not as on track
     none = cross_track(truth, routes, {}, corridor_m=2.0)
     assert none.tracked_s[1] == 0.0 and none.unplanned_s[1] > 19.0
+
+
+def test_a_spare_that_served_two_cells_is_judged_on_each_cells_table(tmp_path: Path) -> None:
+    """Airframe 1 flies leg 0^1 -> 1^2 of cell 0, lands, and flies the same seqs of cell 1
+    (swapped in there). Judged by the table its agent said it held, it is on track in both;
+    by its last cell alone, the first flight begins hundreds of metres from "its" leg and goes
+    unjudged (counted as a leg begun off its path)."""
+    plan = build_plan(load_mission(CELLS))
+    cells = [Routes.of(plan, c) for c in (0, 1)]
+    sim = np.linspace(0.0, 20.0, 201)
+    pos = np.zeros((sim.size, 1, 3))
+    for c, sel in ((0, sim < 10.0), (1, sim >= 10.0)):
+        a, b = np.array(cells[c].seq_points[1]), np.array(cells[c].seq_points[4])
+        u = (sim[sel] - 10.0 * c) / 10.0
+        pos[sel, 0] = a + u[:, None] * (b - a) + [0.3, 0.0, 0.0]
+    log = tmp_path / "agent_1.flight.jsonl"
+    crcs = [waypoint_table(plan, c).crc for c in (0, 1)]
+    recs = [
+        {"t": 998.0, "event": "table", "crc": crcs[0], "pending": False},
+        {"t": 1000.0, "event": "leg", "from_seq": 1, "to_seq": 4, "rule": 3},
+        {"t": 1009.9, "event": "state", "state": "landed"},
+        {"t": 1009.95, "event": "table", "crc": crcs[1], "pending": False},
+        {"t": 1010.0, "event": "leg", "from_seq": 1, "to_seq": 4, "rule": 3},
+    ]
+    log.write_text("".join(json.dumps(r) + "\n" for r in recs))
+    legs = read_legs(log)
+    assert [leg.crc for leg in legs if leg.from_seq >= 0] == crcs
+    by_table = dict(zip(crcs, cells, strict=True))
+    judged = cross_track(_truth(sim, pos), {1: cells[1]}, {1: legs}, 2.0, by_table=by_table)
+    assert judged.max_m[1] < 0.31 and judged.inside()
+    assert judged.tracked_s[1] > 19.0 and judged.off_start_s.get(1, 0.0) == 0.0
+    last_only = cross_track(_truth(sim, pos), {1: cells[1]}, {1: legs}, 2.0)
+    assert last_only.off_start_s[1] > 9.0  # the defect this guards against
 
 
 def test_visits_gaps_and_coverage_after_a_loss() -> None:
