@@ -17,6 +17,7 @@ would stop the launch on the autopilot; this one holds them by ``inner_m``, meas
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections.abc import Callable
@@ -30,8 +31,10 @@ from ocu.link.mission import FENCE, Item, push_and_verify
 from ocu.planning.plan import Plan
 from ocu.preflight.params import AUTOPILOT
 from ocu.safety.fence import Fence, FloatArr, fence_for
+from ocu.store import Database
 
 VERTEX = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+UPLOADED_META = "fences_uploaded"  #: database meta key: what each airframe was given
 
 
 def fence_items(fence: Fence) -> list[Item]:
@@ -48,13 +51,18 @@ def fence_items(fence: Fence) -> list[Item]:
 class Fences:
     """The plan's fences (built once per plan, on demand) and what each airframe holds."""
 
-    def __init__(self, *, hub: LinkHub, plan: Plan, clock: Callable[[], float] = time.time) -> None:
-        self.hub, self.clock = hub, clock
+    def __init__(
+        self, *, hub: LinkHub, plan: Plan, clock: Callable[[], float] = time.time,
+        db: Database | None = None,
+    ) -> None:  # fmt: skip
+        self.hub, self.clock, self.db = hub, clock, db
         self._plan = plan
         self._fences: dict[int, Fence] = {}
         self._lock = threading.Lock()
-        #: airframe -> the fence it was last given and read back
-        self.uploaded: dict[int, dict[str, Any]] = {}
+        #: airframe -> the fence it was last given and read back (kept in the database: the
+        #: autopilot keeps it across a restart of the OCU, so the OCU must know it too)
+        kept = json.loads(db.get_meta(UPLOADED_META) or "{}") if db is not None else {}
+        self.uploaded: dict[int, dict[str, Any]] = {int(k): v for k, v in kept.items()}
 
     def on_plan(self, event: PlanChanged) -> None:
         with self._lock:
@@ -87,6 +95,9 @@ class Fences:
                 "drone": drone, "at": self.clock(), "points": len(f.latlon),
                 "seconds": round(seconds, 3), "off_pad": start is not None,
             }  # fmt: skip
+            kept = json.dumps({str(k): v for k, v in self.uploaded.items()})
+        if self.db is not None:
+            self.db.set_meta(UPLOADED_META, kept)
         return f
 
     def json(self, drones: list[int] | None = None) -> dict[str, Any]:

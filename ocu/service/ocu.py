@@ -109,7 +109,7 @@ class OcuService:
             rules=safe_profile(plan.config), mode=plan.config.preflight, plan=plan,
         )  # fmt: skip
         self.hub.add_listener(self.preflight.on_message)
-        self.fences = Fences(hub=self.hub, plan=plan)
+        self.fences = Fences(hub=self.hub, plan=plan, db=self.db)
         self.queue = LaunchQueue(
             db=self.db, events=self.events, planbook=self.planbook, bindings=self.bindings,
             drones=self.drones, agents=self.agents, site=self.site, pool=self._prep_pool,

@@ -487,7 +487,18 @@ class RechargePolicy:
                 (cell.first_drone + i, cell.first_drone + (i + 1) % cell.k) for i in range(cell.k)
             ]
             alone += unvisited(fc, cell_pairs, judge)
-        self._say_alone(alone, now)
+        # a drone that has not flown a round yet this flight forecasts its departure from its
+        # agent's prior (climb-rate energy for level flight: pessimistic), which its first
+        # measured round replaces; alarms wait for that (the forecast itself is served)
+        prior = {
+            d for d, x in duties.items() if x.next_pass_s is not None and not self._measured(d)
+        }
+        self._say_alone([a for a in alone if not prior & set(a.drones)], now)
+
+    def _measured(self, drone: int) -> bool:
+        """Has the drone's agent measured a round of this flight (its E_ROUND is no prior)?"""
+        af = self.queue.drones.airframe(drone)
+        return af is not None and (af.agent.rounds or 0) >= 1
 
     def _say_alone(self, alone: list[Alone], now: float) -> None:
         """One alarm for the pairs newly forecast away together (each said again at most

@@ -35,6 +35,7 @@ from ocu.service.launch_queue import AGENT_WAIT_S, LaunchQueue, Scheduled
 from ocu.service.launch_site import LaunchSite
 from ocu.service.maintenance import Recharger
 from ocu.service.operator import Operator
+from ocu.service.phases import Pass
 from ocu.service.planbook import PlanBook
 from ocu.service.recharge import RechargePolicy
 from ocu.store import Database
@@ -351,6 +352,33 @@ def test_a_landed_charged_drone_relaunches_at_its_phase(stand: Stand) -> None:
     stand.queue.cancel("test")
     policy.tick()
     assert 0 not in stand.queue.pending
+
+
+def test_a_coverage_forecast_alarm_waits_for_a_measured_round(stand: Stand) -> None:
+    """Every drone on its cycle, each holding too little for another round: all four leave
+    at their next pass, with no spare, so neighbours are away together. While their agents'
+    round costs are priors (no round flown yet: the forecast is pessimistic and settles once
+    measured) this is served as a forecast only; once measured, it is an alarm."""
+    stand.on_pads()
+    stand.db.set_meta("epoch", str(T0))
+    stand.now[0] = T0 + 100.0
+    policy = _policy(stand)
+    for d in stand.bindings.drones():
+        stand.heard(d, AgentState.FLYING)
+        a = stand.fleet.airframes[stand.bindings.sysid_of(d)].agent
+        a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.30, 0.2, 0.35, 0
+        stand.queue.phases.passes[d] = Pass(stand.clock() - 10.0)
+
+    def alarms() -> list[str]:
+        return [e.message for e in stand.db.events(limit=50) if e.kind == "coverage_forecast"]
+
+    policy.stagger(stand.clock())
+    assert policy.forecast and alarms() == []  # forecast, not yet alarmed
+    for d in stand.bindings.drones():
+        stand.fleet.airframes[stand.bindings.sysid_of(d)].agent.rounds = 1
+    policy.stagger(stand.clock())
+    (said,) = alarms()
+    assert "away together" in said
 
 
 def test_scheduled_is_persisted_with_its_due(stand: Stand) -> None:

@@ -100,6 +100,8 @@ def test_a_spare_launched_where_it_stands_flies_its_measured_path_across_a_resta
         return bool(on_cycle and ag.get("state") == "flying" and a.get("mode") == "GUIDED")
 
     wait_for("the spare flying its cycle as drone 1 (past its first leg)", second_cycle_leg, 90)
+    # the restarted OCU still knows which fence the spare's autopilot holds
+    assert stack.get(f"/api/fence?drone={DRONE}")["airframes"][str(SPARE)] == uploaded
 
     events = stack.get("/api/events?limit=1000")
     corridor = [e for e in events if e["kind"] == "corridor" and e["drone"] == DRONE]
