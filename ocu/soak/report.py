@@ -55,7 +55,9 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
         visits, truth, drones=plan.drones, from_s=steady_from, until_s=soak.t0 + journal.sim_s,
         round_s=soak.round_s,
     )  # fmt: skip
-    predicted = soak.advice(o.spares).outcome(o.spares)
+    # the advisor's figure for the spares the rotation kept (each loss took one of them)
+    rotating = max(0, o.spares - len(journal.losses))
+    predicted = soak.advice(rotating).outcome(rotating)
     after_loss = [
         coverage_after_loss(plan, soak.round_s, journal.replacements, truth, visits, loss)
         for loss in journal.losses
@@ -108,6 +110,7 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
             "launch": o.launch,
             "charge_s": cfg.airframe.charge_s,
             "steady": steady.as_dict(),
+            "spares_rotating": rotating,
             "predicted_worst_gap_s": None if predicted is None else round(predicted.worst_gap_s, 1),
             "predicted_over_round": None
             if predicted is None
