@@ -242,26 +242,33 @@ def shared_passes(plan: Plan, schedule: Schedule) -> dict[int, SharedPasses]:
     """Per cell, the passes its neighbours make over the vertices they share (see
     :class:`~ocu.planning.rotation.SharedPasses`). Vertex j is passed high by a = (j - 1) mod k
     and low by b = j mod k."""
-    out = {}
-    for cell in plan.cells:
-        at: list[dict[tuple[int, int], float]] = []
-        for i in range(cell.k):
-            route, arrive, _, _ = cycle_times(cell, i, plan)
-            at.append({w: float(t) for w, t in zip(route, arrive, strict=True)})
-        offsets: dict[tuple[int, int], list[tuple[float, float]]] = {}
-        for j in range(cell.n):
-            a, b = (j - 1) % cell.k, j % cell.k
-            key = (cell.first_drone + a, cell.first_drone + b)
-            offsets.setdefault(key, []).append((at[a][(j, 2)], at[b][(j, 1)]))
-        out[cell.index] = SharedPasses(float(schedule.round_s[cell.first_drone]), offsets)
-    return out
+    return {cell.index: cell_shared_passes(plan, schedule, cell.index) for cell in plan.cells}
 
 
-def cell_pattern(plan: Plan, schedule: Schedule, cell_index: int, longest: int) -> Pattern | None:
-    """The rotation pattern for one cell whose sorties fly at least ``longest`` rounds: the
-    longest period (``longest`` + 1 rounds, or fewer) whose slots keep neighbours apart."""
+def cell_shared_passes(plan: Plan, schedule: Schedule, cell_index: int) -> SharedPasses:
+    """One cell's :func:`shared_passes`."""
     cell = plan.cells[cell_index]
-    judge = shared_passes(plan, schedule)[cell_index]
+    at: list[dict[tuple[int, int], float]] = []
+    for i in range(cell.k):
+        route, arrive, _, _ = cycle_times(cell, i, plan)
+        at.append({w: float(t) for w, t in zip(route, arrive, strict=True)})
+    offsets: dict[tuple[int, int], list[tuple[float, float]]] = {}
+    for j in range(cell.n):
+        a, b = (j - 1) % cell.k, j % cell.k
+        key = (cell.first_drone + a, cell.first_drone + b)
+        offsets.setdefault(key, []).append((at[a][(j, 2)], at[b][(j, 1)]))
+    return SharedPasses(float(schedule.round_s[cell.first_drone]), offsets)
+
+
+def cell_pattern(
+    plan: Plan, schedule: Schedule, cell_index: int, longest: int,
+    judge: SharedPasses | None = None,
+) -> Pattern | None:  # fmt: skip
+    """The rotation pattern for one cell whose sorties fly at least ``longest`` rounds: the
+    longest period (``longest`` + 1 rounds, or fewer) whose slots keep neighbours apart
+    (``judge``: the cell's shared passes, when already known)."""
+    cell = plan.cells[cell_index]
+    judge = judge or cell_shared_passes(plan, schedule, cell_index)
     t = judge.round_s
     start = {s.drone: s.cycle_start_s for s in schedule.slots}
 

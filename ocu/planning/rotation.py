@@ -303,7 +303,10 @@ def retire_now(
     neighbours; ``away_s(duty, depart)`` how long its ID is away if it leaves at ``depart``
     (default one round: a charged airframe takes over); ``clashes`` which windows are too
     close (default: :func:`clash` with :func:`apart_s`; :class:`SharedPasses` is exact)."""
-    plan = plan_departures(duties, ring, away_s, clashes, rota)
+    return _retiring(duties, plan_departures(duties, ring, away_s, clashes, rota))
+
+
+def _retiring(duties: Mapping[int, Duty], plan: Mapping[int, float | None]) -> list[int]:
     out = []
     for a in duties.values():
         at, nxt = plan[a.drone], a.next_pass_s
@@ -318,7 +321,12 @@ def planned(
     rota: tuple[Pattern, IndexFn] | None = None,
 ) -> dict[int, Duty]:  # fmt: skip
     """Every duty with its planned departure and return (the forecast the operator sees)."""
-    plan = plan_departures(duties, ring, away_s, clashes, rota)
+    return _forecast(duties, plan_departures(duties, ring, away_s, clashes, rota), away_s)
+
+
+def _forecast(
+    duties: Mapping[int, Duty], plan: Mapping[int, float | None], away_s: AwayFn | None
+) -> dict[int, Duty]:
     out = {}
     for a in duties.values():
         at = plan[a.drone]
@@ -327,6 +335,17 @@ def planned(
         else:
             out[a.drone] = replace(a, depart_s=at, back_s=_gone(a, at, away_s)[1])
     return out
+
+
+def rotation(
+    duties: Mapping[int, Duty], ring: Callable[[int], Iterable[int]],
+    *, away_s: AwayFn | None = None, clashes: ClashFn | None = None,
+    rota: tuple[Pattern, IndexFn] | None = None,
+) -> tuple[list[int], dict[int, Duty]]:  # fmt: skip
+    """:func:`retire_now` and :func:`planned` of one plan of the departures (the service
+    needs both each time it staggers)."""
+    plan = plan_departures(duties, ring, away_s, clashes, rota)
+    return _retiring(duties, plan), _forecast(duties, plan, away_s)
 
 
 @dataclass(frozen=True, slots=True)

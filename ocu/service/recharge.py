@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from concurrent.futures import Executor
 from typing import Any
 
@@ -50,8 +51,7 @@ from ocu.planning.rotation import (
     SharedPasses,
     departure_s,
     neighbours,
-    planned,
-    retire_now,
+    rotation,
     unvisited,
 )
 from ocu.service.agents import AgentLink
@@ -68,7 +68,10 @@ log = logging.getLogger("ocu.recharge")
 RECHARGE_RETRY_S = 30.0  #: ask the maintenance site again if the battery has not filled
 CHARGED_PCT = 95  #: battery at or above this: charged, flown again
 NEAR_PAD_M = 5.0  #: landed this close to its pad, it flies again from there if that path clears
-STAGGER_EVERY_S = 1.0  #: how often the departures are forecast and staggered (wall)
+STAGGER_EVERY_S = 1.0  #: how often the departures are forecast and staggered (mission s)
+#: ... but at most this share of a core (a large swarm at a high speedup staggers less often;
+#: bench/rotation.py: 1000 flying drones take ~0.1 s a stagger)
+STAGGER_SHARE = 0.1
 TOO_LOW = "battery too low to launch"  #: the agent's refusal of a launch it cannot fly
 
 
@@ -94,6 +97,7 @@ class RechargePolicy:
         self.forecast: dict[int, Duty] = {}  #: drone -> its planned departure and return
         self._alone_said: dict[tuple[int, int], float] = {}
         self._stagger_at = 0.0
+        self._stagger_cost = 0.0  #: wall seconds the last stagger took
         self._free: list[float] = []  #: when each free airframe is charged (last stagger)
         self._plan_changed()
 
@@ -102,6 +106,7 @@ class RechargePolicy:
         mission = self.planbook.mission
         self._judges: dict[int, SharedPasses] = shared_passes(mission.plan, mission.schedule)
         self._patterns: dict[tuple[int, int], Pattern | None] = {}
+        self._access: tuple[object, dict[int, float]] = (None, {})  #: (mission, drone -> s)
         af = mission.plan.config.airframe
         access = access_seconds(mission.plan)  # one drone per cell: its drones fly alike
         self._profile_rounds = max(1, min(
@@ -143,13 +148,16 @@ class RechargePolicy:
             if not self._on_its_pad(d, sysid):
                 continue
             self._landed(d, sysid, af, now)
-        if now - self._stagger_at >= STAGGER_EVERY_S / max(q.time_scale, 1.0):
+        every = max(STAGGER_EVERY_S / max(q.time_scale, 1.0), self._stagger_cost / STAGGER_SHARE)
+        if now - self._stagger_at >= every:
             self._stagger_at = now
             self._charge_spares()
+            began = time.perf_counter()
             try:
                 self.stagger(now)
             except Exception:
                 log.exception("stagger")
+            self._stagger_cost = time.perf_counter() - began
 
     def _landed(self, d: int, sysid: int, af: Airframe, now: float) -> None:
         """Drone d's airframe is on its pad: a spare takes its ID, or it charges and flies."""
@@ -436,8 +444,11 @@ class RechargePolicy:
         return out
 
     def _access_wall(self, drone: int) -> float:
-        slot = next(s for s in self.planbook.mission.schedule.slots if s.drone == drone)
-        return slot.access_s / self.queue.time_scale + self.queue.phases.delay()
+        """A launch's flight from the pad to i^1 (wall seconds), as launches have flown it."""
+        mission = self.planbook.mission
+        if self._access[0] is not mission:
+            self._access = (mission, {x.drone: x.access_s for x in mission.schedule.slots})
+        return self._access[1][drone] / self.queue.time_scale + self.queue.phases.delay()
 
     def _away(self, duty: Duty, at: float) -> float:
         """How long a departure at ``at`` leaves the ID away: until the first airframe can
@@ -467,6 +478,7 @@ class RechargePolicy:
         self._free = self._pool_ready(now)
         by_cell: dict[int, dict[int, Duty]] = {}
         alone: list[Alone] = []
+        longest = self._shortest_sortie()
         for d, x in duties.items():
             by_cell.setdefault(plan.cell_of(d)[0].index, {})[d] = x
         for cell in plan.cells:
@@ -478,10 +490,10 @@ class RechargePolicy:
             def ring(d: int, c: Any = cell) -> tuple[int, int]:
                 return neighbours(c.first_drone, c.k, d)
 
-            rota = self._rota(cell.index)
-            for d in retire_now(mine, ring, away_s=self._away, clashes=judge, rota=rota):
+            rota = self._rota(cell.index, longest)
+            retire, fc = rotation(mine, ring, away_s=self._away, clashes=judge, rota=rota)
+            for d in retire:
                 self._retire(d, mine[d], now)
-            fc = planned(mine, ring, away_s=self._away, clashes=judge, rota=rota)
             self.forecast.update(fc)
             cell_pairs = [
                 (cell.first_drone + i, cell.first_drone + (i + 1) % cell.k) for i in range(cell.k)
@@ -521,14 +533,14 @@ class RechargePolicy:
             drone=first.drones[0], data={"pairs": [list(x.drones) for x in new]},
         )  # fmt: skip
 
-    def _rota(self, cell: int) -> tuple[Pattern, IndexFn] | None:
-        """The cell's rotation pattern for the shortest sortie its airframes fly (as their
-        agents measured it; before that, as the airframe profile forecasts it)."""
-        longest = self._shortest_sortie()
+    def _rota(self, cell: int, longest: int) -> tuple[Pattern, IndexFn] | None:
+        """The cell's rotation pattern for ``longest``, the shortest sortie its airframes fly
+        (:meth:`_shortest_sortie`)."""
         key = (cell, longest)
         if key not in self._patterns:
             m = self.planbook.mission
-            self._patterns[key] = cell_pattern(m.plan, m.schedule, cell, longest)
+            judge = self._judges.get(cell)
+            self._patterns[key] = cell_pattern(m.plan, m.schedule, cell, longest, judge)
         got = self._patterns[key]
         return None if got is None else (got, self.queue.phases.index_at)
 

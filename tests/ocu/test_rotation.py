@@ -14,7 +14,9 @@ from ocu.planning.rotation import (
     departure_s,
     neighbours,
     plan_departures,
+    planned,
     retire_now,
+    rotation,
     unvisited,
 )
 
@@ -65,7 +67,8 @@ def test_shared_passes_say_exactly_when_a_vertex_misses_two_passes_in_a_row(
     times = sorted(_passes(0.0, x, ma, ka, horizon) + _passes(phase_b, y, mb, kb, horizon))
     gaps = np.diff([t for t in times if T <= t <= horizon - 2 * T])
     rule = SharedPasses(T, {(0, 1): [(x, y)]})
-    assert rule(0, wa, 1, wb) == bool(gaps.max() > T + 1e-6)
+    assume(abs(gaps.max() - T) > 1e-6)  # a gap of exactly one round is a tie: either is right
+    assert rule(0, wa, 1, wb) == bool(gaps.max() > T)
     assert rule(1, wb, 0, wa) == rule(0, wa, 1, wb)  # either way round
 
 
@@ -99,6 +102,11 @@ def test_planned_departures_come_at_passes_never_later_than_the_battery_says(
         assert m >= -1e-9 and abs(m - round(m)) < 1e-9  # a pass of its own
     told = retire_now(duties, _ring(k), clashes=_judge(k))
     assert all(abs(plan[d] - duties[d].next_pass_s) < 1e-6 for d in told)  # type: ignore[operator]
+    # the service's one call gives both from one plan, the same as the two calls
+    assert rotation(duties, _ring(k), clashes=_judge(k)) == (
+        told,
+        planned(duties, _ring(k), clashes=_judge(k)),
+    )
 
 
 @given(k=st.integers(3, 12))
