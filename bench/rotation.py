@@ -111,11 +111,12 @@ def main() -> None:
             a.energy_left = 0.35 + cost * float(rng.uniform(0.2, 4.0))  # leaves in 0-4 rounds
             period = float(mission.schedule.round_s[d])
             queue.phases.passes[d] = Pass(clock() - float(rng.uniform(0, period)), period, 20)
-        times = []
+        times, cpu = [], []
         for _ in range(args.repeat):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.thread_time()
             policy.stagger(clock())
             times.append(time.perf_counter() - t)
+            cpu.append(time.thread_time() - c)
             now[0] += 1.0
         hub.close()
         db.close()
@@ -126,6 +127,7 @@ def main() -> None:
         "drones": plan.drones, "cells": len(plan.cells), "repeat": args.repeat,
         "stagger_ms_median": round(statistics.median(ms), 2),
         "stagger_ms_p90": round(ms[int(0.9 * (len(ms) - 1))], 2),
+        "stagger_cpu_ms_median": round(1000 * statistics.median(cpu), 2),
         "stagger_ms_first": round(1000 * times[0], 2),
         "early_landings_decided": len(policy.told),
         "core_share_at_x1": round(statistics.median(ms) / 1000.0, 4),

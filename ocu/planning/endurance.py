@@ -268,7 +268,8 @@ def cell_pattern(
     longest period (``longest`` + 1 rounds, or fewer) whose slots keep neighbours apart
     (``judge``: the cell's shared passes, when already known)."""
     cell = plan.cells[cell_index]
-    judge = judge or cell_shared_passes(plan, schedule, cell_index)
+    if judge is None:
+        judge = cell_shared_passes(plan, schedule, cell_index)
     t = judge.round_s
     start = {s.drone: s.cycle_start_s for s in schedule.slots}
 

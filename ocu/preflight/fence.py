@@ -95,9 +95,9 @@ class Fences:
                 "drone": drone, "at": self.clock(), "points": len(f.latlon),
                 "seconds": round(seconds, 3), "off_pad": start is not None,
             }  # fmt: skip
-            kept = json.dumps({str(k): v for k, v in self.uploaded.items()})
-        if self.db is not None:
-            self.db.set_meta(UPLOADED_META, kept)
+            if self.db is not None:  # (under the lock: two uploads save in their order)
+                kept = json.dumps({str(k): v for k, v in self.uploaded.items()})
+                self.db.set_meta(UPLOADED_META, kept)
         return f
 
     def json(self, drones: list[int] | None = None) -> dict[str, Any]:

@@ -63,10 +63,9 @@ def path_segments(plan: Plan, drone: int, start: FloatArray) -> tuple[FloatArray
     return np.array([s, above]), np.array([above, cell.low_point(i)])
 
 
-def between_paths_m(plan: Plan, a: LaunchPath, b: LaunchPath) -> float:
-    """The least distance between two launch paths (each flown from where it starts)."""
-    a0, a1 = path_segments(plan, a.drone, np.array(a.start))
-    b0, b1 = path_segments(plan, b.drone, np.array(b.start))
+def between_paths_m(a: tuple[FloatArray, FloatArray], b: tuple[FloatArray, FloatArray]) -> float:
+    """The least distance between two launch paths (their :func:`path_segments`)."""
+    (a0, a1), (b0, b1) = a, b
     d, _, _ = segment_distance(a0[:, None, :], a1[:, None, :], b0[None, :, :], b1[None, :, :])
     return float(d.min())
 

@@ -14,8 +14,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from firmware_rules import AgentState
-from ocu.safety.launch_path import LaunchPath, between_paths_m
+from ocu.planning.geodesy import FloatArray
+from ocu.safety.launch_path import LaunchPath, between_paths_m, path_segments
 from ocu.service.drones import Drones
 from ocu.service.planbook import PlanBook
 
@@ -33,6 +36,7 @@ class _OffPad:
     """A launch flying its own path (not from its pad) and when it was seen at L."""
 
     path: LaunchPath
+    segments: tuple[FloatArray, FloatArray]  #: its legs as they were when it left
     since: float  #: wall time the launch started (or the OCU restarted under it)
     up_at: float | None = None  #: wall time its agent was first heard flying (at L)
 
@@ -50,27 +54,34 @@ class AccessLegs:
         if path.from_pad:
             self._off_pad.pop(path.drone, None)
         else:
-            self._off_pad[path.drone] = _OffPad(path, since=now)
+            legs = path_segments(self.planbook.mission.plan, path.drone, np.array(path.start))
+            self._off_pad[path.drone] = _OffPad(path, legs, since=now)
 
-    def _on_own_path(self, drone: int, starting: set[int], now: float) -> LaunchPath | None:
+    def flies_from_pad(self, drone: int) -> None:
+        self._off_pad.pop(drone, None)
+
+    def _on_own_path(self, drone: int, starting: set[int], now: float) -> _OffPad | None:
         """The off-pad path ``drone`` is flying now (None: none). It is on it from its launch
-        until it has flown the path's time after it was heard at L (level to i^1)."""
+        until it has flown the path's time after it was heard at L (level to i^1), or until it
+        is on the ground; a drone taken off its launch in the air (a pilot, a failsafe, return
+        or land now) stays on it until it is down."""
         op = self._off_pad.get(drone)
         if op is None:
             return None
         if drone in starting:
-            return op.path
+            return op
         state = self.drones.state(drone)
-        if state in CLIMBING:
-            return op.path
-        if state is None and now - op.since < op.path.seconds / self.time_scale + UNHEARD_S:
-            return op.path  # not heard since a restart of the OCU: it may be on its way
+        if state is None:  # not heard since a restart of the OCU: it may be on its way
+            return op if now - op.since < op.path.seconds / self.time_scale + UNHEARD_S else None
+        if state.on_ground:
+            del self._off_pad[drone]  # down (or the launch failed): its path is free
+            return None
         if state is AgentState.FLYING:
             op.up_at = now if op.up_at is None else op.up_at
-            if now - op.up_at < op.path.seconds / self.time_scale + MARGIN_S:
-                return op.path
-        del self._off_pad[drone]  # flown (or the launch failed): its path is free
-        return None
+            if now - op.up_at >= op.path.seconds / self.time_scale + MARGIN_S:
+                del self._off_pad[drone]  # at i^1, on its cycle: its path is free
+                return None
+        return op
 
     def watch(self, starting: set[int], now: float) -> None:
         """(every tick) Note when each own-path launch is first heard at L; forget those flown."""
@@ -81,10 +92,10 @@ class AccessLegs:
         """Another drone flying its own launch path too close to ``path`` (None: none)."""
         if path.from_pad:
             return None
-        plan = self.planbook.mission.plan
+        mine = path_segments(self.planbook.mission.plan, path.drone, np.array(path.start))
         for o in list(self._off_pad):
             other = None if o == path.drone else self._on_own_path(o, starting, now)
-            if other is not None and between_paths_m(plan, path, other) < path.requirement_m:
+            if other is not None and between_paths_m(mine, other.segments) < path.requirement_m:
                 return o
         return None
 

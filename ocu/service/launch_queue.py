@@ -218,6 +218,7 @@ class LaunchQueue:
                 s = self.pending.pop(d, None)
                 if s is not None:
                     self.db.finish_command(s.row, "cancelled", why)
+                self._crossing_said.pop(d, None)
                 self._generation[d] = self._generation.get(d, 0) + 1
 
     # -- running -----------------------------------------------------------------------------
@@ -252,7 +253,12 @@ class LaunchQueue:
         own launch path too close to the one this launch would fly. (Under ``self.lock``.)"""
         if self.access.busy(drone, starting, now):
             return True
-        path = self.site.path(drone, self.bindings.sysid_of(drone))
+        sysid = self.bindings.sysid_of(drone)
+        on_pad = self.site.on_pad(drone, sysid)
+        if on_pad:
+            self.access.flies_from_pad(drone)
+            return False
+        path = None if on_pad is None else self.site.path(drone, sysid)
         if path is None:
             return False  # no position: the launch fails its path check, saying so
         other = self.access.crossing(path, starting, now)

@@ -73,6 +73,16 @@ class LaunchSite:
         pad = self.planbook.mission.plan.pads[drone]
         return float(np.hypot(path.start[0] - pad[0], path.start[1] - pad[1]))
 
+    def on_pad(self, drone: int, sysid: int) -> bool | None:
+        """Does airframe ``sysid`` stand on drone ``drone``'s pad (None: position not known)?
+        (The cheap half of :meth:`path`: no clearance is measured.)"""
+        start = self.position(sysid)
+        if start is None:
+            return None
+        plan = self.planbook.mission.plan
+        pad = plan.pads[drone]
+        return float(np.hypot(start[0] - pad[0], start[1] - pad[1])) <= pad_tolerance_m(plan)
+
     def pad_under(self, sysid: int) -> int | None:
         """The drone whose pad airframe ``sysid`` stands on (None: on none, or not known)."""
         start = self.position(sysid)

@@ -70,7 +70,7 @@ CHARGED_PCT = 95  #: battery at or above this: charged, flown again
 NEAR_PAD_M = 5.0  #: landed this close to its pad, it flies again from there if that path clears
 STAGGER_EVERY_S = 1.0  #: how often the departures are forecast and staggered (mission s)
 #: ... but at most this share of a core (a large swarm at a high speedup staggers less often;
-#: bench/rotation.py: 1000 flying drones take ~0.1 s a stagger)
+#: bench/rotation.py: 1000 flying drones take ~0.08 s a stagger)
 STAGGER_SHARE = 0.1
 TOO_LOW = "battery too low to launch"  #: the agent's refusal of a launch it cannot fly
 
@@ -97,7 +97,7 @@ class RechargePolicy:
         self.forecast: dict[int, Duty] = {}  #: drone -> its planned departure and return
         self._alone_said: dict[tuple[int, int], float] = {}
         self._stagger_at = 0.0
-        self._stagger_cost = 0.0  #: wall seconds the last stagger took
+        self._stagger_cost = 0.0  #: CPU seconds a stagger takes (smoothed)
         self._free: list[float] = []  #: when each free airframe is charged (last stagger)
         self._plan_changed()
 
@@ -148,16 +148,26 @@ class RechargePolicy:
             if not self._on_its_pad(d, sysid):
                 continue
             self._landed(d, sysid, af, now)
-        every = max(STAGGER_EVERY_S / max(q.time_scale, 1.0), self._stagger_cost / STAGGER_SHARE)
-        if now - self._stagger_at >= every:
+        if now - self._stagger_at >= self._stagger_every():
             self._stagger_at = now
             self._charge_spares()
-            began = time.perf_counter()
+            began = time.thread_time()  # its own CPU, not time spent waiting for the GIL
             try:
                 self.stagger(now)
             except Exception:
                 log.exception("stagger")
-            self._stagger_cost = time.perf_counter() - began
+            cost = time.thread_time() - began
+            self._stagger_cost += 0.2 * (cost - self._stagger_cost)  # smoothed
+
+    def _stagger_every(self) -> float:
+        """Wall seconds between staggers: each mission second, but at most STAGGER_SHARE of a
+        core, and at least 20 times a round (an early landing is told before its pass)."""
+        q = self.queue
+        base = STAGGER_EVERY_S / max(q.time_scale, 1.0)
+        if not self.planbook.mission.plan.drones:
+            return base
+        cap = self._round_wall(0) / 20.0
+        return max(base, min(self._stagger_cost / STAGGER_SHARE, cap))
 
     def _landed(self, d: int, sysid: int, af: Airframe, now: float) -> None:
         """Drone d's airframe is on its pad: a spare takes its ID, or it charges and flies."""
@@ -269,8 +279,6 @@ class RechargePolicy:
             f"phase; airframe {tired} goes to a charger ({how})", drone=drone, sysid=sysid,
             data={"tired": tired, "due_in_s": round((due - now) * self.queue.time_scale, 1)},
         )  # fmt: skip
-
-        self.queue.prepare_ahead(drone)  # its preflight and table now: it leaves on time
 
     def _carry(self, tired: int, spare: int, lat: float, lon: float) -> None:
         try:

@@ -60,7 +60,7 @@ def read_legs(path: Path) -> list[LegRecord]:
             continue
         event = rec.get("event")
         if (event == "table" and not rec.get("pending")) or event == "table_adopted":
-            crc = int(rec["crc"]) or None
+            crc = int(rec.get("crc") or 0) or None
         if rec.get("event") == "state" and rec.get("state") in FLIGHT_ENDS:
             # a flight ends (or the next begins): no leg is flown until the next leg record,
             # so an airframe flown again (a swap, a replacement) is not judged on its last leg
@@ -175,11 +175,11 @@ def cross_track(
     for sysid in truth.sysids:
         flown = routes if isinstance(routes, Routes) else routes.get(sysid)
         tables = by_table or {}
-        if flown is None and not tables:
+        record = legs.get(sysid, [])
+        if flown is None and not any(r.crc in tables for r in record):
             continue  # an airframe that flew no drone's table
         a = truth.column(sysid)
         up = truth.airborne[:, a] & truth.alive[:, a]  # a killed airframe falls: not flown
-        record = legs.get(sysid, [])
         starts = truth.sim_at_wall(np.array([r.wall for r in record])) if record else np.zeros(0)
         # index of the leg flown at each sample (-1: before the first leg)
         which = np.searchsorted(starts, truth.sim, side="right") - 1

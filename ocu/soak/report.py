@@ -55,8 +55,8 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
         visits, truth, drones=plan.drones, from_s=steady_from, until_s=soak.t0 + journal.sim_s,
         round_s=soak.round_s,
     )  # fmt: skip
-    # the advisor's figure for the spares the rotation kept (each loss took one of them)
-    rotating = max(0, o.spares - len(journal.losses))
+    # the advisor's figure for the spares the rotation kept (each replacement took one)
+    rotating = max(0, o.spares - len(journal.replacements))
     predicted = soak.advice(rotating).outcome(rotating)
     after_loss = [
         coverage_after_loss(plan, soak.round_s, journal.replacements, truth, visits, loss)

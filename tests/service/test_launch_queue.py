@@ -221,6 +221,34 @@ def test_launches_off_their_pads_whose_paths_cross_fly_one_after_the_other(
     assert len(waits) == 1 and f"waits for drone {first}" in waits[0].message
 
 
+def test_an_own_launch_path_stays_busy_until_a_drone_taken_off_it_is_down(
+    stand: Stand,
+) -> None:
+    """Drone 0 launched off its pad and was taken off its launch in the climb (a pilot, a
+    failsafe): it is in the air somewhere on its path, for as long as it takes. A crossing
+    launch waits until it is on the ground, however long past the path's time."""
+    stand.on_pads()
+    base = stand.planbook.mission.plan.pads[0][:2] + np.array([0.0, -60.0])
+    x, y = float(base[0]), float(base[1])
+    _stand_at(stand, 0, (x, y))
+    _stand_at(stand, 1, (x + 3.0, y))
+    stand.queue.schedule(0, T0, "test")
+    stand.queue.tick()
+    assert [d for _, d in stand.pool.launches()] == [0]
+    stand.heard(0, AgentState.TAKING_OFF)
+    stand.queue.tick()  # its agent has taken the launch on
+    stand.queue.schedule(1, T0, "test")
+    stand.heard(0, AgentState.OVERRIDE)
+    for _ in range(400):  # 100 s: far past the path's time
+        stand.now[0] += 0.25
+        stand.queue.tick()
+    assert [d for _, d in stand.pool.launches()] == [0]
+    stand.heard(0, AgentState.LANDED)
+    stand.now[0] += 1.0
+    stand.queue.tick()
+    assert [d for _, d in stand.pool.launches()] == [0, 1]
+
+
 def test_a_restarted_ocu_keeps_an_own_launch_path_under_way_busy(stand: Stand) -> None:
     """The OCU restarted while drone 0 was flying its launch from off its pad (kept in the
     database). Until its agent is heard, a crossing launch off the pad waits; once it is heard
@@ -242,7 +270,9 @@ def test_a_restarted_ocu_keeps_an_own_launch_path_under_way_busy(stand: Stand) -
         heard = again.clock()
         path = launch_path(again.planbook.mission.plan, 0, np.array([x, y, 0.0]))
         assert not path.from_pad
-        while not again.pool.launches():
+        for _ in range(4 * int(path.seconds + 60)):  # bounded: a regression fails, not hangs
+            if again.pool.launches():
+                break
             again.now[0] += 0.25
             again.queue.tick()
         ((started, _),) = again.pool.launches()
