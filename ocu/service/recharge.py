@@ -31,6 +31,7 @@ times longer).
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import time
@@ -67,6 +68,8 @@ log = logging.getLogger("ocu.recharge")
 
 RECHARGE_RETRY_S = 30.0  #: ask the maintenance site again if the battery has not filled
 CHARGED_PCT = 95  #: battery at or above this: charged, flown again
+COSTS_META = "measured_round_costs"  #: database meta key of _costs' figures
+COSTS_SAVED_AT = 0.005  #: a measured figure that moved this much (of a battery) is saved again
 NEAR_PAD_M = 5.0  #: landed this close to its pad, it flies again from there if that path clears
 STAGGER_EVERY_S = 1.0  #: how often the departures are forecast and staggered (mission s)
 #: ... but at most this share of a core (a large swarm at a high speedup staggers less often;
@@ -98,6 +101,11 @@ class RechargePolicy:
         self._alone_said: dict[tuple[int, int], float] = {}
         self._stagger_at = 0.0
         self._stagger_cost = 0.0  #: CPU seconds a stagger takes (smoothed)
+        #: airframe -> (round cost, need) its agent measured on its last flight (_costs)
+        self._measured_costs: dict[int, tuple[float, float]] = {
+            int(k): (float(v[0]), float(v[1]))
+            for k, v in json.loads(db.get_meta(COSTS_META) or "{}").items()
+        }
         self._free: list[float] = []  #: when each free airframe is charged (last stagger)
         self._plan_changed()
 
@@ -419,7 +427,7 @@ class RechargePolicy:
         """Every drone as the rotation sees it, on the wall clock."""
         q = self.queue
         out: dict[int, Duty] = {}
-        for d, _sysid in self.bindings.items():
+        for d, sysid in self.bindings.items():
             af = q.drones.airframe(d)
             if af is None or d in q.held:
                 continue  # (a drone the operator holds or stopped is not the rotation's)
@@ -434,12 +442,11 @@ class RechargePolicy:
                     nxt += t  # a pass not reported (link down): its phase holds
                 told = d in self.told or a.stop_pending
                 dep: float | None = nxt if told else None
-                if not told and None not in (a.energy_left, a.energy_round, a.energy_need):
-                    assert a.energy_left is not None and a.energy_round is not None
-                    assert a.energy_need is not None
+                costs = self._costs(sysid, af)
+                if not told and a.energy_left is not None and costs is not None:
                     dep = departure_s(
                         now_s=now, next_pass_s=nxt, round_s=t, left=a.energy_left,
-                        round_cost=a.energy_round, need=a.energy_need,
+                        round_cost=costs[0], need=costs[1],
                     )  # fmt: skip
                 out[d] = Duty(d, t, dep, None, nxt, told)
             elif d in self.left_at:
@@ -450,6 +457,27 @@ class RechargePolicy:
                 self.left_at[d] = seen.at
                 out[d] = Duty(d, t, seen.at, None)
         return out
+
+    def _costs(self, sysid: int, af: Airframe) -> tuple[float, float] | None:
+        """What a round costs the airframe and what another round needs (battery fractions).
+        Until its agent has flown a round of this flight it has only a prior, which prices level
+        flight at the climb's rate: a 4-round sortie forecast as 2, and the pattern then took
+        the spare home after one round (the 8-hour soak's airframes landed with 78 % left). So
+        the figures the agent measured on the airframe's last flight stand in for its prior
+        (kept in the database across a restart of the OCU); an airframe never flown has only
+        its prior."""
+        a = af.agent
+        if a.energy_round is None or a.energy_need is None:
+            return None
+        mine = (float(a.energy_round), float(a.energy_need))
+        if not a.rounds:
+            return self._measured_costs.get(sysid, mine)
+        kept = self._measured_costs.get(sysid)
+        if kept is None or max(abs(kept[0] - mine[0]), abs(kept[1] - mine[1])) > COSTS_SAVED_AT:
+            self._measured_costs[sysid] = mine
+            saved = {str(k): list(v) for k, v in self._measured_costs.items()}
+            self.db.set_meta(COSTS_META, json.dumps(saved))
+        return mine
 
     def _access_wall(self, drone: int) -> float:
         """A launch's flight from the pad to i^1 (wall seconds), as launches have flown it."""

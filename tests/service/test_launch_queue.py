@@ -26,6 +26,7 @@ from ocu.config import MissionConfig, load_mission
 from ocu.fleet.airframe import Airframe
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
+from ocu.planning.rotation import departure_s
 from ocu.safety.launch_path import launch_path
 from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
@@ -409,6 +410,42 @@ def test_a_coverage_forecast_alarm_waits_for_a_measured_round(stand: Stand) -> N
     policy.stagger(stand.clock())
     (said,) = alarms()
     assert "away together" in said
+
+
+def test_a_first_pass_forecast_uses_the_airframes_measured_round_not_its_prior(
+    stand: Stand,
+) -> None:
+    """An airframe flown again (a spare swapped in) has only its agent's prior at its first
+    pass, which prices a round dearer: its departure is forecast from the round its agent
+    measured on its last flight (also after a restart of the OCU), not from the prior."""
+    stand.on_pads()
+    stand.db.set_meta("epoch", str(T0))
+    stand.now[0] = T0 + 100.0
+    policy = _policy(stand)
+    af = stand.fleet.airframes[stand.bindings.sysid_of(0)]
+    stand.heard(0, AgentState.FLYING)
+    stand.queue.phases.passes[0] = Pass(stand.clock() - 10.0)
+    a = af.agent
+    a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.60, 0.15, 0.40, 2  # measured
+    measured = policy.duties(stand.clock())[0]
+    a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.93, 0.23, 0.48, 0  # flown again
+    prior_only = departure_s(
+        now_s=stand.clock(), next_pass_s=measured.next_pass_s or 0.0, round_s=measured.round_s,
+        left=0.93, round_cost=0.23, need=0.48,
+    )  # fmt: skip
+    want = departure_s(
+        now_s=stand.clock(), next_pass_s=measured.next_pass_s or 0.0, round_s=measured.round_s,
+        left=0.93, round_cost=0.15, need=0.40,
+    )  # fmt: skip
+    assert want >= prior_only + measured.round_s - 1e-6  # the prior would cost a round or more
+    assert policy.duties(stand.clock())[0].depart_s == pytest.approx(want)
+    again = _policy(stand)  # a restarted OCU still knows the airframe's measured round
+    assert again.duties(stand.clock())[0].depart_s == pytest.approx(want)
+    stand.fleet.airframes[stand.bindings.sysid_of(1)].agent.state = AgentState.FLYING
+    stand.queue.phases.passes[1] = Pass(stand.clock() - 10.0)
+    b = stand.fleet.airframes[stand.bindings.sysid_of(1)].agent
+    b.energy_left, b.energy_round, b.energy_need, b.rounds = 0.93, 0.23, 0.48, 0  # never flown
+    assert again.duties(stand.clock())[1].depart_s == pytest.approx(prior_only)  # its prior
 
 
 def test_scheduled_is_persisted_with_its_due(stand: Stand) -> None:
