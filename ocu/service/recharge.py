@@ -73,7 +73,7 @@ COSTS_SAVED_AT = 0.005  #: a measured figure that moved this much (of a battery)
 NEAR_PAD_M = 5.0  #: landed this close to its pad, it flies again from there if that path clears
 STAGGER_EVERY_S = 1.0  #: how often the departures are forecast and staggered (mission s)
 #: ... but at most this share of a core (a large swarm at a high speedup staggers less often;
-#: bench/rotation.py: 1000 flying drones take ~0.08 s a stagger)
+#: bench/rotation.py: 1000 flying drones take ~0.04 s of CPU a stagger)
 STAGGER_SHARE = 0.1
 TOO_LOW = "battery too low to launch"  #: the agent's refusal of a launch it cannot fly
 
