@@ -117,12 +117,17 @@ class RechargePolicy:
         self._access: tuple[object, dict[int, float]] = (None, {})  #: (mission, drone -> s)
         af = mission.plan.config.airframe
         access = access_seconds(mission.plan)  # one drone per cell: its drones fly alike
-        self._profile_rounds = max(1, min(
-            sortie(shapes(mission.plan, c.first_drone, mission.schedule, access),
-                   battery_wh=af.battery_wh, power_w=af.power_w, climb_power_w=af.climb_power_w,
-                   climb_speed_mps=mission.plan.config.climb_speed_mps).rounds
+        profile = {
+            c.index: sortie(
+                shapes(mission.plan, c.first_drone, mission.schedule, access),
+                battery_wh=af.battery_wh, power_w=af.power_w, climb_power_w=af.climb_power_w,
+                climb_speed_mps=mission.plan.config.climb_speed_mps,
+            )
             for c in mission.plan.cells
-        ))  # fmt: skip
+        }  # fmt: skip
+        self._profile_rounds = max(1, min(x.rounds for x in profile.values()))
+        #: per cell, what a round costs and another needs by the airframe profile (_costs)
+        self._profile_costs = {c: (x.round_cost, x.need) for c, x in profile.items()}
 
     def on_plan(self, event: PlanChanged) -> None:
         self._plan_changed()
@@ -464,14 +469,21 @@ class RechargePolicy:
         flight at the climb's rate: a 4-round sortie forecast as 2, and the pattern then took
         the spare home after one round (the 8-hour soak's airframes landed with 78 % left). So
         the figures the agent measured on the airframe's last flight stand in for its prior
-        (kept in the database across a restart of the OCU); an airframe never flown has only
-        its prior."""
+        (kept in the database across a restart of the OCU); for an airframe never flown, the
+        airframe profile's (``[mission.airframe]``, as the advisor flies it)."""
         a = af.agent
         if a.energy_round is None or a.energy_need is None:
             return None
         mine = (float(a.energy_round), float(a.energy_need))
         if not a.rounds:
-            return self._measured_costs.get(sysid, mine)
+            kept = self._measured_costs.get(sysid)
+            if kept is not None:
+                return kept
+            drone = self.bindings.drone_of(sysid)
+            plan = self.planbook.mission.plan
+            if drone is None or not 0 <= drone < plan.drones:
+                return mine
+            return self._profile_costs.get(plan.cell_of(drone)[0].index, mine)
         kept = self._measured_costs.get(sysid)
         if kept is None or max(abs(kept[0] - mine[0]), abs(kept[1] - mine[1])) > COSTS_SAVED_AT:
             self._measured_costs[sysid] = mine

@@ -26,6 +26,7 @@ from ocu.config import MissionConfig, load_mission
 from ocu.fleet.airframe import Airframe
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
+from ocu.planning.endurance import shapes, sortie
 from ocu.planning.rotation import departure_s
 from ocu.safety.launch_path import launch_path
 from ocu.service.agents import AgentLink
@@ -445,7 +446,19 @@ def test_a_first_pass_forecast_uses_the_airframes_measured_round_not_its_prior(
     stand.queue.phases.passes[1] = Pass(stand.clock() - 10.0)
     b = stand.fleet.airframes[stand.bindings.sysid_of(1)].agent
     b.energy_left, b.energy_round, b.energy_need, b.rounds = 0.93, 0.23, 0.48, 0  # never flown
-    assert again.duties(stand.clock())[1].depart_s == pytest.approx(prior_only)  # its prior
+    profile = sortie(
+        shapes(stand.planbook.mission.plan, 0, stand.planbook.mission.schedule),
+        battery_wh=stand.mission.airframe.battery_wh, power_w=stand.mission.airframe.power_w,
+        climb_power_w=stand.mission.airframe.climb_power_w,
+        climb_speed_mps=stand.mission.climb_speed_mps,
+    )  # fmt: skip
+    by_profile = departure_s(
+        now_s=stand.clock(), next_pass_s=measured.next_pass_s or 0.0, round_s=measured.round_s,
+        left=0.93, round_cost=profile.round_cost, need=profile.need,
+    )  # fmt: skip
+    assert abs(by_profile - prior_only) > 1.0  # (the two differ: the test can tell them apart)
+    # never flown: the airframe profile's round (as the advisor flies it), not the prior
+    assert again.duties(stand.clock())[1].depart_s == pytest.approx(by_profile)
 
 
 def test_scheduled_is_persisted_with_its_due(stand: Stand) -> None:
