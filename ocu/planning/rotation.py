@@ -59,6 +59,9 @@ class Duty:
         return (self.depart_s, math.inf if self.back_s is None else self.back_s)
 
 
+ROUNDS_EPS = 1e-6  #: a count of rounds this close to a whole number is that number
+
+
 def apart_s(round_s: float) -> float:
     """How far apart two neighbours' away windows must lie."""
     return round_s * (0.5 + APART_MARGIN)
@@ -251,7 +254,9 @@ def plan_departures(
         """The latest pass of ``d`` at or before ``below`` clear of the windows ``avoid``."""
         assert d.next_pass_s is not None
         near = [(b, w) for b in ring(d.drone) if (w := avoid.get(b)) is not None and b != d.drone]
-        m = math.floor((below - d.next_pass_s) / d.round_s + 1e-9)
+        # (passes on the wall clock, ~1.8e9 s: a whole number of rounds reads 1.99999999;
+        # 1e-9 took it for 1, and the one-pass-short rule then sent a drone home at once)
+        m = math.floor((below - d.next_pass_s) / d.round_s + ROUNDS_EPS)
         for k in range(m, -1, -1):
             at = d.next_pass_s + k * d.round_s
             if rota is not None and not rota[0].allows(d.drone, rota[1](d.drone, at)):

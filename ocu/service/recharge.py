@@ -45,6 +45,7 @@ from ocu.fleet.airframe import Airframe
 from ocu.fleet.fleet import Fleet
 from ocu.planning.endurance import access_seconds, cell_pattern, shapes, shared_passes, sortie
 from ocu.planning.rotation import (
+    ROUNDS_EPS,
     Alone,
     Duty,
     IndexFn,
@@ -507,7 +508,7 @@ class RechargePolicy:
         charge = self.planbook.mission.plan.config.airframe.charge_s / self.queue.time_scale
         own = at + access + (1.0 - EnergyPolicy().reserve) * charge  # landed, then charged
         ready = min(self._free[0], own) if self._free else own
-        m = max(1, math.ceil((ready + access - at) / duty.round_s - 1e-9))
+        m = max(1, math.ceil((ready + access - at) / duty.round_s - ROUNDS_EPS))
         return m * duty.round_s
 
     def _pool_ready(self, now: float) -> list[float]:

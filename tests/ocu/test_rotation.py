@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from ocu.planning.rotation import (
     Duty,
+    Pattern,
     SharedPasses,
     departure_s,
     neighbours,
@@ -133,3 +134,45 @@ def test_drones_due_home_together_are_staggered_apart(k: int, rounds: int) -> No
     told = retire_now(duties, _ring(k), clashes=judge)  # those due at the next pass, now
     assert told == [d for d in duties if plan[d] == 10 * T]
     assert len(told) < k  # the last to leave keeps its battery's forecast
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    k=st.integers(3, 12), period=st.integers(2, 5), data=st.data(),
+    round_s=st.floats(30.0, 700.0),
+)  # fmt: skip
+def test_departures_planned_on_the_wall_clock_are_those_planned_from_zero(
+    k: int, period: int, data: st.DataObject, round_s: float
+) -> None:
+    """The service plans on the wall clock (~1.8e9 s), the advisor from 0: the same duties,
+    shifted, get the same departures, shifted. (A whole number of rounds read as 1.99999999
+    at 1.8e9 s sent a drone home at once: every first sortie of the 8-hour soak was cut.)"""
+    slot = {d: data.draw(st.integers(0, period - 1)) for d in range(k)}
+    rounds = {d: data.draw(st.integers(0, 6)) for d in range(k)}
+    phase = {d: data.draw(st.floats(0.0, 1.0)) * round_s for d in range(k)}
+
+    def plan(base: float) -> dict[int, float | None]:
+        duties = {
+            d: Duty(d, round_s, base + phase[d] + (1 + rounds[d]) * round_s, None,
+                    base + phase[d] + round_s)
+            for d in range(k)
+        }  # fmt: skip
+
+        def index(d: int, at: float) -> int:
+            return round((at - base - phase[d]) / round_s)
+
+        rota = (Pattern(period, slot), index)
+        return plan_departures(duties, _ring(k), clashes=_judge_at(k, round_s), rota=rota)
+
+    base = 1_798_066_000.0 + data.draw(st.floats(0.0, 1e5))
+    at_zero, on_wall = plan(0.0), plan(base)
+    for d in range(k):
+        a, b = at_zero[d], on_wall[d]
+        assert a is not None and b is not None
+        assert abs((b - base) - a) < 1e-3, (d, a, b - base)
+
+
+def _judge_at(k: int, round_s: float) -> SharedPasses:
+    return SharedPasses(
+        round_s, {(a, (a + 1) % k): [(0.25 * round_s, 0.75 * round_s)] for a in range(k)}
+    )
