@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_rules import LAUNCH
+from firmware_rules import LAUNCH, AgentState
 from ocu.bus import Bus, LaunchFrom, PlanChanged
 from ocu.errors import AgentSilent, OcuError
 from ocu.preflight.check import Preflight
@@ -47,6 +47,8 @@ log = logging.getLogger("ocu.launch")
 AGENT_WAIT_S = 30.0  #: wall seconds a due launch waits for a drone's agent to be heard
 FIX_WAIT_S = 120.0  #: wall seconds a due launch waits for its airframe's 3-D GPS fix
 PREFLIGHT_WAIT_S = 60.0  #: ... for its airframe's preflight verdict (ocu.preflight)
+TAKEN_S = 30.0  #: wall seconds after its launch was accepted, an ENDED state ends it
+ENDED = frozenset({AgentState.ABORTED, AgentState.OVERRIDE})  #: a launch that did not take
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,6 +79,7 @@ class LaunchQueue:
         self.lock = threading.RLock()
         self.pending: dict[int, Scheduled] = {}
         self.launching: set[int] = set()  #: sent to the pool, not yet off the ground
+        self._sent: dict[int, float] = {}  #: drone -> when its launch command was accepted
         self.access = AccessLegs(planbook, drones, time_scale)  #: the time division
         self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
         self._crossing_said: dict[int, str] = {}  #: drone -> the crossing it was told it waits for
@@ -172,6 +175,7 @@ class LaunchQueue:
         with self.lock:
             self.cancel("a new plan was made")
             self.launching.clear()
+            self._sent.clear()
             self._waits.clear()
             self.release(None)
             self.set_stopping(False)
@@ -241,11 +245,25 @@ class LaunchQueue:
                     self.launching.add(s.drone)
                     started.append(s)
             for d in list(self.launching):  # in progress until its agent has taken it on
-                if self.drones.in_flight(d):
+                sent = self._sent.get(d)
+                ended = sent is not None and now - sent > TAKEN_S and self.drones.state(d) in ENDED
+                if self.drones.in_flight(d) or ended:
+                    # (a launch its agent aborted, or that went to a pilot, before it was
+                    # ever heard in flight is over too: else the drone stayed "launching",
+                    # and was never launched again)
                     self.launching.discard(d)
+                    self._sent.pop(d, None)
             self.access.watch({x.drone for x in started} | self.launching, now)
         for s in started:
             self._pool.submit(self._launch, s, self._generation.get(s.drone, 0))
+
+    def sent(self, drone: int, at: float) -> None:
+        """The drone's MISSION_START was sent (accepted) at ``at``: on its launch legs from
+        now, and no longer launching once its agent is heard in flight (or, TAKEN_S after,
+        heard aborted or under a pilot)."""
+        with self.lock:
+            self._sent[drone] = at
+            self.access.launched(drone, at)
 
     def _access_busy(self, drone: int, starting: set[int], now: float) -> bool:
         """Must the drone's launch wait (time division)? A drone whose launch/landing legs
@@ -360,7 +378,7 @@ class LaunchQueue:
                     self.launching.discard(drone)
                     return
             self.agents.command(drone, "launch", LAUNCH)
-            self.access.launched(drone, self.clock())
+            self.sent(drone, self.clock())
             self.db.finish_command(s.row, "accepted", "launched")
         except Exception as exc:  # a thread pool swallows what is not caught here
             if self.closed:

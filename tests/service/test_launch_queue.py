@@ -33,7 +33,7 @@ from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
 from ocu.service.drones import Drones
 from ocu.service.events import EventLog
-from ocu.service.launch_queue import AGENT_WAIT_S, LaunchQueue, Scheduled
+from ocu.service.launch_queue import AGENT_WAIT_S, TAKEN_S, LaunchQueue, Scheduled
 from ocu.service.launch_site import LaunchSite
 from ocu.service.maintenance import Recharger
 from ocu.service.operator import Operator
@@ -282,6 +282,27 @@ def test_a_restarted_ocu_keeps_an_own_launch_path_under_way_busy(stand: Stand) -
     finally:
         again.close()
     stand.db = Database(stand.db_path)  # for the fixture's close
+
+
+def test_a_launch_aborted_before_it_was_heard_in_flight_can_be_launched_again(
+    stand: Stand,
+) -> None:
+    """Drone 0's launch was accepted, and its agent aborted it (arming refused) before the OCU
+    ever heard it in flight. It is not "launching" for ever: a while later it can be
+    scheduled again (it used to be refused as queued, and was never relaunched)."""
+    stand.on_pads()
+    stand.queue.schedule(0, T0, "test")
+    stand.queue.tick()
+    assert [d for _, d in stand.pool.launches()] == [0]
+    stand.queue.sent(0, stand.clock())  # (the pool's _launch: MISSION_START accepted)
+    stand.heard(0, AgentState.ABORTED)
+    stand.now[0] += 5.0
+    stand.queue.tick()
+    assert stand.queue.queued(0)  # just sent: its agent may not be heard yet
+    stand.now[0] += TAKEN_S
+    stand.queue.tick()
+    assert not stand.queue.queued(0)
+    assert stand.queue.schedule(0, stand.clock(), "again") is not None
 
 
 def test_a_due_launch_waits_for_its_agent_then_is_tried(stand: Stand) -> None:
