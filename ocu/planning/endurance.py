@@ -28,6 +28,7 @@ from ocu.planning.cell import Cell
 from ocu.planning.leg import LegKind
 from ocu.planning.plan import Plan
 from ocu.planning.rotation import (
+    ROUNDS_EPS,
     Duty,
     Pattern,
     SharedPasses,
@@ -344,7 +345,7 @@ def fly_rotation(
         for i, f in frames.items():
             if f.slot is not None:
                 continue
-            m = max(1, math.ceil((f.ready_s + out_s[d] - after) / t - 1e-9))
+            m = max(1, math.ceil((f.ready_s + out_s[d] - after) / t - ROUNDS_EPS))
             at = after + m * t
             if best is None or at < best[0]:
                 best = (at, i)

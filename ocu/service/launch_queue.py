@@ -101,13 +101,13 @@ class LaunchQueue:
 
     @property
     def time_scale(self) -> float:
-        """Mission seconds per wall second (the phases keep the same)."""
+        """Mission seconds per wall second (the phases and the time division keep the same)."""
         return self._time_scale
 
     @time_scale.setter
     def time_scale(self, scale: float) -> None:
         self._time_scale = scale
-        self.phases.time_scale = scale
+        self.phases.time_scale = self.access.time_scale = scale
 
     # -- state -------------------------------------------------------------------------------
     def queued(self, drone: int) -> bool:

@@ -355,6 +355,7 @@ def test_relaunch_instant_keeps_the_phase(
     unless that is the first one)."""
     stand = _phase_stand(tmp_path_factory)
     stand.queue.time_scale = scale
+    assert stand.queue.access.time_scale == stand.queue.phases.time_scale == scale
     slots = stand.planbook.mission.schedule.slots
     slot = slots[pick % len(slots)]
     period = float(stand.planbook.mission.schedule.round_s[slot.drone])
@@ -407,6 +408,16 @@ def test_a_landed_charged_drone_relaunches_at_its_phase(stand: Stand) -> None:
     assert 0 not in stand.queue.pending
 
 
+def _on_cycle(
+    stand: Stand, drone: int, left: float, round_cost: float, need: float, rounds: int
+) -> None:
+    """The drone on its cycle, its last i^1 pass 10 s ago, its agent reporting these figures."""
+    stand.heard(drone, AgentState.FLYING)
+    a = stand.fleet.airframes[stand.bindings.sysid_of(drone)].agent
+    a.energy_left, a.energy_round, a.energy_need, a.rounds = left, round_cost, need, rounds
+    stand.queue.phases.passes[drone] = Pass(stand.clock() - 10.0)
+
+
 def test_a_coverage_forecast_alarm_waits_for_a_measured_round(stand: Stand) -> None:
     """Every drone on its cycle, each holding too little for another round: all four leave
     at their next pass, with no spare, so neighbours are away together. While their agents'
@@ -417,10 +428,7 @@ def test_a_coverage_forecast_alarm_waits_for_a_measured_round(stand: Stand) -> N
     stand.now[0] = T0 + 100.0
     policy = _policy(stand)
     for d in stand.bindings.drones():
-        stand.heard(d, AgentState.FLYING)
-        a = stand.fleet.airframes[stand.bindings.sysid_of(d)].agent
-        a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.30, 0.2, 0.35, 0
-        stand.queue.phases.passes[d] = Pass(stand.clock() - 10.0)
+        _on_cycle(stand, d, 0.30, 0.2, 0.35, rounds=0)
 
     def alarms() -> list[str]:
         return [e.message for e in stand.db.events(limit=50) if e.kind == "coverage_forecast"]
@@ -444,13 +452,9 @@ def test_a_first_pass_forecast_uses_the_airframes_measured_round_not_its_prior(
     stand.db.set_meta("epoch", str(T0))
     stand.now[0] = T0 + 100.0
     policy = _policy(stand)
-    af = stand.fleet.airframes[stand.bindings.sysid_of(0)]
-    stand.heard(0, AgentState.FLYING)
-    stand.queue.phases.passes[0] = Pass(stand.clock() - 10.0)
-    a = af.agent
-    a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.60, 0.15, 0.40, 2  # measured
+    _on_cycle(stand, 0, 0.60, 0.15, 0.40, rounds=2)  # measured
     measured = policy.duties(stand.clock())[0]
-    a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.93, 0.23, 0.48, 0  # flown again
+    _on_cycle(stand, 0, 0.93, 0.23, 0.48, rounds=0)  # flown again: its prior
     prior_only = departure_s(
         now_s=stand.clock(), next_pass_s=measured.next_pass_s or 0.0, round_s=measured.round_s,
         left=0.93, round_cost=0.23, need=0.48,
@@ -463,10 +467,7 @@ def test_a_first_pass_forecast_uses_the_airframes_measured_round_not_its_prior(
     assert policy.duties(stand.clock())[0].depart_s == pytest.approx(want)
     again = _policy(stand)  # a restarted OCU still knows the airframe's measured round
     assert again.duties(stand.clock())[0].depart_s == pytest.approx(want)
-    stand.fleet.airframes[stand.bindings.sysid_of(1)].agent.state = AgentState.FLYING
-    stand.queue.phases.passes[1] = Pass(stand.clock() - 10.0)
-    b = stand.fleet.airframes[stand.bindings.sysid_of(1)].agent
-    b.energy_left, b.energy_round, b.energy_need, b.rounds = 0.93, 0.23, 0.48, 0  # never flown
+    _on_cycle(stand, 1, 0.93, 0.23, 0.48, rounds=0)  # never flown: its prior
     profile = sortie(
         shapes(stand.planbook.mission.plan, 0, stand.planbook.mission.schedule),
         battery_wh=stand.mission.airframe.battery_wh, power_w=stand.mission.airframe.power_w,
