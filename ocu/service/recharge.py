@@ -79,6 +79,13 @@ STAGGER_SHARE = 0.1
 TOO_LOW = "battery too low to launch"  #: the agent's refusal of a launch it cannot fly
 
 
+def _rounds_from(left: float | None, round_cost: float, need: float) -> float:
+    """How many more rounds ``left`` (a fraction of the battery) flies at these costs."""
+    if round_cost <= 0.0:
+        return math.inf
+    return ((1.0 if left is None else left) - need) / round_cost
+
+
 class RechargePolicy:
     def __init__(
         self, *, queue: LaunchQueue, bindings: Bindings, planbook: PlanBook, db: Database,
@@ -471,7 +478,10 @@ class RechargePolicy:
         the spare home after one round (the 8-hour soak's airframes landed with 78 % left). So
         the figures the agent measured on the airframe's last flight stand in for its prior
         (kept in the database across a restart of the OCU); for an airframe never flown, the
-        airframe profile's (``[mission.airframe]``, as the advisor flies it)."""
+        airframe profile's (``[mission.airframe]``, as the advisor flies it) — unless even the
+        prior forecasts more rounds: its fractions are of the profile's battery, and an
+        airframe whose pessimistic prior outlasts them carries a bigger one (a 400 Wh airframe
+        on an 80 Wh profile was told home after its first round, with 95 % left)."""
         a = af.agent
         if a.energy_round is None or a.energy_need is None:
             return None
@@ -484,7 +494,8 @@ class RechargePolicy:
             plan = self.planbook.mission.plan
             if drone is None or not 0 <= drone < plan.drones:
                 return mine
-            return self._profile_costs.get(plan.cell_of(drone)[0].index, mine)
+            profile = self._profile_costs.get(plan.cell_of(drone)[0].index, mine)
+            return max(profile, mine, key=lambda c: _rounds_from(a.energy_left, *c))
         kept = self._measured_costs.get(sysid)
         if kept is None or max(abs(kept[0] - mine[0]), abs(kept[1] - mine[1])) > COSTS_SAVED_AT:
             self._measured_costs[sysid] = mine

@@ -218,7 +218,7 @@ def test_launches_off_their_pads_whose_paths_cross_fly_one_after_the_other(
     p = paths[first]
     assert p is not None
     assert started[second] - started[first] >= access[first] + p.seconds, started
-    assert started[2] == pytest.approx(T0), "a launch from its pad waits for no own path"
+    assert started[2] == pytest.approx(T0, abs=1e-3), "a launch from its pad waits for no own path"
     waits = [e for e in stand.db.events(limit=50) if e.kind == "launch_waits"]
     assert len(waits) == 1 and f"waits for drone {first}" in waits[0].message
 
@@ -401,7 +401,7 @@ def test_a_landed_charged_drone_relaunches_at_its_phase(stand: Stand) -> None:
     due = {d: s.due for d, s in stand.queue.pending.items()}
     assert sorted(due) == stand.bindings.drones()
     for d, t in due.items():
-        assert t == pytest.approx(policy.next_phase(d, stand.clock()))
+        assert t == pytest.approx(policy.next_phase(d, stand.clock()), abs=1e-3)
     stand.queue.hold([0])  # a drone the operator holds is not relaunched
     stand.queue.cancel("test")
     policy.tick()
@@ -464,9 +464,9 @@ def test_a_first_pass_forecast_uses_the_airframes_measured_round_not_its_prior(
         left=0.93, round_cost=0.15, need=0.40,
     )  # fmt: skip
     assert want >= prior_only + measured.round_s - 1e-6  # the prior would cost a round or more
-    assert policy.duties(stand.clock())[0].depart_s == pytest.approx(want)
+    assert policy.duties(stand.clock())[0].depart_s == pytest.approx(want, abs=1e-3)
     again = _policy(stand)  # a restarted OCU still knows the airframe's measured round
-    assert again.duties(stand.clock())[0].depart_s == pytest.approx(want)
+    assert again.duties(stand.clock())[0].depart_s == pytest.approx(want, abs=1e-3)
     _on_cycle(stand, 1, 0.93, 0.23, 0.48, rounds=0)  # never flown: its prior
     profile = sortie(
         shapes(stand.planbook.mission.plan, 0, stand.planbook.mission.schedule),
@@ -480,7 +480,21 @@ def test_a_first_pass_forecast_uses_the_airframes_measured_round_not_its_prior(
     )  # fmt: skip
     assert abs(by_profile - prior_only) > 1.0  # (the two differ: the test can tell them apart)
     # never flown: the airframe profile's round (as the advisor flies it), not the prior
-    assert again.duties(stand.clock())[1].depart_s == pytest.approx(by_profile)
+    assert again.duties(stand.clock())[1].depart_s == pytest.approx(by_profile, abs=1e-3)
+    # ... unless even its prior outlasts the profile: a bigger battery than the profile's (its
+    # fractions are of the profile's battery), forecast from its own prior
+    big = (profile.round_cost / 5.0 * 2.0, profile.need / 5.0 * 2.0)  # 5x the battery, prior 2x
+    _on_cycle(stand, 2, 0.99, big[0], big[1], rounds=0)
+    by_prior = departure_s(
+        now_s=stand.clock(), next_pass_s=measured.next_pass_s or 0.0, round_s=measured.round_s,
+        left=0.99, round_cost=big[0], need=big[1],
+    )  # fmt: skip
+    by_profile_big = departure_s(
+        now_s=stand.clock(), next_pass_s=measured.next_pass_s or 0.0, round_s=measured.round_s,
+        left=0.99, round_cost=profile.round_cost, need=profile.need,
+    )  # fmt: skip
+    assert by_prior > by_profile_big + measured.round_s  # (the two differ by rounds)
+    assert again.duties(stand.clock())[2].depart_s == pytest.approx(by_prior, abs=1e-3)
 
 
 def test_scheduled_is_persisted_with_its_due(stand: Stand) -> None:
@@ -488,7 +502,7 @@ def test_scheduled_is_persisted_with_its_due(stand: Stand) -> None:
     s = stand.queue.schedule(1, T0 + 5.0, "test")
     assert isinstance(s, Scheduled) and stand.queue.schedule(1, T0 + 6.0, "again") is None
     (row,) = [c for c in stand.db.commands(kind="launch_scheduled") if c.status == "pending"]
-    assert row.drone == 1 and float(row.detail) == pytest.approx(T0 + 5.0)
+    assert row.drone == 1 and float(row.detail) == pytest.approx(T0 + 5.0, abs=1e-3)
 
 
 def test_a_new_plan_forgets_every_launch_hold_stop_and_the_epoch(stand: Stand) -> None:
