@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from ocu.bus import AirframeLost, AutopilotSaid, Bus, PositionHeard
 from ocu.fleet.agent_link import AgentDecoder
 from ocu.fleet.airframe import COPTER_MODES, Airframe
+from ocu.fleet.clock import MissionClock
 
 AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
 AGENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -50,6 +51,8 @@ class Fleet:
             agent_handler if agent_handler is not None else AgentDecoder(self._bus)
         )
         self.airframes: dict[int, Airframe] = {}
+        #: mission time as the vehicles fly it (their time_boot_ms), for timing phases
+        self.mission_clock = MissionClock()
         self._expected: dict[int, float] = {}  #: sysid -> since when, for airframes not yet heard
         self.lock = threading.Lock()
         self.messages = 0
@@ -95,6 +98,8 @@ class Fleet:
                 return  # an impossible fix (beyond +-90 / +-180 degrees): keep the last good one
             fn(af, msg, now)
             if fn is _position:
+                if msg.time_boot_ms > 0:
+                    self.mission_clock.heard(sysid, msg.time_boot_ms / 1000.0, now)
                 self._bus.publish(PositionHeard(af, now))
 
     def _said(self, af: Airframe, msg: Message, now: float) -> None:

@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -56,6 +56,8 @@ class Scheduled:
     drone: int
     due: float  #: wall-clock time of the launch
     row: int  #: its command row in the database
+    #: its mission time (the mission clock's): the wall time follows the vehicles' rate
+    mission: float | None = None
 
 
 class LaunchQueue:
@@ -86,7 +88,10 @@ class LaunchQueue:
         self._generation: dict[int, int] = {}  #: bumped by a cancel: ends launches in flight
         self.closed = False
         #: each drone's phase as flown (relaunches keep it); told of every launch
-        self.phases = Phases(planbook=planbook, bindings=bindings, db=db, time_scale=time_scale)
+        self.phases = Phases(
+            planbook=planbook, bindings=bindings, db=db, time_scale=time_scale,
+            clock=drones.fleet.mission_clock,
+        )  # fmt: skip
         #: told of every failed launch (drone, reason): the recharge rotation hears refusals
         self.on_failed: Callable[[int, str], None] | None = None
         self.stopping = db.get_meta("stopping") == "1"  #: STOP-all in force
@@ -193,7 +198,7 @@ class LaunchQueue:
                 "launch_scheduled", drone=drone, sysid=self.bindings.sysid_of(drone),
                 status="pending", detail=f"{due:.3f}",
             )  # fmt: skip
-            sch = Scheduled(drone, due, row.id)
+            sch = Scheduled(drone, due, row.id, self.phases.clock.at(due))
             self.pending[drone] = sch
         log.info("drone %d launch scheduled (%s)", drone, why)
         return sch
@@ -231,6 +236,7 @@ class LaunchQueue:
         now = self.clock()
         held = self.launch_hold() is not None  # scheduled launches wait in the queue
         with self.lock:
+            self._retime(now)
             due = [s for s in self.pending.values() if s.due <= now]
             if self.stopping or held:
                 due = []
@@ -256,6 +262,18 @@ class LaunchQueue:
             self.access.watch({x.drone for x in started} | self.launching, now)
         for s in started:
             self._pool.submit(self._launch, s, self._generation.get(s.drone, 0))
+
+    def _retime(self, now: float) -> None:
+        """Each launch timed on the mission clock is due when that clock gets there: a stand-in
+        slowed by a busy machine (or sped up again) moves its wall time."""
+        clock = self.phases.clock
+        if not clock.measured:
+            return
+        for d, s in self.pending.items():
+            if s.mission is not None:
+                due = clock.wall_of(s.mission, now)
+                if abs(due - s.due) > 1e-3:
+                    self.pending[d] = replace(s, due=due)
 
     def sent(self, drone: int, at: float) -> None:
         """The drone's MISSION_START was sent (accepted) at ``at``: on its launch legs from

@@ -450,9 +450,8 @@ class RechargePolicy:
             on_cycle = seen is not None and not q.phases.arriving(d)  # (not on its way out)
             if a.state is AgentState.FLYING and on_cycle and seen is not None and not af.lost:
                 self.left_at.pop(d, None)
-                nxt = seen.at + t
-                while nxt < now:
-                    nxt += t  # a pass not reported (link down): its phase holds
+                nxt = q.phases.next_pass(d, now)  # (passes not reported keep its phase)
+                assert nxt is not None
                 told = d in self.told or a.stop_pending
                 dep: float | None = nxt if told else None
                 costs = self._costs(sysid, af)
@@ -508,7 +507,7 @@ class RechargePolicy:
         mission = self.planbook.mission
         if self._access[0] is not mission:
             self._access = (mission, {x.drone: x.access_s for x in mission.schedule.slots})
-        return self._access[1][drone] / self.queue.time_scale + self.queue.phases.delay()
+        return self.queue.phases.fly_wall(self._access[1][drone])
 
     def _away(self, duty: Duty, at: float) -> float:
         """How long a departure at ``at`` leaves the ID away: until the first airframe can
@@ -516,7 +515,7 @@ class RechargePolicy:
         its charger has filled it), or its own once landed and charged — at least a round (as
         the advisor flies it: ocu.planning.endurance)."""
         access = self._access_wall(duty.drone)
-        charge = self.planbook.mission.plan.config.airframe.charge_s / self.queue.time_scale
+        charge = self.queue.phases.clock.wall_s(self.planbook.mission.plan.config.airframe.charge_s)
         own = at + access + (1.0 - EnergyPolicy().reserve) * charge  # landed, then charged
         ready = min(self._free[0], own) if self._free else own
         m = max(1, math.ceil((ready + access - at) / duty.round_s - ROUNDS_EPS))
@@ -525,7 +524,7 @@ class RechargePolicy:
     def _pool_ready(self, now: float) -> list[float]:
         """When each airframe no drone flies holds a charged battery (wall clock), soonest
         first: charged ones now, those on a charger once it has filled them."""
-        charge = self.planbook.mission.plan.config.airframe.charge_s / self.queue.time_scale
+        charge = self.queue.phases.clock.wall_s(self.planbook.mission.plan.config.airframe.charge_s)
         out = []
         for _sysid, af in self._spares(charged=False):
             pct = af.battery_pct or 0

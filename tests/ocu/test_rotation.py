@@ -149,7 +149,10 @@ def test_departures_planned_on_the_wall_clock_are_those_planned_from_zero(
     at 1.8e9 s sent a drone home at once: every first sortie of the 8-hour soak was cut.)"""
     slot = {d: data.draw(st.integers(0, period - 1)) for d in range(k)}
     rounds = {d: data.draw(st.integers(0, 6)) for d in range(k)}
-    phase = {d: data.draw(st.floats(0.0, 1.0)) * round_s for d in range(k)}
+    # phases on a grid of elevenths (+0.37): no two drones' passes, shifted by the judge's
+    # quarter rounds or the windows' 0.6 of a round, tie exactly (a tie either way is right,
+    # and at 1.8e9 s a phase of 1e-14 rounds is lost: hypothesis found one)
+    phase = {d: (data.draw(st.integers(0, 10)) + 0.37) / 11.0 * round_s for d in range(k)}
 
     def plan(base: float) -> dict[int, float | None]:
         duties = {

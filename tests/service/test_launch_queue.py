@@ -9,6 +9,7 @@ an agent that is not heard yet, and resumed (shifted by the downtime) after a re
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future
 from dataclasses import dataclass, field
@@ -519,3 +520,66 @@ def test_a_new_plan_forgets_every_launch_hold_stop_and_the_epoch(stand: Stand) -
     stand.queue.schedule(0, T0 + 10.0, "test")
     stand.queue.on_plan(PlanChanged(stand.planbook.mission, "edit"))  # an edit keeps them
     assert list(stand.queue.pending) == [0]
+
+
+def test_a_swap_is_timed_on_the_vehicles_clock_when_the_stand_in_runs_slow(
+    stand: Stand,
+) -> None:
+    """A stand-in set to x20 that a busy machine slows to x14: every i^1 pass of drone 0 comes
+    1.1 model rounds of the vehicles' own clock apart (braking at vertices), 1.57 model rounds
+    of wall time at x20. The spare's launch is timed on the vehicles' clock (their
+    GLOBAL_POSITION_INT time_boot_ms): it reaches i^1 a round after the ID last passed there,
+    never earlier — on the wall clock it came half a round early. Then the stand-in speeds up
+    to x20 before the launch is due, and the queue moves the launch with it."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from ocu.bus import WaypointReached
+    from ocu.planning.waypoint_table import waypoint_table
+
+    stand.on_pads()
+    stand.queue.time_scale = 20.0
+    stand.db.set_meta("epoch", str(T0))
+    plan = stand.planbook.mission.plan
+    nominal = float(stand.planbook.mission.schedule.round_s[0])
+    round_m = 1.1 * nominal
+    home = waypoint_table(plan).low_seq(0)
+    sysids = [stand.bindings.sysid_of(d) for d in stand.bindings.drones()]
+    mavs = {s: mavlink.MAVLink(None, srcSystem=s, srcComponent=1) for s in sysids}
+    mission = [0.0]
+
+    def fly(wall_s: float, rate: float) -> None:
+        steps = math.ceil(wall_s / 0.25 - 1e-9)
+        for _ in range(steps):
+            dt = wall_s / steps
+            stand.now[0] += dt
+            mission[0] += dt * rate
+            for s, mav in mavs.items():
+                msg = mavlink.MAVLink_global_position_int_message(
+                    int((mission[0] + 50.0 * s) * 1000), 0, 0, 0, 0, 0, 0, 0, 0
+                )
+                stand.fleet.handle(mav.decode(bytearray(msg.pack(mav))))
+
+    af = stand.fleet.airframes[stand.bindings.sysid_of(0)]
+    fly(10.0, 14.0)
+    passes = []
+    for _ in range(3):  # three passes of drone 0, a flown round apart on its own clock
+        stand.queue.phases.on_reached(WaypointReached(af, home, stand.clock()))
+        passes.append(mission[0])
+        fly(round_m / 14.0, 14.0)
+    assert stand.queue.phases.round_m(0) == pytest.approx(round_m, rel=1e-3)  # taken, not 1.57x
+    access = 40.0  #: the spare's flight to i^1 (mission s)
+    now = stand.clock()
+    due = stand.queue.phases.next_launch(0, now, access_s=access)
+    arrives = mission[0] + (due - now) * 14.0 + access  # launched at due, the stand-in at x14
+    assert arrives == pytest.approx(passes[-1] + 2 * round_m, abs=0.5)  # (its next phase)
+    assert arrives >= passes[-1] + round_m  # never earlier than a round after its last pass
+    # scheduled, then the stand-in speeds up to x20: the launch is due sooner on the wall clock
+    stand.queue.schedule(0, due, "swap")
+    left = due - now
+    fly(0.5 * left, 20.0)
+    stand.queue.tick()
+    moved = stand.queue.due(0)
+    assert moved is not None and moved < due - 0.1 * left
+    # at x20 from here, it still reaches i^1 at the phase (within what the rate's lag costs)
+    arrives = mission[0] + (moved - stand.clock()) * 20.0 + access
+    assert arrives == pytest.approx(passes[-1] + 2 * round_m, abs=0.1 * round_m)

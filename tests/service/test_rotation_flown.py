@@ -100,7 +100,13 @@ class SimClock:
                 self._sim.append(float(reply["result"]["sim_time"]))
 
     def at(self, wall: float) -> float:
+        assert self._wall and self._wall[0] <= wall <= self._wall[-1], "not sampled then"
         return float(np.interp(wall, self._wall, self._sim))
+
+    def covers(self, wall: float) -> bool:
+        """Sampled past ``wall`` (a busy machine delays the replies: np.interp would hold the
+        last sample flat, and two passes seconds apart would read as one)."""
+        return bool(self._wall) and self._wall[-1] > wall
 
     def stop(self) -> None:
         self._stop.set()
@@ -139,16 +145,18 @@ def test_a_spare_takes_a_tired_drones_id_at_its_phase_and_a_weak_airframe_is_ref
     plan = build_plan(load_mission(work / "mission.toml"))
     home_seq = waypoint_table(plan).low_seq(drone)
     arrived = wait_for(f"spare {spare} at i^1", lambda: _arrivals(work, spare, home_seq), 90)
+    wait_for("the simulated clock sampled past it", lambda: clock.covers(arrived[0]), 30)
     # every pass of the drone's ID at its i^1, whichever airframe flew it, on simulated time;
     # a round as flown: the shortest time between two passes of one airframe at its i^1 in the
     # cell (the model's, and a little more)
     table = waypoint_table(plan)
     homes = [table.low_seq(g) for g in range(plan.drones)]
     sysids = range(1, len(BATTERIES) + 1)
-    ids = sorted(clock.at(t) for a in sysids for t in _arrivals(work, a, home_seq))
+    upto = arrived[0]  # (sampled on the simulated clock until then)
+    ids = sorted(clock.at(t) for a in sysids for t in _arrivals(work, a, home_seq) if t <= upto)
     flown = [
         clock.at(b) - clock.at(a) for seq in homes for x in sysids
-        for a, b in itertools.pairwise(_arrivals(work, x, seq))
+        for a, b in itertools.pairwise(_arrivals(work, x, seq)) if b <= upto
     ]  # fmt: skip
     assert flown, ids
     round_s = min(flown)
@@ -159,9 +167,10 @@ def test_a_spare_takes_a_tired_drones_id_at_its_phase_and_a_weak_airframe_is_ref
     assert passes
     rounds = (came - passes[-1]) / round_s
     # a round after the ID last passed (the tired airframe is on its pad by then), at the next
-    # phase, not a round later: on a busy machine the OCU's wall-clock timing of a stand-in
-    # slowed unevenly leaves it up to ~0.4 of a round off (measured here, 2 cores and a soak)
-    assert 0.9 <= rounds < 1.5, rounds
+    # phase, not a round later. Timed on the vehicles' own clock (ocu.fleet.clock), this held
+    # at 1.00-1.04 rounds idle and under two CPU hogs; on the wall clock a stand-in slowed
+    # unevenly put the spare there 0.47-0.56 of a round after the ID's last pass
+    assert 0.97 <= rounds < 1.3, rounds
 
     # over the rest of the flight the weak airframe is never asked to launch again
     def turned_over() -> bool:

@@ -1,0 +1,117 @@
+"""The mission clock: mission time as the vehicles' own clocks (time_boot_ms) run it, however
+the wall clock relates to it — a stand-in at x20 slowed to x14 by a busy machine, then fast
+again — and through the fleet from real GLOBAL_POSITION_INT bytes."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ocu.fleet.clock import KNOT_S, SAMPLE_S, MissionClock
+from ocu.fleet.fleet import Fleet
+
+#: (wall seconds, rate) stretches: a speedup that wanders, as a loaded stand-in's does
+stretches = st.lists(st.tuples(st.floats(5.0, 60.0), st.floats(0.5, 40.0)), min_size=1, max_size=6)
+
+
+def _fly(clock: MissionClock, plan: list[tuple[float, float]], vehicles: int = 3) -> list[
+    tuple[float, float]
+]:  # fmt: skip
+    """Feed ``vehicles`` clocks (booted at different mission times) running ``plan``, sampled
+    every 0.25 wall s; returns (wall, true mission time) at each sample."""
+    wall, mission, out = 1000.0, 0.0, []
+    for span, rate in plan:
+        steps = int(span / 0.25)
+        for _ in range(steps):
+            wall += 0.25
+            mission += 0.25 * rate
+            for v in range(vehicles):
+                clock.heard(v + 1, mission + 100.0 * v, wall)
+            out.append((wall, mission))
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(stretches)
+def test_mission_time_follows_the_vehicles_rate_whatever_the_wall_clock_does(
+    plan: list[tuple[float, float]],
+) -> None:
+    clock = MissionClock(scale=20.0)  # configured x20; the vehicles fly as the plan says
+    truth = _fly(clock, plan)
+    span, rate = plan[-1]
+    assert clock.measured
+    # the rate now is the last stretch's, once its samples have replaced the last one's
+    if span >= 3 * SAMPLE_S:
+        assert math.isclose(clock.rate, rate, rel_tol=1e-6)
+    # a mission-time span measured on the clock is the vehicles' span: anchored on their
+    # readings, it does not drift with each change of rate (errors would add up over hours)
+    ms = [clock.at(w) for w, _ in truth]
+    assert all(b >= a for a, b in itertools.pairwise(ms))  # never runs backwards
+    w0, (w1, m1) = truth[0][0], truth[-1]
+    first = next(i for i, (w, _) in enumerate(truth) if w - w0 >= 2 * SAMPLE_S)
+    for i in range(first, len(truth), 7):
+        w, m = truth[i]
+        # off by at most what the rate's lag costs between two anchors
+        off = (clock.at(w) - clock.at(truth[first][0])) - (m - truth[first][1])
+        assert abs(off) <= 2 * SAMPLE_S * max(r for _, r in plan) + 1e-6, (i, off)
+    assert abs((clock.at(w1) - clock.at(truth[first][0])) - (m1 - truth[first][1])) <= (
+        KNOT_S * max(r for _, r in plan) * 2 + 1e-6
+    )  # (at the end: anchored on the last readings)
+    # a mission instant ahead is reached at the wall instant the rate now says
+    now = truth[-1][0]
+    ahead = clock.wall_of(clock.at(now) + 30.0 * clock.rate, now)
+    assert math.isclose(ahead, now + 30.0, rel_tol=0, abs_tol=1e-6)
+    assert math.isclose(clock.at(ahead), clock.at(now) + 30.0 * clock.rate, abs_tol=1e-6)
+
+
+def test_a_steady_slow_stand_in_is_measured_at_its_own_rate() -> None:
+    clock = MissionClock(scale=20.0)
+    assert clock.rate == 20.0 and not clock.measured  # nothing heard: the configured speedup
+    truth = _fly(clock, [(60.0, 14.0)])
+    assert math.isclose(clock.rate, 14.0, rel_tol=1e-9)
+    (w0, m0), (w1, m1) = truth[100], truth[-1]
+    assert math.isclose(clock.at(w1) - clock.at(w0), m1 - m0, rel_tol=1e-9)
+    assert math.isclose(clock.wall_s(140.0), 10.0, rel_tol=1e-9)
+
+
+def test_a_rebooted_vehicle_or_a_clock_jump_is_no_rate() -> None:
+    clock = MissionClock(scale=5.0)
+    clock.heard(1, 500.0, 10.0)
+    clock.heard(1, 3.0, 12.0)  # rebooted: its clock starts again
+    clock.heard(1, 1e9, 14.0)  # a jump: 5e8 mission s a wall second
+    assert not clock.measured and clock.rate == 5.0
+    clock.heard(1, 1e9 + 10.0, 16.0)
+    assert clock.measured and math.isclose(clock.rate, 5.0)
+
+
+def _position(sysid: int, boot_ms: int) -> mavlink.MAVLink_message:
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    msg = mavlink.MAVLink_global_position_int_message(
+        boot_ms, 400_000_000, -740_000_000, 10_000, 10_000, 0, 0, 0, 0
+    )
+    return mav.decode(bytearray(msg.pack(mav)))
+
+
+def _heartbeat(sysid: int) -> mavlink.MAVLink_message:
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    msg = mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 4, 3
+    )
+    return mav.decode(bytearray(msg.pack(mav)))
+
+
+def test_the_fleet_times_its_clock_on_each_vehicles_time_boot_ms() -> None:
+    now = [1000.0]
+    fleet = Fleet(lost_after_s=1e9, clock=lambda: now[0])
+    fleet.handle(_heartbeat(1))
+    boot = 0.0
+    for _ in range(40):  # 20 wall s at x14
+        now[0] += 0.5
+        boot += 7.0
+        fleet.handle(_position(1, int(boot * 1000)))
+    assert fleet.mission_clock.measured
+    assert math.isclose(fleet.mission_clock.rate, 14.0, rel_tol=1e-3)
