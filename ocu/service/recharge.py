@@ -516,10 +516,30 @@ class RechargePolicy:
         the advisor flies it: ocu.planning.endurance)."""
         access = self._access_wall(duty.drone)
         charge = self.queue.phases.clock.wall_s(self.planbook.mission.plan.config.airframe.charge_s)
-        own = at + access + (1.0 - EnergyPolicy().reserve) * charge  # landed, then charged
+        own = at + access + self._to_charge(duty, at) * charge  # landed, then charged
         ready = min(self._free[0], own) if self._free else own
         m = max(1, math.ceil((ready + access - at) / duty.round_s - ROUNDS_EPS))
         return m * duty.round_s
+
+    def _to_charge(self, duty: Duty, at: float) -> float:
+        """The share of its battery the drone's airframe charges after leaving at ``at``: what
+        it will have used by then and on its way back, by its agent's figures (a sortie cut
+        short to keep the pattern lands with most of its battery, and is charged again within
+        the round: the advisor flies it so). Unknown figures: all of it above the reserve."""
+        full = 1.0 - EnergyPolicy().reserve
+        af = self.queue.drones.airframe(duty.drone)
+        if af is None or duty.next_pass_s is None:
+            return full
+        a = af.agent
+        costs = self._costs(af.sysid, af)
+        if a.energy_left is None or costs is None:
+            return full
+        now = self.queue.clock()
+        share = min(max((duty.next_pass_s - now) / duty.round_s, 0.0), 1.0)
+        rounds = max(0.0, (at - duty.next_pass_s) / duty.round_s)
+        have = a.energy_left - costs[0] * (share + rounds)
+        back = 0.0 if a.energy_back is None else a.energy_back / 2.0  # (the figure is 2x)
+        return min(max(CHARGED_PCT / 100.0 - (have - back), 0.0), full)
 
     def _pool_ready(self, now: float) -> list[float]:
         """When each airframe no drone flies holds a charged battery (wall clock), soonest

@@ -583,3 +583,42 @@ def test_a_swap_is_timed_on_the_vehicles_clock_when_the_stand_in_runs_slow(
     # at x20 from here, it still reaches i^1 at the phase (within what the rate's lag costs)
     arrives = mission[0] + (moved - stand.clock()) * 20.0 + access
     assert arrives == pytest.approx(passes[-1] + 2 * round_m, abs=0.1 * round_m)
+
+
+def test_a_sortie_cut_short_is_forecast_back_within_its_charge_not_a_full_one(
+    tmp_path: Path,
+) -> None:
+    """With no spare, an ID whose drone leaves its cycle is back when its own airframe has
+    charged what it used. A sortie cut short to keep the pattern lands with most of its
+    battery: forecast as a full charge (the old rule), its window ran three rounds and more,
+    neighbours were told home early to keep clear of it, and the pattern's phase-in ran dry."""
+    base = load_mission(EXAMPLE)
+    mission = base.model_copy(
+        update={"airframe": base.airframe.model_copy(update={"charge_s": 1800.0})}
+    )
+    stand = Stand(tmp_path / "q.sqlite", mission)
+    try:
+        stand.on_pads()
+        stand.db.set_meta("epoch", str(T0))
+        stand.now[0] = T0 + 100.0
+        policy = _policy(stand)
+        _on_cycle(stand, 0, 0.90, 0.05, 0.40, rounds=1)  # cut short: most of its battery left
+        _on_cycle(stand, 1, 0.42, 0.05, 0.40, rounds=1)  # at its last pass: the reserve left
+        for d in (0, 1):
+            stand.fleet.airframes[stand.bindings.sysid_of(d)].agent.energy_back = 0.06
+        duties = policy.duties(stand.clock())
+        policy._free = []  # no spare: only its own airframe can fly the ID again
+        cut, spent = duties[0], duties[1]
+        assert cut.next_pass_s is not None and spent.next_pass_s is not None
+        share = (cut.next_pass_s - stand.clock()) / cut.round_s
+        landed_with = 0.90 - 0.05 * share - 0.03  # its next pass, then the way back (0.06/2)
+        assert policy._to_charge(cut, cut.next_pass_s) == pytest.approx(0.95 - landed_with)
+        access = policy._access_wall(0)
+        rounds = math.ceil((2 * access + (0.95 - landed_with) * 1800.0) / cut.round_s)
+        away = policy._away(cut, cut.next_pass_s)
+        assert away == pytest.approx(max(1, rounds) * cut.round_s)
+        assert policy._away(spent, spent.next_pass_s) > away + cut.round_s  # a full charge
+        old = math.ceil((2 * access + 0.8 * 1800.0) / cut.round_s) * cut.round_s
+        assert away < old - cut.round_s  # (the old rule's figure: the test tells them apart)
+    finally:
+        stand.close()
