@@ -33,14 +33,16 @@ KNOT_S = 0.5  #: the clock is re-anchored on the vehicles' readings this often (
 STALE_S = 10.0  #: a vehicle not heard for this long no longer counts
 KNOTS_KEPT = 400_000  #: anchors remembered (two a second: two days)
 MAX_RATE = 10_000.0  #: a sample faster than this (a clock jump) is not a rate
+REBOOT_S = 5.0  #: a clock this far behind its last reading has restarted (less: a late message)
 
 
-@dataclass
+@dataclass(slots=True)
 class _Vehicle:
     boot: float  #: its clock's last reading (s since its boot)
     wall: float  #: when that reading arrived
     offset: float  #: mission time minus its clock
-    ref: tuple[float, float]  #: (boot, wall) where its current rate sample began
+    ref_boot: float  #: where its current rate sample began: its clock,
+    ref_wall: float  #: ... and the wall clock
     rate: float | None = None  #: its latest rate sample
 
 
@@ -54,6 +56,7 @@ class MissionClock:
         self._mission: list[float] = [0.0]
         self._rate = scale
         self._measured = False
+        self._next_anchor = -1e300  #: wall of the next re-anchoring
 
     @property
     def scale(self) -> float:
@@ -76,24 +79,32 @@ class MissionClock:
         return self._measured
 
     def heard(self, sysid: int, boot_s: float, wall: float) -> None:
-        """A vehicle's clock read ``boot_s`` seconds since its boot at ``wall``."""
-        with self._lock:
-            v = self._vehicles.get(sysid)
-            if v is None or boot_s < v.boot or wall < v.wall:  # new, or rebooted
-                offset = self._at(wall) - boot_s
-                self._vehicles[sysid] = _Vehicle(boot_s, wall, offset, (boot_s, wall))
-                return
+        """A vehicle's clock read ``boot_s`` seconds since its boot at ``wall`` (called for
+        every position message: the common case returns at once, without the lock)."""
+        v = self._vehicles.get(sysid)
+        if v is not None and boot_s >= v.boot - REBOOT_S and wall >= v.wall:
+            if boot_s < v.boot:
+                return  # a late message (reordered or duplicated on its link): older news
             v.boot, v.wall = boot_s, wall
-            span = wall - v.ref[1]
+            if wall - v.ref_wall < SAMPLE_S and wall < self._next_anchor:
+                return
+        with self._lock:
+            if v is None or v.boot != boot_s or v.wall != wall:  # new, or its clock restarted
+                self._vehicles[sysid] = _Vehicle(
+                    boot_s, wall, self._at(wall) - boot_s, boot_s, wall
+                )
+                return
+            span = wall - v.ref_wall
             if span >= SAMPLE_S:
-                rate = (boot_s - v.ref[0]) / span
-                v.ref = (boot_s, wall)
+                rate = (boot_s - v.ref_boot) / span
+                v.ref_boot, v.ref_wall = boot_s, wall
                 if 0.0 < rate < MAX_RATE:
                     v.rate = rate
                 else:  # stood still (paused, a replay) or jumped: no rate; read anew
                     v.rate = None
                     v.offset = self._at(wall) - boot_s
-            if wall - self._walls[-1] >= KNOT_S:
+            if wall >= self._next_anchor:
+                self._next_anchor = wall + KNOT_S
                 self._anchor(wall)
 
     def _anchor(self, wall: float) -> None:

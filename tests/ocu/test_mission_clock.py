@@ -7,6 +7,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -76,6 +77,21 @@ def test_a_steady_slow_stand_in_is_measured_at_its_own_rate() -> None:
     (w0, m0), (w1, m1) = truth[100], truth[-1]
     assert math.isclose(clock.at(w1) - clock.at(w0), m1 - m0, rel_tol=1e-9)
     assert math.isclose(clock.wall_s(140.0), 10.0, rel_tol=1e-9)
+
+
+def test_a_late_message_is_older_news_not_a_reboot() -> None:
+    """A lossy link reorders and duplicates: a position a little older than the last one
+    heard is ignored (taken for a reboot it reset the vehicle's offset and its rate)."""
+    clock = MissionClock(scale=20.0)
+    truth = _fly(clock, [(20.0, 14.0)], vehicles=1)
+    here = clock.at(truth[-1][0])
+    clock.heard(1, truth[-1][1] - 2.0, truth[-1][0] + 0.1)  # a reading 2 s old, arriving now
+    assert clock.rate == pytest.approx(14.0) and clock.at(truth[-1][0]) == pytest.approx(here)
+    wall, mission = truth[-1][0], truth[-1][1]
+    for _ in range(12):  # and it goes on reading the vehicle's clock as before
+        wall, mission = wall + 0.25, mission + 3.5
+        clock.heard(1, mission, wall)
+    assert clock.at(wall) - here == pytest.approx(mission - truth[-1][1], abs=1e-6)
 
 
 def test_a_rebooted_vehicle_or_a_clock_jump_is_no_rate() -> None:
