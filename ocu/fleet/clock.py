@@ -7,18 +7,24 @@ runs as fast as its CPU allows: on a busy machine it fell from x20 to x14 and ba
 wall-clock figures of a round went stale within the round, and a swap spare reached i^1 half a
 round early — two airframes of one ID, which the certificate does not separate.
 
-So mission time is read from every vehicle's ``time_boot_ms`` (GLOBAL_POSITION_INT):
+So mission time is read from every vehicle's ``time_boot_ms`` (GLOBAL_POSITION_INT). A message
+is only ever *late*: the radio, the OCU's own queue (a busy OCU reads its sockets seconds
+behind) delay it, and nothing makes it early. So of each vehicle's readings in a window of
+:data:`WINDOW_S`, the one that is furthest ahead (its clock minus the rate times its arrival)
+is the least late, and it stands for the vehicle:
 
+- the **rate** (mission seconds per wall second) is the median over the vehicles of the slope
+  between their least-late readings :data:`RATE_WINDOWS` windows apart;
 - each vehicle's clock, plus an offset fixed when it is first heard (vehicles boot at
-  different times), is a reading of mission time; the clock is re-anchored on those readings
-  (their median, each carried on from when it arrived) every :data:`KNOT_S`, so errors do not
-  add up over hours;
-- the **rate** (mission seconds per wall second) is the median of each vehicle's latest
-  sample: how far its clock advanced over at least :data:`SAMPLE_S` wall seconds;
+  different times), carried on from its newest reading at that rate, is a reading of mission
+  time (in a burst read late, the newest message is the least late); the clock is
+  re-anchored on their median every :data:`KNOT_S`, so errors do not add up over hours;
 - a past wall instant maps to the mission time it had then (the anchors are kept); an instant
   ahead is reached at the rate now (:meth:`MissionClock.wall_of`, asked again as it moves).
 
-Until any vehicle is heard, the configured speedup stands in for the rate.
+Until any vehicle is heard, the configured speedup stands in for the rate. (A rate taken from
+each vehicle's last two readings instead followed the OCU's reading stalls: x2.2 for a stand-in
+at x6, and a drone of the 8-hour soak was told its next pass was 2.6 rounds away.)
 """
 
 from __future__ import annotations
@@ -26,24 +32,32 @@ from __future__ import annotations
 import bisect
 import statistics
 import threading
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
-SAMPLE_S = 2.0  #: a vehicle's rate sample spans at least this many wall seconds
+WINDOW_S = 4.0  #: a vehicle's least-late reading is kept per window of this many wall seconds
+RATE_WINDOWS = 3  #: the rate's slope spans this many windows
 KNOT_S = 0.5  #: the clock is re-anchored on the vehicles' readings this often (wall s)
-STALE_S = 10.0  #: a vehicle not heard for this long no longer counts
+STALE_S = 15.0  #: a vehicle not heard for this long no longer counts
 KNOTS_KEPT = 400_000  #: anchors remembered (two a second: two days)
-MAX_RATE = 10_000.0  #: a sample faster than this (a clock jump) is not a rate
-REBOOT_S = 5.0  #: a clock this far behind its last reading has restarted (less: a late message)
+MAX_RATE = 10_000.0  #: a slope steeper than this (a clock jump) is not a rate
+#: a clock this many wall seconds (at the rate) behind its last reading has restarted (less
+#: is a late message: a reordering link, or an OCU reading its sockets behind), and one that
+#: far ahead of where it can be jumped: either way its offset is taken anew
+LATE_S = 30.0
 
 
 @dataclass(slots=True)
 class _Vehicle:
+    offset: float  #: mission time minus its clock
     boot: float  #: its clock's last reading (s since its boot)
     wall: float  #: when that reading arrived
-    offset: float  #: mission time minus its clock
-    ref_boot: float  #: where its current rate sample began: its clock,
-    ref_wall: float  #: ... and the wall clock
-    rate: float | None = None  #: its latest rate sample
+    start: float  #: wall start of its current window
+    best: tuple[float, float]  #: the current window's least-late reading (boot, wall)
+    lead: float  #: ... and how far ahead it is (boot - rate x wall)
+    #: the least-late readings of the windows closed (newest last)
+    closed: deque[tuple[float, float]] = field(default_factory=lambda: deque(maxlen=8))
+    rate: float | None = None  #: its latest slope
 
 
 class MissionClock:
@@ -80,32 +94,48 @@ class MissionClock:
 
     def heard(self, sysid: int, boot_s: float, wall: float) -> None:
         """A vehicle's clock read ``boot_s`` seconds since its boot at ``wall`` (called for
-        every position message: the common case returns at once, without the lock)."""
+        every position message: the common case takes no lock)."""
         v = self._vehicles.get(sysid)
-        if v is not None and boot_s >= v.boot - REBOOT_S and wall >= v.wall:
+        slack = LATE_S * self._rate
+        if (
+            v is not None and wall >= v.wall
+            and v.boot - slack <= boot_s <= v.boot + (wall - v.wall) * self._rate * 2.0 + slack
+        ):  # fmt: skip
             if boot_s < v.boot:
                 return  # a late message (reordered or duplicated on its link): older news
             v.boot, v.wall = boot_s, wall
-            if wall - v.ref_wall < SAMPLE_S and wall < self._next_anchor:
+            lead = boot_s - self._rate * wall
+            if lead > v.lead:
+                v.best, v.lead = (boot_s, wall), lead
+            if wall - v.start < WINDOW_S and wall < self._next_anchor:
                 return
         with self._lock:
             if v is None or v.boot != boot_s or v.wall != wall:  # new, or its clock restarted
                 self._vehicles[sysid] = _Vehicle(
-                    boot_s, wall, self._at(wall) - boot_s, boot_s, wall
-                )
+                    self._at(wall) - boot_s, boot_s, wall, wall, (boot_s, wall),
+                    boot_s - self._rate * wall,
+                )  # fmt: skip
                 return
-            span = wall - v.ref_wall
-            if span >= SAMPLE_S:
-                rate = (boot_s - v.ref_boot) / span
-                v.ref_boot, v.ref_wall = boot_s, wall
-                if 0.0 < rate < MAX_RATE:
-                    v.rate = rate
-                else:  # stood still (paused, a replay) or jumped: no rate; read anew
-                    v.rate = None
-                    v.offset = self._at(wall) - boot_s
+            if wall - v.start >= WINDOW_S:
+                self._close(v, wall)
             if wall >= self._next_anchor:
                 self._next_anchor = wall + KNOT_S
                 self._anchor(wall)
+
+    def _close(self, v: _Vehicle, wall: float) -> None:
+        """The vehicle's window ends: its least-late reading is kept, its slope taken."""
+        v.closed.append(v.best)
+        if len(v.closed) > RATE_WINDOWS:
+            (b0, w0), (b1, w1) = v.closed[-1 - RATE_WINDOWS], v.closed[-1]
+            rate = (b1 - b0) / (w1 - w0) if w1 > w0 else 0.0
+            v.rate = rate if 0.0 < rate < MAX_RATE else None
+        v.start = wall
+        v.best, v.lead = (v.boot, v.wall), v.boot - self._rate * v.wall
+
+    def _reading(self, v: _Vehicle, wall: float) -> float:
+        """The vehicle's mission time at ``wall``, carried on from its newest reading (carried
+        on from an older, less late one, a rate just fallen ran it ahead for minutes)."""
+        return v.boot + v.offset + self._rate * (wall - v.wall)
 
     def _anchor(self, wall: float) -> None:
         live = [v for v in self._vehicles.values() if wall - v.wall <= STALE_S]
@@ -114,7 +144,7 @@ class MissionClock:
             return
         self._rate = statistics.median(rates)
         self._measured = True
-        here = statistics.median(v.boot + v.offset + self._rate * (wall - v.wall) for v in live)
+        here = statistics.median(self._reading(v, wall) for v in live)
         here = max(here, self._mission[-1])  # (never backwards)
         self._walls.append(wall)
         self._mission.append(here)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_rules import AgentState
+from ocu.fleet.clock import MissionClock
 from ocu.planning.geodesy import FloatArray
 from ocu.safety.launch_path import LaunchPath, between_paths_m, path_segments
 from ocu.service.drones import Drones
@@ -42,8 +43,13 @@ class _OffPad:
 
 
 class AccessLegs:
-    def __init__(self, planbook: PlanBook, drones: Drones, time_scale: float) -> None:
-        self.planbook, self.drones, self.time_scale = planbook, drones, time_scale
+    def __init__(
+        self, planbook: PlanBook, drones: Drones, time_scale: float,
+        clock: MissionClock | None = None,
+    ) -> None:  # fmt: skip
+        self.planbook, self.drones = planbook, drones
+        #: mission time as the vehicles fly it: a leg of a stand-in slowed down takes longer
+        self.clock = clock if clock is not None else MissionClock(time_scale)
         self._launched_at: dict[int, float] = {}
         self._table: tuple[object, dict[int, set[int]]] = (None, {})
         self._off_pad: dict[int, _OffPad] = {}  #: drone -> the own path its launch flies
@@ -72,13 +78,13 @@ class AccessLegs:
             return op
         state = self.drones.state(drone)
         if state is None:  # not heard since a restart of the OCU: it may be on its way
-            return op if now - op.since < op.path.seconds / self.time_scale + UNHEARD_S else None
+            return op if now - op.since < self.clock.wall_s(op.path.seconds) + UNHEARD_S else None
         if state.on_ground:
             del self._off_pad[drone]  # down (or the launch failed): its path is free
             return None
         if state is AgentState.FLYING:
             op.up_at = now if op.up_at is None else op.up_at
-            if now - op.up_at >= op.path.seconds / self.time_scale + MARGIN_S:
+            if now - op.up_at >= self.clock.wall_s(op.path.seconds) + MARGIN_S:
                 del self._off_pad[drone]  # at i^1, on its cycle: its path is free
                 return None
         return op
@@ -124,6 +130,6 @@ class AccessLegs:
             o in starting
             or self.drones.state(o) in ON_ACCESS
             or now - self._launched_at.get(o, -1e18)
-            < access.get(o, 0.0) / self.time_scale + MARGIN_S
+            < self.clock.wall_s(access.get(o, 0.0)) + MARGIN_S
             for o in others
         )

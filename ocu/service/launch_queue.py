@@ -82,7 +82,8 @@ class LaunchQueue:
         self.pending: dict[int, Scheduled] = {}
         self.launching: set[int] = set()  #: sent to the pool, not yet off the ground
         self._sent: dict[int, float] = {}  #: drone -> when its launch command was accepted
-        self.access = AccessLegs(planbook, drones, time_scale)  #: the time division
+        #: the time division
+        self.access = AccessLegs(planbook, drones, time_scale, drones.fleet.mission_clock)
         self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
         self._crossing_said: dict[int, str] = {}  #: drone -> the crossing it was told it waits for
         self._generation: dict[int, int] = {}  #: bumped by a cancel: ends launches in flight
@@ -112,13 +113,18 @@ class LaunchQueue:
     @time_scale.setter
     def time_scale(self, scale: float) -> None:
         self._time_scale = scale
-        self.phases.time_scale = self.access.time_scale = scale
+        self.phases.time_scale = scale  # (the time division shares the phases' clock)
 
     # -- state -------------------------------------------------------------------------------
     def queued(self, drone: int) -> bool:
         """Scheduled or being launched right now."""
         with self.lock:
             return drone in self.pending or drone in self.launching
+
+    def mission_s(self, wall_s: float) -> float:
+        """A span of wall seconds in mission seconds, at the vehicles' rate now (what the
+        operator is told: a stand-in slowed down flies fewer mission seconds a wall second)."""
+        return wall_s * self.phases.clock.rate
 
     def next_phase(self, drone: int, now: float, *, access_s: float | None = None) -> float:
         """The next launch instant that puts the drone on its cycle at its phase

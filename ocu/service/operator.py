@@ -55,17 +55,18 @@ class Operator:
             raise Conflict(f"{held}: nothing is launched")
         q = self.queue
         now = q.clock()
+        wall = q.phases.clock.wall_s  # the schedule's mission seconds, at the vehicles' rate
         with q.lock:
             if drones is None:
                 q.set_stopping(False)  # only launch-all ends a STOP-all
                 if not any(q.drones.in_flight(d) for d in self.bindings.drones()):
                     q.db.set_meta("epoch", str(now))  # the phase every relaunch keeps
-                todo = [(s.drone, now + s.launch_s / q.time_scale) for s in mission.schedule.slots]
+                todo = [(s.drone, now + wall(s.launch_s)) for s in mission.schedule.slots]
             elif on_schedule:
                 chosen = set(drones)
                 slots = [s for s in mission.schedule.slots if s.drone in chosen]
                 first = min((s.launch_s for s in slots), default=0.0)
-                todo = [(s.drone, now + (s.launch_s - first) / q.time_scale) for s in slots]
+                todo = [(s.drone, now + wall(s.launch_s - first)) for s in slots]
             else:
                 todo = [(d, now) for d in drones]
             q.release(drones)
@@ -144,12 +145,12 @@ class Operator:
         # at the lost drone's phase (the stagger holds), unless nothing flies yet
         flying = self.queue.db.get_meta("epoch") is not None
         due = self.queue.next_phase(drone, now, access_s=path.seconds) if flying else now
-        when = f"launching in {(due - now) * self.queue.time_scale:.0f} s, at its phase"
+        when = f"launching in {self.queue.mission_s(due - now):.0f} s, at its phase"
         self.events.emit(
             "warning", "replace",
             f"drone {drone}: airframe {sysid} replaces airframe {old}, {when}; "
             f"{path.describe()}", drone=drone, sysid=sysid,
             data={"launch_path_min_m": None if path.from_pad else round(path.min_m, 3),
-                  "due_in_s": round((due - now) * self.queue.time_scale, 1)},
+                  "due_in_s": round(self.queue.mission_s(due - now), 1)},
         )  # fmt: skip
         self.queue.schedule(drone, due, "replacement")

@@ -215,7 +215,7 @@ class RechargePolicy:
             self.asked.pop(d, None)
             due = self.next_phase(d, now)
             if q.schedule(d, due, "relaunch after recharge") is not None:
-                text = f"drone {d} relaunches in {(due - now) * q.time_scale:.0f} s, at its phase"
+                text = f"drone {d} relaunches in {q.mission_s(due - now):.0f} s, at its phase"
                 self.events.emit("info", "relaunch", text, drone=d, sysid=sysid)
 
     def _swap(self, drone: int, tired: int, now: float) -> bool:
@@ -296,9 +296,9 @@ class RechargePolicy:
         self.events.emit(
             "info", "swap",
             f"drone {drone}: charged airframe {sysid} takes its ID, launching in "
-            f"{(due - now) * self.queue.time_scale:.0f} s to reach its first waypoint at its "
+            f"{self.queue.mission_s(due - now):.0f} s to reach its first waypoint at its "
             f"phase; airframe {tired} goes to a charger ({how})", drone=drone, sysid=sysid,
-            data={"tired": tired, "due_in_s": round((due - now) * self.queue.time_scale, 1)},
+            data={"tired": tired, "due_in_s": round(self.queue.mission_s(due - now), 1)},
         )  # fmt: skip
 
     def _carry(self, tired: int, spare: int, lat: float, lon: float) -> None:
@@ -644,7 +644,7 @@ class RechargePolicy:
         return max(1, min(rounds))
 
     def _in(self, at: float, now: float) -> str:
-        ahead = (at - now) * self.queue.time_scale
+        ahead = self.queue.mission_s(at - now)
         return " now" if ahead <= 0.0 else f" in {ahead:.0f} s"
 
     def _retire(self, drone: int, duty: Duty, now: float) -> None:
@@ -674,7 +674,7 @@ class RechargePolicy:
 
     def json(self, now: float) -> dict[str, Any]:
         """Per drone: its planned departure and return; per airframe refused, why."""
-        scale = self.queue.time_scale
+        scale = self.queue.phases.clock.rate  # (mission seconds, as the vehicles fly)
         drones = []
         for d, duty in sorted(self.forecast.items()):
             drones.append({

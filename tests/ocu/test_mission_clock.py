@@ -6,33 +6,39 @@ from __future__ import annotations
 
 import itertools
 import math
+import random
+from collections.abc import Callable
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ocu.fleet.clock import KNOT_S, SAMPLE_S, MissionClock
+from ocu.fleet.clock import RATE_WINDOWS, WINDOW_S, MissionClock
 from ocu.fleet.fleet import Fleet
 
 #: (wall seconds, rate) stretches: a speedup that wanders, as a loaded stand-in's does
 stretches = st.lists(st.tuples(st.floats(5.0, 60.0), st.floats(0.5, 40.0)), min_size=1, max_size=6)
+SETTLED_S = (RATE_WINDOWS + 2) * WINDOW_S  #: into a stretch, its rate alone is measured
 
 
-def _fly(clock: MissionClock, plan: list[tuple[float, float]], vehicles: int = 3) -> list[
-    tuple[float, float]
-]:  # fmt: skip
-    """Feed ``vehicles`` clocks (booted at different mission times) running ``plan``, sampled
-    every 0.25 wall s; returns (wall, true mission time) at each sample."""
+def _fly(
+    clock: MissionClock, plan: list[tuple[float, float]], vehicles: int = 3,
+    late: Callable[[float], float] = lambda wall: wall,
+) -> list[tuple[float, float]]:  # fmt: skip
+    """Feed ``vehicles`` clocks (booted at different mission times) running ``plan``, sent
+    every 0.25 wall s and heard at ``late(sent)``; returns (wall, true mission time) sent."""
     wall, mission, out = 1000.0, 0.0, []
+    heard: list[tuple[float, int, float]] = []
     for span, rate in plan:
         steps = int(span / 0.25)
         for _ in range(steps):
             wall += 0.25
             mission += 0.25 * rate
-            for v in range(vehicles):
-                clock.heard(v + 1, mission + 100.0 * v, wall)
+            heard += [(late(wall), v + 1, mission + 100.0 * v) for v in range(vehicles)]
             out.append((wall, mission))
+    for at, sysid, boot in sorted(heard):
+        clock.heard(sysid, boot, at)
     return out
 
 
@@ -44,29 +50,52 @@ def test_mission_time_follows_the_vehicles_rate_whatever_the_wall_clock_does(
     clock = MissionClock(scale=20.0)  # configured x20; the vehicles fly as the plan says
     truth = _fly(clock, plan)
     span, rate = plan[-1]
-    assert clock.measured
-    # the rate now is the last stretch's, once its samples have replaced the last one's
-    if span >= 3 * SAMPLE_S:
+    if truth[-1][0] - truth[0][0] >= SETTLED_S:
+        assert clock.measured, plan
+    # the rate now is the last stretch's, once its readings alone make the slope
+    if span >= SETTLED_S:
         assert math.isclose(clock.rate, rate, rel_tol=1e-6)
     # a mission-time span measured on the clock is the vehicles' span: anchored on their
     # readings, it does not drift with each change of rate (errors would add up over hours)
     ms = [clock.at(w) for w, _ in truth]
     assert all(b >= a for a, b in itertools.pairwise(ms))  # never runs backwards
-    w0, (w1, m1) = truth[0][0], truth[-1]
-    first = next(i for i, (w, _) in enumerate(truth) if w - w0 >= 2 * SAMPLE_S)
+    w0 = truth[0][0]
+    first = next((i for i, (w, _) in enumerate(truth) if w - w0 >= SETTLED_S), None)
+    if first is None:
+        return
+    change = max([abs(b[1] - a[1]) for a, b in itertools.pairwise(plan)] + [abs(plan[0][1] - 20.0)])
     for i in range(first, len(truth), 7):
         w, m = truth[i]
-        # off by at most what the rate's lag costs between two anchors
+        # off by at most what a stale rate costs over two windows
         off = (clock.at(w) - clock.at(truth[first][0])) - (m - truth[first][1])
-        assert abs(off) <= 2 * SAMPLE_S * max(r for _, r in plan) + 1e-6, (i, off)
-    assert abs((clock.at(w1) - clock.at(truth[first][0])) - (m1 - truth[first][1])) <= (
-        KNOT_S * max(r for _, r in plan) * 2 + 1e-6
-    )  # (at the end: anchored on the last readings)
+        assert abs(off) <= 4 * WINDOW_S * change + 1e-6, (i, off)
+    if span >= SETTLED_S + 10.0:  # settled: it runs exactly as the vehicles' clocks do
+        (wa, ma), (wb, mb) = truth[-41], truth[-1]
+        assert clock.at(wb) - clock.at(wa) == pytest.approx(mb - ma, abs=0.5 * rate)
     # a mission instant ahead is reached at the wall instant the rate now says
     now = truth[-1][0]
     ahead = clock.wall_of(clock.at(now) + 30.0 * clock.rate, now)
     assert math.isclose(ahead, now + 30.0, rel_tol=0, abs_tol=1e-6)
     assert math.isclose(clock.at(ahead), clock.at(now) + 30.0 * clock.rate, abs_tol=1e-6)
+
+
+def test_an_ocu_that_reads_its_sockets_late_does_not_slow_the_clock() -> None:
+    """Messages are only ever late: here the OCU stalls 1.5 s in every 5 (the messages sent
+    meanwhile are all read at its end) and every one is 0-60 ms late besides. Taken from each
+    vehicle's last readings the rate swung with the stalls (x2.2 for a stand-in at x6 in the
+    8-hour soak); from the least-late readings it is the vehicles' own."""
+    rng = random.Random(7)
+
+    def late(sent: float) -> float:
+        phase = sent % 5.0
+        stalled = sent - phase + 1.5 if phase < 1.5 else sent
+        return stalled + rng.uniform(0.0, 0.06)
+
+    clock = MissionClock(scale=10.0)
+    truth = _fly(clock, [(120.0, 6.0)], vehicles=20, late=late)
+    assert clock.rate == pytest.approx(6.0, rel=0.01)
+    (w0, m0), (w1, m1) = truth[len(truth) // 3], truth[-1]
+    assert clock.at(w1) - clock.at(w0) == pytest.approx(m1 - m0, abs=0.5)
 
 
 def test_a_steady_slow_stand_in_is_measured_at_its_own_rate() -> None:
@@ -94,14 +123,28 @@ def test_a_late_message_is_older_news_not_a_reboot() -> None:
     assert clock.at(wall) - here == pytest.approx(mission - truth[-1][1], abs=1e-6)
 
 
-def test_a_rebooted_vehicle_or_a_clock_jump_is_no_rate() -> None:
+def test_a_rebooted_vehicle_or_a_clock_jump_does_not_move_mission_time() -> None:
     clock = MissionClock(scale=5.0)
-    clock.heard(1, 500.0, 10.0)
-    clock.heard(1, 3.0, 12.0)  # rebooted: its clock starts again
-    clock.heard(1, 1e9, 14.0)  # a jump: 5e8 mission s a wall second
-    assert not clock.measured and clock.rate == 5.0
-    clock.heard(1, 1e9 + 10.0, 16.0)
-    assert clock.measured and math.isclose(clock.rate, 5.0)
+    wall, boot = 1000.0, 500.0
+
+    def fly(seconds: float) -> None:
+        nonlocal wall, boot
+        for _ in range(int(seconds / 0.25)):
+            wall, boot = wall + 0.25, boot + 1.25
+            clock.heard(1, boot, wall)
+
+    fly(30.0)
+    assert clock.measured and clock.rate == pytest.approx(5.0)
+    before = clock.at(wall)
+    boot = 3.0  # rebooted: its clock starts again
+    fly(30.0)
+    assert clock.at(wall) - before == pytest.approx(150.0, abs=2.0)
+    assert clock.rate == pytest.approx(5.0)
+    before = clock.at(wall)
+    boot += 1e9  # its clock jumped: 5e8 mission s a wall second
+    fly(30.0)
+    assert clock.at(wall) - before == pytest.approx(150.0, abs=2.0)
+    assert clock.rate == pytest.approx(5.0)
 
 
 def _position(sysid: int, boot_ms: int) -> mavlink.MAVLink_message:

@@ -356,7 +356,7 @@ def test_relaunch_instant_keeps_the_phase(
     unless that is the first one)."""
     stand = _phase_stand(tmp_path_factory)
     stand.queue.time_scale = scale
-    assert stand.queue.access.time_scale == stand.queue.phases.time_scale == scale
+    assert stand.queue.access.clock.rate == stand.queue.phases.time_scale == scale
     slots = stand.planbook.mission.schedule.slots
     slot = slots[pick % len(slots)]
     period = float(stand.planbook.mission.schedule.round_s[slot.drone])
