@@ -139,11 +139,15 @@ class MissionClock:
 
     def _anchor(self, wall: float) -> None:
         live = [v for v in self._vehicles.values() if wall - v.wall <= STALE_S]
-        rates = [v.rate for v in live if v.rate is not None]
-        if not rates:
+        if not live:
             return
-        self._rate = statistics.median(rates)
-        self._measured = True
+        rates = [v.rate for v in live if v.rate is not None]
+        if rates:
+            self._rate = statistics.median(rates)
+            self._measured = True
+        # (anchored on the readings from the first: until a rate is measured the configured
+        # speedup only carries them on between two; run on it instead, mission time jumped
+        # back at the first measurement, and a round across that read 136 s for 207)
         here = statistics.median(self._reading(v, wall) for v in live)
         here = max(here, self._mission[-1])  # (never backwards)
         self._walls.append(wall)

@@ -103,8 +103,11 @@ def test_a_steady_slow_stand_in_is_measured_at_its_own_rate() -> None:
     assert clock.rate == 20.0 and not clock.measured  # nothing heard: the configured speedup
     truth = _fly(clock, [(60.0, 14.0)])
     assert math.isclose(clock.rate, 14.0, rel_tol=1e-9)
-    (w0, m0), (w1, m1) = truth[100], truth[-1]
-    assert math.isclose(clock.at(w1) - clock.at(w0), m1 - m0, rel_tol=1e-9)
+    # from its first second on, before any rate was measured (run on the configured x20 until
+    # then, mission time jumped back at the first measurement: a round across it read 136 s
+    # for 207, and a swap spare came 0.3 of a round early)
+    (w0, m0), (w1, m1) = truth[4], truth[-1]
+    assert clock.at(w1) - clock.at(w0) == pytest.approx(m1 - m0, abs=0.25 * 20.0)
     assert math.isclose(clock.wall_s(140.0), 10.0, rel_tol=1e-9)
 
 
