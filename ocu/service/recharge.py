@@ -76,6 +76,7 @@ STAGGER_EVERY_S = 1.0  #: how often the departures are forecast and staggered (m
 #: ... but at most this share of a core (a large swarm at a high speedup staggers less often;
 #: bench/rotation.py: 1000 flying drones take ~0.04 s of CPU a stagger)
 STAGGER_SHARE = 0.1
+PERIOD_HOLD_ROUNDS = 3  #: a new shortest sortie is taken for the patterns once it stood this long
 TOO_LOW = "battery too low to launch"  #: the agent's refusal of a launch it cannot fly
 
 
@@ -115,6 +116,9 @@ class RechargePolicy:
             for k, v in json.loads(db.get_meta(COSTS_META) or "{}").items()
         }
         self._free: list[float] = []  #: when each free airframe is charged (last stagger)
+        #: the patterns' sortie length in force (rounds, since) and one waiting to be taken
+        self._period: tuple[int, float] | None = None
+        self._period_next: tuple[int, float] | None = None
         self._plan_changed()
 
     # -- plan and passes ---------------------------------------------------------------------
@@ -140,6 +144,7 @@ class RechargePolicy:
     def on_plan(self, event: PlanChanged) -> None:
         self._plan_changed()
         self.unfit.clear()  # a new plan or an edit: another round, asked again
+        self._period = self._period_next = None  # (its rounds are another plan's)
         if event.cause == "new":
             self.asked.clear()
             self._off_pad_said.clear()
@@ -557,7 +562,7 @@ class RechargePolicy:
         self._free = self._pool_ready(now)
         by_cell: dict[int, dict[int, Duty]] = {}
         alone: list[Alone] = []
-        longest = self._shortest_sortie()
+        longest = self._shortest_sortie(now)
         for d, x in duties.items():
             by_cell.setdefault(plan.cell_of(d)[0].index, {})[d] = x
         for cell in plan.cells:
@@ -623,15 +628,37 @@ class RechargePolicy:
         got = self._patterns[key]
         return None if got is None else (got, self.queue.phases.index_at)
 
-    def _shortest_sortie(self) -> int:
+    def _shortest_sortie(self, now: float) -> int:
+        """Rounds the weakest airframe flies from a full battery (:meth:`_weakest`), held: a
+        new figure is taken once it has stood for PERIOD_HOLD_ROUNDS rounds. Each change of it
+        changes every cell's pattern, and with it every drone's slot: the 8-hour soak's dipped
+        to 1 for moments (period 2 for 4), and spares that had just taken over were told home
+        after one round with 78 % left."""
+        got = self._weakest()
+        if self._period is None or got == self._period[0]:
+            self._period = (got, now)
+            self._period_next = None
+            return got
+        if self._period_next is None or self._period_next[0] != got:
+            self._period_next = (got, now)
+        hold = PERIOD_HOLD_ROUNDS * (
+            self._round_wall(0) if self.planbook.mission.plan.drones else 0.0
+        )
+        if now - self._period_next[1] >= hold:
+            self._period, self._period_next = (got, now), None
+        return self._period[0]
+
+    def _weakest(self) -> int:
         """Rounds the weakest airframe (not refused) flies from a full battery, from the round
-        its agent measured (the profile's forecast until one has)."""
+        its agent measured in flight (the profile's forecast until one has)."""
         rounds = []
         for sysid, af in list(self.fleet.airframes.items()) if self.fleet is not None else []:
             a = af.agent
             if sysid in self.unfit or a.energy_round is None or a.energy_need is None:
                 continue
             if not a.rounds:  # before its first round its agent has only a prior (pessimistic)
+                continue
+            if a.state is not AgentState.FLYING:  # (landed, launching: last flight's figures)
                 continue
             if a.energy_round <= 0.0 or not math.isfinite(a.energy_round):
                 continue

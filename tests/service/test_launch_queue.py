@@ -622,3 +622,41 @@ def test_a_sortie_cut_short_is_forecast_back_within_its_charge_not_a_full_one(
         assert away < old - cut.round_s  # (the old rule's figure: the test tells them apart)
     finally:
         stand.close()
+
+
+def test_the_patterns_sortie_length_holds_through_a_dip(stand: Stand) -> None:
+    """Every cell's pattern follows the shortest sortie the airframes fly; each change of it
+    moves every drone's slot. A figure that dips for a moment (a gusty round, a landed
+    airframe's last figures) changed it, and spares that had just taken over were told home
+    after one round. A new figure is taken once it has stood for PERIOD_HOLD_ROUNDS rounds."""
+    from ocu.service.recharge import PERIOD_HOLD_ROUNDS
+
+    stand.on_pads()
+    stand.db.set_meta("epoch", str(T0))
+    stand.now[0] = T0 + 100.0
+    policy = RechargePolicy(
+        queue=stand.queue, bindings=stand.bindings, planbook=stand.planbook, db=stand.db,
+        events=stand.events, site=stand.site, recharger=Recharger(), pool=stand.pool,
+        persistent=True, fleet=stand.fleet,
+    )  # fmt: skip
+    for d in stand.bindings.drones():  # sorties of 3 rounds: (1 - 0.5) / 0.2 -> 2 more
+        _on_cycle(stand, d, 0.9, 0.2, 0.5, rounds=1)
+    assert policy._shortest_sortie(stand.clock()) == 3
+    weak = stand.fleet.airframes[stand.bindings.sysid_of(2)].agent
+    round_wall = policy._round_wall(0)
+    weak.energy_round = 0.6  # a dip: it would fly 1 round
+    for step in range(PERIOD_HOLD_ROUNDS * 2):
+        stand.now[0] += round_wall / 2
+        assert policy._shortest_sortie(stand.clock()) == 3, step  # not for a moment
+        if step == 2:
+            weak.energy_round = 0.2  # back: the dip is forgotten
+        if step == 3:
+            weak.energy_round = 0.6
+    # ... and a figure that stands is taken
+    for _ in range(PERIOD_HOLD_ROUNDS * 2 + 1):
+        stand.now[0] += round_wall / 2
+        got = policy._shortest_sortie(stand.clock())
+    assert got == 1
+    # a landed airframe's figures (its last flight's) do not count
+    weak.energy_round, weak.state = 0.5, AgentState.LANDED
+    assert policy._weakest() == 3
