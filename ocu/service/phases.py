@@ -21,6 +21,8 @@ taken at all, and a swap spare reached i^1 half a round after the ID had last pa
 
 from __future__ import annotations
 
+import json
+import math
 import statistics
 import threading
 from collections import deque
@@ -34,6 +36,8 @@ from ocu.service.planbook import PlanBook
 from ocu.store import Database
 
 DELAYS_KEPT = 32  #: launches whose delay the running median is taken over
+PASSES_META = "phases"  #: database meta key of each drone's last pass (kept across a restart)
+SAVE_EVERY_S = 5.0  #: the last passes are saved at most this often (wall seconds)
 
 
 @dataclass
@@ -62,6 +66,13 @@ class Phases:
         self._delays: deque[float] = deque(maxlen=DELAYS_KEPT)  #: mission seconds late at i^1
         self._first_delays: deque[float] = deque(maxlen=DELAYS_KEPT)  #: of first launches
         self._tables = cell_tables(planbook.mission.plan)
+        #: drone -> its last pass before this OCU started (wall, index, round in mission s):
+        #: a restarted OCU counts its passes on from there, not from the schedule's epoch
+        self._before: dict[int, tuple[float, int, float | None]] = {
+            int(d): (float(v[0]), int(v[1]), None if v[2] is None else float(v[2]))
+            for d, v in json.loads(db.get_meta(PASSES_META) or "{}").items()
+        }
+        self._saved_at = -math.inf
 
     def on_plan(self, event: PlanChanged) -> None:
         self._tables = cell_tables(event.mission.plan)
@@ -69,6 +80,18 @@ class Phases:
             with self._lock:
                 self.passes.clear()
                 self._launched.clear()
+                self._before.clear()
+            self.db.set_meta(PASSES_META, "{}")
+
+    def _save(self, now: float) -> None:
+        """Each drone's last pass, for a restarted OCU (at most every SAVE_EVERY_S)."""
+        if now - self._saved_at < SAVE_EVERY_S:
+            return
+        self._saved_at = now
+        with self._lock:
+            rows = {str(d): [p.at, p.index, p.round_m] for d, p in self.passes.items()}
+            rows = {str(d): [a, i, r] for d, (a, i, r) in self._before.items()} | rows
+        self.db.set_meta(PASSES_META, json.dumps(rows))
 
     @property
     def time_scale(self) -> float:
@@ -134,13 +157,22 @@ class Phases:
             last = None if seen is None else self._m(seen)
             if flown and last is not None and 0.5 * nominal < m - last < 1.5 * nominal:
                 measured = m - last
-            if last is None or seen is None:  # its first: counted from the schedule's epoch
+            before = self._before.pop(drone, None)
+            if (last is None or seen is None) and before is not None:
+                # its first since this OCU started: counted on from its last pass before (the
+                # wall time since, at the vehicles' rate now); from the epoch, hours back, a
+                # rate off by a third put every index of a restarted OCU's patterns astray
+                measured = before[2]
+                since = (event.at - before[0]) * self.clock.rate
+                index = before[1] + max(1, round(since / (measured or nominal)))
+            elif last is None or seen is None:  # its first: counted from the schedule's epoch
                 slot = next(s for s in self.planbook.mission.schedule.slots if s.drone == drone)
                 origin = (m if epoch is None else self.clock.at(float(epoch))) + slot.cycle_start_s
                 index = max(0, round((m - origin) / nominal))
             else:
                 index = seen.index + max(1, round((m - last) / (measured or nominal)))
             self.passes[drone] = Pass(event.at, measured, index, m)
+        self._save(event.at)
 
     def arriving(self, drone: int) -> bool:
         """Launched, and not yet at i^1: not on its cycle."""

@@ -660,3 +660,42 @@ def test_the_patterns_sortie_length_holds_through_a_dip(stand: Stand) -> None:
     # a landed airframe's figures (its last flight's) do not count
     weak.energy_round, weak.state = 0.5, AgentState.LANDED
     assert policy._weakest() == 3
+
+
+def test_a_restarted_ocu_counts_each_drones_passes_on_from_its_last(stand: Stand) -> None:
+    """A pass's index (rounds since its first on the schedule) sets which passes the pattern
+    lets a drone leave at. A restarted OCU counted it from the schedule's epoch, hours back, at
+    the configured speedup: a stand-in at x14 for x20 put every index astray. It counts on from
+    the drone's last pass before the restart (kept in the database), at the vehicles' rate."""
+    from ocu.bus import WaypointReached
+    from ocu.fleet.clock import MissionClock
+    from ocu.planning.waypoint_table import waypoint_table
+    from ocu.service.phases import Phases
+
+    stand.on_pads()
+    hours = 3 * 3600.0 / 14.0  # three simulated hours at x14, in wall seconds
+    stand.db.set_meta("epoch", str(T0 - hours))
+    plan = stand.planbook.mission.plan
+    nominal = float(stand.planbook.mission.schedule.round_s[0])
+    af = stand.fleet.airframes[stand.bindings.sysid_of(0)]
+    home = waypoint_table(plan).low_seq(0)
+
+    def restarted(at: float) -> Phases:
+        clock = MissionClock(20.0)
+        for i in range(200):  # its vehicles heard for 50 s at x14 before
+            clock.heard(1, 1000.0 + i * 0.25 * 14.0, at - 50.0 + i * 0.25)
+        return Phases(
+            planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=20.0,
+            clock=clock,
+        )  # fmt: skip
+
+    first = restarted(T0)
+    first.on_reached(WaypointReached(af, home, T0))  # (from the epoch: some index)
+    index = first.last(0).index  # type: ignore[union-attr]
+    first.on_reached(WaypointReached(af, home, T0 + nominal / 14.0))
+    assert first.last(0).index == index + 1  # type: ignore[union-attr]
+    first._saved_at = -math.inf
+    first._save(T0 + nominal / 14.0)
+    again = restarted(T0 + 3 * nominal / 14.0)  # the OCU restarted; two rounds later a pass
+    again.on_reached(WaypointReached(af, home, T0 + 3 * nominal / 14.0))
+    assert again.last(0).index == index + 3  # type: ignore[union-attr]
