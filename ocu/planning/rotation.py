@@ -267,10 +267,13 @@ def plan_departures(
         if rota is not None and m >= 1:
             # no slot before its forecast: leaving at the pass just before a slot, the next
             # sortie could never reach it (it would have to fly a whole period); one pass
-            # earlier, it can
+            # earlier, it can — when that keeps clear of the neighbours too (taken regardless,
+            # two neighbours of the soak were both sent home at their second pass)
             at = d.next_pass_s + m * d.round_s
             if rota[0].allows(d.drone, rota[1](d.drone, at) + 1):
-                return at - d.round_s
+                w = _gone(d, at - d.round_s, away_s)
+                if not any(judge(d.drone, w, b, bw) for b, bw in near):
+                    return w[0]
         return None
 
     movable.sort(key=lambda d: (-(d.depart_s or 0.0), d.drone))

@@ -179,3 +179,32 @@ def _judge_at(k: int, round_s: float) -> SharedPasses:
     return SharedPasses(
         round_s, {(a, (a + 1) % k): [(0.25 * round_s, 0.75 * round_s)] for a in range(k)}
     )
+
+
+def test_leaving_a_pass_before_a_slot_still_keeps_clear_of_the_neighbours() -> None:
+    """A drone due home (by its battery) at the pass just before its pattern's slot is sent one
+    pass earlier, so that its next sortie can reach the slot after. That pass was taken without
+    asking whether it kept clear of the neighbours: in the soak, drones 5 and 6 were both told
+    home at their second pass and the vertices they share waited 1.69 rounds. It is taken only
+    when clear; else the battery's pass stands (and the clash is forecast)."""
+    k = 4
+    duties = {
+        1: Duty(1, T, 10 * T, None, 10 * T, told=True),  # leaving at its next pass, fixed
+        0: Duty(0, T, 12 * T, None, 10 * T),  # its battery: home at index 2 (its slot is 3)
+        2: Duty(2, T, 40 * T, None, 10 * T + 0.5 * T),
+        3: Duty(3, T, 40 * T, None, 10 * T + 0.5 * T),
+    }
+
+    def index(d: int, at: float) -> int:
+        return round((at - duties[d].next_pass_s) / T)  # type: ignore[operator]
+
+    rota = (Pattern(4, {0: 3, 1: 1, 2: 0, 3: 2}), index)
+    judge = _judge_at(k, T)
+    # one pass earlier (11 T) drone 0 misses the vertex it shares with drone 1 half a round
+    # after drone 1 does: two misses in a row
+    assert judge(0, (11 * T, 12 * T), 1, (10 * T, 11 * T))
+    plan = plan_departures(duties, _ring(k), clashes=judge, rota=rota)
+    assert plan[0] == 12 * T
+    # with the neighbour far away, the pass before the slot is taken as before
+    duties[1] = Duty(1, T, 30 * T, None, 10 * T, told=True)
+    assert plan_departures(duties, _ring(k), clashes=judge, rota=rota)[0] == 11 * T
