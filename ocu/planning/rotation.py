@@ -122,7 +122,9 @@ class SharedPasses:
             return None  # back before that pass came round
         if math.isinf(w[1]):
             return (first, math.inf)
-        return (first, first + self.round_s * (math.ceil((w[1] - first) / self.round_s) - 1))
+        # (on the wall clock a whole number of rounds reads 1.0000001: ceil took it for 2)
+        last = math.ceil((w[1] - first) / self.round_s - ROUNDS_EPS) - 1
+        return (first, first + self.round_s * last)
 
     def __call__(self, a: int, wa: tuple[float, float], b: int, wb: tuple[float, float]) -> bool:
         pairs = self.offsets.get((a, b))

@@ -125,6 +125,7 @@ class RechargePolicy:
     def _plan_changed(self) -> None:
         mission = self.planbook.mission
         self._judges: dict[int, SharedPasses] = shared_passes(mission.plan, mission.schedule)
+        self._wall_judges: dict[int, tuple[float, SharedPasses]] = {}  #: (at the rate, judge)
         self._patterns: dict[tuple[int, int], Pattern | None] = {}
         self._access: tuple[object, dict[int, float]] = (None, {})  #: (mission, drone -> s)
         af = mission.plan.config.airframe
@@ -565,11 +566,12 @@ class RechargePolicy:
         longest = self._shortest_sortie(now)
         for d, x in duties.items():
             by_cell.setdefault(plan.cell_of(d)[0].index, {})[d] = x
+        rate = self.queue.phases.clock.rate
         for cell in plan.cells:
-            judge = self._judges[cell.index]
             mine = by_cell.get(cell.index)
             if not mine:
                 continue
+            judge = self._wall_judge(cell.index, rate)
 
             def ring(d: int, c: Any = cell) -> tuple[int, int]:
                 return neighbours(c.first_drone, c.k, d)
@@ -590,6 +592,23 @@ class RechargePolicy:
             d for d, x in duties.items() if x.next_pass_s is not None and not self._measured(d)
         }
         self._say_alone([a for a in alone if not prior & set(a.drones)], now)
+
+    def _wall_judge(self, cell: int, rate: float) -> SharedPasses:
+        """The cell's shared passes on the wall clock the duties are planned on: the plan's
+        are mission seconds. (Judged in mission seconds, the windows of a swarm at x6 were
+        off by six: the stagger let neighbours leave together and kept others apart for
+        nothing — the service's phase-in was not the advisor's.) Made again when the
+        vehicles' rate has moved by more than a percent."""
+        got = self._wall_judges.get(cell)
+        if got is not None and abs(got[0] - rate) <= 0.01 * rate:
+            return got[1]
+        mine = self._judges[cell]
+        scaled = SharedPasses(
+            mine.round_s / rate,
+            {k: [(x / rate, y / rate) for x, y in v] for k, v in mine.offsets.items()},
+        )
+        self._wall_judges[cell] = (rate, scaled)
+        return scaled
 
     def _measured(self, drone: int) -> bool:
         """Has the drone's agent measured a round of this flight (its E_ROUND is no prior)?"""

@@ -44,6 +44,7 @@ from ocu.service.recharge import RechargePolicy
 from ocu.store import Database
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+SOAK20 = EXAMPLE.with_name("soak20.toml")
 T0 = 1_800_000_000.0  #: simulated wall clock at the start
 
 
@@ -699,3 +700,36 @@ def test_a_restarted_ocu_counts_each_drones_passes_on_from_its_last(stand: Stand
     again = restarted(T0 + 3 * nominal / 14.0)  # the OCU restarted; two rounds later a pass
     again.on_reached(WaypointReached(af, home, T0 + 3 * nominal / 14.0))
     assert again.last(0).index == index + 3  # type: ignore[union-attr]
+
+
+@pytest.mark.parametrize("scale", [6.0, 20.0])
+def test_the_stagger_plans_the_same_at_any_speedup(tmp_path: Path, scale: float) -> None:
+    """The stagger plans on the wall clock; the shared passes that judge two neighbours'
+    windows are the plan's mission seconds. Unscaled, a swarm at x6 was judged six times off:
+    neighbours were let leave together (the soak's vertices waited 1.7 rounds) and others kept
+    apart for nothing. The same swarm at x1 and at a speedup is told the same."""
+
+    def told(at_scale: float) -> tuple[list[int], dict[int, float | None]]:
+        stand = Stand(tmp_path / f"s{at_scale}.sqlite", load_mission(SOAK20))
+        try:
+            stand.on_pads()
+            stand.queue.time_scale = at_scale
+            stand.db.set_meta("epoch", str(T0))
+            stand.now[0] = T0 + 5000.0 / at_scale
+            policy = _policy(stand)
+            for d in stand.bindings.drones():  # all due home within a round or two
+                _on_cycle(stand, d, 0.80 - 0.011 * d, 0.18, 0.42, rounds=2)
+                ago = (37.0 * d) % 600.0  # mission seconds since its last pass
+                stand.queue.phases.passes[d] = Pass(stand.clock() - ago / at_scale)
+            policy.stagger(stand.clock())
+            when = {
+                d: None if x.depart_s is None else round((x.depart_s - stand.clock()) * at_scale, 3)
+                for d, x in policy.forecast.items()
+            }
+            return sorted(policy.told), when
+        finally:
+            stand.close()
+
+    at_one, at_speed = told(1.0), told(scale)
+    assert at_one[0], "the case must tell someone home early"
+    assert at_speed == at_one
