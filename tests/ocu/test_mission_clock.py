@@ -16,6 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.fleet.clock import RATE_WINDOWS, WINDOW_S, MissionClock
 from ocu.fleet.fleet import Fleet
+from tests.ocu.test_fleet_expect import _heartbeat
 
 #: (wall seconds, rate) stretches: a speedup that wanders, as a loaded stand-in's does
 stretches = st.lists(st.tuples(st.floats(5.0, 60.0), st.floats(0.5, 40.0)), min_size=1, max_size=6)
@@ -154,14 +155,6 @@ def _position(sysid: int, boot_ms: int) -> mavlink.MAVLink_message:
     mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
     msg = mavlink.MAVLink_global_position_int_message(
         boot_ms, 400_000_000, -740_000_000, 10_000, 10_000, 0, 0, 0, 0
-    )
-    return mav.decode(bytearray(msg.pack(mav)))
-
-
-def _heartbeat(sysid: int) -> mavlink.MAVLink_message:
-    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
-    msg = mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 4, 3
     )
     return mav.decode(bytearray(msg.pack(mav)))
 
