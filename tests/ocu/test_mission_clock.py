@@ -72,7 +72,10 @@ def test_mission_time_follows_the_vehicles_rate_whatever_the_wall_clock_does(
         assert abs(off) <= 4 * WINDOW_S * change + 1e-6, (i, off)
     if span >= SETTLED_S + 10.0:  # settled: it runs exactly as the vehicles' clocks do
         (wa, ma), (wb, mb) = truth[-41], truth[-1]
-        assert clock.at(wb) - clock.at(wa) == pytest.approx(mb - ma, abs=0.5 * rate)
+        # (a fall of rate overshoots by at most the drift bound, then stands until caught up)
+        assert clock.at(wb) - clock.at(wa) == pytest.approx(
+            mb - ma, abs=0.5 * rate + 4 * WINDOW_S * change
+        )
     # a mission instant ahead is reached at the wall instant the rate now says
     now = truth[-1][0]
     ahead = clock.wall_of(clock.at(now) + 30.0 * clock.rate, now)
