@@ -27,9 +27,11 @@ import statistics
 import threading
 from collections import deque
 from dataclasses import dataclass
+from itertools import pairwise
 
 from ocu.bus import PlanChanged, WaypointReached
 from ocu.fleet.clock import MissionClock
+from ocu.planning.schedule import cycle_times
 from ocu.planning.waypoint_table import cell_tables
 from ocu.service.bindings import Bindings
 from ocu.service.planbook import PlanBook
@@ -66,6 +68,9 @@ class Phases:
         self._delays: deque[float] = deque(maxlen=DELAYS_KEPT)  #: mission seconds late at i^1
         self._first_delays: deque[float] = deque(maxlen=DELAYS_KEPT)  #: of first launches
         self._tables = cell_tables(planbook.mission.plan)
+        #: drone -> (vertex, level) of each waypoint of its cycle -> (model mission seconds
+        #: from there on to i^1, of the leg that ends there): see :meth:`next_pass`
+        self._to_home: dict[int, dict[tuple[int, int], tuple[float, float]]] = {}
         #: drone -> its last pass before this OCU started (wall, index, round in mission s):
         #: a restarted OCU counts its passes on from there, not from the schedule's epoch
         self._before: dict[int, tuple[float, int, float | None]] = {
@@ -76,6 +81,7 @@ class Phases:
 
     def on_plan(self, event: PlanChanged) -> None:
         self._tables = cell_tables(event.mission.plan)
+        self._to_home = {}
         if event.cause == "new":
             with self._lock:
                 self.passes.clear()
@@ -120,15 +126,56 @@ class Phases:
     def _m(self, seen: Pass) -> float:
         return self.clock.at(seen.at) if seen.m is None else seen.m
 
-    def next_pass(self, drone: int, now: float) -> float | None:
+    def next_pass(self, drone: int, now: float, *, heading_to: int | None = None) -> float | None:
         """The wall instant of the drone's next i^1 pass after ``now`` on its phase (passes
-        not reported, a link down, keep it); None before its first."""
+        not reported, a link down, keep it); None before its first.
+
+        ``heading_to``, the table seq of the leg the drone flies now (its agent's fresh
+        report), says which pass is next when the clock alone cannot: a round flown slower
+        than the one the phase counts (wind, a first round timed on the model) has passed the
+        counted instant before its drone has reached i^1. Counted on the clock alone, that
+        pass was taken as flown and the next one a round later: the soak's drone 14 was told
+        to land "in 608 s", and landed at the pass 10 s away, while its neighbour was away."""
         seen = self.last(drone)
         if seen is None:
             return None
         t, m0, here = self.round_m(drone), self._m(seen), self.clock.at(now)
-        k = max(1.0, (here - m0) // t + 1.0)
-        return self.clock.wall_of(m0 + k * t, now)
+        m = m0 + max(1.0, (here - m0) // t + 1.0) * t
+        ahead = None if heading_to is None else self._ahead(drone, heading_to)
+        if ahead is not None:
+            # it reaches i^1 between once it ends this leg and once it has flown all of it;
+            # the pass of its phase nearest that, held inside it. A leg report that
+            # disagrees by more than a quarter round (the leg to i^1 still reported just
+            # after the pass) is not taken: the clock's count stands
+            scale = t / self._nominal(drone)
+            soonest = here + scale * ahead[0]
+            latest = soonest + scale * ahead[1]
+            on_phase = m0 + max(1.0, float(round((0.5 * (soonest + latest) - m0) / t))) * t
+            held = min(max(on_phase, soonest), latest)
+            if abs(held - on_phase) <= 0.25 * t:
+                m = held
+        return self.clock.wall_of(m, now)
+
+    def _ahead(self, drone: int, seq: int) -> tuple[float, float] | None:
+        """Model mission seconds from the end of the leg to ``seq`` on to the drone's next
+        i^1, and of that leg; None when ``seq`` is no waypoint of its cycle (a pad)."""
+        plan = self.planbook.mission.plan
+        if not 0 <= drone < plan.drones:
+            return None
+        cell, i = plan.cell_of(drone)
+        place = self._tables[cell.index].where(seq)
+        if place is None or place.vertex is None or place.level is None:
+            return None
+        table = self._to_home.get(drone)
+        if table is None:
+            route, arrive, round_s, _ = cycle_times(cell, i, plan)
+            legs = [round_s - float(arrive[-1])] + [float(b - a) for a, b in pairwise(arrive)]
+            table = {
+                w: ((round_s - float(at)) % round_s, leg)
+                for w, at, leg in zip(route, arrive, legs, strict=True)
+            }
+            self._to_home[drone] = table
+        return table.get((place.vertex, place.level))
 
     def last(self, drone: int) -> Pass | None:
         with self._lock:

@@ -456,7 +456,8 @@ class RechargePolicy:
             on_cycle = seen is not None and not q.phases.arriving(d)  # (not on its way out)
             if a.state is AgentState.FLYING and on_cycle and seen is not None and not af.lost:
                 self.left_at.pop(d, None)
-                nxt = q.phases.next_pass(d, now)  # (passes not reported keep its phase)
+                # (passes not reported keep its phase; the leg it flies says which is next)
+                nxt = q.phases.next_pass(d, now, heading_to=a.leg_to)
                 assert nxt is not None
                 told = d in self.told or a.stop_pending
                 dep: float | None = nxt if told else None

@@ -733,3 +733,68 @@ def test_the_stagger_plans_the_same_at_any_speedup(tmp_path: Path, scale: float)
     at_one, at_speed = told(1.0), told(scale)
     assert at_one[0], "the case must tell someone home early"
     assert at_speed == at_one
+
+
+@pytest.mark.parametrize(
+    ("since", "leg", "rounds_ahead"),
+    [
+        (1.06, 0, (0.0, 0.2)),  # a slow round, on its leg to i^1: the pass is the one at hand
+        (0.97, 0, (0.0, 0.2)),  # a fast one: the same
+        (0.02, 0, (0.9, 1.1)),  # the leg to i^1 still reported just after the pass: a round
+        (0.05, 1, (0.9, 1.1)),  # just past i^1, on its next leg: a round
+        (1.50, -1, (0.25, 0.75)),  # a pass not reported (a lossy link), half way round: next
+    ],
+)
+def test_the_next_pass_is_the_one_the_drones_leg_leads_to(
+    stand: Stand, since: float, leg: int, rounds_ahead: tuple[float, float]
+) -> None:
+    """A round flown slower than the one counted (wind; a first round timed on the model)
+    passes the counted instant before its drone reaches i^1. Counted on the clock alone, that
+    pass was taken as flown and the next one a round later: the soak's drone 14 was told to land
+    "in 608 s", landed at the pass 10 s away, and its neighbour was away too. The leg its agent
+    reports says which pass is next; a report that cannot be (the leg to i^1 heard just after
+    the pass) does not override the clock."""
+    from ocu.planning.waypoint_table import waypoint_table
+
+    stand.on_pads()
+    stand.queue.time_scale = 1.0
+    plan = stand.planbook.mission.plan
+    cell, i = plan.cell_of(0)
+    route = cell.cycle(i)
+    table = waypoint_table(plan)
+    w = route[len(route) // 2 if leg < 0 else leg]
+    seq = table.low_seq(w.vertex) if int(w.level) == 1 else table.high_seq(w.vertex)
+    t = float(stand.planbook.mission.schedule.round_s[0])
+    now = stand.clock()
+    stand.queue.phases.passes[0] = Pass(now - since * t)
+    got = stand.queue.phases.next_pass(0, now, heading_to=seq)
+    assert got is not None
+    assert rounds_ahead[0] * t <= got - now <= rounds_ahead[1] * t
+    # the clock alone counts the late pass as flown
+    alone = stand.queue.phases.next_pass(0, now)
+    assert alone is not None
+    if since > 1.0 and leg == 0:
+        assert alone - now > 0.8 * t
+
+
+def test_the_stagger_plans_a_late_drone_home_at_the_pass_at_hand(stand: Stand) -> None:
+    """The stagger reads each flying drone's leg: the departure it plans for a drone told
+    home is the pass its STOP lands it at."""
+    from ocu.planning.waypoint_table import waypoint_table
+
+    stand.on_pads()
+    stand.queue.time_scale = 1.0
+    stand.db.set_meta("epoch", str(T0))
+    stand.now[0] = T0 + 5000.0
+    policy = _policy(stand)
+    plan = stand.planbook.mission.plan
+    t = float(stand.planbook.mission.schedule.round_s[0])
+    for d in stand.bindings.drones():
+        _on_cycle(stand, d, 0.90, 0.1, 0.3, rounds=2)
+    stand.queue.phases.passes[0] = Pass(stand.clock() - 1.05 * t)
+    a = stand.fleet.airframes[stand.bindings.sysid_of(0)].agent
+    cell, i = plan.cell_of(0)
+    a.leg_to = waypoint_table(plan).low_seq(cell.cycle(i)[0].vertex)
+    duty = policy.duties(stand.clock())[0]
+    assert duty.next_pass_s is not None
+    assert 0.0 <= duty.next_pass_s - stand.clock() <= 0.2 * t
