@@ -213,24 +213,39 @@ class Phases:
                 since = (event.at - before[0]) * self.clock.rate
                 index = before[1] + max(1, round(since / (measured or nominal)))
             elif last is None or seen is None:  # its first: counted from the schedule's epoch
-                slot = next(s for s in self.planbook.mission.schedule.slots if s.drone == drone)
-                origin = (m if epoch is None else self.clock.at(float(epoch))) + slot.cycle_start_s
-                index = max(0, round((m - origin) / nominal))
+                index = self._first_index(drone, m, epoch)
             else:
                 index = seen.index + max(1, round((m - last) / (measured or nominal)))
             self.passes[drone] = Pass(event.at, measured, index, m)
         self._save(event.at)
+
+    def _first_index(self, drone: int, m: float, epoch: str | None) -> int:
+        """The index of a drone's first pass at mission time ``m``: from the schedule's epoch."""
+        slot = next(s for s in self.planbook.mission.schedule.slots if s.drone == drone)
+        origin = (m if epoch is None else self.clock.at(float(epoch))) + slot.cycle_start_s
+        return max(0, round((m - origin) / self._nominal(drone)))
 
     def arriving(self, drone: int) -> bool:
         """Launched, and not yet at i^1: not on its cycle."""
         with self._lock:
             return drone in self._launched
 
+    def first_arrival(self, drone: int, now: float) -> float | None:
+        """The wall instant a drone launched with no pass before (its first launch on the
+        schedule) reaches i^1, by its launch's model flight and the delay launches have
+        shown; None for any other drone."""
+        with self._lock:
+            launched = self._launched.get(drone)
+            if launched is None or drone in self.passes or drone in self._before:
+                return None
+        return self.clock.wall_of(launched[0] + launched[1] + self.delay_m(), now)
+
     def index_at(self, drone: int, at: float) -> int:
-        """The index of the drone's pass at ``at`` (wall), counted on from its last."""
+        """The index of the drone's pass at ``at`` (wall), counted on from its last (a first
+        pass: from the schedule's epoch)."""
         seen = self.last(drone)
         if seen is None:
-            return 0
+            return self._first_index(drone, self.clock.at(at), self.db.get_meta("epoch"))
         return seen.index + round((self.clock.at(at) - self._m(seen)) / self.round_m(drone))
 
     def launched(self, drone: int, sysid: int, at: float, access_s: float) -> None:

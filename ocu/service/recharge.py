@@ -454,18 +454,30 @@ class RechargePolicy:
             seen = q.phases.last(d)
             a = af.agent
             on_cycle = seen is not None and not q.phases.arriving(d)  # (not on its way out)
-            if a.state is AgentState.FLYING and on_cycle and seen is not None and not af.lost:
+            # a first launch on its way out to i^1 is the rotation's too: the pattern may
+            # have its first sortie end at its first pass (its STOP brings it home from
+            # there, and a charged airframe flies the ID's first full sortie from the next),
+            # as the advisor flies it; judged only from its first pass, the pattern's
+            # first departures came a pass late, off their slots, and cost a spare a sortie
+            # of one round each (the soak's drones 5 and 10)
+            first = None if seen is not None else q.phases.first_arrival(d, now)
+            flying = a.state is AgentState.FLYING or (
+                first is not None and a.state is AgentState.TAKING_OFF
+            )
+            if flying and (on_cycle or first is not None) and not af.lost:
                 self.left_at.pop(d, None)
                 # (passes not reported keep its phase; the leg it flies says which is next)
-                nxt = q.phases.next_pass(d, now, heading_to=a.leg_to)
+                nxt = (
+                    first if first is not None else q.phases.next_pass(d, now, heading_to=a.leg_to)
+                )
                 assert nxt is not None
                 told = d in self.told or a.stop_pending
                 dep: float | None = nxt if told else None
                 costs = self._costs(sysid, af)
                 if not told and a.energy_left is not None and costs is not None:
-                    dep = departure_s(
-                        now_s=now, next_pass_s=nxt, round_s=t, left=a.energy_left,
-                        round_cost=costs[0], need=costs[1],
+                    dep = departure_s(  # (on its way out it pays its way, not a round)
+                        now_s=now if first is None else nxt, next_pass_s=nxt, round_s=t,
+                        left=a.energy_left, round_cost=costs[0], need=costs[1],
                     )  # fmt: skip
                 out[d] = Duty(d, t, dep, None, nxt, told)
             elif d in self.left_at:

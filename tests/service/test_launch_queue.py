@@ -798,3 +798,46 @@ def test_the_stagger_plans_a_late_drone_home_at_the_pass_at_hand(stand: Stand) -
     duty = policy.duties(stand.clock())[0]
     assert duty.next_pass_s is not None
     assert 0.0 <= duty.next_pass_s - stand.clock() <= 0.2 * t
+
+
+def test_the_pattern_ends_a_first_sortie_at_its_first_pass_as_the_advisor_flies_it(
+    tmp_path: Path,
+) -> None:
+    """The rotation's pattern has each drone leave at passes of its slot. A drone whose slot
+    is its first pass (index 0) is told on its way out, so that it turns home there and a
+    charged airframe flies the ID's first whole sortie from the next pass — as the advisor
+    flies it (ocu.planning.endurance). Judged only once at i^1, such a drone could leave no
+    earlier than its second pass, off its slot: the soak's drones 5 and 10 left at their
+    third, and the spares that took over were told home after one round."""
+    from ocu.planning.endurance import cell_pattern
+
+    stand = Stand(tmp_path / "p.sqlite", load_mission(SOAK20))
+    try:
+        stand.on_pads()
+        stand.queue.time_scale = 1.0
+        stand.db.set_meta("epoch", str(T0))
+        mission = stand.planbook.mission
+        slots = {s.drone: s for s in mission.schedule.slots}
+        for d in stand.bindings.drones():  # each launched to reach i^1 at its phase
+            s = slots[d]
+            stand.queue.phases.launched(
+                d, stand.bindings.sysid_of(d), T0 + s.cycle_start_s - s.access_s, s.access_s
+            )
+            stand.heard(d, AgentState.TAKING_OFF)
+            a = stand.fleet.airframes[stand.bindings.sysid_of(d)].agent
+            a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.99, 0.2, 0.45, 0
+        first = min(s.cycle_start_s for s in slots.values())
+        stand.now[0] = T0 + first - 1.0  # before anyone is at i^1
+        policy = _policy(stand)
+        longest = policy._shortest_sortie(stand.clock())
+        pat = cell_pattern(mission.plan, mission.schedule, 0, longest)
+        assert pat is not None and pat.period == longest + 1
+        at_first = {d for d, c in pat.slot.items() if c == 0}
+        assert at_first, "the case must have drones whose slot is their first pass"
+        policy.stagger(stand.clock())
+        assert set(policy.told) == at_first
+        for d in at_first:  # each planned home at its first pass, as its launch forecasts it
+            duty = policy.forecast[d]
+            assert duty.depart_s == pytest.approx(T0 + slots[d].cycle_start_s, abs=1e-3)
+    finally:
+        stand.close()
