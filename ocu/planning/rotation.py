@@ -313,14 +313,29 @@ def retire_now(
     neighbours; ``away_s(duty, depart)`` how long its ID is away if it leaves at ``depart``
     (default one round: a charged airframe takes over); ``clashes`` which windows are too
     close (default: :func:`clash` with :func:`apart_s`; :class:`SharedPasses` is exact)."""
-    return _retiring(duties, plan_departures(duties, ring, away_s, clashes, rota))
+    return _retiring(duties, plan_departures(duties, ring, away_s, clashes, rota), rota)
 
 
-def _retiring(duties: Mapping[int, Duty], plan: Mapping[int, float | None]) -> list[int]:
+def _retiring(
+    duties: Mapping[int, Duty], plan: Mapping[int, float | None],
+    rota: tuple[Pattern, IndexFn] | None = None,
+) -> list[int]:  # fmt: skip
+    """The drones whose planned departure is their next pass and needs telling: earlier than
+    their battery would bring them home, or — with a ``rota`` — where their battery is
+    forecast to bring them home at a pass of their slot: a forecast can be short of what the
+    airframe holds, and one left to its battery then flew on a round, off its slot (the
+    soak's strong airframes flew a fourth round for a 3-round forecast)."""
     out = []
     for a in duties.values():
         at, nxt = plan[a.drone], a.next_pass_s
-        if a.movable and at is not None and nxt is not None and abs(at - nxt) < 1e-6:
+        if at is None or nxt is None or abs(at - nxt) >= 1e-6:
+            continue
+        if a.movable:
+            out.append(a.drone)
+        elif (
+            rota is not None and not a.told and a.depart_s is not None
+            and abs(a.depart_s - nxt) < 1e-6 and rota[0].allows(a.drone, rota[1](a.drone, nxt))
+        ):  # fmt: skip
             out.append(a.drone)
     return out
 
@@ -355,7 +370,7 @@ def rotation(
     """:func:`retire_now` and :func:`planned` of one plan of the departures (the service
     needs both each time it staggers)."""
     plan = plan_departures(duties, ring, away_s, clashes, rota)
-    return _retiring(duties, plan), _forecast(duties, plan, away_s)
+    return _retiring(duties, plan, rota), _forecast(duties, plan, away_s)
 
 
 @dataclass(frozen=True, slots=True)

@@ -208,3 +208,33 @@ def test_leaving_a_pass_before_a_slot_still_keeps_clear_of_the_neighbours() -> N
     # with the neighbour far away, the pass before the slot is taken as before
     duties[1] = Duty(1, T, 30 * T, None, 10 * T, told=True)
     assert plan_departures(duties, _ring(k), clashes=judge, rota=rota)[0] == 11 * T
+
+
+def test_a_drone_its_battery_brings_home_at_its_slot_is_told_so_too() -> None:
+    """A drone whose battery is forecast to bring it home at its next pass, a pass of its
+    pattern's slot, is told to land there as well: the forecast can be short of what the
+    airframe holds, and left to its battery it flew on a round, off its slot (the soak's
+    4-round airframes forecast at 3). Off its slot, or with no pattern, it is left to its
+    battery: telling it would change nothing the pattern wants."""
+    k = 4
+    duties = {
+        0: Duty(0, T, 10 * T, None, 10 * T),  # its battery: home at its next pass
+        1: Duty(1, T, 40 * T, None, 10 * T + 0.5 * T),
+        2: Duty(2, T, 40 * T, None, 10 * T),
+        3: Duty(3, T, 40 * T, None, 10 * T + 0.5 * T),
+    }
+
+    def index(d: int, at: float) -> int:
+        return round((at - duties[d].next_pass_s) / T)  # type: ignore[operator]
+
+    judge = _judge_at(k, T)
+    on_slot = (Pattern(4, {0: 0, 1: 2, 2: 0, 3: 2}), index)
+    off_slot = (Pattern(4, {0: 1, 1: 3, 2: 1, 3: 3}), index)
+    assert 0 in retire_now(duties, _ring(k), clashes=judge, rota=on_slot)
+    assert 0 not in retire_now(duties, _ring(k), clashes=judge, rota=off_slot)
+    assert 0 not in retire_now(duties, _ring(k), clashes=judge)
+    told, _ = rotation(duties, _ring(k), clashes=judge, rota=on_slot)
+    assert 0 in told
+    # one already told is not told again
+    duties[0] = Duty(0, T, 10 * T, None, 10 * T, told=True)
+    assert 0 not in retire_now(duties, _ring(k), clashes=judge, rota=on_slot)
