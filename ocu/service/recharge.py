@@ -499,11 +499,13 @@ class RechargePolicy:
         airframe profile's (``[mission.airframe]``, as the advisor flies it) — unless even the
         prior forecasts more rounds: its fractions are of the profile's battery, and an
         airframe whose pessimistic prior outlasts them carries a bigger one (a 400 Wh airframe
-        on an 80 Wh profile was told home after its first round, with 95 % left)."""
+        on an 80 Wh profile was told home after its first round, with 95 % left). On its way
+        out to its first pass its agent has no figures yet (they come with its first decision
+        there): the kept or the profile's stand in alone, so that the pattern can end a first
+        sortie at that pass."""
         a = af.agent
-        if a.energy_round is None or a.energy_need is None:
-            return None
-        mine = (float(a.energy_round), float(a.energy_need))
+        known = a.energy_round is not None and a.energy_need is not None
+        mine = (float(a.energy_round or 0.0), float(a.energy_need or 0.0)) if known else None
         if not a.rounds:
             kept = self._measured_costs.get(sysid)
             if kept is not None:
@@ -513,7 +515,11 @@ class RechargePolicy:
             if drone is None or not 0 <= drone < plan.drones:
                 return mine
             profile = self._profile_costs.get(plan.cell_of(drone)[0].index, mine)
+            if profile is None or mine is None:
+                return profile
             return max(profile, mine, key=lambda c: _rounds_from(a.energy_left, *c))
+        if mine is None:
+            return None
         kept = self._measured_costs.get(sysid)
         if kept is None or max(abs(kept[0] - mine[0]), abs(kept[1] - mine[1])) > COSTS_SAVED_AT:
             self._measured_costs[sysid] = mine
@@ -709,15 +715,21 @@ class RechargePolicy:
     def _retire(self, drone: int, duty: Duty, now: float) -> None:
         self.told[drone] = now
         assert duty.next_pass_s is not None
-        early = "" if duty.depart_s is None else (
-            f", {max(0, round((duty.depart_s - duty.next_pass_s) / duty.round_s))} round(s) "
-            "before its battery would"
-        )  # fmt: skip
+        rounds = (
+            0
+            if duty.depart_s is None
+            else max(0, round((duty.depart_s - duty.next_pass_s) / duty.round_s))
+        )
+        why = (
+            f", {rounds} round(s) before its battery would, so that it and its neighbours are "
+            "not away together"
+            if rounds
+            else ", where its battery is forecast to bring it home: the pass of its rotation "
+            "slot (told, in case it holds more than forecast)"
+        )
         self.events.emit(
             "info", "stagger",
-            f"drone {drone} lands at its next pass home"
-            f"{self._in(duty.next_pass_s, now)}"
-            f"{early}, so that it and its neighbours are not away together",
+            f"drone {drone} lands at its next pass home{self._in(duty.next_pass_s, now)}{why}",
             drone=drone,
         )  # fmt: skip
         if self.agents is not None:

@@ -808,7 +808,8 @@ def test_the_pattern_ends_a_first_sortie_at_its_first_pass_as_the_advisor_flies_
     charged airframe flies the ID's first whole sortie from the next pass — as the advisor
     flies it (ocu.planning.endurance). Judged only once at i^1, such a drone could leave no
     earlier than its second pass, off its slot: the soak's drones 5 and 10 left at their
-    third, and the spares that took over were told home after one round."""
+    third, and the spares that took over were told home after one round. On its way out its
+    agent has no energy figures yet: the airframe profile's stand in."""
     from ocu.planning.endurance import cell_pattern
 
     stand = Stand(tmp_path / "p.sqlite", load_mission(SOAK20))
@@ -825,7 +826,8 @@ def test_the_pattern_ends_a_first_sortie_at_its_first_pass_as_the_advisor_flies_
             )
             stand.heard(d, AgentState.TAKING_OFF)
             a = stand.fleet.airframes[stand.bindings.sysid_of(d)].agent
-            a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.99, 0.2, 0.45, 0
+            # (its agent has no figures before its first decision, at i^1: the profile's)
+            a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.99, None, None, 0
         first = min(s.cycle_start_s for s in slots.values())
         stand.now[0] = T0 + first - 1.0  # before anyone is at i^1
         policy = _policy(stand)
