@@ -5,11 +5,17 @@ pass counts as a visit. The largest gap is the longest time between two consecut
 seen since the mission started (persisted, so a restart keeps it). The OCU sees no visit
 while it is down, so the first visit after a restart starts a fresh count rather than
 reporting the whole outage as a gap nobody measured.
+
+Gaps are **mission seconds**, as the vehicles fly them (:class:`ocu.fleet.clock.MissionClock`,
+from their own clocks): on a stand-in slowed by a busy machine (x10 asked, x5.6 flown) the
+configured speedup overstated every gap the page showed by nearly twice. Without a mission
+clock, the configured speedup converts wall seconds (right at x1).
 """
 
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,10 +52,13 @@ class Coverage:
         *,
         time_scale: float = 1.0,
         since: float = 0.0,
+        mission: Callable[[float], float] | None = None,
     ) -> None:
         self._db = db
         self.since = since  #: when this process began watching (gaps from before are unknown)
-        self.time_scale = time_scale  #: mission seconds per wall second (gaps are reported so)
+        self.time_scale = time_scale  #: mission seconds per wall second (with no ``mission``)
+        #: the mission time of a wall instant (the vehicles' clock); gaps are reported so
+        self._mission = mission
         self._lock = threading.Lock()
         self.vertices = {key: VertexCoverage(*key) for key in vertices}
         for cell, vertex, level, drone, at in sorted(db.visits(), key=lambda r: r[4]):
@@ -66,28 +75,33 @@ class Coverage:
             return
         with self._lock:
             seen = v.last_at is not None and v.last_at >= self.since
-            gap = at - v.last_at if seen and v.last_at is not None else None
+            gap = self._span(v.last_at, at) if seen and v.last_at is not None else None
             if gap is not None and gap > v.largest_gap_s:
                 v.largest_gap_s = gap
             v.record(level, drone, at)
         self._db.record_visit(cell, vertex, level, drone, at, gap, v.largest_gap_s)
 
+    def _span(self, start: float, end: float) -> float:
+        """Mission seconds between two wall instants."""
+        if self._mission is None:
+            return (end - start) * self.time_scale
+        return max(0.0, self._mission(end) - self._mission(start))
+
     def json(self, now: float) -> list[dict[str, Any]]:
         """Per vertex; times are wall-clock epochs, durations mission seconds."""
-        k = self.time_scale
         return [
             {
                 "cell": v.cell,
                 "vertex": v.vertex,
                 "last_visit": v.last_at,
-                "since_s": None if v.last_at is None else (now - v.last_at) * k,
+                "since_s": None if v.last_at is None else self._span(v.last_at, now),
                 "by_drone": v.last_drone,
                 "level": v.last_level,
                 "low_at": v.low_at,
                 "low_drone": v.low_drone,
                 "high_at": v.high_at,
                 "high_drone": v.high_drone,
-                "largest_gap_s": v.largest_gap_s * k,
+                "largest_gap_s": v.largest_gap_s,
             }
             for v in self.vertices.values()
         ]

@@ -81,7 +81,11 @@ class OcuService:
             self.db.close()
             raise ConfigError(problem)
         self.fleet = Fleet(lost_after_s=settings.lost_after_s, bus=self.bus)
-        self.visits = Visits(self.db, plan, self.bindings, time_scale=settings.time_scale)
+        self.fleet.mission_clock.scale = settings.time_scale  # (until the vehicles are heard)
+        self.visits = Visits(
+            self.db, plan, self.bindings, time_scale=settings.time_scale,
+            mission=self.fleet.mission_clock.at,
+        )  # fmt: skip
         key = settings.signing_key()
         stored = int(self.db.get_meta("signing_timestamp") or 0)  # +1 s: never reuse one
         self.signing = Signing(key, stored + 100_000 if stored else 0)

@@ -18,16 +18,19 @@ from ocu.store import Database
 class Visits:
     def __init__(
         self, db: Database, plan: Plan, bindings: Bindings, *, time_scale: float,
-        clock: Callable[[], float] = time.time,
+        clock: Callable[[], float] = time.time, mission: Callable[[float], float] | None = None,
     ) -> None:  # fmt: skip
         self._db, self._bindings, self._time_scale, self._clock = db, bindings, time_scale, clock
+        self._mission = mission  #: the vehicles' mission time of a wall instant (gaps so)
         self._start(plan)
 
     def _start(self, plan: Plan) -> None:
         self._plan = plan
         self.tables: tuple[WaypointTable, ...] = cell_tables(plan)  #: by cell: seq -> place
         keys = [(c.index, j) for c in plan.cells for j in range(c.n)]
-        self.coverage = Coverage(self._db, keys, time_scale=self._time_scale, since=self._clock())
+        self.coverage = Coverage(
+            self._db, keys, time_scale=self._time_scale, since=self._clock(), mission=self._mission
+        )
 
     def on_plan(self, event: PlanChanged) -> None:
         if event.cause == "new":
