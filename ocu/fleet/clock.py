@@ -25,6 +25,13 @@ is the least late, and it stands for the vehicle:
 Until any vehicle is heard, the configured speedup stands in for the rate. (A rate taken from
 each vehicle's last two readings instead followed the OCU's reading stalls: x2.2 for a stand-in
 at x6, and a drone of the 8-hour soak was told its next pass was 2.6 rounds away.)
+
+Mission time survives a restart of the OCU: the vehicles' clocks did not restart, so the
+offsets kept (:meth:`MissionClock.state`, :meth:`MissionClock.restore`) read the same mission
+time from them again — a vehicle that rebooted meanwhile (its reading behind the time kept)
+gets a new offset. (Counted on the wall clock at a rate not yet measured, x10 configured for
+x5 flown, the first passes after a restart were counted a round too many, and the pattern sent
+their drones home a round off their slots.)
 """
 
 from __future__ import annotations
@@ -71,6 +78,11 @@ class MissionClock:
         self._rate = scale
         self._measured = False
         self._next_anchor = -1e300  #: wall of the next re-anchoring
+        #: sysid -> its offset before a restart, and the mission time then (see restore)
+        self._restored: dict[int, float] = {}
+        self._restored_at = (0.0, 0.0)  #: (wall, mission) when that state was kept
+        self.continuous = False  #: mission time carried on from before a restart
+        self._rate_kept = False  #: the rate kept before a restart stands in until measured
 
     @property
     def scale(self) -> float:
@@ -80,7 +92,7 @@ class MissionClock:
     def scale(self, scale: float) -> None:
         """The configured speedup (while nothing is measured, the rate)."""
         self._scale = scale
-        if not self._measured:
+        if not self._measured and not self._rate_kept:
             self._rate = scale
 
     @property
@@ -111,9 +123,15 @@ class MissionClock:
                 return
         with self._lock:
             if v is None or v.boot != boot_s or v.wall != wall:  # new, or its clock restarted
+                offset = self._restored.pop(sysid, None) if v is None else None
+                if offset is not None and not self._carries_on(boot_s + offset, wall):
+                    offset = None  # (it rebooted while the OCU was down)
+                if offset is not None and not self._vehicles:  # the first: the base again
+                    self._walls, self._mission = [wall], [boot_s + offset]
+                    self.continuous = True
                 self._vehicles[sysid] = _Vehicle(
-                    self._at(wall) - boot_s, boot_s, wall, wall, (boot_s, wall),
-                    boot_s - self._rate * wall,
+                    self._at(wall) - boot_s if offset is None else offset, boot_s, wall, wall,
+                    (boot_s, wall), boot_s - self._rate * wall,
                 )  # fmt: skip
                 return
             if wall - v.start >= WINDOW_S:
@@ -164,6 +182,42 @@ class MissionClock:
         w0, w1 = self._walls[i], self._walls[i + 1]
         m0, m1 = self._mission[i], self._mission[i + 1]
         return m0 + (m1 - m0) * (wall - w0) / (w1 - w0) if w1 > w0 else m0
+
+    def _carries_on(self, mission: float, wall: float) -> bool:
+        """Can a kept offset's reading be the mission time now: not behind the time kept, and
+        ahead of it by no more than the wall time since at thrice the rate kept (a busy
+        machine's speedup varies, not that much)?"""
+        wall0, mission0 = self._restored_at
+        live = [self._reading(v, v.wall) for v in self._vehicles.values()]
+        if live:  # others carried on already: within LATE_S of them
+            return abs(mission - statistics.median(live)) <= LATE_S * self._rate
+        return mission0 <= mission <= mission0 + 3.0 * self._rate * max(wall - wall0, 0.0)
+
+    def state(self) -> dict[str, object]:
+        """What a restarted OCU needs to read the same mission time (:meth:`restore`)."""
+        with self._lock:
+            return {
+                "offsets": {str(k): v.offset for k, v in self._vehicles.items()},
+                "wall": self._walls[-1], "mission": self._mission[-1], "rate": self._rate,
+                "measured": self._measured,
+            }  # fmt: skip
+
+    def restore(self, state: dict[str, object]) -> None:
+        """Take up the mission time kept by :meth:`state` before a restart: each vehicle heard
+        again reads it on with its offset, and the rate kept stands in until measured."""
+        offsets = state.get("offsets")
+        wall, mission, rate = state.get("wall"), state.get("mission"), state.get("rate")
+        if not isinstance(offsets, dict) or not all(
+            isinstance(x, int | float) for x in (wall, mission, rate)
+        ):
+            return  # (nothing kept, or from another version: a fresh base)
+        with self._lock:
+            if self._vehicles:
+                return
+            self._restored = {int(k): float(v) for k, v in offsets.items()}
+            self._restored_at = (float(wall), float(mission))  # type: ignore[arg-type]
+            if state.get("measured") and float(rate) > 0.0:  # type: ignore[arg-type]
+                self._rate, self._rate_kept = float(rate), True  # type: ignore[arg-type]
 
     def at(self, wall: float) -> float:
         """Mission time at a wall instant (past: as it was then; ahead: at the rate now)."""

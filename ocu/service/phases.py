@@ -39,6 +39,7 @@ from ocu.store import Database
 
 DELAYS_KEPT = 32  #: launches whose delay the running median is taken over
 PASSES_META = "phases"  #: database meta key of each drone's last pass (kept across a restart)
+CLOCK_META = "mission_clock"  #: ... and of the mission clock's state (its vehicles' offsets)
 SAVE_EVERY_S = 5.0  #: the last passes are saved at most this often (wall seconds)
 
 
@@ -71,12 +72,17 @@ class Phases:
         #: drone -> (vertex, level) of each waypoint of its cycle -> (model mission seconds
         #: from there on to i^1, of the leg that ends there): see :meth:`next_pass`
         self._to_home: dict[int, dict[tuple[int, int], tuple[float, float]]] = {}
-        #: drone -> its last pass before this OCU started (wall, index, round in mission s):
-        #: a restarted OCU counts its passes on from there, not from the schedule's epoch
-        self._before: dict[int, tuple[float, int, float | None]] = {
-            int(d): (float(v[0]), int(v[1]), None if v[2] is None else float(v[2]))
+        #: drone -> its last pass before this OCU started (wall, index, round in mission s,
+        #: mission time): a restarted OCU counts its passes on from there, not from the
+        #: schedule's epoch
+        self._before: dict[int, tuple[float, int, float | None, float | None]] = {
+            int(d): (
+                float(v[0]), int(v[1]), None if v[2] is None else float(v[2]),
+                None if len(v) < 4 or v[3] is None else float(v[3]),
+            )
             for d, v in json.loads(db.get_meta(PASSES_META) or "{}").items()
-        }
+        }  # fmt: skip
+        self.clock.restore(json.loads(db.get_meta(CLOCK_META) or "{}"))
         self._saved_at = -math.inf
 
     def on_plan(self, event: PlanChanged) -> None:
@@ -95,9 +101,10 @@ class Phases:
             return
         self._saved_at = now
         with self._lock:
-            rows = {str(d): [p.at, p.index, p.round_m] for d, p in self.passes.items()}
-            rows = {str(d): [a, i, r] for d, (a, i, r) in self._before.items()} | rows
+            rows = {str(d): [p.at, p.index, p.round_m, p.m] for d, p in self.passes.items()}
+            rows = {str(d): list(v) for d, v in self._before.items()} | rows
         self.db.set_meta(PASSES_META, json.dumps(rows))
+        self.db.set_meta(CLOCK_META, json.dumps(self.clock.state()))
 
     @property
     def time_scale(self) -> float:
@@ -207,10 +214,14 @@ class Phases:
             before = self._before.pop(drone, None)
             if (last is None or seen is None) and before is not None:
                 # its first since this OCU started: counted on from its last pass before (the
-                # wall time since, at the vehicles' rate now); from the epoch, hours back, a
+                # mission time since, as the vehicles' clocks carried on; with none kept, the
+                # wall time since at the vehicles' rate now); from the epoch, hours back, a
                 # rate off by a third put every index of a restarted OCU's patterns astray
                 measured = before[2]
-                since = (event.at - before[0]) * self.clock.rate
+                if self.clock.continuous and before[3] is not None:
+                    since = m - before[3]
+                else:
+                    since = (event.at - before[0]) * self.clock.rate
                 index = before[1] + max(1, round(since / (measured or nominal)))
             elif last is None or seen is None:  # its first: counted from the schedule's epoch
                 index = self._first_index(drone, m, epoch)

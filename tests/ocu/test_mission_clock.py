@@ -173,3 +173,46 @@ def test_the_fleet_times_its_clock_on_each_vehicles_time_boot_ms() -> None:
         fleet.handle(_position(1, int(boot * 1000)))
     assert fleet.mission_clock.measured
     assert math.isclose(fleet.mission_clock.rate, 14.0, rel_tol=1e-3)
+
+
+def _hear(clock: MissionClock, boots: dict[int, float], rate: float, t0: float, t1: float) -> None:
+    """Each vehicle's clock (reading ``boots[sysid]`` at wall ``t0``, running at ``rate``)
+    heard every 0.25 wall s from ``t0`` to ``t1``."""
+    for i in range(int((t1 - t0) / 0.25)):
+        wall = t0 + 0.25 * i
+        for sysid, boot in boots.items():
+            clock.heard(sysid, boot + rate * (wall - t0), wall)
+
+
+def test_mission_time_carries_on_across_a_restart_of_the_ocu() -> None:
+    """The vehicles' clocks do not restart with the OCU: with their offsets kept, a restarted
+    OCU reads the same mission time from them, and the rate kept stands in until it is
+    measured again (the configured x10 for x5 flown counted the first passes after a restart
+    a round too many)."""
+    before = MissionClock(10.0)
+    boots = {1: 500.0, 2: 80.0, 3: 1200.0}
+    _hear(before, boots, 5.0, 1000.0, 1100.0)
+    kept = before.state()
+    at_kill = before.at(1100.0)
+    after = MissionClock(10.0)
+    after.restore(kept)
+    after.scale = 10.0  # (the service sets the configured speedup: the kept rate stands)
+    assert after.rate == pytest.approx(5.0, rel=0.01)
+    # heard again 60 wall s later (300 mission s on), their clocks carried on
+    _hear(after, {s: b + 5.0 * 160.0 for s, b in boots.items()}, 5.0, 1160.0, 1162.0)
+    assert after.continuous
+    assert after.at(1161.0) - at_kill == pytest.approx(5.0 * 61.0, abs=1.0)
+
+
+def test_a_vehicle_rebooted_while_the_ocu_was_down_does_not_carry_the_time_on() -> None:
+    before = MissionClock(10.0)
+    _hear(before, {1: 500.0}, 5.0, 1000.0, 1100.0)
+    after = MissionClock(10.0)
+    after.restore(before.state())
+    _hear(after, {1: 3.0}, 5.0, 1160.0, 1162.0)  # its clock restarted: 3 s since boot
+    assert not after.continuous
+    # and a fresh start (nothing kept) is not continuous either
+    fresh = MissionClock(10.0)
+    fresh.restore({})
+    _hear(fresh, {1: 500.0}, 5.0, 1000.0, 1002.0)
+    assert not fresh.continuous and fresh.rate == 10.0

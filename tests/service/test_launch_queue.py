@@ -843,3 +843,53 @@ def test_the_pattern_ends_a_first_sortie_at_its_first_pass_as_the_advisor_flies_
             assert duty.depart_s == pytest.approx(T0 + slots[d].cycle_start_s, abs=1e-3)
     finally:
         stand.close()
+
+
+def test_a_restarted_ocu_counts_on_with_the_vehicles_clocks_before_it_measures_a_rate(
+    stand: Stand,
+) -> None:
+    """Right after a restart the OCU has measured no rate yet: the wall time since a drone's
+    last pass, at the configured x20 for the x5 flown, counted its first pass after the
+    restart rounds too many, and the pattern sent it home off its slot (the soak's drones 4
+    and 9, 13 s after the OCU was killed). The vehicles' clocks carried on: with their offsets
+    kept, the mission time since is theirs."""
+    from ocu.bus import WaypointReached
+    from ocu.fleet.clock import MissionClock
+    from ocu.planning.waypoint_table import waypoint_table
+    from ocu.service.phases import Phases
+
+    stand.on_pads()
+    stand.db.set_meta("epoch", str(T0))
+    plan = stand.planbook.mission.plan
+    nominal = float(stand.planbook.mission.schedule.round_s[0])
+    af = stand.fleet.airframes[stand.bindings.sysid_of(0)]
+    home = waypoint_table(plan).low_seq(0)
+    wall_round = nominal / 5.0
+
+    def heard(clock: MissionClock, t0: float, t1: float) -> None:
+        for i in range(int((t1 - t0) / 0.25)):
+            wall = t0 + 0.25 * i
+            clock.heard(1, 100.0 + 5.0 * (wall - (T0 - 100.0)), wall)
+
+    def phases(clock: MissionClock) -> Phases:
+        return Phases(
+            planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=20.0,
+            clock=clock,
+        )  # fmt: skip
+
+    before = MissionClock(20.0)
+    heard(before, T0 - 100.0, T0 + wall_round + 1.0)
+    first = phases(before)
+    first.on_reached(WaypointReached(af, home, T0))
+    index = first.last(0).index  # type: ignore[union-attr]
+    first.on_reached(WaypointReached(af, home, T0 + wall_round))
+    first._saved_at = -math.inf
+    first._save(T0 + wall_round)
+    # killed; restarted two rounds later, its vehicles heard for 2 s: no rate measured yet
+    after = MissionClock(20.0)
+    again = phases(after)
+    at = T0 + 3.0 * wall_round
+    heard(after, at - 2.0, at)
+    assert not after.measured
+    again.on_reached(WaypointReached(af, home, at))
+    assert again.last(0).index == index + 3  # type: ignore[union-attr]
