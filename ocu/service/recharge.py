@@ -163,7 +163,11 @@ class RechargePolicy:
         if not self.persistent or q.stopping or q.launch_hold() is not None:
             return
         now = q.clock()
-        for d, sysid in self.bindings.items():
+        # the ID away longest first: it takes the first spare charged (in drone order, the
+        # soak's drone 16 waited 2.45 rounds on its own airframe while five spares charged
+        # meanwhile went to IDs that had left after it)
+        waiting = sorted(self.bindings.items(), key=lambda x: (self.left_at.get(x[0], now), x[0]))
+        for d, sysid in waiting:
             af = q.drones.airframe(d)
             if af is None or af.lost or af.agent.state is not AgentState.LANDED:
                 continue

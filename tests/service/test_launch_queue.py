@@ -893,3 +893,30 @@ def test_a_restarted_ocu_counts_on_with_the_vehicles_clocks_before_it_measures_a
     assert not after.measured
     again.on_reached(WaypointReached(af, home, at))
     assert again.last(0).index == index + 3  # type: ignore[union-attr]
+
+
+def test_the_id_away_longest_takes_the_first_spare_charged(stand: Stand) -> None:
+    """Two IDs wait on their pads for a charged airframe; the one that left its cycle first
+    gets the first spare charged. Served in drone order, the soak's drone 16 waited 2.45 rounds
+    on its own airframe while spares charged meanwhile went to IDs that had left after it."""
+    stand.on_pads()
+    policy = RechargePolicy(
+        queue=stand.queue, bindings=stand.bindings, planbook=stand.planbook, db=stand.db,
+        events=stand.events, site=stand.site, recharger=Recharger(), pool=stand.pool,
+        persistent=True, fleet=stand.fleet,
+    )  # fmt: skip
+    now = stand.clock()
+    for d, ago in ((1, 10.0), (3, 300.0)):  # drone 3 left first, drone 1 just now
+        stand.heard(d, AgentState.LANDED)
+        stand.fleet.airframes[stand.bindings.sysid_of(d)].battery_pct = 30
+        policy.left_at[d] = now - ago
+    import time
+
+    pad = stand.planbook.mission.plan.pads_geodetic()[0]
+    spare = Airframe(sysid=99, first_seen=now)  # charged, at the site (not on a drone's pad)
+    spare.lat, spare.lon, spare.gps_fix = float(pad[0]) - 0.001, float(pad[1]), 3
+    spare.alt_rel_m, spare.battery_pct, spare.last_seen = 0.0, 100, now
+    spare.agent.state, spare.agent.last_seen = AgentState.IDLE, time.time()
+    stand.fleet.airframes[99] = spare
+    policy.tick()
+    assert {d: s for d, (s, _) in policy._bringing.items()} == {3: 99}
