@@ -102,7 +102,12 @@ class Phases:
         self._saved_at = now
         with self._lock:
             rows = {str(d): [p.at, p.index, p.round_m, p.m] for d, p in self.passes.items()}
-            rows = {str(d): list(v) for d, v in self._before.items()} | rows
+            # (a pass from before a restart whose mission time is not this clock's: its
+            # mission time is dropped, so a later restart counts it on the wall clock)
+            same = self.clock.continuous
+            rows = {
+                str(d): [a, i, r, m if same else None] for d, (a, i, r, m) in self._before.items()
+            } | rows
         self.db.set_meta(PASSES_META, json.dumps(rows))
         self.db.set_meta(CLOCK_META, json.dumps(self.clock.state()))
 
@@ -218,10 +223,9 @@ class Phases:
                 # wall time since at the vehicles' rate now); from the epoch, hours back, a
                 # rate off by a third put every index of a restarted OCU's patterns astray
                 measured = before[2]
-                if self.clock.continuous and before[3] is not None:
+                since = (event.at - before[0]) * self.clock.rate
+                if self.clock.continuous and before[3] is not None and m >= before[3]:
                     since = m - before[3]
-                else:
-                    since = (event.at - before[0]) * self.clock.rate
                 index = before[1] + max(1, round(since / (measured or nominal)))
             elif last is None or seen is None:  # its first: counted from the schedule's epoch
                 index = self._first_index(drone, m, epoch)

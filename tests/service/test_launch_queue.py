@@ -920,3 +920,28 @@ def test_the_id_away_longest_takes_the_first_spare_charged(stand: Stand) -> None
     stand.fleet.airframes[99] = spare
     policy.tick()
     assert {d: s for d, (s, _) in policy._bringing.items()} == {3: 99}
+
+
+def test_a_pass_kept_across_a_restart_in_another_mission_time_loses_its_mission_time(
+    stand: Stand,
+) -> None:
+    """A drone's pass from before a restart keeps its mission time only while the restarted
+    clock reads the same mission time (the vehicles' offsets carried on): read on a fresh
+    clock, a later restart would count on from a time of another base."""
+    import json
+
+    from ocu.fleet.clock import MissionClock
+    from ocu.service.phases import PASSES_META, Phases
+
+    stand.db.set_meta(PASSES_META, json.dumps({"0": [T0, 7, 600.0, 5.0e9], "1": [T0, 3, None]}))
+    fresh = MissionClock(10.0)  # nothing kept: a new base
+    phases = Phases(
+        planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=10.0,
+        clock=fresh,
+    )  # fmt: skip
+    for i in range(8):
+        fresh.heard(1, 50.0 + i, T0 + 10.0 + 0.25 * i)
+    assert not fresh.continuous
+    phases._save(T0 + 20.0)
+    kept = json.loads(stand.db.get_meta(PASSES_META) or "{}")
+    assert kept == {"0": [T0, 7, 600.0, None], "1": [T0, 3, None, None]}
