@@ -72,6 +72,8 @@ class Phases:
         #: drone -> (vertex, level) of each waypoint of its cycle -> (model mission seconds
         #: from there on to i^1, of the leg that ends there): see :meth:`next_pass`
         self._to_home: dict[int, dict[tuple[int, int], tuple[float, float]]] = {}
+        #: (the schedule, each drone's first pass on it): see :meth:`_first_index`
+        self._starts: tuple[object, dict[int, float]] = (None, {})
         #: drone -> its last pass before this OCU started (wall, index, round in mission s,
         #: mission time): a restarted OCU counts its passes on from there, not from the
         #: schedule's epoch
@@ -236,8 +238,10 @@ class Phases:
 
     def _first_index(self, drone: int, m: float, epoch: str | None) -> int:
         """The index of a drone's first pass at mission time ``m``: from the schedule's epoch."""
-        slot = next(s for s in self.planbook.mission.schedule.slots if s.drone == drone)
-        origin = (m if epoch is None else self.clock.at(float(epoch))) + slot.cycle_start_s
+        schedule = self.planbook.mission.schedule
+        if self._starts[0] is not schedule:  # (asked per candidate pass by the stagger)
+            self._starts = (schedule, {x.drone: x.cycle_start_s for x in schedule.slots})
+        origin = (m if epoch is None else self.clock.at(float(epoch))) + self._starts[1][drone]
         return max(0, round((m - origin) / self._nominal(drone)))
 
     def arriving(self, drone: int) -> bool:

@@ -166,11 +166,12 @@ class RechargePolicy:
         # the ID away longest first: it takes the first spare charged (in drone order, the
         # soak's drone 16 waited 2.45 rounds on its own airframe while five spares charged
         # meanwhile went to IDs that had left after it)
-        waiting = sorted(self.bindings.items(), key=lambda x: (self.left_at.get(x[0], now), x[0]))
-        for d, sysid in waiting:
+        landed = []
+        for d, sysid in self.bindings.items():
             af = q.drones.airframe(d)
-            if af is None or af.lost or af.agent.state is not AgentState.LANDED:
-                continue
+            if af is not None and not af.lost and af.agent.state is AgentState.LANDED:
+                landed.append((self.left_at.get(d, now), d, sysid, af))
+        for _, d, sysid, af in sorted(landed, key=lambda x: (x[0], x[1])):
             if q.queued(d) or d in q.held:
                 continue
             if d in self._bringing:  # its airframe is being carried off its pad
@@ -508,8 +509,9 @@ class RechargePolicy:
         there): the kept or the profile's stand in alone, so that the pattern can end a first
         sortie at that pass."""
         a = af.agent
-        known = a.energy_round is not None and a.energy_need is not None
-        mine = (float(a.energy_round or 0.0), float(a.energy_need or 0.0)) if known else None
+        mine = None
+        if a.energy_round is not None and a.energy_need is not None:
+            mine = (float(a.energy_round), float(a.energy_need))
         if not a.rounds:
             kept = self._measured_costs.get(sysid)
             if kept is not None:
