@@ -144,7 +144,6 @@ class OcuService:
         self.wind = WindWatch(
             hub=self.hub, fleet=self.fleet, events=self.events, limit_mps=cfg.wind_limit_mps,
             action=cfg.wind_action, drone_of=self.bindings.drone_of,
-            time_scale=settings.time_scale,
             return_all=lambda: threading.Thread(
                 target=self.operator.return_now, name="ocu wind return", daemon=True
             ).start(),

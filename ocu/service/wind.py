@@ -15,7 +15,8 @@ shown as ``estimating: false``:
 - ``return``: also every flying drone is sent home (return-now) once, when the alarm rises.
 
 The alarm clears when every estimate has been at or below ``CLEAR_FRACTION`` of the limit for
-``CLEAR_S`` mission seconds (wall seconds times the service's ``time_scale``), so a wind
+``CLEAR_S`` mission seconds (on the vehicles' mission clock, :class:`ocu.fleet.clock.MissionClock`:
+a stand-in asked for x10 that flies x5 clears after 10 of its seconds, not 5), so a wind
 hovering at the limit does not raise and clear it every second.
 """
 
@@ -54,7 +55,7 @@ class WindWatch:
     def __init__(
         self, *, hub: LinkHub, fleet: Fleet, events: EventLog, limit_mps: float, action: str,
         drone_of: Callable[[int], int | None], return_all: Callable[[], object],
-        time_scale: float = 1.0, clock: Callable[[], float] = time.time,
+        clock: Callable[[], float] = time.time,
     ) -> None:  # fmt: skip
         self.hub, self.fleet, self.events = hub, fleet, events
         self.limit_mps = limit_mps
@@ -62,13 +63,12 @@ class WindWatch:
         self._drone_of = drone_of
         self._return_all = return_all
         self._clock = clock
-        self.clear_wall_s = CLEAR_S / time_scale
         self._rates = TelemetryRates(
             hub=hub, fleet=fleet, streams={M.MAVLINK_MSG_ID_WIND: WIND_INTERVAL_S}, clock=clock
         )
         self._lock = threading.Lock()
         self.alarm: _Held | None = None  #: the airframe whose estimate raised the alarm
-        self._calm_since: float | None = None
+        self._calm_since: float | None = None  #: mission seconds
 
     def configure(self, *, limit_mps: float, action: str) -> None:
         """A new plan: its mission's limit and action."""
@@ -114,8 +114,9 @@ class WindWatch:
                 if worst is not None and worst.speed_mps > limit:
                     self.alarm, self._calm_since, raised = worst, None, True
             elif worst is None or worst.speed_mps <= CLEAR_FRACTION * limit:
-                self._calm_since = self._calm_since if self._calm_since is not None else now
-                if now - self._calm_since >= self.clear_wall_s:
+                here = self.fleet.mission_clock.at(now)
+                self._calm_since = self._calm_since if self._calm_since is not None else here
+                if here - self._calm_since >= CLEAR_S:
                     self.alarm, cleared = None, True
             else:
                 self._calm_since = None

@@ -146,3 +146,60 @@ def test_wind_action_return_sends_every_drone_home_once(tmp_path: Path) -> None:
         vehicle.close()
         hub.close()
         db.close()
+
+
+def test_wind_alarm_clears_after_the_vehicles_mission_seconds_not_the_configured_speedup(
+    tmp_path: Path,
+) -> None:
+    """The service was asked for x10 and its vehicles fly x5: the alarm clears after CLEAR_S of
+    the vehicles' mission seconds (2 wall s here), not after CLEAR_S / 10 wall seconds. Over
+    real UDP, with the vehicle's clock in its position messages (as the mission clock reads
+    it)."""
+    from ocu.service.wind import CLEAR_S
+
+    clock = [1000.0]
+    port = free_udp_port()
+    hub = LinkHub([f"udpin:127.0.0.1:{port}"]).start()
+    fleet = Fleet(lost_after_s=600.0, clock=lambda: clock[0])
+    fleet.mission_clock.scale = 10.0  # what the service was asked for
+    hub.add_listener(fleet.handle)
+    db = Database(tmp_path / "ocu.sqlite")
+    watch = WindWatch(
+        hub=hub, fleet=fleet, events=EventLog(db), limit_mps=8.0, action="hold",
+        drone_of=lambda s: s - 1, return_all=lambda: None, clock=lambda: clock[0],
+    )  # fmt: skip
+    vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=3)
+    vehicle.mav = mavlink.MAVLink(vehicle, srcSystem=3, srcComponent=1)
+    boot_wall = clock[0]
+
+    def step(wall_s: float, wind: float) -> None:
+        """``wall_s`` of wall time in half seconds, the vehicle's clock at x5, then its wind."""
+        for _ in range(round(wall_s / 0.5)):
+            clock[0] += 0.5
+            boot_ms = round(5000.0 * (clock[0] - boot_wall))
+            vehicle.mav.global_position_int_send(boot_ms, 400000000, -740000000, 0, 0, 0, 0, 0, 0)
+            wait_for("the position heard", lambda: (fleet.get(3) or Any).last_seen == clock[0], 5.0)
+        vehicle.mav.wind_send(90.0, wind, 0.0)
+        wait_for("the wind report", lambda: (fleet.get(3) or Any).wind_mps == wind, 5.0)
+        watch.tick()
+
+    try:
+        vehicle.mav.heartbeat_send(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 4, 3
+        )
+        wait_for("the autopilot heard", lambda: fleet.get(3), 5.0)
+        step(20.0, 4.0)  # 20 wall s: the clock has measured the vehicles' x5
+        assert fleet.mission_clock.measured and abs(fleet.mission_clock.rate - 5.0) < 0.1
+        step(0.5, 9.0)
+        assert watch.held() is not None
+        step(0.5, 4.0)  # calm from here
+        step(1.0, 4.0)  # 1 wall s: CLEAR_S / 10 of the configured speedup, 5 mission s flown
+        assert watch.held() is not None, "cleared on the configured speedup, not the flown one"
+        step(1.5, 4.0)  # 12.5 mission s calm
+        assert watch.held() is None
+        texts = [e.message for e in db.events(limit=10) if e.kind == "wind"]
+        assert any(f"for {CLEAR_S:g} s (cleared)" in t for t in texts)
+    finally:
+        vehicle.close()
+        hub.close()
+        db.close()
