@@ -18,7 +18,6 @@ import resource
 import subprocess
 import sys
 import tempfile
-from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -55,20 +54,23 @@ def main() -> None:
         report: dict[str, Any] = json.loads(path.read_text())
     r, rev = report["run"], report["revisits"]
     round_s = float(rev["theory_round_s"])
-    per_cell: dict[int, float] = defaultdict(float)
+    per_cell: dict[int, float] = {}  # (a cell whose fleet was never all up: not measured)
+    cells: set[int] = set()
     for key, v in rev["per_vertex"].items():
         cell = int(key.split(":")[0])
-        per_cell[cell] = max(per_cell[cell], float(v.get("worst_gap_full_fleet_s", 0.0)))
+        cells.add(cell)
+        if (gap := v.get("worst_gap_full_fleet_s")) is not None:
+            per_cell[cell] = max(per_cell.get(cell, 0.0), float(gap))
     worst_cell = max(per_cell.values(), default=0.0)
     out = {
-        "drones": r["drones"], "cells": len(per_cell), "sim_s": r["sim_s"], "wall_s": r["wall_s"],
+        "drones": r["drones"], "cells": len(cells), "sim_s": r["sim_s"], "wall_s": r["wall_s"],
         "speedup_achieved": r["speedup_achieved"],
         "certified_clearance_m": report["plan"]["certified_clearance_m"],
         "min_separation_flown_m": report["separation"]["min_m"],
         "separation_m": report["plan"]["separation_m"],
         "pair_seconds_below_separation": report["separation"]["pair_seconds_below_separation"],
         "round_s": round_s,
-        "worst_revisit_gap_per_cell_s": {str(c): g for c, g in sorted(per_cell.items())},
+        "worst_revisit_gap_per_cell_s": {str(c): per_cell.get(c) for c in sorted(cells)},
         "worst_cell_gap_over_round": round(worst_cell / round_s, 3) if round_s else None,
         "never_visited": rev["never_visited"],
         "max_cross_track_m": report["corridor"]["max_cross_track_m"],

@@ -118,11 +118,11 @@ def build_report(soak: Soak, journal: Journal) -> dict[str, Any]:
             "measured_over_predicted": None
             if predicted is None or not predicted.worst_gap_s
             else round(steady.worst_s / predicted.worst_gap_s, 3),
-            "full_fleet_over_staggered_theory": round(
-                revisits.worst_full_fleet_s / soak.schedule.worst_revisit_s, 3
-            )
-            if soak.schedule.worst_revisit_s
-            else None,
+            # (None: the whole fleet was never airborne through a gap; in a rotation the
+            # pattern's drones land at their slots, the first of them at their first pass)
+            "full_fleet_over_staggered_theory": None
+            if revisits.worst_full_fleet_s is None or not soak.schedule.worst_revisit_s
+            else round(revisits.worst_full_fleet_s / soak.schedule.worst_revisit_s, 3),
             "swaps": journal.swaps,
             "staggered": journal.staggered,
             "refused_airframes": journal.refused,
@@ -169,8 +169,12 @@ def render(report: dict[str, Any]) -> str:
         f"({100 * c['fraction_outside_corridor']:.3f} % of {c['seconds_tracked']} s tracked); "
         f"{c['seconds_without_planned_path']} s without a planned path",
         f"revisits: worst gap {v['worst_gap_s']} s (with the whole fleet up "
-        f"{v['worst_gap_full_fleet_s']} s = {v['worst_full_fleet_over_round']} x the round "
-        f"{v['theory_round_s']} s; staggered theory {v['theory_staggered_worst_s']} s); "
+        + (
+            "not measured: it was never airborne all at once through a gap"
+            if v["worst_gap_full_fleet_s"] is None
+            else f"{v['worst_gap_full_fleet_s']} s = {v['worst_full_fleet_over_round']} x the round"
+        )
+        + f"; round {v['theory_round_s']} s, staggered theory {v['theory_staggered_worst_s']} s); "
         f"never visited: {v['never_visited'] or 'none'}",
     ]
     rot = report.get("rotation")
@@ -181,7 +185,12 @@ def render(report: dict[str, Any]) -> str:
             f"{st['from_sim_s']:.0f} s worst gap {st['worst_gap_s']} s = {st['worst_over_round']} "
             f"x the round at {st['worst_vertex']} (advisor predicted {rot['predicted_worst_gap_s']}"
             f" s), rounds unvisited {st['rounds_unvisited']}; whole fleet up: "
-            f"{rot['full_fleet_over_staggered_theory']} x the staggered theory; "
+            + (
+                "not measured (the pattern's drones land at their slots)"
+                if rot["full_fleet_over_staggered_theory"] is None
+                else f"{rot['full_fleet_over_staggered_theory']} x the staggered theory"
+            )
+            + "; "
             f"{rot['swaps']} swaps, {rot['staggered']} stagger landings, refused airframes "
             f"{rot['refused_airframes'] or 'none'}"
         )

@@ -71,8 +71,10 @@ class Revisits:
     round_s: float  #: T: the plan's round (the slowest drone's)
     staggered_s: float  #: the plan's worst revisit with its staggered launch (~T/2 + T/2k)
     radius_m: float
-    per_vertex: dict[tuple[int, int], dict[str, float | int]] = field(default_factory=dict)
-    worst_full_fleet_s: float = 0.0  #: worst gap while every drone of the plan was airborne
+    per_vertex: dict[tuple[int, int], dict[str, float | int | None]] = field(default_factory=dict)
+    #: worst gap while every drone of the plan was airborne (None: no gap was: a rotation's
+    #: drones land at their slots, so the whole fleet may never be up at once)
+    worst_full_fleet_s: float | None = None
     worst_s: float = 0.0
     never_visited: list[tuple[int, int]] = field(default_factory=list)
 
@@ -82,10 +84,10 @@ class Revisits:
             "theory_staggered_worst_s": round(self.staggered_s, 1),
             "visit_radius_m": self.radius_m,
             "worst_gap_s": round(self.worst_s, 1),
-            "worst_gap_full_fleet_s": round(self.worst_full_fleet_s, 1),
-            "worst_full_fleet_over_round": round(self.worst_full_fleet_s / self.round_s, 3)
-            if self.round_s
-            else None,
+            "worst_gap_full_fleet_s": _rounded(self.worst_full_fleet_s, 1),
+            "worst_full_fleet_over_round": None
+            if self.worst_full_fleet_s is None or not self.round_s
+            else round(self.worst_full_fleet_s / self.round_s, 3),
             "never_visited": [f"{c}:{j}" for c, j in self.never_visited],
             "per_vertex": {f"{c}:{j}": v for (c, j), v in sorted(self.per_vertex.items())},
         }
@@ -117,17 +119,22 @@ def revisit_gaps(
             if s1 > s0 and int(flying[s0:s1].min()) >= drones:
                 full.append(g)
         worst = float(gaps.max()) if gaps.size else 0.0
-        worst_full = max(full, default=0.0)
+        worst_full = max(full, default=None)
         out.per_vertex[key] = {
             "visits": int(times.size),
             "median_gap_s": round(float(np.median(gaps)), 1) if gaps.size else 0.0,
             "worst_gap_s": round(worst, 1),
-            "worst_gap_full_fleet_s": round(worst_full, 1),
+            "worst_gap_full_fleet_s": _rounded(worst_full, 1),
             "visitors": len({s for _, s in vs}),
         }
         out.worst_s = max(out.worst_s, worst)
-        out.worst_full_fleet_s = max(out.worst_full_fleet_s, worst_full)
+        if worst_full is not None:
+            out.worst_full_fleet_s = max(out.worst_full_fleet_s or 0.0, worst_full)
     return out
+
+
+def _rounded(x: float | None, digits: int) -> float | None:
+    return None if x is None else round(x, digits)
 
 
 def coverage_after(visits: Visits, at_s: float, window_s: float) -> list[tuple[int, int]]:
@@ -209,7 +216,7 @@ class Steady:
     worst_s: float
     worst_vertex: str
     rounds_unvisited: int  #: (vertex, round of the run from ``from_s``) with no visit
-    worst_full_fleet_s: float = 0.0  #: of the gaps during which every drone was airborne
+    worst_full_fleet_s: float | None = None  #: of the gaps during which every drone was airborne
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -217,7 +224,7 @@ class Steady:
             "worst_gap_s": round(self.worst_s, 1), "worst_vertex": self.worst_vertex,
             "worst_over_round": round(self.worst_s / self.round_s, 3) if self.round_s else None,
             "rounds_unvisited": self.rounds_unvisited,
-            "worst_gap_full_fleet_s": round(self.worst_full_fleet_s, 1),
+            "worst_gap_full_fleet_s": _rounded(self.worst_full_fleet_s, 1),
         }  # fmt: skip
 
 
@@ -228,7 +235,8 @@ def steady_gaps(
     visits after ``from_s`` waits the whole span), the worst of those during which ``drones``
     airframes flew throughout (the staggered schedule's own figure), and rounds without a
     visit."""
-    worst, where, empty, full = 0.0, "", 0, 0.0
+    worst, where, empty = 0.0, "", 0
+    full: float | None = None
     flying = (truth.airborne & truth.alive).sum(axis=1)
     rounds = np.arange(from_s, until_s - round_s, round_s)
     for (c, j), vs in visits.items():
@@ -239,7 +247,7 @@ def steady_gaps(
         if g > worst:
             worst, where = g, f"{c}:{j}"
         for t0, gap in zip(t[:-1].tolist(), gaps[1:-1].tolist(), strict=True):
-            if gap <= full:
+            if full is not None and gap <= full:
                 continue
             s0, s1 = np.searchsorted(truth.sim, [t0, t0 + gap])
             if s1 > s0 and int(flying[s0:s1].min()) >= drones:

@@ -165,7 +165,9 @@ def test_visits_gaps_and_coverage_after_a_loss() -> None:
     assert r.per_vertex[(0, 0)]["worst_gap_s"] == 200.0 and r.worst_s == 200.0
     assert (0, 1) in r.never_visited and len(r.never_visited) == cell.n - 1
     r4 = revisit_gaps(visits, truth, drones=4, round_s=150.0, staggered_s=80.0, radius_m=5.0)
-    assert r4.worst_full_fleet_s == 0.0  # one airframe is never the full fleet of four
+    assert r.worst_full_fleet_s == 200.0  # one airframe is the whole fleet of one
+    assert r4.worst_full_fleet_s is None  # ... never the whole fleet of four: not measured
+    assert r4.as_dict()["worst_full_fleet_over_round"] is None
     missed = coverage_after(visits, at_s=100.0, window_s=50.0)
     assert (0, 0) not in missed and (0, 1) in missed
     assert (0, 0) in coverage_after(visits, at_s=120.0, window_s=150.0)
