@@ -102,7 +102,10 @@ class RechargePolicy:
         self._off_pad_said: set[int] = set()  #: drones held off their pads, alarm raised
         self.unfit: dict[int, dict[str, Any]] = {}  #: sysid -> why it cannot fly a round
         self.charging: dict[int, float] = {}  #: sysid of a spare -> when sent to a charger
-        self.told: dict[int, float] = {}  #: drone -> when told to land at its next pass
+        #: drone -> (when, airframe) told to land at its next pass: the airframe's, not the
+        #: ID's (a replacement for a lost one told home is judged anew: kept as told, the
+        #: soak's drone 16 flew past its slot to an energy landing beside its neighbour's)
+        self.told: dict[int, tuple[float, int]] = {}
         #: drone -> (the spare the crew carries to its pad, when asked)
         self._bringing: dict[int, tuple[int, float]] = {}
         self.left_at: dict[int, float] = {}  #: drone -> when its ID left its cycle
@@ -476,7 +479,7 @@ class RechargePolicy:
                     first if first is not None else q.phases.next_pass(d, now, heading_to=a.leg_to)
                 )
                 assert nxt is not None
-                told = d in self.told or a.stop_pending
+                told = self.told.get(d, (0.0, None))[1] == sysid or a.stop_pending
                 dep: float | None = nxt if told else None
                 costs = self._costs(sysid, af)
                 if not told and a.energy_left is not None and costs is not None:
@@ -719,7 +722,7 @@ class RechargePolicy:
         return " now" if ahead <= 0.0 else f" in {ahead:.0f} s"
 
     def _retire(self, drone: int, duty: Duty, now: float) -> None:
-        self.told[drone] = now
+        self.told[drone] = (now, self.bindings.sysid_of(drone))
         assert duty.next_pass_s is not None
         rounds = (
             0

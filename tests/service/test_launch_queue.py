@@ -845,6 +845,65 @@ def test_the_pattern_ends_a_first_sortie_at_its_first_pass_as_the_advisor_flies_
         stand.close()
 
 
+def test_a_replacement_for_a_lost_drone_told_home_is_judged_anew(tmp_path: Path) -> None:
+    """A drone told to turn home at its first pass is lost on its way out; the spare that
+    replaces it is another airframe, never told. Kept as told (the ID's, not the airframe's),
+    the stagger took the replacement to be leaving at every pass and sent it nothing: the
+    soak's drone 16 flew past its slot to an energy landing at its neighbour's slot, and the
+    vertices they share waited 1.32 rounds. Judged anew, it is told again at a pass of its
+    slot, and the STOP goes to it."""
+    from ocu.planning.endurance import cell_pattern
+
+    stand = Stand(tmp_path / "p.sqlite", load_mission(SOAK20))
+    try:
+        stand.on_pads()
+        stand.queue.time_scale = 1.0
+        stand.db.set_meta("epoch", str(T0))
+        mission = stand.planbook.mission
+        slots = {s.drone: s for s in mission.schedule.slots}
+
+        def launch(d: int, at_index: int) -> None:
+            """Airframe of ``d`` launched to reach i^1 at its pass ``at_index``."""
+            s, sysid = slots[d], stand.bindings.sysid_of(d)
+            arrive = T0 + s.cycle_start_s + at_index * float(mission.schedule.round_s[d])
+            stand.queue.phases.launched(d, sysid, arrive - s.access_s, s.access_s)
+            stand.heard(d, AgentState.TAKING_OFF)
+            a = stand.fleet.airframes[sysid].agent
+            a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.99, None, None, 0
+
+        for d in stand.bindings.drones():
+            launch(d, 0)
+        stand.now[0] = T0 + min(s.cycle_start_s for s in slots.values()) - 1.0
+        policy = RechargePolicy(
+            queue=stand.queue, bindings=stand.bindings, planbook=stand.planbook, db=stand.db,
+            events=stand.events, site=stand.site, recharger=Recharger(), pool=stand.pool,
+            persistent=True, agents=stand.agents,
+        )  # fmt: skip
+        pat = cell_pattern(mission.plan, mission.schedule, 0, policy._shortest_sortie(T0))
+        assert pat is not None
+        lost = min(d for d, c in pat.slot.items() if c == 0)
+        policy.stagger(stand.clock())
+        assert lost in policy.told
+        stops = [a for _, name, a in stand.pool.calls if name == "_stop_one" and a == (lost,)]
+        assert len(stops) == 1
+        old = stand.bindings.sysid_of(lost)
+        stand.fleet.airframes[old].lost = True  # on its way out, before its first pass
+        spare = Airframe(sysid=99, first_seen=stand.clock())
+        stand.fleet.airframes[99] = spare
+        stand.bindings.bind(lost, 99)  # the replacement, due at the ID's next slot pass
+        launch(lost, pat.period)
+        t = float(mission.schedule.round_s[lost])
+        stand.now[0] = T0 + slots[lost].cycle_start_s + (pat.period - 0.5) * t
+        duty = policy.duties(stand.clock())[lost]
+        assert not duty.told, "the replacement is not the airframe that was told"
+        policy.stagger(stand.clock())
+        assert policy.told[lost][1] == 99
+        stops = [a for _, name, a in stand.pool.calls if name == "_stop_one" and a == (lost,)]
+        assert len(stops) == 2, "the replacement is told itself"
+    finally:
+        stand.close()
+
+
 def test_a_restarted_ocu_counts_on_with_the_vehicles_clocks_before_it_measures_a_rate(
     stand: Stand,
 ) -> None:
