@@ -184,7 +184,8 @@ def render(report: dict[str, Any]) -> str:
             f"rotation ({rot['launch']} launch, charge {rot['charge_s']:g} s): from "
             f"{st['from_sim_s']:.0f} s worst gap {st['worst_gap_s']} s = {st['worst_over_round']} "
             f"x the round at {st['worst_vertex']} (advisor predicted {rot['predicted_worst_gap_s']}"
-            f" s), rounds unvisited {st['rounds_unvisited']}; whole fleet up: "
+            f" s; {st['worst_over_flown_round']} x the round flown, {st['flown_round_s']} s), "
+            f"rounds unvisited {st['rounds_unvisited']}; whole fleet up: "
             + (
                 "not measured (the pattern's drones land at their slots)"
                 if rot["full_fleet_over_staggered_theory"] is None

@@ -217,14 +217,20 @@ class Steady:
     worst_vertex: str
     rounds_unvisited: int  #: (vertex, round of the run from ``from_s``) with no visit
     worst_full_fleet_s: float | None = None  #: of the gaps during which every drone was airborne
+    #: the round as flown (median time between an airframe's passes over a vertex; wind makes
+    #: it longer than the plan's): a vertex whose other drone is away waits one of these
+    flown_round_s: float | None = None
 
     def as_dict(self) -> dict[str, object]:
+        flown = self.flown_round_s
         return {
             "from_sim_s": round(self.from_s, 1), "until_sim_s": round(self.until_s, 1),
             "worst_gap_s": round(self.worst_s, 1), "worst_vertex": self.worst_vertex,
             "worst_over_round": round(self.worst_s / self.round_s, 3) if self.round_s else None,
             "rounds_unvisited": self.rounds_unvisited,
             "worst_gap_full_fleet_s": _rounded(self.worst_full_fleet_s, 1),
+            "flown_round_s": _rounded(flown, 1),
+            "worst_over_flown_round": None if not flown else round(self.worst_s / flown, 3),
         }  # fmt: skip
 
 
@@ -239,8 +245,15 @@ def steady_gaps(
     full: float | None = None
     flying = (truth.airborne & truth.alive).sum(axis=1)
     rounds = np.arange(from_s, until_s - round_s, round_s)
+    laps: list[float] = []  # an airframe's consecutive passes over one vertex, a round apart
     for (c, j), vs in visits.items():
-        t = np.array([x for x, _ in vs if from_s <= x <= until_s])
+        mine = [(x, s) for x, s in vs if from_s <= x <= until_s]
+        last: dict[int, float] = {}
+        for x, s in mine:
+            if s in last and 0.5 * round_s < x - last[s] < 1.5 * round_s:
+                laps.append(x - last[s])
+            last[s] = x
+        t = np.array([x for x, _ in mine])
         edges = np.concatenate([[from_s], t, [until_s]])
         gaps = np.diff(edges)
         g = float(gaps.max())
@@ -263,4 +276,5 @@ def steady_gaps(
                 if t.size
                 else int(rounds.size)
             )
-    return Steady(from_s, until_s, round_s, worst, where, empty, full)
+    flown = float(np.median(laps)) if laps else None
+    return Steady(from_s, until_s, round_s, worst, where, empty, full, flown)

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -14,7 +15,7 @@ from ocu.planning.plan import build_plan
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.safety.route import Routes
 from ocu.soak.corridor import LegRecord, cross_track, read_legs
-from ocu.soak.revisit import coverage_after, revisit_gaps, visit_times
+from ocu.soak.revisit import coverage_after, revisit_gaps, steady_gaps, visit_times
 from ocu.soak.separation import closest_approach, min_separation, time_within
 from ocu.soak.truth import COLUMNS, Truth, load_truth
 
@@ -173,6 +174,27 @@ def test_visits_gaps_and_coverage_after_a_loss() -> None:
     assert (0, 0) in coverage_after(visits, at_s=120.0, window_s=150.0)
 
 
+def test_steady_gaps_count_the_rotation_and_the_round_as_flown() -> None:
+    """Two airframes share a vertex, each passing it every 660 s in wind against a 600 s plan;
+    airframe 2 is away for one of its rounds (a swap), so the vertex waits one flown round:
+    1.1 plan rounds, 1.0 flown. The span's edges count as visits, and a round with no visit
+    is counted."""
+    sim = np.arange(0.0, 6401.0, 10.0)
+    truth = _truth(sim, np.zeros((sim.size, 2, 3)))
+    one = [(100.0 + 660.0 * i, 1) for i in range(8)]  # 100 ... 4720
+    two = [(430.0 + 660.0 * i, 2) for i in range(8) if i != 3]  # misses its pass at 2410
+    visits = {(0, 0): sorted(one + two)}
+    st_ = steady_gaps(visits, truth, drones=2, from_s=0.0, until_s=4800.0, round_s=600.0)
+    assert st_.worst_s == pytest.approx(660.0) and st_.worst_vertex == "0:0"
+    assert st_.flown_round_s == pytest.approx(660.0)
+    d = st_.as_dict()
+    assert d["worst_over_round"] == 1.1 and d["worst_over_flown_round"] == 1.0
+    assert st_.rounds_unvisited == 0
+    # nobody after 5050 to the end at 6400: the round from 5400 is without a visit
+    late = steady_gaps(visits, truth, drones=2, from_s=0.0, until_s=6400.0, round_s=600.0)
+    assert late.worst_s == pytest.approx(1350.0) and late.rounds_unvisited == 1
+
+
 def test_coverage_after_a_loss_tells_a_failure_from_both_drones_down() -> None:
     from ocu.soak.revisit import bound_airframe, coverage_after_loss
 
@@ -201,8 +223,6 @@ def test_coverage_after_a_loss_tells_a_failure_from_both_drones_down() -> None:
 
 
 def test_a_recording_of_two_runs_is_refused(tmp_path: Path) -> None:
-    import pytest
-
     from ocu.errors import OcuError
 
     plan = build_plan(load_mission(EXAMPLE))
