@@ -249,13 +249,13 @@ class Phases:
         with self._lock:
             return drone in self._launched
 
-    def first_arrival(self, drone: int, now: float) -> float | None:
-        """The wall instant a drone launched with no pass before (its first launch on the
-        schedule) reaches i^1, by its launch's model flight and the delay launches have
-        shown; None for any other drone."""
+    def arrival(self, drone: int, now: float) -> float | None:
+        """The wall instant a drone on its way out (launched, not yet at i^1: a first launch,
+        a relaunch, a swap or a replacement) reaches i^1, by its launch's model flight and the
+        delay launches have shown; None for a drone not on its way out."""
         with self._lock:
             launched = self._launched.get(drone)
-            if launched is None or drone in self.passes or drone in self._before:
+            if launched is None:
                 return None
         return self.clock.wall_of(launched[0] + launched[1] + self.delay_m(), now)
 

@@ -468,7 +468,11 @@ class RechargePolicy:
             # as the advisor flies it; judged only from its first pass, the pattern's
             # first departures came a pass late, off their slots, and cost a spare a sortie
             # of one round each (the soak's drones 5 and 10)
-            first = None if seen is not None else q.phases.first_arrival(d, now)
+            # ... and so is every later one (a relaunch, a swap, a replacement): a replacement
+            # for a drone lost after its first pass joined at its slot's pass unseen, flew on
+            # to an energy landing at its neighbour's slot, and their vertices waited 1.7
+            # rounds (the soak's drone 16)
+            first = q.phases.arrival(d, now)
             flying = a.state is AgentState.FLYING or (
                 first is not None and a.state is AgentState.TAKING_OFF
             )

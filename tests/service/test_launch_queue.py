@@ -845,14 +845,21 @@ def test_the_pattern_ends_a_first_sortie_at_its_first_pass_as_the_advisor_flies_
         stand.close()
 
 
-def test_a_replacement_for_a_lost_drone_told_home_is_judged_anew(tmp_path: Path) -> None:
-    """A drone told to turn home at its first pass is lost on its way out; the spare that
-    replaces it is another airframe, never told. Kept as told (the ID's, not the airframe's),
-    the stagger took the replacement to be leaving at every pass and sent it nothing: the
-    soak's drone 16 flew past its slot to an energy landing at its neighbour's slot, and the
-    vertices they share waited 1.32 rounds. Judged anew, it is told again at a pass of its
-    slot, and the STOP goes to it."""
+@pytest.mark.parametrize("passed", [False, True])
+def test_a_replacement_for_a_lost_drone_told_home_is_judged_anew(
+    tmp_path: Path, passed: bool
+) -> None:
+    """A drone told to turn home at its first pass is lost (on its way out, or just after that
+    pass); the spare that replaces it is another airframe, never told, on its way out to its
+    slot's pass. Kept as told (the ID's, not the airframe's), the stagger took the replacement
+    to be leaving at every pass and sent it nothing; and once its ID had a pass, a launch on
+    its way out was not the stagger's at all. Both ways the soak's drone 16 flew past its slot
+    to an energy landing at its neighbour's slot, and the vertices they share waited 1.3-1.7
+    rounds. Judged anew on its way out, it is told at its slot's pass, and the STOP goes to
+    it."""
+    from ocu.bus import WaypointReached
     from ocu.planning.endurance import cell_pattern
+    from ocu.planning.waypoint_table import waypoint_table
 
     stand = Stand(tmp_path / "p.sqlite", load_mission(SOAK20))
     try:
@@ -887,7 +894,12 @@ def test_a_replacement_for_a_lost_drone_told_home_is_judged_anew(tmp_path: Path)
         stops = [a for _, name, a in stand.pool.calls if name == "_stop_one" and a == (lost,)]
         assert len(stops) == 1
         old = stand.bindings.sysid_of(lost)
-        stand.fleet.airframes[old].lost = True  # on its way out, before its first pass
+        if passed:  # it reached i^1 before the STOP took it home: its ID has a pass
+            home = waypoint_table(mission.plan).low_seq(lost)
+            at = T0 + slots[lost].cycle_start_s
+            stand.queue.phases.on_reached(WaypointReached(stand.fleet.airframes[old], home, at))
+            assert stand.queue.phases.last(lost) is not None
+        stand.fleet.airframes[old].lost = True
         spare = Airframe(sysid=99, first_seen=stand.clock())
         stand.fleet.airframes[99] = spare
         stand.bindings.bind(lost, 99)  # the replacement, due at the ID's next slot pass
