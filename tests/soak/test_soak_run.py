@@ -74,6 +74,7 @@ def test_short_soak_keeps_every_promise(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)  # (pyproject's 300 s is CI's bound per test: a soak of an hour is not)
 def test_hour_long_soak_keeps_every_promise(tmp_path: Path) -> None:
     rates = FaultRates(kills=2, link_cuts=4, lossy_links=4, ocu_kills=3)
     report = _soak(tmp_path, minutes=60, rates=rates, seed=7)
@@ -81,6 +82,7 @@ def test_hour_long_soak_keeps_every_promise(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(4 * 3600)  # (x5 on two cores: 96 min; x3 on a busy machine: 160)
 def test_eight_hours_of_recharges_leave_no_vertex_waiting_more_than_a_round(tmp_path: Path) -> None:
     """soak20 for 8 simulated hours with the advised spares (and one per loss), batteries of
     195-265 Wh charged for their used share of 30 minutes, the usual faults: every vertex is
@@ -107,6 +109,7 @@ def test_eight_hours_of_recharges_leave_no_vertex_waiting_more_than_a_round(tmp_
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)
 def test_launched_on_the_schedule_the_whole_fleet_keeps_the_staggered_theory(
     tmp_path: Path,
 ) -> None:
