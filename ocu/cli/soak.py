@@ -63,6 +63,13 @@ def soak_command(
     ] = None,
     wind: Annotated[float, typer.Option(help="steady wind up to this speed, m/s")] = 5.0,
     signing: Annotated[bool, typer.Option(help="MAVLink 2 signing on every link")] = True,
+    rotation: Annotated[
+        bool,
+        typer.Option(
+            help="the OCU's recharge rotation; --no-rotation: nobody told home early, a landed "
+            "drone stays down (the launch schedule's whole-fleet figure)"
+        ),
+    ] = True,
     gust: Annotated[float, typer.Option(help="gusts, 1-sigma m/s")] = 1.0,
     gps_noise: Annotated[
         tuple[float, float], typer.Option(help="GPS error, 1-sigma m, uniform in MIN MAX")
@@ -109,7 +116,7 @@ def soak_command(
         mission_path=config, workdir=workdir, sim_s=minutes * 60.0, speedup=speedup,
         spares=kills if spares is None else spares, seed=seed, launch=launch,
         battery_wh=battery_wh, wind_mps=wind, gust_mps=gust,
-        gps_noise_m=gps_noise, signing=signing,
+        gps_noise_m=gps_noise, signing=signing, rotation=rotation,
         rates=FaultRates(kills=kills, link_cuts=link_cuts, lossy_links=lossy_links,
                          loss_percent=loss, ocu_kills=ocu_kills),
     )  # fmt: skip

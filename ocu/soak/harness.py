@@ -73,6 +73,10 @@ class SoakOptions:
     gps_noise_m: tuple[float, float] = (0.1, 0.3)  #: 1-sigma per airframe (a 2 m corridor holds it)
     record_every_s: float = 0.2
     signing: bool = True  #: MAVLink 2 signing on every link (a fresh random key per run)
+    #: the OCU's recharge rotation (``persistent``): off, nobody is told home early and a
+    #: landed drone stays down — the launch schedule's own figure (whole fleet up) is measured
+    #: so; on, the pattern's drones land at their slots and the whole fleet is never up at once
+    rotation: bool = True
 
 
 @dataclass
@@ -169,7 +173,9 @@ class Soak:
         )  # fmt: skip
         self.stack.start()
         self.sitl = SitlControl(("127.0.0.1", self.stack.control_port))
-        self.ocu = service_for(self.stack, o.mission_path, db, lost_after_s=3.0)
+        self.ocu = service_for(
+            self.stack, o.mission_path, db, lost_after_s=3.0, persistent=o.rotation
+        )
         self.ocu.start()
         want = self.k + o.spares
         deadline = time.monotonic() + 30.0

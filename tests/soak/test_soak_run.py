@@ -113,20 +113,21 @@ def test_eight_hours_of_recharges_leave_no_vertex_waiting_more_than_a_round(tmp_
 def test_launched_on_the_schedule_the_whole_fleet_keeps_the_staggered_theory(
     tmp_path: Path,
 ) -> None:
-    """soak20 launched on the plan's staggered schedule with batteries that outlast the run (in
-    a rotation the pattern's drones land at their slots, so the whole fleet is never up at
-    once): the worst revisit gap with every drone airborne is within 1.15 x the staggered
-    theory, in the soak's wind and GPS noise (issue 16)."""
+    """soak20 launched on the plan's staggered schedule, batteries that outlast the run and the
+    rotation off (on, the pattern's drones land at their slots, the first of them at their
+    first pass even with these batteries, so the whole fleet is never up at once): the worst
+    revisit gap with every drone airborne is within 1.15 x the staggered theory, in the
+    soak's wind and GPS noise (issue 16)."""
     rates = FaultRates(kills=0, link_cuts=0, lossy_links=0, ocu_kills=0)
     opts = SoakOptions(
         mission_path=SOAK20, workdir=tmp_path, sim_s=40 * 60.0, speedup=10.0, spares=0,
         seed=20, rates=rates, battery_wh=(900.0, 900.0), wind_mps=3.0, gust_mps=0.5,
-        gps_noise_m=(0.02, 0.05),
+        gps_noise_m=(0.02, 0.05), rotation=False,
     )  # fmt: skip
     report = run_soak(opts)
     print(render(report))
     rot = report["rotation"]
-    assert rot["launch"] == "schedule" and rot["swaps"] == 0, rot
+    assert rot["launch"] == "schedule" and rot["swaps"] == 0 == rot["staggered"], rot
     assert rot["full_fleet_over_staggered_theory"] is not None, report["revisits"]
     assert rot["full_fleet_over_staggered_theory"] <= 1.15, rot
     assert report["passed"], report["checks"]
