@@ -104,6 +104,11 @@ class MissionClock:
     def measured(self) -> bool:
         return self._measured
 
+    @property
+    def reading(self) -> bool:
+        """Is mission time read from vehicles (heard at least once), not the configured base?"""
+        return bool(self._vehicles)
+
     def heard(self, sysid: int, boot_s: float, wall: float) -> None:
         """A vehicle's clock read ``boot_s`` seconds since its boot at ``wall`` (called for
         every position message: the common case takes no lock)."""

@@ -271,10 +271,15 @@ class LaunchQueue:
 
     def _retime(self, now: float) -> None:
         """Each launch timed on the mission clock is due when that clock gets there: a stand-in
-        slowed by a busy machine (or sped up again) moves its wall time."""
+        slowed by a busy machine (or sped up again) moves its wall time. Before the vehicles'
+        rate is measured too: the mission time now is their readings, and only the wall time
+        ahead is guessed at the configured rate, a guess made again every tick (waiting for
+        the rate, the soak's launch-all, sent a second after the OCU started, launched its
+        first six drones on the configured x10 for x3.9 flown, up to 84 s off their phases,
+        and the whole fleet's gap was 1.29 x the staggered theory)."""
         clock = self.phases.clock
-        if not clock.measured:
-            return
+        if not clock.reading:
+            return  # (mission time is still the configured base, re-based at the first heard)
         for d, s in self.pending.items():
             if s.mission is not None:
                 due = clock.wall_of(s.mission, now)

@@ -499,6 +499,37 @@ def test_a_first_pass_forecast_uses_the_airframes_measured_round_not_its_prior(
     assert again.duties(stand.clock())[2].depart_s == pytest.approx(by_prior, abs=1e-3)
 
 
+def test_a_launch_before_the_vehicles_rate_is_measured_is_due_on_their_clock(
+    stand: Stand,
+) -> None:
+    """The soak's launch-all came a second after the OCU started, before it had measured the
+    vehicles' rate (that takes ~16 s): the first drones' launches were timed on the configured
+    x10 for the x3.9 flown and left up to 84 s off their phases. The mission time now is the
+    vehicles' readings even then; a launch due 100 mission s ahead leaves when their clock
+    gets there (25 wall s at x4), not when the configured rate said (10 wall s)."""
+    stand.on_pads()
+    clock = stand.fleet.mission_clock
+    clock.scale = 10.0  # asked for x10; the vehicles fly x4
+    sysid = stand.bindings.sysid_of(0)
+
+    def hear() -> None:
+        clock.heard(sysid, 100.0 + 4.0 * (stand.clock() - T0), stand.clock())
+
+    hear()
+    start = clock.at(stand.clock())
+    due = stand.clock() + clock.wall_s(100.0)
+    assert due == pytest.approx(T0 + 10.0)  # (the configured rate's guess)
+    stand.queue.schedule(0, due, "test")
+    while not stand.pool.launches() and stand.clock() < T0 + 60.0:
+        stand.now[0] += 0.25
+        hear()
+        stand.queue.tick()
+    assert stand.pool.launches(), "never launched"
+    at = stand.pool.launches()[0][0]
+    assert clock.at(at) - start == pytest.approx(100.0, abs=1.5)
+    assert at - T0 == pytest.approx(25.0, abs=0.5)
+
+
 def test_scheduled_is_persisted_with_its_due(stand: Stand) -> None:
     stand.on_pads()
     s = stand.queue.schedule(1, T0 + 5.0, "test")
