@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -87,6 +88,7 @@ class LaunchQueue:
         self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
         self._crossing_said: dict[int, str] = {}  #: drone -> the crossing it was told it waits for
         self._generation: dict[int, int] = {}  #: bumped by a cancel: ends launches in flight
+        self._rephase: set[int] = set()  #: kept across a restart, timed again on its phase
         self.closed = False
         #: each drone's phase as flown (relaunches keep it); told of every launch
         self.phases = Phases(
@@ -217,13 +219,22 @@ class LaunchQueue:
             for c in rows:
                 self.db.finish_command(c.id, "cancelled", "STOP was in force at restart")
             return
-        dues = [float(c.detail) for c in rows]
+        # a launch of a drone with a phase flown (a swap, a relaunch, a replacement) keeps its
+        # phase: it is timed again on it once the vehicles are heard (soak N: a swap due
+        # during the OCU's downtime, shifted by the downtime, left 340 s late and its ID was
+        # away 1.57 rounds); the others keep their spacing, shifted by the downtime
+        phased = {c.id for c in rows if c.drone is not None and self.phases.has_phase(c.drone)}
+        dues = [float(c.detail) for c in rows if c.id not in phased]
         shift = max(0.0, self.clock() - min(dues)) if dues else 0.0
         for c in rows:
             if c.drone is None or c.drone not in self.bindings or c.drone in self.pending:
                 self.db.finish_command(c.id, "cancelled", "not in the plan")
                 continue
-            self.pending[c.drone] = Scheduled(c.drone, float(c.detail) + shift, c.id)
+            if c.id in phased:
+                self.pending[c.drone] = Scheduled(c.drone, math.inf, c.id)
+                self._rephase.add(c.drone)
+            else:
+                self.pending[c.drone] = Scheduled(c.drone, float(c.detail) + shift, c.id)
 
     def cancel(self, why: str, drones: list[int] | None = None) -> None:
         """Cancel scheduled launches, and launches being prepared right now (generation)."""
@@ -280,6 +291,12 @@ class LaunchQueue:
         clock = self.phases.clock
         if not clock.reading:
             return  # (mission time is still the configured base, re-based at the first heard)
+        for d in list(self._rephase):  # kept across a restart: on its phase, now it is read
+            self._rephase.discard(d)
+            s = self.pending.get(d)
+            if s is not None:
+                due = self.phases.next_launch(d, now)
+                self.pending[d] = replace(s, due=due, mission=clock.at(due))
         for d, s in self.pending.items():
             if s.mission is not None:
                 due = clock.wall_of(s.mission, now)

@@ -195,6 +195,20 @@ class Phases:
         with self._lock:
             return self.passes.get(drone)
 
+    def has_phase(self, drone: int) -> bool:
+        """Has the drone flown a pass (in this OCU, or kept from before its restart)?"""
+        with self._lock:
+            return drone in self.passes or drone in self._before
+
+    def kept(self, drone: int) -> Pass | None:
+        """The drone's last pass before this OCU started, while the mission clock carries
+        its mission time on (None otherwise, or once it has passed again)."""
+        with self._lock:
+            got = self._before.get(drone)
+        if got is None or got[3] is None or not self.clock.continuous:
+            return None
+        return Pass(got[0], got[2], got[1], got[3])
+
     def on_reached(self, event: WaypointReached) -> None:
         drone = self.bindings.drone_of(event.airframe.sysid)
         plan = self.planbook.mission.plan
@@ -300,9 +314,12 @@ class Phases:
         access = slot.access_s if access_s is None else access_s
         fly = access + self.delay_m()  # mission seconds from here on
         here = self.clock.at(now)
-        seen = self.last(drone)
-        if seen is not None:  # its own phase, as flown
-            period, last = self.round_m(drone), self._m(seen)
+        # its own phase, as flown (from before a restart too: from the schedule's epoch, hours
+        # back at the plan's round, a swap bound after a restart was off its phase)
+        seen = self.last(drone) or self.kept(drone)
+        if seen is not None:
+            period = seen.round_m or self._nominal(drone)
+            last = self._m(seen)
             k = max(0.0, (here + fly - last) // period) + 1.0
             return self.clock.wall_of(last + k * period - fly, now)
         period = self._nominal(drone)

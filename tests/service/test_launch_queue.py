@@ -347,6 +347,54 @@ def test_stop_all_holds_the_queue_and_a_restart_resumes_shifted(stand: Stand) ->
     stand.db = Database(stand.db_path)  # for the fixture's close
 
 
+def test_a_swap_due_while_the_ocu_was_down_keeps_its_phase(stand: Stand) -> None:
+    """A swap's launch was due while the OCU was down. Shifted by the downtime like the
+    launch-all's (whose spacing is what counts), it left 340 s off its phase and the soak's
+    drone 0 was away 1.57 rounds. A drone with a phase flown keeps it: once the vehicles are
+    heard again, its launch is timed on its next phase from the pass kept."""
+    from ocu.bus import WaypointReached
+    from ocu.planning.waypoint_table import waypoint_table
+
+    stand.on_pads()
+    stand.db.set_meta("epoch", str(T0 - 5000.0))
+    sysid = stand.bindings.sysid_of(0)
+    access = next(s.access_s for s in stand.planbook.mission.schedule.slots if s.drone == 0)
+
+    def hear(clock: Any, until: float) -> None:  # the vehicle's clock: x1, booted at T0 - 100
+        while stand.now[0] < until:
+            clock.heard(sysid, 100.0 + stand.now[0] - T0, stand.now[0])
+            stand.now[0] += 0.5
+
+    hear(stand.fleet.mission_clock, T0 + 20.0)
+    af = stand.fleet.airframes[sysid]
+    home = waypoint_table(stand.planbook.mission.plan).low_seq(0)
+    phases = stand.queue.phases
+    phases.on_reached(WaypointReached(af, home, T0 + 20.0))
+    passed = phases._m(phases.last(0))  # type: ignore[arg-type]
+    round_m = phases.round_m(0)
+    due = phases.next_launch(0, stand.clock())
+    stand.queue.schedule(0, due, "swap")
+    phases._saved_at = -math.inf
+    phases._save(stand.clock())
+    stand.db.close()
+    stand.now[0] = due + 100.0  # down past its launch instant
+    again = Stand(stand.db_path, stand.mission, now=stand.now)
+    try:
+        again.on_pads()
+        assert again.queue.pending[0].due == math.inf  # not before the vehicles are heard
+        hear(again.fleet.mission_clock, stand.now[0] + 2.0)
+        again.queue.tick()
+        resumed = again.queue.pending[0]
+        assert resumed.due > stand.clock()
+        at_i1 = again.fleet.mission_clock.at(resumed.due) + access
+        rounds = (at_i1 - passed) / round_m
+        assert abs(rounds - round(rounds)) < 1e-3, "off its phase"
+        assert resumed.due - stand.clock() < round_m  # its next phase, not later
+    finally:
+        again.close()
+    stand.db = Database(stand.db_path)  # for the fixture's close
+
+
 @settings(max_examples=200, deadline=None)
 @given(since=st.floats(0.0, 1e6), scale=st.sampled_from([1.0, 10.0, 50.0]), pick=st.integers(0))
 def test_relaunch_instant_keeps_the_phase(
