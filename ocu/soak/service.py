@@ -72,7 +72,9 @@ class ServiceProcess:
             args += ["--mavlink", m]
         return args
 
-    def start(self, timeout: float = 20.0) -> ServiceProcess:
+    def start(self, timeout: float = 90.0) -> ServiceProcess:
+        """Start it; wait up to ``timeout`` wall seconds for its API (20 s was not enough for
+        a soak started beside an 8-hour one on two cores)."""
         args = self.command()
         with self.log.open("ab") as out:
             self.proc = subprocess.Popen(
