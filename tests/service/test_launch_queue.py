@@ -879,6 +879,15 @@ def test_the_stagger_plans_a_late_drone_home_at_the_pass_at_hand(stand: Stand) -
     assert 0.0 <= duty.next_pass_s - stand.clock() <= 0.2 * t
 
 
+def _soak20_at_epoch(tmp_path: Path) -> Stand:
+    """soak20's stand, every airframe on its pad, x1, the schedule's epoch at T0."""
+    stand = Stand(tmp_path / "p.sqlite", load_mission(SOAK20))
+    stand.on_pads()
+    stand.queue.time_scale = 1.0
+    stand.db.set_meta("epoch", str(T0))
+    return stand
+
+
 def test_the_pattern_ends_a_first_sortie_at_its_first_pass_as_the_advisor_flies_it(
     tmp_path: Path,
 ) -> None:
@@ -891,11 +900,8 @@ def test_the_pattern_ends_a_first_sortie_at_its_first_pass_as_the_advisor_flies_
     agent has no energy figures yet: the airframe profile's stand in."""
     from ocu.planning.endurance import cell_pattern
 
-    stand = Stand(tmp_path / "p.sqlite", load_mission(SOAK20))
+    stand = _soak20_at_epoch(tmp_path)
     try:
-        stand.on_pads()
-        stand.queue.time_scale = 1.0
-        stand.db.set_meta("epoch", str(T0))
         mission = stand.planbook.mission
         slots = {s.drone: s for s in mission.schedule.slots}
         for d in stand.bindings.drones():  # each launched to reach i^1 at its phase
@@ -940,11 +946,8 @@ def test_a_replacement_for_a_lost_drone_told_home_is_judged_anew(
     from ocu.planning.endurance import cell_pattern
     from ocu.planning.waypoint_table import waypoint_table
 
-    stand = Stand(tmp_path / "p.sqlite", load_mission(SOAK20))
+    stand = _soak20_at_epoch(tmp_path)
     try:
-        stand.on_pads()
-        stand.queue.time_scale = 1.0
-        stand.db.set_meta("epoch", str(T0))
         mission = stand.planbook.mission
         slots = {s.drone: s for s in mission.schedule.slots}
 
