@@ -49,11 +49,15 @@ from firmware_rules._signing import (
 from firmware_rules._state import AgentState
 from firmware_rules._table import Item as TableItem
 from firmware_rules._table import Layout, Table, table_crc
+from firmware_rules._track import MIN_SPEED as MIN_TRACK_SPEED
+from firmware_rules._track import Limits as TrackLimits
+from firmware_rules._track import Track
 from firmware_rules._waypoint import Level, Waypoint, maintenance
 
 __all__ = [
     "LAND_NOW",
     "LAUNCH",
+    "MIN_TRACK_SPEED",
     "PARAMETERS",
     "RETURN_NOW",
     "STATUSTEXT_BYTES",
@@ -78,6 +82,8 @@ __all__ = [
     "Step",
     "Table",
     "TableItem",
+    "Track",
+    "TrackLimits",
     "Waypoint",
     "advance_signing",
     "another_round",

@@ -179,6 +179,16 @@ class MissionConfig(_Model):
     cruise_speed_mps: float = Field(default=8.0, gt=0.0, le=40.0)
     climb_speed_mps: float = Field(default=2.5, gt=0.0, le=20.0)
     descent_speed_mps: float = Field(default=1.5, gt=0.0, le=20.0)
+    accel_mps2: float = Field(
+        default=2.5, ge=0.5, le=5.0,
+        description="acceleration along a leg (ArduCopter WPNAV_ACCEL / 100): every leg "
+        "starts and ends at rest, so the plan's leg times include speeding up and braking",
+    )  # fmt: skip
+    jerk_mps3: float = Field(
+        default=1.0, ge=1.0, le=20.0,
+        description="jerk along a leg (ArduCopter WPNAV_JERK): with accel_mps2, how long a "
+        "leg takes to reach its speed and to brake",
+    )  # fmt: skip
     wind_limit_mps: float = Field(
         default=8.0, ge=0.0, le=50.0,
         description="strongest steady wind the mission flies in: the corridor must have been "

@@ -37,7 +37,7 @@ from ocu.planning.rotation import (
     pattern,
     retire_now,
 )
-from ocu.planning.schedule import Schedule, cycle_times, launch_schedule
+from ocu.planning.schedule import Schedule, cell_cycle_times, launch_schedule
 from ocu.planning.timing import leg_seconds
 
 GAP_TARGET = 1.1  #: continuous coverage: every revisit gap within this many rounds
@@ -250,8 +250,7 @@ def cell_shared_passes(plan: Plan, schedule: Schedule, cell_index: int) -> Share
     """One cell's :func:`shared_passes`."""
     cell = plan.cells[cell_index]
     at: list[dict[tuple[int, int], float]] = []
-    for i in range(cell.k):
-        route, arrive, _, _ = cycle_times(cell, i, plan)
+    for route, arrive, _, _ in cell_cycle_times(cell, plan):
         at.append({w: float(t) for w, t in zip(route, arrive, strict=True)})
     offsets: dict[tuple[int, int], list[tuple[float, float]]] = {}
     for j in range(cell.n):
@@ -424,9 +423,8 @@ def _gaps(
     start = max(s.cycle_start_s for s in sch.slots) + float(sch.round_s.max())
     for cell in cells:
         times: list[list[float]] = [[] for _ in range(cell.n)]
-        for i in range(cell.k):
+        for i, (route, arrive, _, _) in enumerate(cell_cycle_times(cell, plan)):
             g = cell.first_drone + i
-            route, arrive, _, _ = cycle_times(cell, i, plan)
             passes = np.array(slots[g].passes)
             for (v, _level), off in zip(route, arrive, strict=True):
                 times[v].extend(float(x) for x in passes + off if x <= end)

@@ -46,22 +46,36 @@ class Schedule:
         return float(self.revisit_s.max()) if self.revisit_s.size else 0.0
 
 
-def cycle_times(
-    cell: Cell, drone_id: int, plan: Plan
-) -> tuple[list[tuple[int, int]], FloatArray, float, float]:
+CycleTimes = tuple[list[tuple[int, int]], FloatArray, float, float]
+
+
+def cycle_times(cell: Cell, drone_id: int, plan: Plan) -> CycleTimes:
     """Waypoints (vertex, level) of a drone's cycle, arrival offsets from i^1, round s and m."""
-    route = cell.cycle(drone_id)
-    pts = np.array([cell.point(w) for w in route])
-    nxt = np.roll(pts, -1, axis=0)
-    secs = leg_seconds(pts, nxt, plan.config)
-    metres = np.linalg.norm(nxt - pts, axis=1)
-    arrive = np.concatenate([[0.0], np.cumsum(secs)[:-1]])
-    return (
-        [(w.vertex, int(w.level)) for w in route],
-        arrive,
-        float(secs.sum()),
-        float(metres.sum()),
-    )
+    return cell_cycle_times(cell, plan, (drone_id,))[0]
+
+
+def cell_cycle_times(
+    cell: Cell, plan: Plan, drone_ids: tuple[int, ...] | None = None
+) -> list[CycleTimes]:
+    """:func:`cycle_times` of several drones of a cell (all by default), their legs timed
+    together (a cell's legs come in few shapes)."""
+    ids = tuple(range(cell.k)) if drone_ids is None else drone_ids
+    routes = [cell.cycle(i) for i in ids]
+    pts = [np.array([cell.point(w) for w in route]) for route in routes]
+    nxt = [np.roll(p, -1, axis=0) for p in pts]
+    secs_all = leg_seconds(np.concatenate(pts), np.concatenate(nxt), plan.config)
+    out: list[CycleTimes] = []
+    at = 0
+    for route, p, q in zip(routes, pts, nxt, strict=True):
+        secs = secs_all[at : at + len(route)]
+        at += len(route)
+        arrive = np.concatenate([[0.0], np.cumsum(secs)[:-1]])
+        metres = np.linalg.norm(q - p, axis=1)
+        out.append(
+            ([(w.vertex, int(w.level)) for w in route], arrive, float(secs.sum()),
+             float(metres.sum()))
+        )  # fmt: skip
+    return out
 
 
 def _gaps(low_t: FloatArray, high_t: FloatArray, period: FloatArray) -> FloatArray:
@@ -88,8 +102,7 @@ def launch_schedule(plan: Plan, conflicts: tuple[tuple[int, int], ...] = ()) -> 
         k, n = cell.k, cell.n
         low_at = np.zeros(n)  # arrival offset of the low visitor from its i^1
         high_at = np.zeros(n)
-        for i in range(k):
-            route, arrive, rs, rm = cycle_times(cell, i, plan)
+        for i, (route, arrive, rs, rm) in enumerate(cell_cycle_times(cell, plan)):
             round_s[cell.first_drone + i] = rs
             round_m[cell.first_drone + i] = rm
             for (v, level), t in zip(route, arrive, strict=True):

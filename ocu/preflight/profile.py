@@ -84,7 +84,6 @@ SHOWN: tuple[tuple[str, str], ...] = (
     ("RTL_ALT", "an RTL's altitude (cm): no failsafe of this profile starts one"),
     ("RTL_ALT_FINAL", "where an RTL ends (cm above home)"),
     ("LAND_SPEED", "the last stage of a landing (cm/s)"),
-    ("WPNAV_ACCEL", "the horizontal acceleration the agent's reference keeps to (cm/s/s)"),
     ("BATT_LOW_VOLT", "low-battery voltage"),
     ("BATT_CRT_VOLT", "critical-battery voltage"),
 )
@@ -136,6 +135,13 @@ def safe_profile(config: MissionConfig) -> list[Rule]:
         Rule("WPNAV_SPEED_DN", f"the plan descends at {config.descent_speed_mps:g} m/s (its "
              "phases hold only at the plan's speeds)", allowed=(config.descent_speed_mps * CM,),
              fix=config.descent_speed_mps * CM),
+        Rule("WPNAV_ACCEL", f"every leg starts and ends at rest: the plan's leg times (its "
+             f"phases, revisits and energy) speed up and brake at {config.accel_mps2:g} m/s/s, "
+             "and the agent's reference keeps to it", allowed=(config.accel_mps2 * CM,),
+             fix=config.accel_mps2 * CM),
+        Rule("WPNAV_JERK", f"the plan's leg times ramp the acceleration at "
+             f"{config.jerk_mps3:g} m/s/s/s (its phases hold only at the plan's)",
+             allowed=(config.jerk_mps3,), fix=config.jerk_mps3),
         Rule("ANGLE_MAX", "the corridor was measured at ArduCopter's default 30 degree lean; "
              "less authority against the wind widens it", at_least=3000, fix=3000),
         Rule("GUID_TIMEOUT", f"the agent sends {SETPOINT_HZ:g} setpoints/s: a shorter timeout "

@@ -24,6 +24,9 @@ import pymap3d
 import pytest
 from typer.testing import CliRunner
 
+from firmware_rules import Track, TrackLimits
+from firmware_rules._geo import Position
+from firmware_rules._geo import offset as geo_offset
 from ocu.cli import app, main
 from ocu.errors import CertificateError
 
@@ -32,6 +35,7 @@ EXAMPLE = REPO / "configs" / "example.toml"
 SITE = (40.0, -74.0)  # the example's maintenance site
 # the example's speeds (climb and descent have no CLI flag)
 CRUISE, CLIMB, DESCENT = 8.0, 2.5, 1.5
+ACCEL, JERK = 2.5, 1.0  # m/s/s, m/s/s/s: the mission's defaults (ArduCopter's)
 Z_PAD = 0.0  # the example's pad altitude
 
 Args = list[str]
@@ -221,9 +225,13 @@ def join(*parts: Legs) -> Legs:
 
 
 def leg_seconds(p: np.ndarray, q: np.ndarray, cruise: float = CRUISE) -> float:
-    """The documented autopilot model: max(horizontal / v, climb / v_up, descent / v_down)."""
+    """The leg as the agent flies it: its own reference from rest to rest (ArduCopter's
+    default WPNAV_ACCEL and WPNAV_JERK), the slope's binding speed between."""
     d = q - p
-    return max(math.hypot(d[0], d[1]) / cruise, max(d[2], 0) / CLIMB, max(-d[2], 0) / DESCENT)
+    start = Position(40.0, -74.0, float(p[2]))
+    end = geo_offset(start, north=float(d[1]), east=float(d[0]), up=float(d[2]))
+    limits = TrackLimits(speed_h=cruise, speed_up=CLIMB, speed_dn=DESCENT, accel=ACCEL, jerk=JERK)
+    return Track(start, end, limits).duration()
 
 
 def drone_cycle(i: int, k: int, n: int) -> list[tuple[int, int]]:
@@ -599,10 +607,14 @@ def test_round_and_revisit_match_a_resimulation(args: Args) -> None:
     h2 = float(np.linalg.norm(xy[k - 1] - xy[0]))
     gap = c["high_m"] - c["low_m"]
     length = (n / k) * (math.hypot(h1, gap) + math.hypot(h2, gap))
-    seconds = (n / k) * (max(h1 / speed, gap / CLIMB) + max(h2 / speed, gap / DESCENT))
+    o = np.zeros(3)
+    a1 = leg_seconds(o, np.array([h1, 0.0, gap]), speed)  # climbing
+    a2 = leg_seconds(o, np.array([h2, 0.0, -gap]), speed)  # descending
+    seconds = (n / k) * (a1 + a2)
+    assert seconds > (n / k) * (max(h1 / speed, gap / CLIMB) + max(h2 / speed, gap / DESCENT))
     assert doc["round"]["length_m"] == pytest.approx(length, rel=1e-9)
-    assert doc["round"]["time_s"] == pytest.approx(seconds, rel=1e-9)
-    assert period == pytest.approx(seconds, rel=1e-9)
+    assert doc["round"]["time_s"] == pytest.approx(seconds, rel=1e-4)
+    assert period == pytest.approx(seconds, rel=1e-4)
     rv = doc["revisit"]
     assert rv["per_vertex_s"] == pytest.approx(list(staggered), rel=1e-6)
     assert rv["worst_s"] == pytest.approx(staggered.max(), rel=1e-6)
@@ -626,8 +638,10 @@ def test_schedule_launches_every_drone_once_in_time_order() -> None:
     for s in slots:
         g = s["drone"]
         # takeoff straight up to L, then level to its first waypoint g^1
-        access = (low - Z_PAD) / CLIMB + float(np.linalg.norm(xy[g] - pads[g])) / CRUISE
-        assert s["access_s"] == pytest.approx(access, rel=1e-6)
+        o = np.zeros(3)
+        takeoff = leg_seconds(o, np.array([0.0, 0.0, low - Z_PAD]))
+        transit = leg_seconds(o, np.array([*(xy[g] - pads[g]), 0.0]))
+        assert s["access_s"] == pytest.approx(takeoff + transit, rel=1e-4)
         assert s["cycle_start_s"] == pytest.approx(s["launch_s"] + s["access_s"])
 
 

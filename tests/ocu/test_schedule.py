@@ -26,13 +26,20 @@ def test_stagger_brings_each_vertex_near_half_a_round(make_plan: MakePlan, k: in
 
 
 def test_round_time_follows_leg_lengths(make_plan: MakePlan) -> None:
-    plan = make_plan(k=4, n=8, cruise_speed_mps=10.0, climb_speed_mps=20.0, descent_speed_mps=20.0)
+    fast = {"cruise_speed_mps": 10.0, "climb_speed_mps": 20.0, "descent_speed_mps": 20.0}
+    plan = make_plan(k=4, n=8, **fast)
     s = launch_schedule(plan)
     c = plan.cells[0]
     chord1 = float(np.linalg.norm(c.xy[1] - c.xy[0]))
     chord3 = float(np.linalg.norm(c.xy[3] - c.xy[0]))
-    # with fast vertical rates the time is horizontal distance / speed: (n/k)(l1 + l2) / v
-    assert s.round_s[0] == pytest.approx((8 / 4) * (chord1 + chord3) / 10.0)
+    # with fast vertical rates a leg's speed is the horizontal one: (n/k)(l1 + l2) / v, plus
+    # every leg's speeding up from rest and braking to rest (4 legs a round)
+    cruising = (8 / 4) * (chord1 + chord3) / 10.0
+    ramps = float(s.round_s[0]) - cruising
+    assert 4 * 4.0 < ramps < 4 * 12.0
+    # the ramps shrink with the acceleration and jerk limits, the cruising does not
+    brisk = launch_schedule(make_plan(k=4, n=8, accel_mps2=5.0, jerk_mps3=20.0, **fast))
+    assert cruising < float(brisk.round_s[0]) < cruising + 4 * 3.0
     gap = c.high - c.low
     assert s.round_m[0] == pytest.approx(2 * (np.hypot(chord1, gap) + np.hypot(chord3, gap)))
 

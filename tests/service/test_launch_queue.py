@@ -25,6 +25,7 @@ from firmware_rules import AgentState
 from ocu.bus import Bus, PlanChanged
 from ocu.config import MissionConfig, load_mission
 from ocu.fleet.airframe import Airframe
+from ocu.fleet.clock import WINDOW_S
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 from ocu.planning.endurance import shapes, sortie
@@ -517,7 +518,7 @@ def test_a_first_pass_forecast_uses_the_airframes_measured_round_not_its_prior(
     assert policy.duties(stand.clock())[0].depart_s == pytest.approx(want, abs=1e-3)
     again = _policy(stand)  # a restarted OCU still knows the airframe's measured round
     assert again.duties(stand.clock())[0].depart_s == pytest.approx(want, abs=1e-3)
-    _on_cycle(stand, 1, 0.93, 0.23, 0.48, rounds=0)  # never flown: its prior
+    _on_cycle(stand, 1, 0.93, 0.30, 0.60, rounds=0)  # never flown: its prior (dearer)
     profile = sortie(
         shapes(stand.planbook.mission.plan, 0, stand.planbook.mission.schedule),
         battery_wh=stand.mission.airframe.battery_wh, power_w=stand.mission.airframe.power_w,
@@ -528,7 +529,11 @@ def test_a_first_pass_forecast_uses_the_airframes_measured_round_not_its_prior(
         now_s=stand.clock(), next_pass_s=measured.next_pass_s or 0.0, round_s=measured.round_s,
         left=0.93, round_cost=profile.round_cost, need=profile.need,
     )  # fmt: skip
-    assert abs(by_profile - prior_only) > 1.0  # (the two differ: the test can tell them apart)
+    by_its_prior = departure_s(
+        now_s=stand.clock(), next_pass_s=measured.next_pass_s or 0.0, round_s=measured.round_s,
+        left=0.93, round_cost=0.30, need=0.60,
+    )  # fmt: skip
+    assert abs(by_profile - by_its_prior) > 1.0  # (the two differ: the test can tell them apart)
     # never flown: the airframe profile's round (as the advisor flies it), not the prior
     assert again.duties(stand.clock())[1].depart_s == pytest.approx(by_profile, abs=1e-3)
     # ... unless even its prior outlasts the profile: a bigger battery than the profile's (its
@@ -660,9 +665,14 @@ def test_a_swap_is_timed_on_the_vehicles_clock_when_the_stand_in_runs_slow(
     stand.queue.tick()
     moved = stand.queue.due(0)
     assert moved is not None and moved < due - 0.1 * left
-    # at x20 from here, it still reaches i^1 at the phase (within what the rate's lag costs)
-    arrives = mission[0] + (moved - stand.clock()) * 20.0 + access
-    assert arrives == pytest.approx(passes[-1] + 2 * round_m, abs=0.1 * round_m)
+    # at x20 from here, it still reaches i^1 at the phase, within what the rate's lag costs:
+    # the clock reads the vehicles' least-late reading of a window (up to WINDOW_S old) on a
+    # rate still partly x14, so it misjudges by at most 6 mission s per wall s of that window
+    # and of the time left
+    ahead = moved - stand.clock()
+    arrives = mission[0] + ahead * 20.0 + access
+    lag = (WINDOW_S + ahead) * (20.0 - 14.0)
+    assert abs(arrives - (passes[-1] + 2 * round_m)) <= lag < 0.25 * round_m
 
 
 def test_a_sortie_cut_short_is_forecast_back_within_its_charge_not_a_full_one(
