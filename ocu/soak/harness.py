@@ -51,6 +51,8 @@ log = logging.getLogger("ocu.soak")
 #: the agent states (as the API labels them) of a drone that is off the ground
 AIRBORNE = frozenset(s.label for s in AgentState if s.airborne)
 REPLACE_TRIES = 5  #: refused replacements of one loss before the harness gives up on it
+HEARD_STALL_S = 30.0  #: the start-up fails once no new airframe has been heard for this long
+HEARD_CAP_S = 600.0  #: ... or after this long in all
 
 
 @dataclass(frozen=True)
@@ -178,14 +180,21 @@ class Soak:
         )
         self.ocu.start()
         want = self.k + o.spares
-        deadline = time.monotonic() + 30.0
+        # a busy machine brings a hundred agents up slowly: wait while more are heard, give up
+        # once none more has been for HEARD_STALL_S (or after HEARD_CAP_S in all)
+        start = last_new = time.monotonic()
         heard = 0
-        while time.monotonic() < deadline:
-            heard = len(self.get("/api/drones")["airframes"])
-            if heard >= want:
+        while (now := time.monotonic()) - last_new < HEARD_STALL_S and now - start < HEARD_CAP_S:
+            count = len(self.get("/api/drones")["airframes"])
+            if count >= want:
                 return
+            if count > heard:
+                heard, last_new = count, now
             time.sleep(0.2)
-        raise OcuError(f"the OCU heard {heard} of {want} airframes within 30 s: see {o.workdir}")
+        raise OcuError(
+            f"the OCU heard {heard} of {want} airframes (none more for {HEARD_STALL_S:.0f} s, "
+            f"{time.monotonic() - start:.0f} s in all): see {o.workdir}"
+        )
 
     def stop(self) -> None:
         if self.ocu is not None:
