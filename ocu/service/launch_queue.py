@@ -50,6 +50,9 @@ FIX_WAIT_S = 120.0  #: wall seconds a due launch waits for its airframe's 3-D GP
 PREFLIGHT_WAIT_S = 60.0  #: ... for its airframe's preflight verdict (ocu.preflight)
 TAKEN_S = 30.0  #: wall seconds after its launch was accepted, an ENDED state ends it
 ENDED = frozenset({AgentState.ABORTED, AgentState.OVERRIDE})  #: a launch that did not take
+#: a phased launch that fell due while the OCU was down, by at most this share of its round,
+#: leaves at once (late by that) rather than a round later at its next phase
+LATE_LAUNCH_SHARE = 0.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,7 +91,8 @@ class LaunchQueue:
         self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
         self._crossing_said: dict[int, str] = {}  #: drone -> the crossing it was told it waits for
         self._generation: dict[int, int] = {}  #: bumped by a cancel: ends launches in flight
-        self._rephase: set[int] = set()  #: kept across a restart, timed again on its phase
+        #: kept across a restart (drone -> its wall due then), timed again on its phase
+        self._rephase: dict[int, float] = {}
         self.closed = False
         #: each drone's phase as flown (relaunches keep it); told of every launch
         self.phases = Phases(
@@ -232,7 +236,7 @@ class LaunchQueue:
                 continue
             if c.id in phased:
                 self.pending[c.drone] = Scheduled(c.drone, math.inf, c.id)
-                self._rephase.add(c.drone)
+                self._rephase[c.drone] = float(c.detail)
             else:
                 self.pending[c.drone] = Scheduled(c.drone, float(c.detail) + shift, c.id)
 
@@ -291,11 +295,18 @@ class LaunchQueue:
         clock = self.phases.clock
         if not clock.reading:
             return  # (mission time is still the configured base, re-based at the first heard)
-        for d in list(self._rephase):  # kept across a restart: on its phase, now it is read
-            self._rephase.discard(d)
+        for d, was in list(self._rephase.items()):  # kept across a restart: on its phase
+            del self._rephase[d]
             s = self.pending.get(d)
             if s is not None:
                 due = self.phases.next_launch(d, now)
+                # missed while the OCU was down, by a little: a round later at its next phase,
+                # its ID's vertices would wait two rounds (soak Q: a swap whose launch the
+                # second OCU kill cut short left a round late, its ID away 1.56 rounds, and
+                # the pattern cut its neighbours' sorties after it); late by x, one and x
+                late_m = (now - was) * clock.rate
+                if 0.0 < late_m <= LATE_LAUNCH_SHARE * self.phases.round_m(d):
+                    due = now
                 self.pending[d] = replace(s, due=due, mission=clock.at(due))
         for d, s in self.pending.items():
             if s.mission is not None:

@@ -35,7 +35,13 @@ from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
 from ocu.service.drones import Drones
 from ocu.service.events import EventLog
-from ocu.service.launch_queue import AGENT_WAIT_S, TAKEN_S, LaunchQueue, Scheduled
+from ocu.service.launch_queue import (
+    AGENT_WAIT_S,
+    LATE_LAUNCH_SHARE,
+    TAKEN_S,
+    LaunchQueue,
+    Scheduled,
+)
 from ocu.service.launch_site import LaunchSite
 from ocu.service.maintenance import Recharger
 from ocu.service.operator import Operator
@@ -348,11 +354,16 @@ def test_stop_all_holds_the_queue_and_a_restart_resumes_shifted(stand: Stand) ->
     stand.db = Database(stand.db_path)  # for the fixture's close
 
 
-def test_a_swap_due_while_the_ocu_was_down_keeps_its_phase(stand: Stand) -> None:
+@pytest.mark.parametrize("late_rounds", [0.1, 0.4])
+def test_a_swap_due_while_the_ocu_was_down_keeps_its_phase(
+    stand: Stand, late_rounds: float
+) -> None:
     """A swap's launch was due while the OCU was down. Shifted by the downtime like the
     launch-all's (whose spacing is what counts), it left 340 s off its phase and the soak's
     drone 0 was away 1.57 rounds. A drone with a phase flown keeps it: once the vehicles are
-    heard again, its launch is timed on its next phase from the pass kept."""
+    heard again, its launch is timed on its next phase from the pass kept — unless the phase
+    was missed by at most LATE_LAUNCH_SHARE of a round: then it leaves at once (soak Q's swap
+    a round late left its ID away 1.56 rounds; late by a tenth, 1.1)."""
     from ocu.bus import WaypointReached
     from ocu.planning.waypoint_table import waypoint_table
 
@@ -378,19 +389,25 @@ def test_a_swap_due_while_the_ocu_was_down_keeps_its_phase(stand: Stand) -> None
     phases._saved_at = -math.inf
     phases._save(stand.clock())
     stand.db.close()
-    stand.now[0] = due + 100.0  # down past its launch instant
+    stand.now[0] = due + late_rounds * round_m - 2.0  # down past its launch instant
     again = Stand(stand.db_path, stand.mission, now=stand.now)
     try:
         again.on_pads()
         assert again.queue.pending[0].due == math.inf  # not before the vehicles are heard
         hear(again.fleet.mission_clock, stand.now[0] + 2.0)
         again.queue.tick()
-        resumed = again.queue.pending[0]
-        assert resumed.due > stand.clock()
-        at_i1 = again.fleet.mission_clock.at(resumed.due) + access
-        rounds = (at_i1 - passed) / round_m
-        assert abs(rounds - round(rounds)) < 1e-3, "off its phase"
-        assert resumed.due - stand.clock() < round_m  # its next phase, not later
+        resumed = again.queue.pending.get(0)
+        assert 0.1 < LATE_LAUNCH_SHARE < 0.4  # (the two cases fall either side of it)
+        if late_rounds == 0.1:  # just missed: launched now, not a round later
+            assert 0 in again.queue.launching or (
+                resumed is not None and resumed.due <= stand.clock() + 1.0
+            )
+        else:
+            assert resumed is not None and resumed.due > stand.clock()
+            at_i1 = again.fleet.mission_clock.at(resumed.due) + access
+            rounds = (at_i1 - passed) / round_m
+            assert abs(rounds - round(rounds)) < 1e-3, "off its phase"
+            assert resumed.due - stand.clock() < round_m  # its next phase, not later
     finally:
         again.close()
     stand.db = Database(stand.db_path)  # for the fixture's close
