@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import CancelledError, ThreadPoolExecutor
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -56,6 +56,9 @@ class AgentLink:
         self._pool = pool
         self._lock = threading.Lock()
         self._push_locks: dict[int, threading.Lock] = {}
+        #: the service is stopping: a push still running (after an edit) ends quietly, its
+        #: link and database closing under it
+        self.closed = False
 
     def _table_items(self, drone: int) -> list[Item]:
         """The items of ``drone``'s table: its cell's (no drone holds the whole swarm's)."""
@@ -135,14 +138,20 @@ class AgentLink:
             d, s = ds
             try:
                 return d, f"ok in {self.push_table(s, d) * 1e3:.0f} ms"
-            except MissionPushError as exc:
+            except (MissionPushError, AgentSilent) as exc:
+                if self.closed:
+                    return d, "stopped: the OCU is stopping"
                 self.events.emit("alarm", "push_failed", str(exc), drone=d, sysid=s)
-                return d, f"failed: {exc.reason}"
-            except AgentSilent as exc:
-                self.events.emit("alarm", "push_failed", str(exc), drone=d, sysid=s)
-                return d, f"failed: {exc}"
+                return d, f"failed: {exc.reason if isinstance(exc, MissionPushError) else exc}"
 
-        results = dict(self._pool.map(push, targets))
+        try:
+            results = dict(self._pool.map(push, targets))
+        except (RuntimeError, CancelledError):  # the pool shut down under it
+            if not self.closed:
+                raise
+            return {}
+        if self.closed:
+            return results
         ok = sum(1 for r in results.values() if r.startswith("ok"))
         self.events.emit(
             "info" if ok == len(results) else "warning",

@@ -207,6 +207,7 @@ class OcuService:
         if self._thread is not None:
             self._thread.join(timeout=3.0)
         self.queue.closed = True  # a launch still running in the pool ends quietly
+        self.agents.closed = True  # ... and a push after an edit
         self._prep_pool.shutdown(wait=False, cancel_futures=True)
         self._cmd_pool.shutdown(wait=False, cancel_futures=True)
         self.preflight.close()
