@@ -28,6 +28,7 @@ import math
 import random
 import secrets
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,6 +54,29 @@ AIRBORNE = frozenset(s.label for s in AgentState if s.airborne)
 REPLACE_TRIES = 5  #: refused replacements of one loss before the harness gives up on it
 HEARD_STALL_S = 30.0  #: the start-up fails once no new airframe has been heard for this long
 HEARD_CAP_S = 600.0  #: ... or after this long in all
+
+
+def wait_heard(
+    count: Callable[[], int], want: int, *,
+    clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
+) -> str | None:  # fmt: skip
+    """Wait until ``count()`` airframes are heard; None once ``want`` are, else what is missing.
+
+    A busy machine brings a hundred agents up slowly: it waits while more are heard and gives
+    up once none more has been for HEARD_STALL_S (or after HEARD_CAP_S in all)."""
+    start = last_new = clock()
+    heard = 0
+    while (now := clock()) - last_new < HEARD_STALL_S and now - start < HEARD_CAP_S:
+        got = count()
+        if got >= want:
+            return None
+        if got > heard:
+            heard, last_new = got, now
+        sleep(0.2)
+    return (
+        f"the OCU heard {heard} of {want} airframes (none more for {HEARD_STALL_S:.0f} s, "
+        f"{clock() - start:.0f} s in all)"
+    )
 
 
 @dataclass(frozen=True)
@@ -180,21 +204,9 @@ class Soak:
         )
         self.ocu.start()
         want = self.k + o.spares
-        # a busy machine brings a hundred agents up slowly: wait while more are heard, give up
-        # once none more has been for HEARD_STALL_S (or after HEARD_CAP_S in all)
-        start = last_new = time.monotonic()
-        heard = 0
-        while (now := time.monotonic()) - last_new < HEARD_STALL_S and now - start < HEARD_CAP_S:
-            count = len(self.get("/api/drones")["airframes"])
-            if count >= want:
-                return
-            if count > heard:
-                heard, last_new = count, now
-            time.sleep(0.2)
-        raise OcuError(
-            f"the OCU heard {heard} of {want} airframes (none more for {HEARD_STALL_S:.0f} s, "
-            f"{time.monotonic() - start:.0f} s in all): see {o.workdir}"
-        )
+        missing = wait_heard(lambda: len(self.get("/api/drones")["airframes"]), want)
+        if missing is not None:
+            raise OcuError(f"{missing}: see {o.workdir}")
 
     def stop(self) -> None:
         if self.ocu is not None:
