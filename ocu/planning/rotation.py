@@ -144,6 +144,19 @@ def _gone(d: Duty, at: float, away_s: AwayFn | None) -> tuple[float, float]:
     return (at, at + (away_s(d, at) if away_s is not None else d.round_s))
 
 
+def _expected(d: Duty, away_s: AwayFn | None) -> tuple[float, float] | None:
+    """The away window of a departure that can no longer move (told home, or gone): its
+    return when known, else the one ``away_s`` forecasts — not never. Left open, the
+    neighbours of a drone just told home could keep clear of it at no pass, fell back to
+    their batteries' forecasts off their slots, and were alarmed as away together with it
+    until its swap was timed."""
+    if d.depart_s is None:
+        return None
+    if d.back_s is not None or not math.isfinite(d.depart_s):
+        return d.window()
+    return _gone(d, d.depart_s, away_s)
+
+
 @dataclass(frozen=True, slots=True)
 class Pattern:
     """A rotation fixed in advance: drone d leaves only at its passes of index ``m`` with
@@ -243,7 +256,7 @@ def plan_departures(
     out: dict[int, float | None] = {}
     movable = []
     for d in duties.values():
-        w = d.window()
+        w = _expected(d, away_s)
         out[d.drone] = d.depart_s
         if d.movable:
             movable.append(d)
@@ -352,10 +365,16 @@ def planned(
 def _forecast(
     duties: Mapping[int, Duty], plan: Mapping[int, float | None], away_s: AwayFn | None
 ) -> dict[int, Duty]:
+    """Each duty with its planned departure and the return that departure gives (``away_s``),
+    as :func:`plan_departures` placed it: a departure kept as forecast, and one already under
+    way whose return is not timed yet (:func:`_expected`), get theirs too. Left open, their
+    windows ran to the end of time, every neighbour clashed with them, and the coverage alarm
+    fired for every pair of the 8-hour soak once per quiet period (61 times in 5.65 h with no
+    gap over 1.01 rounds)."""
     out = {}
     for a in duties.values():
         at = plan[a.drone]
-        if at is None or at == a.depart_s:
+        if at is None or not math.isfinite(at) or (at == a.depart_s and a.back_s is not None):
             out[a.drone] = a
         else:
             out[a.drone] = replace(a, depart_s=at, back_s=_gone(a, at, away_s)[1])

@@ -136,6 +136,47 @@ def test_drones_due_home_together_are_staggered_apart(k: int, rounds: int) -> No
     assert len(told) < k  # the last to leave keeps its battery's forecast
 
 
+@given(k=st.sampled_from([4, 6, 8, 10, 20]), rounds=st.integers(3, 6))
+def test_the_operators_forecast_gives_every_departure_its_return(k: int, rounds: int) -> None:
+    """The forecast served and alarmed on (:func:`planned`) is the plan the rotation placed:
+    with an airframe ready at every departure each ID is away one round, and no vertex waits.
+    (A departure kept as its battery forecast it was served with no return: its window ran to
+    the end of time and every neighbour of it was alarmed as away together.)"""
+    duties = {d: Duty(d, T, 10 * T + rounds * T, None, 10 * T) for d in range(k)}
+    judge = _judge(k)
+    pairs = [(d, (d + 1) % k) for d in range(k)]
+
+    def one_round(d: Duty, at: float) -> float:
+        return T
+
+    fc = planned(duties, _ring(k), away_s=one_round, clashes=judge)
+    for d in fc.values():
+        assert d.depart_s is not None and d.back_s is not None
+        assert math.isclose(d.back_s, d.depart_s + T)
+    assert any(fc[d].depart_s == duties[d].depart_s for d in duties)  # (one kept its forecast)
+    assert unvisited(fc, pairs, judge) == []
+
+
+def test_an_id_on_its_way_home_is_forecast_back_when_an_airframe_can_take_it_over() -> None:
+    """Drone 0 has left its cycle and flies home; the OCU times the airframe that takes its ID
+    over once it has landed. Meanwhile its return is what ``away_s`` says, not never: its
+    neighbour leaving two rounds later is not away together with it."""
+    k = 3
+    duties = {
+        0: Duty(0, T, 9.9 * T, None),  # flying home: its return not known yet
+        1: Duty(1, T, 12.0 * T, None, 10.0 * T),
+        2: Duty(2, T, 14.0 * T, None, 10.5 * T),
+    }
+    judge = SharedPasses(T, {(a, (a + 1) % k): [(0.25 * T, 0.75 * T)] for a in range(k)})
+    fc = planned(duties, _ring(k), away_s=lambda d, at: T, clashes=judge)
+    assert fc[0].back_s is not None and math.isclose(fc[0].back_s, 10.9 * T)
+    assert unvisited(fc, [(0, 1), (1, 2), (2, 0)], judge) == []
+    # ... and where no airframe takes over for long, the clash is still forecast
+    late = planned(duties, _ring(k), away_s=lambda d, at: 4 * T if d.drone == 0 else T,
+                   clashes=judge)  # fmt: skip
+    assert [a.drones for a in unvisited(late, [(0, 1), (1, 2), (2, 0)], judge)] == [(0, 1), (2, 0)]
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     k=st.integers(3, 12), period=st.integers(2, 5), data=st.data(),
