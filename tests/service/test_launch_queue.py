@@ -510,6 +510,63 @@ def test_a_coverage_forecast_alarm_waits_for_a_measured_round(stand: Stand) -> N
     assert "away together" in said
 
 
+def test_no_coverage_alarm_while_a_charged_airframe_takes_over_every_departure(
+    tmp_path: Path,
+) -> None:
+    """soak20, every drone on its cycle at its phase with battery for several rounds, and
+    charged spares at the site: every ID is forecast back a round after it leaves (the
+    operator sees when), also one whose drone flies home before the OCU has timed its
+    swap, and nothing is alarmed. The forecast left those returns open, and the alarm fired
+    for every pair of the 8-hour soak once per quiet period while no vertex waited over
+    1.01 rounds."""
+    import time
+
+    stand = _soak20_at_epoch(tmp_path)
+    try:
+        mission = stand.planbook.mission
+        t = float(mission.schedule.round_s.max())
+        stand.now[0] = now = T0 + max(s.cycle_start_s for s in mission.schedule.slots) + 3.2 * t
+        policy = RechargePolicy(
+            queue=stand.queue, bindings=stand.bindings, planbook=stand.planbook, db=stand.db,
+            events=stand.events, site=stand.site, recharger=Recharger(), pool=stand.pool,
+            persistent=True, fleet=stand.fleet,
+        )  # fmt: skip
+        for s in mission.schedule.slots:  # each at its last pass on the schedule, with
+            # battery to reach any pass of its slot (a full one flies the pattern's 4 rounds)
+            _on_cycle(stand, s.drone, 0.95, 0.15, 0.3, rounds=2)
+            stand.fleet.airframes[stand.bindings.sysid_of(s.drone)].agent.energy_back = 0.5
+            m = math.floor((now - T0 - s.cycle_start_s) / t)
+            stand.queue.phases.passes[s.drone] = Pass(T0 + s.cycle_start_s + m * t, index=m)
+        pad = mission.plan.pads_geodetic()[0]
+        for sysid in range(90, 97):  # the advisor's spares, charged, at the site
+            spare = Airframe(sysid=sysid, first_seen=now)
+            spare.lat, spare.lon, spare.gps_fix = float(pad[0]) - 0.001, float(pad[1]), 3
+            spare.alt_rel_m, spare.battery_pct, spare.last_seen = 0.0, 100, now
+            spare.agent.state, spare.agent.last_seen = AgentState.IDLE, time.time()
+            stand.fleet.airframes[sysid] = spare
+
+        def alarms() -> list[str]:
+            return [e.message for e in stand.db.events(limit=50) if e.kind == "coverage_forecast"]
+
+        policy.stagger(now)
+        served = {f["drone"]: f for f in policy.json(now)["drones"]}
+        assert sorted(served) == stand.bindings.drones()
+        for f in served.values():
+            assert f["departs_in_s"] is not None and f["back_in_s"] is not None, f
+            assert f["back_in_s"] == pytest.approx(f["departs_in_s"] + t, abs=1.0)
+        assert alarms() == []
+        # a drone its battery turned home at its last pass flies home: a spare will take its
+        # ID over once it has landed (the OCU times that launch then)
+        d = min(policy.told, key=lambda x: served[x]["departs_in_s"])
+        stand.heard(d, AgentState.RETURNING)
+        policy.stagger(now)
+        away = {f["drone"]: f for f in policy.json(now)["drones"]}[d]
+        assert away["next_pass_in_s"] is None and away["back_in_s"] is not None
+        assert alarms() == []
+    finally:
+        stand.close()
+
+
 def test_a_first_pass_forecast_uses_the_airframes_measured_round_not_its_prior(
     stand: Stand,
 ) -> None:
