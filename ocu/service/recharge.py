@@ -71,6 +71,7 @@ RECHARGE_RETRY_S = 30.0  #: ask the maintenance site again if the battery has no
 CHARGED_PCT = 95  #: battery at or above this: charged, flown again
 COSTS_META = "measured_round_costs"  #: database meta key of _costs' figures
 COSTS_SAVED_AT = 0.005  #: a measured figure that moved this much (of a battery) is saved again
+PERIOD_META = "rotation_period"  #: database meta key of the patterns' sortie length in force
 NEAR_PAD_M = 5.0  #: landed this close to its pad, it flies again from there if that path clears
 STAGGER_EVERY_S = 1.0  #: how often the departures are forecast and staggered (mission s)
 #: ... but at most this share of a core (a large swarm at a high speedup staggers less often;
@@ -120,9 +121,29 @@ class RechargePolicy:
         }
         self._free: list[float] = []  #: when each free airframe is charged (last stagger)
         #: the patterns' sortie length in force (rounds, since) and one waiting to be taken
-        self._period: tuple[int, float] | None = None
+        self._period: tuple[int, float] | None = self._kept_period()
         self._period_next: tuple[int, float] | None = None
         self._plan_changed()
+
+    def _kept_period(self) -> tuple[int, float] | None:
+        """The sortie length the patterns had before a restart of the OCU, for this plan.
+        Taken afresh from the first reading after a restart, it changed every slot: the
+        8-hour soak's drones 10, 17 and 18 were told home two and three rounds after their
+        last departure instead of four, and their vertices waited 1.6 rounds."""
+        try:
+            kept = json.loads(self.db.get_meta(PERIOD_META) or "null")
+            if kept is None or kept["plan"] != self.planbook.plan_id:
+                return None
+            return (int(kept["rounds"]), float(kept["since"]))
+        except (ValueError, KeyError, TypeError):
+            return None  # (unreadable: taken afresh, as on a new plan)
+
+    def _hold_period(self, period: tuple[int, float]) -> None:
+        self._period = period
+        self.db.set_meta(
+            PERIOD_META,
+            json.dumps({"plan": self.planbook.plan_id, "rounds": period[0], "since": period[1]}),
+        )
 
     # -- plan and passes ---------------------------------------------------------------------
     def _plan_changed(self) -> None:
@@ -686,8 +707,9 @@ class RechargePolicy:
         to 1 for moments (period 2 for 4), and spares that had just taken over were told home
         after one round with 78 % left."""
         got = self._weakest()
+        if self._period is None:  # (a new plan: the first reading; kept across restarts)
+            self._hold_period((got, now))
         if self._period is None or got == self._period[0]:
-            self._period = (got, now)
             self._period_next = None
             return got
         if self._period_next is None or self._period_next[0] != got:
@@ -696,7 +718,8 @@ class RechargePolicy:
             self._round_wall(0) if self.planbook.mission.plan.drones else 0.0
         )
         if now - self._period_next[1] >= hold:
-            self._period, self._period_next = (got, now), None
+            self._hold_period((got, now))
+            self._period_next = None
         return self._period[0]
 
     def _weakest(self) -> int:

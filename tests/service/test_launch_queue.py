@@ -826,6 +826,45 @@ def test_the_patterns_sortie_length_holds_through_a_dip(stand: Stand) -> None:
     assert policy._weakest() == 3
 
 
+def test_the_patterns_sortie_length_is_kept_across_a_restart(stand: Stand) -> None:
+    """The sortie length in force survives a restart of the OCU: the restarted one holds it
+    until a new figure has stood PERIOD_HOLD_ROUNDS rounds, as the one before would have.
+    Taken afresh from its first reading, every slot moved at once: after the 8-hour soak's
+    first OCU kill drones 10, 17 and 18 were told home two and three rounds after their last
+    departures instead of four, and their vertices waited 1.6 rounds. Another plan's figure is
+    not taken."""
+    from ocu.service.recharge import PERIOD_HOLD_ROUNDS
+
+    stand.on_pads()
+    stand.db.set_meta("epoch", str(T0))
+    stand.now[0] = T0 + 100.0
+
+    def policy() -> RechargePolicy:
+        return RechargePolicy(
+            queue=stand.queue, bindings=stand.bindings, planbook=stand.planbook, db=stand.db,
+            events=stand.events, site=stand.site, recharger=Recharger(), pool=stand.pool,
+            persistent=True, fleet=stand.fleet,
+        )  # fmt: skip
+
+    before = policy()
+    for d in stand.bindings.drones():  # sorties of 3 rounds: (1 - 0.5) / 0.2 -> 2 more
+        _on_cycle(stand, d, 0.9, 0.2, 0.5, rounds=1)
+    assert before._shortest_sortie(stand.clock()) == 3
+    weak = stand.fleet.airframes[stand.bindings.sysid_of(2)].agent
+    weak.energy_round = 0.6  # what the restarted OCU reads first: it would fly 1 round
+    after = policy()  # the OCU restarted
+    round_wall = after._round_wall(0)
+    assert after._shortest_sortie(stand.clock()) == 3
+    stand.now[0] += 0.9 * PERIOD_HOLD_ROUNDS * round_wall
+    assert after._shortest_sortie(stand.clock()) == 3  # held, as before the restart
+    stand.now[0] += 0.2 * PERIOD_HOLD_ROUNDS * round_wall
+    assert after._shortest_sortie(stand.clock()) == 1  # ... until the new figure stood
+    stand.db.set_meta(
+        "rotation_period", stand.db.get_meta("rotation_period").replace('"plan": ', '"plan": 9')
+    )  # (kept for another plan)
+    assert policy()._shortest_sortie(stand.clock()) == 1
+
+
 def test_a_restarted_ocu_counts_each_drones_passes_on_from_its_last(stand: Stand) -> None:
     """A pass's index (rounds since its first on the schedule) sets which passes the pattern
     lets a drone leave at. A restarted OCU counted it from the schedule's epoch, hours back, at
