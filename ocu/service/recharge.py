@@ -139,6 +139,13 @@ class RechargePolicy:
             return None  # (unreadable: taken afresh, as on a new plan)
 
     def _hold_period(self, period: tuple[int, float]) -> None:
+        if self._period is None or self._period[0] != period[0]:
+            self.events.emit(
+                "info", "rotation",
+                f"recharge rotation: sorties of {period[0]} round(s), the weakest airframe's; "
+                f"each ID leaves its cycle at one pass in {period[0] + 1} (its slot)",
+                data={"sortie_rounds": period[0]},
+            )  # fmt: skip
         self._period = period
         self.db.set_meta(
             PERIOD_META,
