@@ -521,13 +521,26 @@ class RechargePolicy:
                     )  # fmt: skip
                 out[d] = Duty(d, t, dep, None, nxt, told)
             elif d in self.left_at:
-                due = q.due(d)
-                back = None if due is None else due + self._access_wall(d)
-                out[d] = Duty(d, t, self.left_at[d], back)
+                out[d] = Duty(d, t, self.left_at[d], self._back(d, now, first))
             elif a.state in (AgentState.RETURNING, AgentState.LANDING) and seen is not None:
                 self.left_at[d] = seen.at
                 out[d] = Duty(d, t, seen.at, None)
         return out
+
+    def _back(self, drone: int, now: float, arrival: float | None) -> float | None:
+        """When an ID away from its cycle flies it again (wall clock): its launch's arrival
+        at i^1 — scheduled, under way, or on its way out — or None when no airframe has been
+        timed for it yet. (A launch leaving its queue was taken for none until its airframe
+        was in the air: the ID's window ran on, and its neighbours were alarmed as away
+        together with it at every swap of the 8-hour soak.)"""
+        due = self.queue.due(drone)
+        if due is not None:
+            return due + self._access_wall(drone)
+        if arrival is not None:
+            return arrival
+        if drone in self.queue.launching:  # (sent, not yet flying: it leaves about now)
+            return now + self._access_wall(drone)
+        return None
 
     def _costs(self, sysid: int, af: Airframe) -> tuple[float, float] | None:
         """What a round costs the airframe and what another round needs (battery fractions).

@@ -563,6 +563,14 @@ def test_no_coverage_alarm_while_a_charged_airframe_takes_over_every_departure(
         away = {f["drone"]: f for f in policy.json(now)["drones"]}[d]
         assert away["next_pass_in_s"] is None and away["back_in_s"] is not None
         assert alarms() == []
+        # landed, and the swap's launch has left the queue but is not in the air yet: the ID
+        # is back when that launch reaches i^1
+        stand.heard(d, AgentState.LANDED)
+        stand.queue.launching.add(d)
+        duty = policy.duties(now)[d]
+        assert duty.back_s == pytest.approx(now + policy._access_wall(d), abs=1e-3)
+        policy.stagger(now)
+        assert alarms() == []
     finally:
         stand.close()
 
