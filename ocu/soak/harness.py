@@ -160,6 +160,12 @@ class Soak:
                 "speed_up": vary(m.climb_speed_mps),
                 "speed_dn": vary(m.descent_speed_mps),
                 "battery_wh": round(rng.uniform(*o.battery_wh), 1),
+                # the profile's power, as the advisor flies it: level power throughout (also
+                # hovering and descending), the climb's while climbing (sitl's defaults drew
+                # a fifth less: every soak's airframes were more frugal than those advised for)
+                "power_hover_w": m.airframe.power_w,
+                "power_cruise_w": m.airframe.power_w,
+                "power_climb_w": m.airframe.climb_power_w,
                 "wind_speed": wind,
                 "wind_dir": round(rng.uniform(0.0, 360.0), 1),
                 "wind_gust": o.gust_mps,
