@@ -727,9 +727,10 @@ class RechargePolicy:
         to 1 for moments (period 2 for 4), and spares that had just taken over were told home
         after one round with 78 % left."""
         got = self._weakest()
-        if self._period is None:  # (a new plan: the first reading; kept across restarts)
-            self._hold_period((got, now))
-        if self._period is None or got == self._period[0]:
+        held = self._period
+        if held is None:  # (a new plan: the first reading; kept across restarts)
+            self._hold_period(held := (got, now))
+        if got == held[0]:
             self._period_next = None
             return got
         if self._period_next is None or self._period_next[0] != got:
@@ -738,9 +739,9 @@ class RechargePolicy:
             self._round_wall(0) if self.planbook.mission.plan.drones else 0.0
         )
         if now - self._period_next[1] >= hold:
-            self._hold_period((got, now))
+            self._hold_period(held := (got, now))
             self._period_next = None
-        return self._period[0]
+        return held[0]
 
     def _weakest(self) -> int:
         """Rounds the weakest airframe (not refused) flies from a full battery, from the round
