@@ -139,7 +139,9 @@ class RechargePolicy:
             return None  # (unreadable: taken afresh, as on a new plan)
 
     def _hold_period(self, period: tuple[int, float]) -> None:
-        if self._period is None or self._period[0] != period[0]:
+        """Hold ``period``; a change of the length held is said (the first reading of a plan
+        is not news: said, it was an event of every idle start)."""
+        if self._period is not None and self._period[0] != period[0]:
             self.events.emit(
                 "info", "rotation",
                 f"recharge rotation: sorties of {period[0]} round(s), the weakest airframe's; "

@@ -868,7 +868,7 @@ def test_the_patterns_sortie_length_is_kept_across_a_restart(stand: Stand) -> No
     stand.now[0] += 0.2 * PERIOD_HOLD_ROUNDS * round_wall
     assert after._shortest_sortie(stand.clock()) == 1  # ... until the new figure stood
     said = [e.message for e in stand.db.events(limit=50) if e.kind == "rotation"]
-    assert len(said) == 2 and "sorties of 1 round(s)" in said[-1], said  # (said once each)
+    assert len(said) == 1 and "sorties of 1 round(s)" in said[0], said  # (the change, once)
     stand.db.set_meta(
         "rotation_period", stand.db.get_meta("rotation_period").replace('"plan": ', '"plan": 9')
     )  # (kept for another plan)
