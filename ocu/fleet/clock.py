@@ -19,8 +19,9 @@ is the least late, and it stands for the vehicle:
   different times), carried on from its newest reading at that rate, is a reading of mission
   time (in a burst read late, the newest message is the least late); the clock is
   re-anchored on their median every :data:`KNOT_S`, so errors do not add up over hours;
-- a past wall instant maps to the mission time it had then (the anchors are kept); an instant
-  ahead is reached at the rate now (:meth:`MissionClock.wall_of`, asked again as it moves).
+- a past wall instant maps to the mission time it had then (the anchors are kept; one from
+  before a restart's first anchor, at the rate); an instant ahead is reached at the rate now
+  (:meth:`MissionClock.wall_of`, asked again as it moves).
 
 Until any vehicle is heard, the configured speedup stands in for the rate. (A rate taken from
 each vehicle's last two readings instead followed the OCU's reading stalls: x2.2 for a stand-in
@@ -83,6 +84,7 @@ class MissionClock:
         self._restored_at = (0.0, 0.0)  #: (wall, mission) when that state was kept
         self.continuous = False  #: mission time carried on from before a restart
         self._rate_kept = False  #: the rate kept before a restart stands in until measured
+        self._since: float | None = None  #: wall instant the first vehicle was heard
 
     @property
     def scale(self) -> float:
@@ -131,6 +133,8 @@ class MissionClock:
                 offset = self._restored.pop(sysid, None) if v is None else None
                 if offset is not None and not self._carries_on(boot_s + offset, wall):
                     offset = None  # (it rebooted while the OCU was down)
+                if self._since is None:
+                    self._since = wall
                 if offset is not None and not self._vehicles:  # the first: the base again
                     self._walls, self._mission = [wall], [boot_s + offset]
                     self.continuous = True
@@ -180,8 +184,8 @@ class MissionClock:
 
     def _at(self, wall: float) -> float:
         i = bisect.bisect_right(self._walls, wall) - 1
-        if i < 0:
-            i = 0
+        if i < 0:  # before the first anchor (a restart's): at the rate, not its first slope
+            return self._mission[0] + self._rate * (wall - self._walls[0])
         if i == len(self._walls) - 1:
             return self._mission[i] + self._rate * (wall - self._walls[i])
         w0, w1 = self._walls[i], self._walls[i + 1]
@@ -228,6 +232,12 @@ class MissionClock:
         """Mission time at a wall instant (past: as it was then; ahead: at the rate now)."""
         with self._lock:
             return self._at(wall)
+
+    def spans(self, wall: float) -> bool:
+        """Does the clock map ``wall`` as it was (read from vehicles since before then), not
+        by extrapolation back from a restart?"""
+        with self._lock:
+            return self._since is not None and self._since <= wall
 
     def wall_of(self, mission: float, now: float) -> float:
         """The wall instant mission time ``mission`` is reached, from ``now`` at the rate now."""

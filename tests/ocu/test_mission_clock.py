@@ -216,3 +216,21 @@ def test_a_vehicle_rebooted_while_the_ocu_was_down_does_not_carry_the_time_on() 
     fresh.restore({})
     _hear(fresh, {1: 500.0}, 5.0, 1000.0, 1002.0)
     assert not fresh.continuous and fresh.rate == 10.0
+
+
+def test_an_instant_before_a_restart_maps_at_the_rate_not_the_first_reading_slope() -> None:
+    """A restarted clock's anchors start at its first reading; an instant from before (the
+    schedule's epoch, a pass kept) is carried back at the rate. Carried back on the slope
+    between its first two anchors, a first message read a second late (the backlog of an OCU
+    starting) made that slope 3x the rate, and an instant 150 s back read 1 500 mission
+    seconds off: the soak's first passes after a restart were counted rounds astray."""
+    before = MissionClock(10.0)
+    _hear(before, {1: 500.0}, 5.0, 1000.0, 1100.0)
+    after = MissionClock(10.0)
+    after.restore(before.state())
+    after.heard(1, 500.0 + 5.0 * (1159.0 - 1000.0), 1160.0)  # sent at 1159, read at 1160
+    _hear(after, {1: 500.0 + 5.0 * 160.5}, 5.0, 1160.5, 1170.0)  # then read as sent
+    assert after.continuous
+    # (off by the one late reading's 5 mission seconds, not by 150 s at a wrong slope)
+    assert after.at(1010.0) == pytest.approx(before.at(1010.0), abs=5.0 + 0.5)
+    assert not after.spans(1010.0) and after.spans(1165.0) and before.spans(1010.0)
