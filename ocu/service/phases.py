@@ -40,6 +40,8 @@ from ocu.store import Database
 DELAYS_KEPT = 32  #: launches whose delay the running median is taken over
 PASSES_META = "phases"  #: database meta key of each drone's last pass (kept across a restart)
 CLOCK_META = "mission_clock"  #: ... and of the mission clock's state (its vehicles' offsets)
+EPOCH_META = "epoch_mission"  #: ... of the schedule's epoch in mission time (wall, mission)
+DELAYS_META = "launch_delays"  #: ... and of the launches' delays (mission seconds)
 SAVE_EVERY_S = 5.0  #: the last passes are saved at most this often (wall seconds)
 
 
@@ -85,6 +87,14 @@ class Phases:
             for d, v in json.loads(db.get_meta(PASSES_META) or "{}").items()
         }  # fmt: skip
         self.clock.restore(json.loads(db.get_meta(CLOCK_META) or "{}"))
+        #: the epoch's mission time, read on the clock that saw it (see :meth:`_epoch_m`)
+        self._epoch: tuple[float, float] | None = None
+        kept = json.loads(db.get_meta(EPOCH_META) or "null")
+        if isinstance(kept, list) and len(kept) == 2:
+            self._epoch = (float(kept[0]), float(kept[1]))
+        delays = json.loads(db.get_meta(DELAYS_META) or "{}")
+        self._delays.extend(float(x) for x in delays.get("flown", []))
+        self._first_delays.extend(float(x) for x in delays.get("first", []))
         self._saved_at = -math.inf
 
     def on_plan(self, event: PlanChanged) -> None:
@@ -95,7 +105,9 @@ class Phases:
                 self.passes.clear()
                 self._launched.clear()
                 self._before.clear()
+                self._epoch = None
             self.db.set_meta(PASSES_META, "{}")
+            self.db.set_meta(EPOCH_META, "null")
 
     def _save(self, now: float) -> None:
         """Each drone's last pass, for a restarted OCU (at most every SAVE_EVERY_S)."""
@@ -110,8 +122,12 @@ class Phases:
             rows = {
                 str(d): [a, i, r, m if same else None] for d, (a, i, r, m) in self._before.items()
             } | rows
+            # (a relaunch is timed on them: with none kept, a swap due after a restart left
+            # the median delay later than its phase, 60 s in the soak)
+            delays = {"flown": list(self._delays), "first": list(self._first_delays)}
         self.db.set_meta(PASSES_META, json.dumps(rows))
         self.db.set_meta(CLOCK_META, json.dumps(self.clock.state()))
+        self.db.set_meta(DELAYS_META, json.dumps(delays))
 
     @property
     def time_scale(self) -> float:
@@ -126,11 +142,15 @@ class Phases:
         return float(self.planbook.mission.schedule.round_s[drone])
 
     def round_m(self, drone: int) -> float:
-        """The drone's round (mission seconds): measured, else the model's."""
+        """The drone's round (mission seconds): measured (in this OCU, else before its
+        restart), else the model's."""
         with self._lock:
             seen = self.passes.get(drone)
+            before = self._before.get(drone) if seen is None else None
         if seen is not None and seen.round_m is not None:
             return seen.round_m
+        if before is not None and before[2] is not None:
+            return before[2]
         return self._nominal(drone)
 
     def round_wall(self, drone: int) -> float:
@@ -220,7 +240,6 @@ class Phases:
             return
         nominal = self._nominal(drone)
         m = self.clock.at(event.at)
-        epoch = self.db.get_meta("epoch")
         with self._lock:
             launched = self._launched.pop(drone, None)
             if launched is not None:  # its first pass after a launch: how late the model was
@@ -233,29 +252,60 @@ class Phases:
             if flown and last is not None and 0.5 * nominal < m - last < 1.5 * nominal:
                 measured = m - last
             before = self._before.pop(drone, None)
-            if (last is None or seen is None) and before is not None:
-                # its first since this OCU started: counted on from its last pass before (the
-                # mission time since, as the vehicles' clocks carried on; with none kept, the
-                # wall time since at the vehicles' rate now); from the epoch, hours back, a
-                # rate off by a third put every index of a restarted OCU's patterns astray
-                measured = before[2]
-                since = (event.at - before[0]) * self.clock.rate
-                if self.clock.continuous and before[3] is not None and m >= before[3]:
-                    since = m - before[3]
-                index = before[1] + max(1, round(since / (measured or nominal)))
-            elif last is None or seen is None:  # its first: counted from the schedule's epoch
-                index = self._first_index(drone, m, epoch)
-            else:
-                index = seen.index + max(1, round((m - last) / (measured or nominal)))
+        if seen is None and before is not None:
+            # its first since this OCU started: counted on from its last pass before
+            measured = before[2]
+            index = self._from_kept(drone, before, m, event.at, least=1)
+        elif seen is None or last is None:  # its first: counted from the schedule's epoch
+            index = self._first_index(drone, m)
+        else:
+            index = seen.index + max(1, round((m - last) / (measured or nominal)))
+        with self._lock:
             self.passes[drone] = Pass(event.at, measured, index, m)
         self._save(event.at)
 
-    def _first_index(self, drone: int, m: float, epoch: str | None) -> int:
+    def _from_kept(
+        self, drone: int, before: tuple[float, int, float | None, float | None], m: float,
+        wall: float, *, least: int = 0,
+    ) -> int:  # fmt: skip
+        """The index of a pass at mission time ``m`` (wall ``wall``) counted on from a drone's
+        last pass before this OCU started: by the mission time since, as the vehicles' clocks
+        carried on; with none kept, by the wall time since at the vehicles' rate now. (From
+        the epoch, hours back, a rate off by a third put every index of a restarted OCU's
+        patterns astray.)"""
+        period = before[2] or self._nominal(drone)
+        since = (wall - before[0]) * self.clock.rate
+        if self.clock.continuous and before[3] is not None and m >= before[3]:
+            since = m - before[3]
+        return before[1] + max(least, round(since / period))
+
+    def _epoch_m(self) -> float | None:
+        """The schedule's epoch (a wall instant: the launch-all's) in mission time; None
+        before there is one. Read on the clock that saw it and kept: a restarted clock maps
+        only its own span, and the epoch read back from it, an hour earlier, on its first
+        half-second's slope, was up to half a round off, so IDs away across the soak's
+        restart were counted at a pass off their own, and their swaps told home as they
+        arrived."""
+        epoch = self.db.get_meta("epoch")
+        if not epoch:
+            return None
+        wall = float(epoch)
+        kept = self._epoch
+        if kept is not None and kept[0] == wall and self.clock.continuous:
+            return kept[1]
+        m = self.clock.at(wall)
+        if self.clock.spans(wall) and (kept is None or kept != (wall, m)):
+            self._epoch = (wall, m)
+            self.db.set_meta(EPOCH_META, json.dumps([wall, m]))
+        return m
+
+    def _first_index(self, drone: int, m: float) -> int:
         """The index of a drone's first pass at mission time ``m``: from the schedule's epoch."""
         schedule = self.planbook.mission.schedule
         if self._starts[0] is not schedule:  # (asked per candidate pass by the stagger)
             self._starts = (schedule, {x.drone: x.cycle_start_s for x in schedule.slots})
-        origin = (m if epoch is None else self.clock.at(float(epoch))) + self._starts[1][drone]
+        epoch = self._epoch_m()
+        origin = (m if epoch is None else epoch) + self._starts[1][drone]
         return max(0, round((m - origin) / self._nominal(drone)))
 
     def arriving(self, drone: int) -> bool:
@@ -274,12 +324,20 @@ class Phases:
         return self.clock.wall_of(launched[0] + launched[1] + self.delay_m(), now)
 
     def index_at(self, drone: int, at: float) -> int:
-        """The index of the drone's pass at ``at`` (wall), counted on from its last (a first
-        pass: from the schedule's epoch)."""
+        """The index of the drone's pass at ``at`` (wall), counted on from its last — in this
+        OCU, else from before its restart, as its next pass will be counted — or, before its
+        first, from the schedule's epoch. (An ID away across a restart was counted from the
+        epoch: the soak's swap for drone 13 was told home as it arrived, its slot's pass by
+        that count, and its vertices waited 1.58 rounds.)"""
         seen = self.last(drone)
+        m = self.clock.at(at)
         if seen is None:
-            return self._first_index(drone, self.clock.at(at), self.db.get_meta("epoch"))
-        return seen.index + round((self.clock.at(at) - self._m(seen)) / self.round_m(drone))
+            with self._lock:
+                before = self._before.get(drone)
+            if before is not None:
+                return self._from_kept(drone, before, m, at)
+            return self._first_index(drone, m)
+        return seen.index + round((m - self._m(seen)) / self.round_m(drone))
 
     def launched(self, drone: int, sysid: int, at: float, access_s: float) -> None:
         """A launch of ``drone`` (airframe ``sysid``) left at ``at`` (wall) on a flight of
@@ -323,8 +381,8 @@ class Phases:
             k = max(0.0, (here + fly - last) // period) + 1.0
             return self.clock.wall_of(last + k * period - fly, now)
         period = self._nominal(drone)
-        epoch = self.db.get_meta("epoch")
-        origin = here if epoch is None else self.clock.at(float(epoch))
+        epoch = self._epoch_m()
+        origin = here if epoch is None else epoch
         first = origin + slot.cycle_start_s - fly  # its first cycle start
         k = max(0.0, (here - first) // period) + 1.0
         return self.clock.wall_of(first + k * period, now)

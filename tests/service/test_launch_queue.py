@@ -9,6 +9,7 @@ an agent that is not heard yet, and resumed (shifted by the downtime) after a re
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future
@@ -912,6 +913,145 @@ def test_a_restarted_ocu_counts_each_drones_passes_on_from_its_last(stand: Stand
     again = restarted(T0 + 3 * nominal / 14.0)  # the OCU restarted; two rounds later a pass
     again.on_reached(WaypointReached(af, home, T0 + 3 * nominal / 14.0))
     assert again.last(0).index == index + 3  # type: ignore[union-attr]
+
+
+def test_a_swap_for_an_id_away_across_a_restart_flies_its_sortie(tmp_path: Path) -> None:
+    """An ID left its cycle at its slot's pass; the OCU restarted; the charged airframe that
+    takes it over arrives at the pass after. The restarted OCU counted the pass index of an ID
+    with no pass since the restart from the schedule's epoch, not from its last pass kept:
+    with rounds flown a tenth longer than the model's (wind, the braking at every vertex) the
+    epoch's count had the arrival on the slot, and the swap was told home as it arrived (the
+    soak's drones 13 and 16: their IDs away two rounds, their vertices waited 1.58). Counted
+    on from the pass kept, the swap flies its whole sortie, to its slot's next pass."""
+    from ocu.planning.endurance import cell_pattern
+    from ocu.service.phases import PASSES_META
+
+    stand = _soak20_at_epoch(tmp_path)
+    mission = stand.planbook.mission
+    policy = _policy(stand)
+    pat = cell_pattern(mission.plan, mission.schedule, 0, policy._shortest_sortie(T0))
+    assert pat is not None and pat.period > 1
+    slots = {x.drone: x for x in mission.schedule.slots}
+    drone = next(d for d in pat.slot if d in slots)
+    nominal = float(mission.schedule.round_s[drone])
+    flown = 1.1 * nominal  # (measured between its passes)
+
+    def at(index: int) -> float:  # its passes, a round flown a tenth long each
+        return T0 + slots[drone].cycle_start_s + index * flown
+
+    def by_epoch(t: float) -> int:
+        return round((t - T0 - slots[drone].cycle_start_s) / nominal)
+
+    # the departure (an index of its slot) after which the epoch's count puts the next pass
+    # on the slot too: the case that sent the swap home
+    left = next(
+        (m for m in range(pat.slot[drone], 400, pat.period)
+         if m > 0 and by_epoch(at(m + 1)) % pat.period == pat.slot[drone]),
+        None,
+    )  # fmt: skip
+    assert left is not None
+    stand.db.set_meta(PASSES_META, json.dumps({str(drone): [at(left), left, flown, at(left)]}))
+    stand.db.close()
+    arrive = at(left + 1)
+    stand.now[0] = arrive - 30.0
+    again = Stand(stand.db_path, stand.mission, now=stand.now)  # the OCU restarted
+    try:
+        again.on_pads()
+        again.queue.time_scale = 1.0
+        assert again.queue.phases.index_at(drone, arrive) == left + 1
+        sysid = again.bindings.sysid_of(drone)
+        access = slots[drone].access_s
+        again.queue.phases.launched(drone, sysid, arrive - access, access)
+        again.heard(drone, AgentState.TAKING_OFF)
+        a = again.fleet.airframes[sysid].agent
+        a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.99, None, None, 0
+        swap = RechargePolicy(
+            queue=again.queue, bindings=again.bindings, planbook=again.planbook, db=again.db,
+            events=again.events, site=again.site, recharger=Recharger(), pool=again.pool,
+            persistent=True, agents=again.agents,
+        )  # fmt: skip
+        swap.stagger(again.clock())
+        assert drone not in swap.told, "told home as it arrives"
+        duty = swap.forecast[drone]
+        assert duty.depart_s is not None
+        rounds = (duty.depart_s - duty.next_pass_s) / flown  # type: ignore[operator]
+        assert rounds == pytest.approx(pat.period - 1, abs=0.05)  # at its slot's next pass
+    finally:
+        again.close()
+    stand.db = Database(stand.db_path)  # for the fixture's close
+
+
+def test_a_restarted_ocu_times_a_launch_on_the_delays_launches_have_shown(
+    stand: Stand,
+) -> None:
+    """A launch reaches i^1 later than the model by its preparation, arming and climb: the
+    median delay measured is what relaunches are timed on. A restarted OCU had none: the
+    soak's swap due after its restart left 60 s late, and was taken to be at i^1 as it
+    launched. The delays are kept across a restart."""
+    from ocu.bus import WaypointReached
+    from ocu.planning.waypoint_table import waypoint_table
+    from ocu.service.phases import Phases
+
+    stand.on_pads()
+    stand.db.set_meta("epoch", str(T0))
+    phases = stand.queue.phases
+    home = waypoint_table(stand.planbook.mission.plan).low_seq(0)
+    af = stand.fleet.airframes[stand.bindings.sysid_of(0)]
+    nominal = float(stand.planbook.mission.schedule.round_s[0])
+    t = T0
+    for late in (40.0, 60.0, 50.0):  # three launches of one airframe, each late
+        phases.launched(0, af.sysid, t, 30.0)
+        phases.on_reached(WaypointReached(af, home, t + 30.0 + late))
+        t += 2 * nominal
+    assert phases.delay_m() == pytest.approx(55.0)  # (the first is no sample: start-up)
+    phases._saved_at = -math.inf
+    phases._save(t)
+    again = Phases(
+        planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=1.0,
+    )  # fmt: skip
+    assert again.fly_wall(30.0) == pytest.approx(30.0 + 55.0)  # (x1: mission = wall seconds)
+    again.launched(0, af.sysid, t, 30.0)  # a swap launched after the restart
+    assert again.arrival(0, t + 1.0) == pytest.approx(t + 30.0 + 55.0)
+
+
+def test_a_restarted_ocu_reads_the_epoch_as_the_clock_that_saw_it(stand: Stand) -> None:
+    """A drone's first pass is counted from the schedule's epoch (a wall instant). A restarted
+    mission clock maps only its own span; the epoch, from before it, read at its rate now
+    (x10) for a launch-all flown at x5 was 0.75 rounds off, and a first pass after the restart
+    got an index off its own. The epoch's mission time is kept as the first clock read it."""
+    from ocu.fleet.clock import MissionClock
+    from ocu.service.phases import Phases
+
+    def heard(clock: MissionClock, t0: float, t1: float, rate: float, boot0: float) -> float:
+        for i in range(int((t1 - t0) / 0.25)):
+            clock.heard(1, boot0 + rate * 0.25 * i, t0 + 0.25 * i)
+        return boot0 + rate * (t1 - t0)
+
+    def phases(clock: MissionClock) -> Phases:
+        return Phases(
+            planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=10.0,
+            clock=clock,
+        )  # fmt: skip
+
+    first = MissionClock(10.0)
+    boot = heard(first, T0 - 10.0, T0 + 100.0, 5.0, 100.0)  # the launch-all flown at x5
+    stand.db.set_meta("epoch", str(T0))
+    before = phases(first)
+    when = T0 + 600.0
+    boot = heard(first, T0 + 100.0, when, 10.0, boot)  # then x10
+    index = before.index_at(0, when)  # (a drone with no pass yet: from the epoch)
+    epoch_m = first.at(T0)
+    before._saved_at = -math.inf
+    before._save(when)
+    after = MissionClock(10.0)
+    after.restore(first.state())
+    heard(after, when + 5.0, when + 40.0, 10.0, boot + 50.0)  # carried on at x10
+    assert after.continuous
+    restarted = phases(after)
+    assert restarted.index_at(0, when) == index
+    nominal = float(stand.planbook.mission.schedule.round_s[0])
+    off = (after.at(T0) - epoch_m) / nominal  # read back at x10 instead
+    assert abs(off) > 0.5, "the case must be one the rate alone gets wrong"
 
 
 @pytest.mark.parametrize("scale", [6.0, 20.0])
