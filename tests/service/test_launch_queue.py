@@ -572,6 +572,12 @@ def test_no_coverage_alarm_while_a_charged_airframe_takes_over_every_departure(
         assert duty.back_s == pytest.approx(now + policy._access_wall(d), abs=1e-3)
         policy.stagger(now)
         assert alarms() == []
+        # sent, its agent not yet heard taking off: back at the launch's own arrival
+        stand.queue.phases.launched(d, stand.bindings.sysid_of(d), now, 400.0)
+        stand.heard(d, AgentState.IDLE)
+        arrival = stand.queue.phases.arrival(d, now + 1.0)
+        assert arrival is not None and arrival > now + 1.0 + policy._access_wall(d) + 100.0
+        assert policy.duties(now + 1.0)[d].back_s == pytest.approx(arrival, abs=1e-3)
     finally:
         stand.close()
 
