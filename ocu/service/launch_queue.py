@@ -64,6 +64,13 @@ class Scheduled:
     mission: float | None = None
 
 
+def _due(detail: str) -> tuple[float, float | None]:
+    """A scheduled launch's due as kept in its command row: wall, and mission time (None in
+    rows from before it was kept)."""
+    words = detail.split()
+    return float(words[0]), float(words[-1]) if len(words) > 1 else None
+
+
 class LaunchQueue:
     def __init__(
         self, *, db: Database, events: EventLog, planbook: PlanBook, bindings: Bindings,
@@ -92,7 +99,8 @@ class LaunchQueue:
         self._crossing_said: dict[int, str] = {}  #: drone -> the crossing it was told it waits for
         self._generation: dict[int, int] = {}  #: bumped by a cancel: ends launches in flight
         #: kept across a restart (drone -> its wall due then), timed again on its phase
-        self._rephase: dict[int, float] = {}
+        #: drone -> its due kept across a restart (wall, mission): timed again on its phase
+        self._rephase: dict[int, tuple[float, float | None]] = {}
         self.closed = False
         #: each drone's phase as flown (relaunches keep it); told of every launch
         self.phases = Phases(
@@ -206,11 +214,12 @@ class LaunchQueue:
         with self.lock:
             if self.queued(drone) or self.drones.in_flight(drone):
                 return None
+            mission = self.phases.clock.at(due)
             row = self.db.add_command(
                 "launch_scheduled", drone=drone, sysid=self.bindings.sysid_of(drone),
-                status="pending", detail=f"{due:.3f}",
+                status="pending", detail=f"{due:.3f} mission {mission:.3f}",
             )  # fmt: skip
-            sch = Scheduled(drone, due, row.id, self.phases.clock.at(due))
+            sch = Scheduled(drone, due, row.id, mission)
             self.pending[drone] = sch
         log.info("drone %d launch scheduled (%s)", drone, why)
         return sch
@@ -228,7 +237,7 @@ class LaunchQueue:
         # during the OCU's downtime, shifted by the downtime, left 340 s late and its ID was
         # away 1.57 rounds); the others keep their spacing, shifted by the downtime
         phased = {c.id for c in rows if c.drone is not None and self.phases.has_phase(c.drone)}
-        dues = [float(c.detail) for c in rows if c.id not in phased]
+        dues = [_due(c.detail)[0] for c in rows if c.id not in phased]
         shift = max(0.0, self.clock() - min(dues)) if dues else 0.0
         for c in rows:
             if c.drone is None or c.drone not in self.bindings or c.drone in self.pending:
@@ -236,9 +245,9 @@ class LaunchQueue:
                 continue
             if c.id in phased:
                 self.pending[c.drone] = Scheduled(c.drone, math.inf, c.id)
-                self._rephase[c.drone] = float(c.detail)
+                self._rephase[c.drone] = _due(c.detail)
             else:
-                self.pending[c.drone] = Scheduled(c.drone, float(c.detail) + shift, c.id)
+                self.pending[c.drone] = Scheduled(c.drone, _due(c.detail)[0] + shift, c.id)
 
     def cancel(self, why: str, drones: list[int] | None = None) -> None:
         """Cancel scheduled launches, and launches being prepared right now (generation)."""
@@ -295,7 +304,7 @@ class LaunchQueue:
         clock = self.phases.clock
         if not clock.reading:
             return  # (mission time is still the configured base, re-based at the first heard)
-        for d, was in list(self._rephase.items()):  # kept across a restart: on its phase
+        for d, (was, was_m) in list(self._rephase.items()):  # kept across a restart
             del self._rephase[d]
             s = self.pending.get(d)
             if s is not None:
@@ -303,8 +312,13 @@ class LaunchQueue:
                 # missed while the OCU was down, by a little: a round later at its next phase,
                 # its ID's vertices would wait two rounds (soak Q: a swap whose launch the
                 # second OCU kill cut short left a round late, its ID away 1.56 rounds, and
-                # the pattern cut its neighbours' sorties after it); late by x, one and x
+                # the pattern cut its neighbours' sorties after it); late by x, one and x.
+                # Late on the mission clock: the wall due was reckoned at the rate when it was
+                # scheduled, and the soak's swap for drone 2, due 12 mission seconds before
+                # the restart, was judged not yet due by it and left a round late
                 late_m = (now - was) * clock.rate
+                if was_m is not None and clock.continuous:
+                    late_m = clock.at(now) - was_m
                 if 0.0 < late_m <= LATE_LAUNCH_SHARE * self.phases.round_m(d):
                     due = now
                 self.pending[d] = replace(s, due=due, mission=clock.at(due))

@@ -42,6 +42,7 @@ from ocu.service.launch_queue import (
     TAKEN_S,
     LaunchQueue,
     Scheduled,
+    _due,
 )
 from ocu.service.launch_site import LaunchSite
 from ocu.service.maintenance import Recharger
@@ -414,6 +415,62 @@ def test_a_swap_due_while_the_ocu_was_down_keeps_its_phase(
     stand.db = Database(stand.db_path)  # for the fixture's close
 
 
+def test_a_swap_missed_while_the_ocu_was_down_is_judged_late_on_the_vehicles_clock(
+    stand: Stand,
+) -> None:
+    """A swap due while the OCU was down, missed by a tenth of a round, leaves at once. Its
+    lateness was judged on its wall due, reckoned at the vehicles' rate when it was scheduled:
+    a stand-in that ran faster since (x1.5 for x1) had passed the due on its clock while the
+    wall due was still ahead, and the swap was timed a round later (the soak's drone 2: its ID
+    away two rounds, the airframe held back from the pool, and the next ID's swap a round late
+    for want of one). The due's mission time is kept with it and judged on the mission clock."""
+    from ocu.bus import WaypointReached
+    from ocu.planning.waypoint_table import waypoint_table
+
+    stand.on_pads()
+    stand.db.set_meta("epoch", str(T0 - 5000.0))
+    sysid = stand.bindings.sysid_of(0)
+    boot = [100.0]
+
+    def hear(clock: Any, until: float, rate: float) -> None:  # the vehicle's clock
+        while stand.now[0] < until:
+            clock.heard(sysid, boot[0], stand.now[0])
+            stand.now[0] += 0.5
+            boot[0] += 0.5 * rate
+
+    hear(stand.fleet.mission_clock, T0 + 20.0, 1.0)
+    af = stand.fleet.airframes[sysid]
+    phases = stand.queue.phases
+    phases.on_reached(WaypointReached(af, waypoint_table(stand.planbook.mission.plan).low_seq(0),
+                                      T0 + 20.0))  # fmt: skip
+    round_m = phases.round_m(0)
+    due = phases.next_launch(0, stand.clock())
+    sch = stand.queue.schedule(0, due, "swap")
+    assert sch is not None and sch.mission is not None
+    phases._saved_at = -math.inf
+    phases._save(stand.clock())
+    stand.db.close()
+    # down; the stand-in runs at x1.5 from here: its clock passes the due by a tenth of a round
+    # while the wall due is still ahead
+    since, m0 = stand.now[0], phases.clock.at(stand.now[0])
+    stand.now[0] = since + (sch.mission - m0 + 0.1 * round_m) / 1.5
+    boot[0] += 1.5 * (stand.now[0] - since)
+    assert stand.now[0] < due
+    again = Stand(stand.db_path, stand.mission, now=stand.now)
+    try:
+        again.on_pads()
+        hear(again.fleet.mission_clock, stand.now[0] + 1.0, 1.5)
+        assert again.fleet.mission_clock.continuous
+        again.queue.tick()
+        resumed = again.queue.pending.get(0)
+        assert 0 in again.queue.launching or (
+            resumed is not None and resumed.due <= stand.clock() + 1.0
+        ), "timed a round later"
+    finally:
+        again.close()
+    stand.db = Database(stand.db_path)  # for the fixture's close
+
+
 @settings(max_examples=200, deadline=None)
 @given(since=st.floats(0.0, 1e6), scale=st.sampled_from([1.0, 10.0, 50.0]), pick=st.integers(0))
 def test_relaunch_instant_keeps_the_phase(
@@ -677,7 +734,9 @@ def test_scheduled_is_persisted_with_its_due(stand: Stand) -> None:
     s = stand.queue.schedule(1, T0 + 5.0, "test")
     assert isinstance(s, Scheduled) and stand.queue.schedule(1, T0 + 6.0, "again") is None
     (row,) = [c for c in stand.db.commands(kind="launch_scheduled") if c.status == "pending"]
-    assert row.drone == 1 and float(row.detail) == pytest.approx(T0 + 5.0, abs=1e-3)
+    wall, mission = _due(row.detail)
+    assert row.drone == 1 and wall == pytest.approx(T0 + 5.0, abs=1e-3)
+    assert mission == pytest.approx(stand.queue.phases.clock.at(T0 + 5.0), abs=1e-3)
 
 
 def test_a_new_plan_forgets_every_launch_hold_stop_and_the_epoch(stand: Stand) -> None:
