@@ -234,10 +234,10 @@ class MissionClock:
             return self._at(wall)
 
     def spans(self, wall: float) -> bool:
-        """Does the clock map ``wall`` as it was (read from vehicles since before then), not
-        by extrapolation back from a restart?"""
+        """Does the clock map ``wall`` as it was: read from vehicles since before then and
+        anchored since (not carried back from a restart, nor ahead at the rate now)?"""
         with self._lock:
-            return self._since is not None and self._since <= wall
+            return self._since is not None and self._since <= wall <= self._walls[-1]
 
     def wall_of(self, mission: float, now: float) -> float:
         """The wall instant mission time ``mission`` is reached, from ``now`` at the rate now."""

@@ -234,3 +234,4 @@ def test_an_instant_before_a_restart_maps_at_the_rate_not_the_first_reading_slop
     # (off by the one late reading's 5 mission seconds, not by 150 s at a wrong slope)
     assert after.at(1010.0) == pytest.approx(before.at(1010.0), abs=5.0 + 0.5)
     assert not after.spans(1010.0) and after.spans(1165.0) and before.spans(1010.0)
+    assert not after.spans(1200.0)  # (ahead of its last anchor: at the rate now, not yet read)
