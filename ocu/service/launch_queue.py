@@ -98,7 +98,6 @@ class LaunchQueue:
         self._waits: dict[int, tuple[float, str]] = {}  #: drone -> (since, for what) it waits
         self._crossing_said: dict[int, str] = {}  #: drone -> the crossing it was told it waits for
         self._generation: dict[int, int] = {}  #: bumped by a cancel: ends launches in flight
-        #: kept across a restart (drone -> its wall due then), timed again on its phase
         #: drone -> its due kept across a restart (wall, mission): timed again on its phase
         self._rephase: dict[int, tuple[float, float | None]] = {}
         self.closed = False

@@ -294,7 +294,7 @@ class Phases:
         if kept is not None and kept[0] == wall and self.clock.continuous:
             return kept[1]
         m = self.clock.at(wall)
-        if self.clock.spans(wall) and (kept is None or kept != (wall, m)):
+        if kept != (wall, m) and self.clock.spans(wall):
             self._epoch = (wall, m)
             self.db.set_meta(EPOCH_META, json.dumps([wall, m]))
         return m
