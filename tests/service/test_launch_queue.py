@@ -26,7 +26,7 @@ from firmware_rules import AgentState
 from ocu.bus import Bus, PlanChanged
 from ocu.config import MissionConfig, load_mission
 from ocu.fleet.airframe import Airframe
-from ocu.fleet.clock import WINDOW_S
+from ocu.fleet.clock import WINDOW_S, MissionClock
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 from ocu.planning.endurance import shapes, sortie
@@ -47,7 +47,7 @@ from ocu.service.launch_queue import (
 from ocu.service.launch_site import LaunchSite
 from ocu.service.maintenance import Recharger
 from ocu.service.operator import Operator
-from ocu.service.phases import Pass
+from ocu.service.phases import Pass, Phases
 from ocu.service.planbook import PlanBook
 from ocu.service.recharge import RechargePolicy
 from ocu.store import Database
@@ -503,11 +503,20 @@ def _phase_stand(factory: pytest.TempPathFactory) -> Stand:
     return _STANDS["s"]
 
 
-def _policy(stand: Stand) -> RechargePolicy:
+def _policy(stand: Stand, **extra: Any) -> RechargePolicy:
+    """The stand's recharge policy (``extra``: its agent link, its fleet)."""
     return RechargePolicy(
         queue=stand.queue, bindings=stand.bindings, planbook=stand.planbook, db=stand.db,
         events=stand.events, site=stand.site, recharger=Recharger(), pool=stand.pool,
-        persistent=True,
+        persistent=True, **extra,
+    )  # fmt: skip
+
+
+def _phases(stand: Stand, scale: float, clock: MissionClock | None = None) -> Phases:
+    """Phases on the stand's database, as a (re)started OCU makes them."""
+    return Phases(
+        planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=scale,
+        clock=clock,
     )  # fmt: skip
 
 
@@ -947,9 +956,7 @@ def test_a_restarted_ocu_counts_each_drones_passes_on_from_its_last(stand: Stand
     the configured speedup: a stand-in at x14 for x20 put every index astray. It counts on from
     the drone's last pass before the restart (kept in the database), at the vehicles' rate."""
     from ocu.bus import WaypointReached
-    from ocu.fleet.clock import MissionClock
     from ocu.planning.waypoint_table import waypoint_table
-    from ocu.service.phases import Phases
 
     stand.on_pads()
     hours = 3 * 3600.0 / 14.0  # three simulated hours at x14, in wall seconds
@@ -963,10 +970,7 @@ def test_a_restarted_ocu_counts_each_drones_passes_on_from_its_last(stand: Stand
         clock = MissionClock(20.0)
         for i in range(200):  # its vehicles heard for 50 s at x14 before
             clock.heard(1, 1000.0 + i * 0.25 * 14.0, at - 50.0 + i * 0.25)
-        return Phases(
-            planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=20.0,
-            clock=clock,
-        )  # fmt: skip
+        return _phases(stand, 20.0, clock)
 
     first = restarted(T0)
     first.on_reached(WaypointReached(af, home, T0))  # (from the epoch: some index)
@@ -1030,11 +1034,7 @@ def test_a_swap_for_an_id_away_across_a_restart_flies_its_sortie(tmp_path: Path)
         again.heard(drone, AgentState.TAKING_OFF)
         a = again.fleet.airframes[sysid].agent
         a.energy_left, a.energy_round, a.energy_need, a.rounds = 0.99, None, None, 0
-        swap = RechargePolicy(
-            queue=again.queue, bindings=again.bindings, planbook=again.planbook, db=again.db,
-            events=again.events, site=again.site, recharger=Recharger(), pool=again.pool,
-            persistent=True, agents=again.agents,
-        )  # fmt: skip
+        swap = _policy(again, agents=again.agents)
         swap.stagger(again.clock())
         assert drone not in swap.told, "told home as it arrives"
         duty = swap.forecast[drone]
@@ -1055,7 +1055,6 @@ def test_a_restarted_ocu_times_a_launch_on_the_delays_launches_have_shown(
     launched. The delays are kept across a restart."""
     from ocu.bus import WaypointReached
     from ocu.planning.waypoint_table import waypoint_table
-    from ocu.service.phases import Phases
 
     stand.on_pads()
     stand.db.set_meta("epoch", str(T0))
@@ -1071,9 +1070,7 @@ def test_a_restarted_ocu_times_a_launch_on_the_delays_launches_have_shown(
     assert phases.delay_m() == pytest.approx(55.0)  # (the first is no sample: start-up)
     phases._saved_at = -math.inf
     phases._save(t)
-    again = Phases(
-        planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=1.0,
-    )  # fmt: skip
+    again = _phases(stand, 1.0)
     assert again.fly_wall(30.0) == pytest.approx(30.0 + 55.0)  # (x1: mission = wall seconds)
     again.launched(0, af.sysid, t, 30.0)  # a swap launched after the restart
     assert again.arrival(0, t + 1.0) == pytest.approx(t + 30.0 + 55.0)
@@ -1084,8 +1081,6 @@ def test_a_restarted_ocu_reads_the_epoch_as_the_clock_that_saw_it(stand: Stand) 
     mission clock maps only its own span; the epoch, from before it, read at its rate now
     (x10) for a launch-all flown at x5 was 0.75 rounds off, and a first pass after the restart
     got an index off its own. The epoch's mission time is kept as the first clock read it."""
-    from ocu.fleet.clock import MissionClock
-    from ocu.service.phases import Phases
 
     def heard(clock: MissionClock, t0: float, t1: float, rate: float, boot0: float) -> float:
         for i in range(int((t1 - t0) / 0.25)):
@@ -1093,10 +1088,7 @@ def test_a_restarted_ocu_reads_the_epoch_as_the_clock_that_saw_it(stand: Stand) 
         return boot0 + rate * (t1 - t0)
 
     def phases(clock: MissionClock) -> Phases:
-        return Phases(
-            planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=10.0,
-            clock=clock,
-        )  # fmt: skip
+        return _phases(stand, 10.0, clock)
 
     first = MissionClock(10.0)
     boot = heard(first, T0 - 10.0, T0 + 100.0, 5.0, 100.0)  # the launch-all flown at x5
@@ -1301,11 +1293,7 @@ def test_a_replacement_for_a_lost_drone_told_home_is_judged_anew(
         for d in stand.bindings.drones():
             launch(d, 0)
         stand.now[0] = T0 + min(s.cycle_start_s for s in slots.values()) - 1.0
-        policy = RechargePolicy(
-            queue=stand.queue, bindings=stand.bindings, planbook=stand.planbook, db=stand.db,
-            events=stand.events, site=stand.site, recharger=Recharger(), pool=stand.pool,
-            persistent=True, agents=stand.agents,
-        )  # fmt: skip
+        policy = _policy(stand, agents=stand.agents)
         pat = cell_pattern(mission.plan, mission.schedule, 0, policy._shortest_sortie(T0))
         assert pat is not None
         lost = min(d for d, c in pat.slot.items() if c == 0)
@@ -1345,9 +1333,7 @@ def test_a_restarted_ocu_counts_on_with_the_vehicles_clocks_before_it_measures_a
     and 9, 13 s after the OCU was killed). The vehicles' clocks carried on: with their offsets
     kept, the mission time since is theirs."""
     from ocu.bus import WaypointReached
-    from ocu.fleet.clock import MissionClock
     from ocu.planning.waypoint_table import waypoint_table
-    from ocu.service.phases import Phases
 
     stand.on_pads()
     stand.db.set_meta("epoch", str(T0))
@@ -1363,10 +1349,7 @@ def test_a_restarted_ocu_counts_on_with_the_vehicles_clocks_before_it_measures_a
             clock.heard(1, 100.0 + 5.0 * (wall - (T0 - 100.0)), wall)
 
     def phases(clock: MissionClock) -> Phases:
-        return Phases(
-            planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=20.0,
-            clock=clock,
-        )  # fmt: skip
+        return _phases(stand, 20.0, clock)
 
     before = MissionClock(20.0)
     heard(before, T0 - 100.0, T0 + wall_round + 1.0)
@@ -1421,15 +1404,11 @@ def test_a_pass_kept_across_a_restart_in_another_mission_time_loses_its_mission_
     clock, a later restart would count on from a time of another base."""
     import json
 
-    from ocu.fleet.clock import MissionClock
-    from ocu.service.phases import PASSES_META, Phases
+    from ocu.service.phases import PASSES_META
 
     stand.db.set_meta(PASSES_META, json.dumps({"0": [T0, 7, 600.0, 5.0e9], "1": [T0, 3, None]}))
     fresh = MissionClock(10.0)  # nothing kept: a new base
-    phases = Phases(
-        planbook=stand.planbook, bindings=stand.bindings, db=stand.db, time_scale=10.0,
-        clock=fresh,
-    )  # fmt: skip
+    phases = _phases(stand, 10.0, fresh)
     for i in range(8):
         fresh.heard(1, 50.0 + i, T0 + 10.0 + 0.25 * i)
     assert not fresh.continuous
