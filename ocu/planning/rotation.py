@@ -60,6 +60,11 @@ class Duty:
 
 
 ROUNDS_EPS = 1e-6  #: a count of rounds this close to a whole number is that number
+#: an ID's launch found at most this share of a round past the instant that puts it at its
+#: phase leaves at once (its ID that much behind, taken back at its next launch) rather than a
+#: round later at its next phase: the 8-hour soak's swaps whose airframes were charged a few
+#: seconds too late waited a round, and their vertices 1.57 rounds
+LATE_SHARE = 0.25
 
 
 def apart_s(round_s: float) -> float:

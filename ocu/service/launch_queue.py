@@ -30,6 +30,7 @@ import numpy as np
 from firmware_rules import LAUNCH, AgentState
 from ocu.bus import Bus, LaunchFrom, PlanChanged
 from ocu.errors import AgentSilent, OcuError
+from ocu.planning.rotation import LATE_SHARE
 from ocu.preflight.check import Preflight
 from ocu.preflight.fence import Fences
 from ocu.safety.launch_path import launch_path
@@ -52,7 +53,7 @@ TAKEN_S = 30.0  #: wall seconds after its launch was accepted, an ENDED state en
 ENDED = frozenset({AgentState.ABORTED, AgentState.OVERRIDE})  #: a launch that did not take
 #: a phased launch that fell due while the OCU was down, by at most this share of its round,
 #: leaves at once (late by that) rather than a round later at its next phase
-LATE_LAUNCH_SHARE = 0.25
+LATE_LAUNCH_SHARE = LATE_SHARE
 
 
 @dataclass(frozen=True, slots=True)

@@ -31,6 +31,7 @@ from itertools import pairwise
 
 from ocu.bus import PlanChanged, WaypointReached
 from ocu.fleet.clock import MissionClock
+from ocu.planning.rotation import LATE_SHARE
 from ocu.planning.schedule import cycle_times
 from ocu.planning.waypoint_table import cell_tables
 from ocu.service.bindings import Bindings
@@ -41,7 +42,8 @@ DELAYS_KEPT = 32  #: launches whose delay the running median is taken over
 PASSES_META = "phases"  #: database meta key of each drone's last pass (kept across a restart)
 CLOCK_META = "mission_clock"  #: ... and of the mission clock's state (its vehicles' offsets)
 EPOCH_META = "epoch_mission"  #: ... of the schedule's epoch in mission time (wall, mission)
-DELAYS_META = "launch_delays"  #: ... and of the launches' delays (mission seconds)
+DELAYS_META = "launch_delays"  #: ... of the launches' delays (mission seconds)
+LAGS_META = "phase_lags"  #: ... and of the IDs behind their phases, and the launches' aims
 SAVE_EVERY_S = 5.0  #: the last passes are saved at most this often (wall seconds)
 
 
@@ -95,6 +97,16 @@ class Phases:
         delays = json.loads(db.get_meta(DELAYS_META) or "{}")
         self._delays.extend(float(x) for x in delays.get("flown", []))
         self._first_delays.extend(float(x) for x in delays.get("first", []))
+        kept_lags = json.loads(db.get_meta(LAGS_META) or "{}")
+        #: drone -> the mission time of the i^1 pass its launch was timed for (its phase);
+        #: the launch's first pass there says how far off its phase the ID flies since
+        self._aims = {int(d): float(x) for d, x in kept_lags.get("aims", {}).items()}
+        #: drone -> mission seconds its ID passes i^1 behind its phase (a launch that left
+        #: late, or arrived late): its next launch is timed on its phase, not on the late
+        #: passes, so the lags of one ID's launches do not add up
+        self._lags = {int(d): float(x) for d, x in kept_lags.get("lags", {}).items()}
+        self._aims_kept = set(self._aims)  #: aims from before a restart (mission time)
+        self._behind: dict[int, float] = {}  #: drone -> how late its timed launch leaves
         self._saved_at = -math.inf
 
     def on_plan(self, event: PlanChanged) -> None:
@@ -106,7 +118,10 @@ class Phases:
                 self._launched.clear()
                 self._before.clear()
                 self._epoch = None
+                self._aims.clear()
+                self._lags.clear()
             self.db.set_meta(PASSES_META, "{}")
+            self._save_lags()
             self.db.set_meta(EPOCH_META, "null")
 
     def _save(self, now: float) -> None:
@@ -128,6 +143,17 @@ class Phases:
         self.db.set_meta(PASSES_META, json.dumps(rows))
         self.db.set_meta(CLOCK_META, json.dumps(self.clock.state()))
         self.db.set_meta(DELAYS_META, json.dumps(delays))
+
+    def _save_lags(self) -> None:
+        """The lags and aims, for a restarted OCU (they change once or twice a launch)."""
+        with self._lock:
+            kept = {"lags": dict(self._lags), "aims": dict(self._aims)}
+        self.db.set_meta(LAGS_META, json.dumps(kept))
+
+    def lag(self, drone: int) -> float:
+        """Mission seconds the drone's ID passes i^1 behind its phase (negative: ahead)."""
+        with self._lock:
+            return self._lags.get(drone, 0.0)
 
     @property
     def time_scale(self) -> float:
@@ -229,6 +255,21 @@ class Phases:
             return None
         return Pass(got[0], got[2], got[1], got[3])
 
+    def _aim(self, drone: int, m: float, behind: float) -> None:
+        """The drone's next launch is timed for its i^1 pass at mission time ``m``, leaving
+        ``behind`` mission seconds late for it."""
+        with self._lock:
+            self._aims[drone] = m
+            self._behind[drone] = behind
+            self._aims_kept.discard(drone)
+        self._save_lags()
+
+    def behind_s(self, drone: int) -> float:
+        """How late (mission seconds) the drone's last launch timed by :meth:`next_launch`
+        leaves for the pass it is timed for: 0 when on time."""
+        with self._lock:
+            return self._behind.get(drone, 0.0)
+
     def on_reached(self, event: WaypointReached) -> None:
         drone = self.bindings.drone_of(event.airframe.sysid)
         plan = self.planbook.mission.plan
@@ -252,6 +293,16 @@ class Phases:
             if flown and last is not None and 0.5 * nominal < m - last < 1.5 * nominal:
                 measured = m - last
             before = self._before.pop(drone, None)
+            aim = self._aims.pop(drone, None) if launched is not None or seen is None else None
+            if aim is not None and drone in self._aims_kept and not self.clock.continuous:
+                aim = None  # (another clock's mission time)
+            self._aims_kept.discard(drone)
+            if launched is not None or aim is not None:  # a launch's first pass: its lag
+                period = measured or nominal
+                off = 0.0 if aim is None else m - aim
+                self._lags[drone] = off - period * round(off / period)
+        if launched is not None or aim is not None:
+            self._save_lags()
         if seen is None and before is not None:
             # its first since this OCU started: counted on from its last pass before
             measured = before[2]
@@ -377,8 +428,15 @@ class Phases:
         seen = self.last(drone) or self.kept(drone)
         if seen is not None:
             period = seen.round_m or self._nominal(drone)
-            last = self._m(seen)
+            last = self._m(seen) - self.lag(drone)  # its phase: a late launch's lag taken back
             k = max(0.0, (here + fly - last) // period) + 1.0
+            # found a little past its phase's launch instant (its airframe charged seconds
+            # too late): it leaves now, that much behind, rather than a round later
+            behind = here + fly - (last + (k - 1.0) * period)
+            if k >= 2.0 and behind <= LATE_SHARE * period:
+                self._aim(drone, last + (k - 1.0) * period, behind)
+                return now
+            self._aim(drone, last + k * period, 0.0)
             return self.clock.wall_of(last + k * period - fly, now)
         period = self._nominal(drone)
         epoch = self._epoch_m()

@@ -259,7 +259,7 @@ class RechargePolicy:
             self.asked.pop(d, None)
             due = self.next_phase(d, now)
             if q.schedule(d, due, "relaunch after recharge") is not None:
-                text = f"drone {d} relaunches in {q.mission_s(due - now):.0f} s, at its phase"
+                text = f"drone {d} relaunches {self._when(d, due, now)}"
                 self.events.emit("info", "relaunch", text, drone=d, sysid=sysid)
 
     def _swap(self, drone: int, tired: int, now: float) -> bool:
@@ -339,11 +339,23 @@ class RechargePolicy:
         self.queue.prepare_ahead(drone)  # its preflight and table now: it leaves on time
         self.events.emit(
             "info", "swap",
-            f"drone {drone}: charged airframe {sysid} takes its ID, launching in "
-            f"{self.queue.mission_s(due - now):.0f} s to reach its first waypoint at its "
-            f"phase; airframe {tired} goes to a charger ({how})", drone=drone, sysid=sysid,
-            data={"tired": tired, "due_in_s": round(self.queue.mission_s(due - now), 1)},
+            f"drone {drone}: charged airframe {sysid} takes its ID, launching "
+            f"{self._when(drone, due, now)}; airframe {tired} goes to a charger ({how})",
+            drone=drone, sysid=sysid,
+            data={"tired": tired, "due_in_s": round(self.queue.mission_s(due - now), 1),
+                  "behind_s": round(self.queue.phases.behind_s(drone), 1)},
         )  # fmt: skip
+
+    def _when(self, drone: int, due: float, now: float) -> str:
+        """When a launch timed on the drone's phase leaves, as the operator is told."""
+        behind = self.queue.phases.behind_s(drone)
+        if behind > 0.0:
+            return (
+                f"now, {behind:.0f} s behind its phase (ready a little too late for it: a "
+                "round later, its vertices would wait two; its next launch takes the phase back)"
+            )
+        wait = self.queue.mission_s(due - now)
+        return f"in {wait:.0f} s, to reach its first waypoint at its phase"
 
     def _carry(self, tired: int, spare: int, lat: float, lon: float) -> None:
         try:

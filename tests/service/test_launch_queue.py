@@ -804,17 +804,17 @@ def test_a_swap_is_timed_on_the_vehicles_clock_when_the_stand_in_runs_slow(
     af = stand.fleet.airframes[stand.bindings.sysid_of(0)]
     fly(10.0, 14.0)
     passes = []
-    for _ in range(3):  # three passes of drone 0, a flown round apart on its own clock
+    for i in range(3):  # three passes of drone 0, a flown round apart on its own clock
         stand.queue.phases.on_reached(WaypointReached(af, home, stand.clock()))
         passes.append(mission[0])
-        fly(round_m / 14.0, 14.0)
+        fly(round_m / 14.0 * (1.0 if i < 2 else 0.5), 14.0)  # (swapped half a round after)
     assert stand.queue.phases.round_m(0) == pytest.approx(round_m, rel=1e-3)  # taken, not 1.57x
     access = 40.0  #: the spare's flight to i^1 (mission s)
     now = stand.clock()
     due = stand.queue.phases.next_launch(0, now, access_s=access)
     arrives = mission[0] + (due - now) * 14.0 + access  # launched at due, the stand-in at x14
-    assert arrives == pytest.approx(passes[-1] + 2 * round_m, abs=0.5)  # (its next phase)
-    assert arrives >= passes[-1] + round_m  # never earlier than a round after its last pass
+    assert arrives == pytest.approx(passes[-1] + round_m, abs=0.5)  # (its next phase)
+    assert arrives >= passes[-1] + round_m - 0.01  # never earlier than a round after its last
     # scheduled, then the stand-in speeds up to x20: the launch is due sooner on the wall clock
     stand.queue.schedule(0, due, "swap")
     left = due - now
@@ -829,7 +829,7 @@ def test_a_swap_is_timed_on_the_vehicles_clock_when_the_stand_in_runs_slow(
     ahead = moved - stand.clock()
     arrives = mission[0] + ahead * 20.0 + access
     lag = (WINDOW_S + ahead) * (20.0 - 14.0)
-    assert abs(arrives - (passes[-1] + 2 * round_m)) <= lag < 0.25 * round_m
+    assert abs(arrives - (passes[-1] + round_m)) <= lag < 0.25 * round_m
 
 
 def test_a_sortie_cut_short_is_forecast_back_within_its_charge_not_a_full_one(
@@ -1415,3 +1415,51 @@ def test_a_pass_kept_across_a_restart_in_another_mission_time_loses_its_mission_
     phases._save(T0 + 20.0)
     kept = json.loads(stand.db.get_meta(PASSES_META) or "{}")
     assert kept == {"0": [T0, 7, 600.0, None], "1": [T0, 3, None, None]}
+
+
+def test_a_launch_ready_a_little_past_its_phase_leaves_at_once_and_the_next_takes_it_back(
+    stand: Stand,
+) -> None:
+    """An airframe charged a few seconds after the instant that puts its ID back at its phase
+    waited a whole round for the next (the 8-hour soak: six swaps, their vertices 1.57 rounds
+    without a visit). Found at most LATE_SHARE of a round past it, it leaves at once, that
+    much behind; the ID's next launch is timed on its phase again, so lags do not add up; and
+    a restarted OCU knows the lag."""
+    from ocu.bus import WaypointReached
+    from ocu.planning.rotation import LATE_SHARE
+    from ocu.planning.waypoint_table import waypoint_table
+
+    stand.on_pads()
+    stand.db.set_meta("epoch", str(T0))
+    phases = _phases(stand, 1.0)  # (x1: mission seconds are wall seconds)
+    home = waypoint_table(stand.planbook.mission.plan).low_seq(0)
+    af = stand.fleet.airframes[stand.bindings.sysid_of(0)]
+    t = float(stand.planbook.mission.schedule.round_s[0])
+    access = 30.0
+    last = T0 + 1000.0
+    for at in (last - t, last):  # the ID on its cycle, its round measured; it left at ``last``
+        phases.on_reached(WaypointReached(af, home, at))
+    on_time = last + t - access  # the launch instant that has it at i^1 a round on
+    assert phases.next_launch(0, on_time - 5.0, access_s=access) - on_time == pytest.approx(0.0)
+    assert phases.behind_s(0) == 0.0
+    # ready 20 s past it: it leaves now, not a round later
+    now = on_time + 20.0
+    assert phases.next_launch(0, now, access_s=access) == now
+    assert phases.behind_s(0) == pytest.approx(20.0)
+    # ready more than LATE_SHARE of a round past it: a round later, at its phase
+    far = on_time + LATE_SHARE * t + 5.0
+    assert phases.next_launch(0, far, access_s=access) - on_time == pytest.approx(t)
+    # it left 20 s late: at i^1 20 s behind its phase, which its passes keep
+    phases.next_launch(0, now, access_s=access)
+    phases.launched(0, af.sysid, now, access)
+    phases.on_reached(WaypointReached(af, home, now + access))
+    assert phases.lag(0) == pytest.approx(20.0)
+    phases.on_reached(WaypointReached(af, home, now + access + t))
+    assert phases.round_m(0) == pytest.approx(t)
+    assert _phases(stand, 1.0).lag(0) == pytest.approx(20.0)  # (kept for a restarted OCU)
+    # the next swap, timed well ahead, reaches i^1 on its phase: not 20 s behind it
+    nxt = phases.next_launch(0, now + access + t + 100.0, access_s=access)
+    assert nxt + access - last == pytest.approx(3 * t)
+    phases.launched(0, af.sysid, nxt, access)
+    phases.on_reached(WaypointReached(af, home, nxt + access))
+    assert phases.lag(0) == pytest.approx(0.0, abs=1e-6)
