@@ -28,6 +28,7 @@ from ocu.planning.cell import Cell
 from ocu.planning.leg import LegKind
 from ocu.planning.plan import Plan
 from ocu.planning.rotation import (
+    LATE_SHARE,
     ROUNDS_EPS,
     Duty,
     Pattern,
@@ -166,6 +167,9 @@ class Outcome:
     swaps: int  #: sorties flown after the first ones
     early: int  #: sorties the stagger ended before the energy rule would have
     unvisited_rounds: int  #: (vertex, round of the schedule) with no visit
+    late: int = 0  #: launches that left behind their phases (see ``fly_rotation.ready_at``)
+    latest_s: float = 0.0  #: ... the most behind of them
+    drift_s: float = 0.0  #: the farthest any pass at i^1 fell from its drone's phase
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,7 +178,9 @@ class SparesAdvice:
     hours: float
     sorties: tuple[Sortie, ...]  #: per airframe, first the drones' then the spares'
     outcomes: tuple[Outcome, ...]  #: by spares, 0 up to the advised count (or the last tried)
-    advised: int | None  #: fewest spares keeping every gap within GAP_TARGET rounds
+    #: fewest spares keeping every gap within GAP_TARGET rounds with every launch on its
+    #: phase: in flight, the late rule (up to LATE_SHARE of a round) is their margin
+    advised: int | None
     staggered_s: float  #: the schedule's worst revisit gap, every drone up
     unfit: tuple[int, ...] = ()  #: airframes that cannot fly one round with the reserve
     cells: int = 1  #: many cells: the figures are one cell's, its spares its own
@@ -206,7 +212,8 @@ class SparesAdvice:
         best = self.outcome(self.advised)
         assert best is not None
         fewer = [
-            f"{o.spares}: {o.worst_gap_s:.0f} s ({o.worst_gap_s / t:.2f} rounds)"
+            f"{o.spares}: {o.worst_gap_s:.0f} s ({o.worst_gap_s / t:.2f} rounds"
+            + (f"; {o.late} launches late, up to {o.latest_s:.0f} s)" if o.late else ")")
             for o in sorted(self.outcomes, key=lambda o: -o.spares)
             if o.spares < self.advised
         ][:4]
@@ -215,7 +222,7 @@ class SparesAdvice:
         return (
             f"{head}; {self.advised} spare airframe(s) and {best.chargers} charger(s){per} "
             f"keep every gap within {best.worst_gap_s:.0f} s ({best.worst_gap_s / t:.2f} "
-            f"rounds) over {self.hours:g} h{less}"
+            f"rounds) over {self.hours:g} h, every launch on its phase{less}"
         )
 
 
@@ -237,6 +244,7 @@ class _Slot:
     depart_s: float | None = None
     passes: list[float] = field(default_factory=list)  #: i^1 passes it flew a round from
     ends: list[float] = field(default_factory=list)  #: i^1 passes it left its cycle at
+    lag: float = 0.0  #: seconds its passes run behind its phase (a launch that left late)
 
 
 def shared_passes(plan: Plan, schedule: Schedule) -> dict[int, SharedPasses]:
@@ -337,24 +345,33 @@ def fly_rotation(
         c = cell_of[d]
         return neighbours(c.first_drone, c.k, d)
 
-    def ready_at(d: int, after: float) -> tuple[float, int] | None:
-        """The first pass (after ``after``) some free airframe can fly d's ID from, and it."""
-        best: tuple[float, int] | None = None
+    def ready_at(d: int, after: float) -> tuple[float, int, float] | None:
+        """The first pass (after ``after``) some free airframe can fly d's ID from, it, and
+        how far behind d's phase that pass is: as the OCU times it (Phases.next_launch), a
+        launch found at most LATE_SHARE of a round past its phase's instant leaves at once,
+        and the next is timed on the phase again."""
+        best: tuple[float, int, float] | None = None
         t = float(t_round[d])
+        phase = after - slots[d].lag
         for i, f in frames.items():
             if f.slot is not None:
                 continue
-            m = max(1, math.ceil((f.ready_s + out_s[d] - after) / t - ROUNDS_EPS))
-            at = after + m * t
+            x = (f.ready_s + out_s[d] - phase) / t
+            m = max(1, math.ceil(x - ROUNDS_EPS))
+            at, behind = phase + m * t, 0.0
+            if m >= 2 and x - (m - 1) <= LATE_SHARE:
+                behind = (x - (m - 1)) * t
+                at = phase + (m - 1) * t + behind
             if best is None or at < best[0]:
-                best = (at, i)
+                best = (at, i, behind)
         return best
 
     def away(duty: Duty, at: float) -> float:
         got = ready_at(duty.drone, at)
         return math.inf if got is None else got[0] - at
 
-    swaps = early = 0
+    swaps = early = late = 0
+    latest = 0.0
     charging: list[tuple[float, float]] = []
     while heap:
         t, d = heapq.heappop(heap)
@@ -380,8 +397,10 @@ def fly_rotation(
             if got is None:
                 sl.back_s = math.inf
                 continue
-            at, i = got
+            at, i, sl.lag = got
             swaps += 1
+            late += int(sl.lag > 0.0)
+            latest = max(latest, float(sl.lag))
             frames[i].slot = d
             frames[i].have = 1.0 - sorties[i].out_cost
             sl.airframe, sl.back_s = i, at
@@ -412,7 +431,14 @@ def fly_rotation(
     gaps = _gaps(plan, sch, slots, end, mine)
     worst = max(gaps, key=lambda x: x[0])
     busy = max((sum(1 for a, b in charging if a <= x < b) for x, _ in charging), default=0)
-    return Outcome(spares, worst[0], worst[1], busy, swaps, early, sum(g[2] for g in gaps))
+    unvisited = sum(g[2] for g in gaps)
+    drift = 0.0
+    for d, sl in slots.items():
+        start, period = origin[d]
+        off = (np.asarray(sl.passes) - start) / period
+        if off.size:
+            drift = max(drift, float(np.max(np.abs(off - np.round(off)))) * period)
+    return Outcome(spares, worst[0], worst[1], busy, swaps, early, unvisited, late, latest, drift)
 
 
 def _gaps(
@@ -484,7 +510,11 @@ def advise_spares(
         return tried[spares]
 
     def ok(spares: int) -> bool:
-        return fly(spares).worst_gap_s <= GAP_TARGET * t
+        # (and no launch late: the replay's figures are seconds from flight's, and a swap
+        # that finds its airframe charged on the edge in flight leaves late; advised on the
+        # edge, the 8-hour soak's swaps were late by up to 126 s)
+        got = fly(spares)
+        return got.worst_gap_s <= GAP_TARGET * t and got.late == 0
 
     if not any(i < plan.drones + spares_from for i in unfit):
         # doubling, then bisection: the gap falls (not strictly) as spares are added
@@ -528,7 +558,8 @@ def rotation_json(a: SparesAdvice) -> dict[str, object]:
         "by_spares": [
             {"spares": o.spares, "worst_gap_s": round(o.worst_gap_s, 1),
              "worst_over_round": round(o.worst_gap_s / a.round_s, 3), "chargers": o.chargers,
-             "rounds_unvisited": o.unvisited_rounds}
+             "rounds_unvisited": o.unvisited_rounds, "late_launches": o.late,
+             "latest_s": round(o.latest_s, 1)}
             for o in a.outcomes
         ],
     }  # fmt: skip

@@ -24,6 +24,7 @@ from ocu.planning.endurance import (
     sortie,
 )
 from ocu.planning.plan import Plan, build_plan
+from ocu.planning.rotation import LATE_SHARE
 from ocu.planning.schedule import Schedule, launch_schedule
 from ocu.soak.service import OCU
 
@@ -112,9 +113,27 @@ def test_the_advised_spares_are_the_fewest_that_keep_every_gap_within_target() -
     a = advise_spares(plan, hours=4.0)
     assert a.advised is not None
     best, fewer = a.outcome(a.advised), a.outcome(a.advised - 1)
-    assert best is not None and best.worst_gap_s <= GAP_TARGET * a.round_s
-    assert fewer is not None and fewer.worst_gap_s > GAP_TARGET * a.round_s
+    assert best is not None and best.worst_gap_s <= GAP_TARGET * a.round_s and best.late == 0
+    # one fewer misses the target, or keeps it only by launches that leave behind their
+    # phases (flight's margin: advised on that edge, the 8-hour soak's swaps waited a round)
+    assert fewer is not None
+    assert fewer.worst_gap_s > GAP_TARGET * a.round_s or fewer.late > 0
+    assert 0.0 < fewer.latest_s <= LATE_SHARE * a.round_s or fewer.late == 0
     assert "spare airframe(s)" in a.words()
+
+
+def test_a_launch_found_a_little_past_its_phase_leaves_late_and_its_next_takes_it_back() -> None:
+    """The advisor flies the late rule as the OCU does (Phases.next_launch): with too few
+    spares, swaps leave up to LATE_SHARE of a round behind their phases instead of a round
+    later, and no ID's lag adds up over its sorties (every pass stays within LATE_SHARE of
+    its phase, on the schedule's round)."""
+    plan, sch, _ = _soak20()
+    t = float(sch.round_s.max())
+    sorties = [_sortie(230.0)] * 60
+    strict = fly_rotation(plan, sorties, spares=3, hours=6.0, charge_s=1800.0, schedule=sch)
+    assert strict.late > 0 and strict.latest_s <= LATE_SHARE * t + 1e-6
+    assert strict.drift_s <= LATE_SHARE * t + 1e-6  # (each lag taken back: none adds up)
+    assert strict.worst_gap_s < 1.5 * t  # (a round later, its vertices waited 1.5 rounds)
 
 
 def test_plan_advise_says_what_persistent_coverage_needs() -> None:
