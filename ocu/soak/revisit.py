@@ -215,7 +215,7 @@ class Steady:
     round_s: float
     worst_s: float
     worst_vertex: str
-    rounds_unvisited: int  #: (vertex, round of the run from ``from_s``) with no visit
+    rounds_unvisited: int  #: (vertex, round flown from ``from_s``) with no visit
     worst_full_fleet_s: float | None = None  #: of the gaps during which every drone was airborne
     #: the round as flown (median time between an airframe's passes over a vertex; wind makes
     #: it longer than the plan's): a vertex whose other drone is away waits one of these
@@ -240,20 +240,25 @@ def steady_gaps(
     """The worst gap between visits (the edges of the span count as visits: a vertex nobody
     visits after ``from_s`` waits the whole span), the worst of those during which ``drones``
     airframes flew throughout (the staggered schedule's own figure), and rounds without a
-    visit."""
+    visit: rounds as flown (on the plan's, 0.6 % shorter in wind, a vertex visited once every
+    round flown counted a dozen rounds unvisited over the 8-hour soak)."""
     worst, where, empty = 0.0, "", 0
     full: float | None = None
     flying = (truth.airborne & truth.alive).sum(axis=1)
-    rounds = np.arange(from_s, until_s - round_s, round_s)
     laps: list[float] = []  # an airframe's consecutive passes over one vertex, a round apart
-    for (c, j), vs in visits.items():
+    spans = {}
+    for key, vs in visits.items():
         mine = [(x, s) for x, s in vs if from_s <= x <= until_s]
         last: dict[int, float] = {}
         for x, s in mine:
             if s in last and 0.5 * round_s < x - last[s] < 1.5 * round_s:
                 laps.append(x - last[s])
             last[s] = x
-        t = np.array([x for x, _ in mine])
+        spans[key] = np.array([x for x, _ in mine])
+    flown = float(np.median(laps)) if laps else None
+    lap = flown or round_s
+    rounds = np.arange(from_s, until_s - lap, lap)
+    for (c, j), t in spans.items():
         edges = np.concatenate([[from_s], t, [until_s]])
         gaps = np.diff(edges)
         g = float(gaps.max())
@@ -268,13 +273,8 @@ def steady_gaps(
         if rounds.size:
             i = np.searchsorted(t, rounds)
             empty += (
-                int(
-                    np.sum(
-                        (i >= t.size) | (t[np.minimum(i, max(t.size - 1, 0))] >= rounds + round_s)
-                    )
-                )
+                int(np.sum((i >= t.size) | (t[np.minimum(i, max(t.size - 1, 0))] >= rounds + lap)))
                 if t.size
                 else int(rounds.size)
             )
-    flown = float(np.median(laps)) if laps else None
     return Steady(from_s, until_s, round_s, worst, where, empty, full, flown)

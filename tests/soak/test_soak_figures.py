@@ -193,6 +193,12 @@ def test_steady_gaps_count_the_rotation_and_the_round_as_flown() -> None:
     # nobody after 5050 to the end at 6400: the round from 5400 is without a visit
     late = steady_gaps(visits, truth, drones=2, from_s=0.0, until_s=6400.0, round_s=600.0)
     assert late.worst_s == pytest.approx(1350.0) and late.rounds_unvisited == 1
+    # one airframe alone, every round flown: no round flown without a visit (on the plan's
+    # shorter round, one in eleven had none)
+    alone = {(0, 0): [(5.0 + 660.0 * i, 1) for i in range(20)]}
+    st1 = steady_gaps(alone, truth, drones=1, from_s=0.0, until_s=13200.0, round_s=600.0)
+    assert st1.flown_round_s == pytest.approx(660.0) and st1.rounds_unvisited == 0
+    assert st1.worst_s == pytest.approx(660.0)
 
 
 def test_coverage_after_a_loss_tells_a_failure_from_both_drones_down() -> None:
