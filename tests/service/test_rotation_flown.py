@@ -24,6 +24,7 @@ import pytest
 from ocu.config import load_mission
 from ocu.demo import DemoStack
 from ocu.planning.plan import build_plan
+from ocu.planning.rotation import LATE_SHARE
 from ocu.planning.schedule import launch_schedule
 from ocu.planning.waypoint_table import waypoint_table
 from ocu.soak.service import service_for
@@ -169,8 +170,10 @@ def test_a_spare_takes_a_tired_drones_id_at_its_phase_and_a_weak_airframe_is_ref
     # a round after the ID last passed (the tired airframe is on its pad by then), at the next
     # phase, not a round later. Timed on the vehicles' own clock (ocu.fleet.clock), this held
     # at 1.00-1.04 rounds idle and under two CPU hogs; on the wall clock a stand-in slowed
-    # unevenly put the spare there 0.47-0.56 of a round after the ID's last pass
-    assert 0.97 <= rounds < 1.3, rounds
+    # unevenly put the spare there 0.47-0.56 of a round after the ID's last pass. A little
+    # less than a round when the ID's last launch reached i^1 behind its phase: the swap takes
+    # that lag back (Phases.lag; 0.963 in CI beside a soak), by at most LATE_SHARE of a round
+    assert 1.0 - LATE_SHARE <= rounds < 1.3, rounds
 
     # over the rest of the flight the weak airframe is never asked to launch again
     def turned_over() -> bool:
