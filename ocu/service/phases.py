@@ -120,6 +120,7 @@ class Phases:
                 self._epoch = None
                 self._aims.clear()
                 self._lags.clear()
+                self._behind.clear()
             self.db.set_meta(PASSES_META, "{}")
             self._save_lags()
             self.db.set_meta(EPOCH_META, "null")
@@ -438,6 +439,8 @@ class Phases:
                 return now
             self._aim(drone, last + k * period, 0.0)
             return self.clock.wall_of(last + k * period - fly, now)
+        with self._lock:
+            self._behind.pop(drone, None)  # (timed on the schedule: on time)
         period = self._nominal(drone)
         epoch = self._epoch_m()
         origin = here if epoch is None else epoch
