@@ -51,9 +51,6 @@ FIX_WAIT_S = 120.0  #: wall seconds a due launch waits for its airframe's 3-D GP
 PREFLIGHT_WAIT_S = 60.0  #: ... for its airframe's preflight verdict (ocu.preflight)
 TAKEN_S = 30.0  #: wall seconds after its launch was accepted, an ENDED state ends it
 ENDED = frozenset({AgentState.ABORTED, AgentState.OVERRIDE})  #: a launch that did not take
-#: a phased launch that fell due while the OCU was down, by at most this share of its round,
-#: leaves at once (late by that) rather than a round later at its next phase
-LATE_LAUNCH_SHARE = LATE_SHARE
 
 
 @dataclass(frozen=True, slots=True)
@@ -319,7 +316,7 @@ class LaunchQueue:
                 late_m = (now - was) * clock.rate
                 if was_m is not None and clock.continuous:
                     late_m = clock.at(now) - was_m
-                if 0.0 < late_m <= LATE_LAUNCH_SHARE * self.phases.round_m(d):
+                if 0.0 < late_m <= LATE_SHARE * self.phases.round_m(d):  # (as Phases.next_launch)
                     due = now
                 self.pending[d] = replace(s, due=due, mission=clock.at(due))
         for d, s in self.pending.items():

@@ -246,7 +246,7 @@ def steady_gaps(
     full: float | None = None
     flying = (truth.airborne & truth.alive).sum(axis=1)
     laps: list[float] = []  # an airframe's consecutive passes over one vertex, a round apart
-    spans = {}
+    spans: dict[tuple[int, int], FloatArray] = {}  #: vertex -> its visit times
     for key, vs in visits.items():
         mine = [(x, s) for x, s in vs if from_s <= x <= until_s]
         last: dict[int, float] = {}

@@ -30,7 +30,7 @@ from ocu.fleet.clock import WINDOW_S, MissionClock
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
 from ocu.planning.endurance import shapes, sortie
-from ocu.planning.rotation import departure_s
+from ocu.planning.rotation import LATE_SHARE, departure_s
 from ocu.safety.launch_path import launch_path
 from ocu.service.agents import AgentLink
 from ocu.service.bindings import Bindings
@@ -38,7 +38,6 @@ from ocu.service.drones import Drones
 from ocu.service.events import EventLog
 from ocu.service.launch_queue import (
     AGENT_WAIT_S,
-    LATE_LAUNCH_SHARE,
     TAKEN_S,
     LaunchQueue,
     Scheduled,
@@ -364,7 +363,7 @@ def test_a_swap_due_while_the_ocu_was_down_keeps_its_phase(
     launch-all's (whose spacing is what counts), it left 340 s off its phase and the soak's
     drone 0 was away 1.57 rounds. A drone with a phase flown keeps it: once the vehicles are
     heard again, its launch is timed on its next phase from the pass kept — unless the phase
-    was missed by at most LATE_LAUNCH_SHARE of a round: then it leaves at once (soak Q's swap
+    was missed by at most LATE_SHARE of a round: then it leaves at once (soak Q's swap
     a round late left its ID away 1.56 rounds; late by a tenth, 1.1)."""
     from ocu.bus import WaypointReached
     from ocu.planning.waypoint_table import waypoint_table
@@ -399,7 +398,7 @@ def test_a_swap_due_while_the_ocu_was_down_keeps_its_phase(
         hear(again.fleet.mission_clock, stand.now[0] + 2.0)
         again.queue.tick()
         resumed = again.queue.pending.get(0)
-        assert 0.1 < LATE_LAUNCH_SHARE < 0.4  # (the two cases fall either side of it)
+        assert 0.1 < LATE_SHARE < 0.4  # (the two cases fall either side of it)
         if late_rounds == 0.1:  # just missed: launched now, not a round later
             assert 0 in again.queue.launching or (
                 resumed is not None and resumed.due <= stand.clock() + 1.0
@@ -1426,7 +1425,6 @@ def test_a_launch_ready_a_little_past_its_phase_leaves_at_once_and_the_next_take
     much behind; the ID's next launch is timed on its phase again, so lags do not add up; and
     a restarted OCU knows the lag."""
     from ocu.bus import WaypointReached
-    from ocu.planning.rotation import LATE_SHARE
     from ocu.planning.waypoint_table import waypoint_table
 
     stand.on_pads()
