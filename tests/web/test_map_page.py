@@ -304,22 +304,35 @@ def test_launch_button_launches_and_k_drones_move(page: Page) -> None:
         for d in page.api("/api/drones")["drones"]
     }
     assert all(s not in (None, "idle") for s in states.values()), states
+
     # once on their cycles, the table shows when each drone's ID next lands to change airframe
-    # (the recharge rotation's forecast, as /api/rotation has it)
-    swaps = wait_for(
-        "the swap forecast in the table",
-        lambda: page.js(
+    # (the recharge rotation's forecast, as /api/rotation has it). The forecast moves as the
+    # agents measure their first rounds, so the page and the API are compared at one moment:
+    # the table must come to agree with the API's figure of the same instant, not any past one.
+    def swap_cells() -> list[list[str]]:
+        cells: list[list[str]] = page.js(
             "return [...document.querySelectorAll('#drones tbody td.swap')]"
             ".filter(c => c.textContent.endsWith('′')).map(c => [c.closest('tr').dataset.drone,"
             " c.textContent, c.title])"
-        ),
-        60,
-    )
-    forecast = {d["drone"]: d for d in page.api("/api/rotation")["drones"]}
-    drone, text, title = swaps[0]
+        )
+        return cells
+
+    def agreeing() -> tuple[str, str, float] | None:
+        cells = swap_cells()
+        if not cells:
+            return None
+        forecast = {d["drone"]: d for d in page.api("/api/rotation")["drones"]}
+        drone, text, title = cells[0]
+        departs = forecast[int(drone)]["departs_in_s"]
+        if departs is None:
+            return None
+        minutes = float(text.rstrip("′"))
+        return (text, title, departs) if abs(minutes - departs / 60.0) <= 1.0 else None
+
+    wait_for("the swap forecast in the table", swap_cells, 60)
+    text, title, departs = wait_for("the table's forecast agrees with /api/rotation", agreeing, 30)
     assert "lands" in title and "min" in title, title
-    minutes = float(text.rstrip("′"))
-    assert abs(minutes - forecast[int(drone)]["departs_in_s"] / 60.0) <= 2.0, (text, forecast)
+    assert f"in {float(text.rstrip('′')):.0f} min" in title, (text, title, departs)
     ARTIFACTS.mkdir(exist_ok=True)
     time.sleep(1.0)
     page.d.save_screenshot(str(ARTIFACTS / "web-map.png"))
