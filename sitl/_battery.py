@@ -144,6 +144,12 @@ class Batteries:
         self.charge_wh_s[~on] = 0.0
         filled = np.minimum(self.energy_wh + self.charge_wh_s * dt, self.capacity_wh)
         gained = np.where(on, filled - self.energy_wh, 0.0)
+        # the charge counter falls in proportion to the energy put back, so it reads 0 (100 %)
+        # exactly when the pack is full (charge drawn at a voltage above nominal is less than
+        # energy / nominal volts: taking that back would read full early)
+        deficit = self.capacity_wh - self.energy_wh
+        left = np.where(deficit > 0.0, (deficit - gained) / np.maximum(deficit, 1e-12), 0.0)
         self.energy_wh += gained
-        mah = gained / np.maximum(self.cells * CELL_NOMINAL_V, 1e-9) * 1000.0
-        self.consumed_mah = np.maximum(self.consumed_mah - mah, 0.0)
+        self.consumed_mah = np.where(
+            on, self.consumed_mah * np.clip(left, 0.0, 1.0), self.consumed_mah
+        )

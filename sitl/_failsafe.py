@@ -78,7 +78,7 @@ class Failsafes:
     def _check_battery(self, now: float) -> None:
         p, b, i = self.v.params, self.v.fleet.batt, self.v.i
         volts = b.voltage_of(i)
-        left = b.capacity_mah(i) - float(b.consumed_mah[i])
+        left = float(p["BATT_CAPACITY"]) - float(b.consumed_mah[i])  # as ArduPilot: the param
         for level, (volt_p, mah_p, act_p, word) in (
             (2, ("BATT_CRT_VOLT", "BATT_CRT_MAH", "BATT_FS_CRT_ACT", "critical")),
             (1, ("BATT_LOW_VOLT", "BATT_LOW_MAH", "BATT_FS_LOW_ACT", "low")),

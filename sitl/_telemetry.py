@@ -149,7 +149,17 @@ def ekf_status_report(v: Vehicle) -> mavlink.MAVLink_message:
 
 
 def battery_remaining(v: Vehicle) -> int:
-    return math.floor(v.fleet.batt.soc_of(v.i) * 100.0 + 1e-9)
+    """Per cent left as ArduPilot's monitor says it: the charge drawn against the pack's
+    ``BATT_CAPACITY`` (mAh), rounded down; -1 (unknown) without a capacity; 0 once failed.
+    Not the energy left: while the voltage is above nominal, charge runs out slower."""
+    b, i = v.fleet.batt, v.i
+    if b.failed[i]:
+        return 0
+    capacity = float(v.params["BATT_CAPACITY"])
+    if capacity <= 0.0:
+        return -1
+    left = 100.0 * (1.0 - float(b.consumed_mah[i]) / capacity)
+    return min(max(math.floor(left + 1e-9), 0), 100)
 
 
 def gps_raw_int(v: Vehicle) -> mavlink.MAVLink_message:
@@ -206,9 +216,9 @@ def battery_status(v: Vehicle) -> mavlink.MAVLink_message:
         state, fault = M.MAV_BATTERY_CHARGE_STATE_FAILED, M.MAV_BATTERY_FAULT_CELL_FAIL
     elif b.energy_wh[i] <= 0:
         state, fault = M.MAV_BATTERY_CHARGE_STATE_EMERGENCY, M.MAV_BATTERY_FAULT_DEEP_DISCHARGE
-    elif remaining < 10:
+    elif 0 <= remaining < 10:
         state, fault = M.MAV_BATTERY_CHARGE_STATE_CRITICAL, 0
-    elif remaining < 20:
+    elif 0 <= remaining < 20:
         state, fault = M.MAV_BATTERY_CHARGE_STATE_LOW, 0
     else:
         state, fault = M.MAV_BATTERY_CHARGE_STATE_OK, 0

@@ -175,6 +175,16 @@ class Link:
     def texts_since(self, t: float) -> list[str]:
         return [text for s, text in self.texts if s >= t]
 
+    def param(self, name: str, sim_s: float = 3.0) -> float | None:
+        """A parameter's value (PARAM_VALUE is boot chatter to :meth:`poll`: read here)."""
+        self.mav.param_request_read_send(SYSID, AUTOPILOT, name.encode(), -1)
+        deadline = time.monotonic() + sim_s / SPEEDUP * 6 + 15
+        while time.monotonic() < deadline:
+            m = self.conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+            if m is not None and m.param_id == name:
+                return float(m.param_value)
+        return None
+
 
 def _hb(m: Any) -> tuple[int, int, int, int, int]:
     return (m.type, m.autopilot, m.base_mode, m.custom_mode, m.system_status)
@@ -582,6 +592,7 @@ def _flight(gcs: Link, obs: Observation) -> None:
     assert gcs.interval(M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 200_000) == 0
     assert gcs.interval(M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT, 500_000) == 0
     assert gcs.interval(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1_000_000) == 0
+    assert gcs.interval(M.MAVLINK_MSG_ID_BATTERY_STATUS, 500_000) == 0
     f["arm"] = gcs.result(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & 128, sim_s=3)
     f["armed_on_ground"] = None if hb is None else _hb(hb)
@@ -660,6 +671,10 @@ def _flight(gcs: Link, obs: Observation) -> None:
     )  # fmt: skip
     f["landed_heartbeat"] = None if hb is None else _hb(hb)
     f["landed_texts"] = [t for t in gcs.texts_since(0) if "Disarming" in t][-1:]
+    # the battery as the monitor reports it through the flight: per cent and mAh drawn
+    f["battery"] = [(int(m.battery_remaining), int(m.current_consumed))
+                    for m in gcs.seen[climb:] if m.get_type() == "BATTERY_STATUS"]  # fmt: skip
+    f["batt_capacity"] = gcs.param("BATT_CAPACITY")
 
 
 # --------------------------------------------------------------------------- the fixtures
@@ -854,6 +869,16 @@ def test_guided_flight_and_position_targets(runs: dict[str, Observation]) -> Non
         assert f["posvel_final_speed"] < 0.2 and f["vel_final_speed"] < 0.2, name
         assert f["terrain_posvel_moved"] < 0.5, name  # refused
         assert f["terrain_pos_horizontal"] < 1.0 and f["terrain_pos_sank"] > 1.5, name
+    for name, f in (("ardupilot", ap), ("sitl", sitl)):
+        # per cent left is the charge drawn against BATT_CAPACITY, rounded down (mAh arrive
+        # as whole numbers: the per cent may sit on either side of that rounding)
+        capacity, samples = f["batt_capacity"], f["battery"]
+        assert capacity and capacity > 0 and len(samples) > 10, (name, capacity, len(samples))
+        assert samples[-1][1] > samples[0][1] and samples[-1][0] < 100, (name, samples[-1])
+        for pct, mah in samples:
+            lo = math.floor(100.0 * (1.0 - (mah + 1) / capacity))
+            hi = math.floor(100.0 * (1.0 - max(mah - 1, 0) / capacity))
+            assert lo <= pct <= hi, (name, pct, mah, capacity)
     for key, tol in (("posvel_moved", 0.5), ("posvelacc_moved", 0.5), ("vel_moved", 0.5),
                      ("terrain_pos_sank", 1.0)):  # fmt: skip
         assert sitl[key] == pytest.approx(ap[key], abs=tol), key

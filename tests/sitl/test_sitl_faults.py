@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Iterator
 
@@ -174,6 +175,40 @@ def test_battery_drain_fail_and_recharge(sitl: SitlProcess) -> None:
         sitl.control(cmd="clear", sysid=4)
         assert gcs.command(4, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
         assert gcs.command(4, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
+    finally:
+        gcs.close()
+
+
+def test_per_cent_left_is_the_charge_drawn_against_batt_capacity(sitl: SitlProcess) -> None:
+    """As ArduCopter's monitor (measured on 4.5.5 SITL): battery_remaining is
+    floor(100 (1 - mAh drawn / BATT_CAPACITY)), of the parameter as set, not the energy left
+    (above nominal volts a Wh costs fewer mAh: the two part in a long flight)."""
+    gcs = Gcs(sitl.port(5))
+    try:
+        _fly(gcs, 5, 10.0)
+        gcs.mav.param_request_read_send(5, 1, b"BATT_CAPACITY", -1)
+        pv = gcs.recv("PARAM_VALUE", src=5, ask=False, cond=lambda m: m.param_id == "BATT_CAPACITY")
+        capacity = float(pv.param_value)
+        sitl.control(cmd="battery", sysid=5, drain_factor=5.0)
+        seen = []
+        while not seen or seen[-1].battery_remaining >= 60:
+            bs = gcs.recv("BATTERY_STATUS", src=5, timeout=30)
+            assert bs is not None, seen[-1:]
+            seen.append(bs)
+        sitl.control(cmd="battery", sysid=5, drain_factor=1.0)
+        for bs in seen:
+            mah = bs.current_consumed
+            lo = math.floor(100.0 * (1.0 - (mah + 1) / capacity))
+            hi = math.floor(100.0 * (1.0 - max(mah - 1, 0) / capacity))
+            assert lo <= bs.battery_remaining <= hi, (bs.battery_remaining, mah, capacity)
+        # the per cent follows the parameter, as ArduPilot's does: half the capacity set
+        gcs.mav.param_set_send(5, 1, b"BATT_CAPACITY", capacity / 2, M.MAV_PARAM_TYPE_REAL32)
+        half = gcs.recv(
+            "BATTERY_STATUS", src=5, timeout=10,
+            cond=lambda b: b.battery_remaining <= 100 * (1 - 2 * b.current_consumed / capacity) + 1,
+        )  # fmt: skip
+        assert half is not None
+        gcs.mav.param_set_send(5, 1, b"BATT_CAPACITY", capacity, M.MAV_PARAM_TYPE_REAL32)
     finally:
         gcs.close()
 

@@ -82,6 +82,31 @@ def test_a_charger_fills_the_battery_at_its_rate_until_full_or_armed() -> None:
     assert b.energy_wh[0] == pytest.approx(100.0) and b.charging(0)  # held full
 
 
+def test_a_charged_pack_reads_full_on_its_charge_counter_only_when_its_energy_is_full() -> None:
+    """Drawn above nominal volts, a pack used 80 % of its energy but 70 % of its nominal mAh:
+    the counter falls in proportion to the energy put back, so the per cent a monitor shows
+    (charge against capacity) is 100 exactly when the pack is full, not at 90 % energy."""
+    b = Batteries(1)
+    b.configure(0, capacity_wh=100, cells=4, p_hover=200, p_cruise=260, p_climb=350,
+                v_cruise=10, v_climb=2.5)  # fmt: skip
+    b.energy_wh[0] = 20.0
+    b.consumed_mah[0] = b.capacity_mah(0) * 0.7
+    b.recharge(0, seconds=1000.0)  # 0.1 Wh/s
+    zero, off = np.zeros((1, 3)), np.zeros(1, dtype=bool)
+
+    def charge(seconds: int) -> None:
+        for _ in range(seconds):
+            b.step(1.0, airborne=off, motors=off, powered=off, vel=zero, wind=np.zeros((1, 2)))
+
+    charge(400)  # half the energy drawn put back: half the charge drawn
+    assert b.energy_wh[0] == pytest.approx(60.0)
+    assert b.consumed_mah[0] == pytest.approx(b.capacity_mah(0) * 0.35)
+    charge(300)  # 90 % full: 10 % of the deficit left, on the counter too
+    assert b.consumed_mah[0] == pytest.approx(b.capacity_mah(0) * 0.0875)
+    charge(200)
+    assert b.energy_wh[0] == pytest.approx(100.0) and b.consumed_mah[0] == 0.0
+
+
 def test_router_follows_ardupilot_rules() -> None:
     r: Router[str] = Router(sysid=1, compid=1)
     r.learn(255, 190, "gcs")
