@@ -20,7 +20,13 @@ cannot measure a free climb.
 - the level transit from above its pad to its home waypoint i^1: cost per horizontal metre
   (``level_rate``; the climb rate stands in when the transit is too short to measure) and per
   second of flight (``level_power``),
-- every round i^1 -> ... -> i^1 it completes: its cost.
+- every round i^1 -> ... -> i^1 it completes: its cost, and at least what the battery left
+  that the decision reads (:func:`used_fraction`, the most pessimistic gauge) fell over it.
+  Gauges part as the voltage sags (charge against energy; a per cent computed from either),
+  and a round is worth what the decision will see it cost, so a drone never plans on
+  rounds its own reading of the battery cannot pay for. (When the stand-in's per cent
+  came from energy and rounds were metered on charge, the decision's figure fell 1.07x
+  the metered round, and the OCU's forecasts built on it promised rounds never flown.)
 
 **Decision at i^1** (:func:`estimate`, :func:`another_round`): another round is flown only if
 
@@ -163,6 +169,8 @@ class EnergyLog:
     home: float | None = None  #: used fraction at the last arrival at i^1
     rounds: tuple[float, ...] = ()
     resolution: float = 0.0
+    #: the decision's used fraction (:func:`used_fraction`) at the last arrival at i^1
+    home_gauge: float | None = None
 
     def took_off(self, used: float, resolution: float = 0.0) -> EnergyLog:
         return replace(self, start=used, resolution=resolution)
@@ -176,16 +184,23 @@ class EnergyLog:
             rate = self._cost(used, self.start) / climb_m
         return replace(self, climbed=used, climb_rate=rate)
 
-    def at_home(self, used: float, transit_m: float = 0.0, transit_s: float = 0.0) -> EnergyLog:
-        """An arrival at i^1: the first one closes the transit, later ones close a round."""
+    def at_home(
+        self, used: float, transit_m: float = 0.0, transit_s: float = 0.0,
+        gauge: float | None = None,
+    ) -> EnergyLog:  # fmt: skip
+        """An arrival at i^1: the first one closes the transit, later ones close a round.
+        ``gauge``: the decision's used fraction now; a round costs at least its fall."""
         if self.home is None:
             rate, power = self.level_rate, self.level_power
             if self.climbed is not None and transit_m >= MIN_LEVEL_M:
                 rate = self._cost(used, self.climbed) / transit_m
                 if transit_s > 0.0:
                     power = self._cost(used, self.climbed) / transit_s
-            return replace(self, home=used, level_rate=rate, level_power=power)
-        return replace(self, home=used, rounds=(*self.rounds, self._cost(used, self.home)))
+            return replace(self, home=used, level_rate=rate, level_power=power, home_gauge=gauge)
+        cost = self._cost(used, self.home)
+        if gauge is not None and self.home_gauge is not None:
+            cost = max(cost, gauge - self.home_gauge)
+        return replace(self, home=used, rounds=(*self.rounds, cost), home_gauge=gauge)
 
 
 def leg_cost(

@@ -278,7 +278,7 @@ class Flight(Procedures):
             transit = horizontal_m(self._takeoff_from, leg.target)
             clock, began = self.ap.t.position_clock, self._transit_clock
             seconds = clock - began if clock is not None and began is not None else 0.0
-            self.energy = self.energy.at_home(used, transit, max(seconds, 0.0))
+            self.energy = self.energy.at_home(used, transit, max(seconds, 0.0), self.used())
         self.estimate = estimate(
             self.energy, self.policy, round_legs=self._round_shapes(), back_legs=self._back_shapes()
         )

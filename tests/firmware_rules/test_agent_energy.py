@@ -109,6 +109,43 @@ def test_rounds_are_measured_between_passes_of_home(samples: list[float]) -> Non
     assert all(r >= 0 for r in log.rounds)
 
 
+@given(
+    cost=st.floats(min_value=0.02, max_value=0.3),
+    noise=st.lists(st.floats(min_value=0.9, max_value=1.0), min_size=50, max_size=50),
+    faster=st.floats(min_value=1.0, max_value=1.4),
+    policy=st.builds(
+        EnergyPolicy,
+        reserve=st.floats(min_value=0.0, max_value=0.3),
+        round_margin=st.floats(min_value=1.0, max_value=1.3),
+        return_factor=st.floats(min_value=1.0, max_value=4.0),
+    ),
+)
+def test_a_round_costs_what_the_decisions_gauge_lost_over_it(
+    cost: float, noise: list[float], faster: float, policy: EnergyPolicy
+) -> None:
+    """Costs metered on one gauge while the decision reads another that falls ``faster``
+    (charge against energy as the voltage sags): every round costs at least the decision's
+    fall, so a go on the most expensive round so far, with the next round no dearer on the
+    decision's gauge, still arrives at i^1 with the way back and the reserve."""
+    used = gauge = 0.02
+    log = EnergyLog().took_off(0.0).climb_done(0.01, 20.0).at_home(used, 20.0, gauge=gauge)
+    drops: list[float] = []
+    for share in noise:
+        have = 1.0 - gauge
+        est = estimate(log, policy, round_legs=ROUND, back_legs=BACK)
+        assert est is not None
+        if drops and not another_round(have, est):
+            return  # landed by energy
+        metered = cost * share
+        drop = metered * faster
+        if drops and drop <= max(drops):
+            assert have - drop >= est.back + policy.reserve - 1e-9, (have, drop, est)
+        used, gauge = used + metered, gauge + drop
+        drops.append(drop)
+        log = log.at_home(used, gauge=gauge)
+        assert log.rounds[-1] >= drop - 1e-12 and log.rounds[-1] >= metered - 1e-12
+
+
 def test_rates_come_from_the_takeoff_and_the_transit() -> None:
     log = EnergyLog().took_off(0.02).climb_done(0.04, 20.0).at_home(0.05, transit_m=25.0)
     assert log.climb_rate == pytest.approx(0.001)
