@@ -205,7 +205,8 @@ def test_per_cent_left_is_the_charge_drawn_against_batt_capacity(sitl: SitlProce
         gcs.mav.param_set_send(5, 1, b"BATT_CAPACITY", capacity / 2, M.MAV_PARAM_TYPE_REAL32)
         half = gcs.recv(
             "BATTERY_STATUS", src=5, timeout=10,
-            cond=lambda b: b.battery_remaining <= 100 * (1 - 2 * b.current_consumed / capacity) + 1,
+            cond=lambda b: b.battery_remaining
+            <= max(100 * (1 - 2 * b.current_consumed / capacity), 0) + 1,
         )  # fmt: skip
         assert half is not None
         gcs.mav.param_set_send(5, 1, b"BATT_CAPACITY", capacity, M.MAV_PARAM_TYPE_REAL32)
