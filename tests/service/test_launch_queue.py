@@ -1461,3 +1461,12 @@ def test_a_launch_ready_a_little_past_its_phase_leaves_at_once_and_the_next_take
     phases.launched(0, af.sysid, nxt, access)
     phases.on_reached(WaypointReached(af, home, nxt + access))
     assert phases.lag(0) == pytest.approx(0.0, abs=1e-6)
+    # a new plan forgets the phases: a relaunch then is timed on the schedule, not "behind"
+    assert phases.next_launch(0, nxt + access + t + 20.0, access_s=access) == pytest.approx(
+        nxt + access + t + 20.0
+    )
+    assert phases.behind_s(0) > 0.0
+    phases.on_plan(PlanChanged(stand.planbook.mission, "new"))
+    assert phases.behind_s(0) == 0.0
+    phases.next_launch(0, nxt + access + t + 20.0, access_s=access)
+    assert phases.behind_s(0) == 0.0
