@@ -3,6 +3,11 @@ the OCU asks for streamed to a connected client; prints real-time factor, CPU an
 
     .venv/bin/python bench/sitl_scale.py --vehicles 1000 --speedup 1 --runs 3
     .venv/bin/python bench/sitl_scale.py --vehicles 20 --speedup 50 --runs 3
+    .venv/bin/python bench/sitl_scale.py --vehicles 1000 --speedup 1 --runs 3 --radio field
+
+``--radio field`` turns the link model on (``sitl/_radio.py``): every vehicle behind a
+57.6 kbit/s radio of its own (7 200 B/s), 20 ms + up to 5 ms latency, 1 % loss; any other
+value is passed to ``python -m sitl --radio`` as it is.
 
 The client (this script, on its own core) sends a HEARTBEAT to every vehicle's GCS port once
 a second from one UDP socket, asks every vehicle once for the OCU's streams
@@ -86,7 +91,13 @@ def _count_frames(data: bytes) -> int:
     return n
 
 
-def run_once(vehicles: int, speedup: float, seconds: float, warmup: float) -> dict[str, float]:
+FIELD_RADIO = "latency_ms=20,jitter_ms=5,bytes_per_s=7200,loss=1,per_radio=1"
+
+
+def run_once(
+    vehicles: int, speedup: float, seconds: float, warmup: float, radio: str | None = None
+) -> dict[str, float]:
+    extra = [] if radio is None else ["--radio", FIELD_RADIO if radio == "field" else radio]
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -102,6 +113,7 @@ def run_once(vehicles: int, speedup: float, seconds: float, warmup: float) -> di
             str(speedup),
             "--control-port",
             "0",
+            *extra,
         ],
         cwd=REPO,
         stdout=subprocess.PIPE,
@@ -159,6 +171,7 @@ def run_once(vehicles: int, speedup: float, seconds: float, warmup: float) -> di
         frames, nbytes = pump(w0 + seconds)
         p1 = _control(control, cmd="ping")
         c1, w1 = _cpu_seconds(proc.pid), time.monotonic()
+        radios = _control(control, cmd="radio") if radio is not None else None
         sock.close()
         wall = w1 - w0
         rss = _rss_mib(proc.pid)
@@ -169,6 +182,8 @@ def run_once(vehicles: int, speedup: float, seconds: float, warmup: float) -> di
             "rss_idle_mib": rss_idle,
             "msgs_per_s": frames / wall,
             "kib_per_s": nbytes / wall / 1024,
+            "radio_load_max": float(radios["load_max"]) if radios else 0.0,  # type: ignore[arg-type]
+            "radio_lost": float(radios["lost"]) if radios else 0.0,  # type: ignore[arg-type]
         }
     finally:
         proc.send_signal(signal.SIGTERM)
@@ -185,13 +200,16 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0, help="measured window per run")
     ap.add_argument("--warmup", type=float, default=3.0)
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--radio", help="link model: 'field' or a sitl --radio text (see above)")
     args = ap.parse_args()
     runs = [
-        run_once(args.vehicles, args.speedup, args.seconds, args.warmup) for _ in range(args.runs)
+        run_once(args.vehicles, args.speedup, args.seconds, args.warmup, args.radio)
+        for _ in range(args.runs)
     ]
     print(
         f"sitl scale: {args.vehicles} vehicles, speedup x{args.speedup:g}, "
         f"{args.seconds:g} s window, {args.runs} runs (median; min..max)"
+        + ("" if args.radio is None else f", radio {args.radio}")
     )
     for key, label in [
         ("rtf", "real-time factor (sim s / wall s)"),
@@ -199,6 +217,7 @@ def main() -> None:
         ("msgs_per_s", "telemetry received (msg/s)"),
         ("kib_per_s", "telemetry received (KiB/s)"),
         ("rss_mib", "RSS of the sitl process (MiB)"),
+        *([("radio_load_max", "busiest radio's load (air time share)")] if args.radio else []),
     ]:
         vals = [r[key] for r in runs]
         print(f"  {label:38s} {statistics.median(vals):10.2f}   ({min(vals):.2f}..{max(vals):.2f})")

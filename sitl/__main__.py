@@ -38,6 +38,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="append true positions to FILE (format: sitl._record)")  # fmt: skip
     p.add_argument("--record-every", type=float, default=0.2, metavar="S",
                    help="simulated seconds between recorded samples (default 0.2)")  # fmt: skip
+    p.add_argument("--radio", metavar="K=V,...",
+                   help="link model, e.g. latency_ms=20,jitter_ms=5,bytes_per_s=7200,"
+                   "queue_bytes=4096,loss=1,duplicate=0,per_radio=0 (default: the config's "
+                   "[radio], else loopback-fast; see sitl/_radio.py)")  # fmt: skip
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return p
 
@@ -61,6 +65,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             speedup=args.speedup, config=args.config, out=args.out,
             shared_gcs_port=args.shared_gcs_port, control_port=args.control_port,
             host=args.host, seed=args.seed, record=args.record, record_every=args.record_every,
+            radio=args.radio,
         )  # fmt: skip
         core = swarm.open()
     except SitlError as exc:

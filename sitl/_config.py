@@ -6,6 +6,9 @@ A config file is optional. Its shape (TOML shown; JSON uses the same keys)::
     spacing = 5.0                          # metres between default pads
     [defaults]                             # applies to every vehicle
     speed_h = 10.0
+    [radio]                                # the link model (sitl._radio); default: loopback
+    latency_ms = 20.0
+    bytes_per_s = 7200.0                   # one 57.6 kbit/s radio for every vehicle
     [[vehicle]]                            # vehicle 0 (or give "index")
     home = [47.3978, 8.5456, 488.0]
     battery_wh = 60.0
@@ -96,7 +99,7 @@ class VehicleConfig:
 
 
 _KEYS = {f.name for f in dataclasses.fields(VehicleConfig)}
-_TOP_KEYS = {"home", "spacing", "defaults", "vehicle"}
+_TOP_KEYS = {"home", "spacing", "defaults", "vehicle", "radio"}  # radio: sitl._radio
 
 
 def signing_key_from_text(text: str) -> bytes:

@@ -24,6 +24,10 @@ are 0..100):
 - ``place`` {sysid, lat, lon}: carry a vehicle disarmed on the ground to another spot (a person
   moving a spare to a lost drone's pad)
 - ``clear`` {sysid?, link?}: clear faults (of one link, one vehicle, or every vehicle)
+- ``radio`` {sysid? | index? | radio?, latency_ms?, jitter_ms?, bytes_per_s?, queue_bytes?,
+  loss?, duplicate?}: change the link model (:mod:`sitl._radio`) of every radio, of the one a
+  vehicle is behind, or of radio number ``radio``; figures not given are kept. Returns every
+  changed radio's state; with no figure, the states only (``load``: share of air time used)
 - ``pause`` {paused}: stop simulated time (true) or let it go on (false); links, routing and
   the mission protocol still run, so a test can do something "before the drone gets there"
   on simulated time instead of racing the wall clock
@@ -39,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 from sitl._errors import ControlError, SitlError
 from sitl._faults import LinkFaults
 from sitl._flight import Mode
+from sitl._radio import RadioModel
 
 if TYPE_CHECKING:
     from sitl._core import SwarmCore
@@ -47,6 +52,19 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("sitl.control")
 LINKS = ("gcs", "companion", "shared")
+REPLY_RADIOS = 16  #: past this many radios a reply sums them up (a datagram holds ~64 kB)
+
+
+def summarise(states: list[dict[str, Any]]) -> dict[str, Any]:
+    """Many radios' states in one: totals, the busiest radio's load, the first one's model."""
+    total = {k: sum(s[k] for s in states) for k in ("packets", "bytes", "queue_drops", "lost")}
+    loads = [float(s["load"]) for s in states]
+    return {
+        "radios": len(states), **total,
+        "duplicated": sum(s["duplicated"] for s in states),
+        "load_max": max(loads), "load_mean": sum(loads) / len(loads),
+        "model": states[0]["model"],
+    }  # fmt: skip
 
 
 class Controls:
@@ -142,6 +160,32 @@ class Controls:
             if not v.alive:
                 v.reboot()
 
+    def set_radio(
+        self, sysid: int | None, index: int | None, radio: object, values: dict[str, Any]
+    ) -> list[dict[str, Any]]:
+        """Change the model of the chosen radios (all when none is chosen); none changes when a
+        figure is bad."""
+        radios = self.core.radios
+        if radio is not None:
+            if isinstance(radio, bool) or not isinstance(radio, int):
+                raise ControlError("radio must be an integer (a radio's number)")
+            if not 0 <= radio < len(radios):
+                raise ControlError(f"no radio {radio}: this swarm has radios 0..{len(radios) - 1}")
+            chosen = [radios[radio]]
+        elif sysid is not None or index is not None:
+            chosen = [self.core.radio_of(self.core.vehicle(sysid, index).i)]
+        else:
+            chosen = radios
+        if values:
+            RadioModel(**chosen[0].model.as_dict()).update(**values)  # check before any change
+            for r in chosen:
+                r.configure(**values)
+                r.reset_counters()
+        return [r.state() for r in chosen]
+
+    def radios(self) -> list[dict[str, Any]]:
+        return [r.state() for r in self.core.radios]
+
     def ping(self) -> dict[str, Any]:
         c = self.core
         return {
@@ -210,6 +254,7 @@ class Controls:
                 "rally_count": len(v.mission.plans[2]),
             },
             "links": links,
+            "radio": self.core.radio_of(v.i).state(),
             "sim_time": self.core.clock.now,
         }
 
@@ -284,6 +329,9 @@ class ControlServer:
             return c.place(need(), request.pop("lat", None), request.pop("lon", None))
         if cmd == "pause":
             return c.pause(request.pop("paused", True))
+        if cmd == "radio":
+            states = c.set_radio(sysid, index, request.pop("radio", None), request)
+            return states if len(states) <= REPLY_RADIOS else summarise(states)
         if cmd == "clear":
             link = request.pop("link", None)
             if link is not None:

@@ -33,6 +33,7 @@ from sitl._errors import ConfigError, SitlError
 from sitl._failsafe import CHECK_HZ as FAILSAFE_HZ
 from sitl._fleet import Fleet
 from sitl._link import Addr, Channel, Endpoint, split_frames
+from sitl._radio import Radio, RadioModel, RadioPlan
 from sitl._record import Recorder
 from sitl._streams import Streams
 from sitl._vehicle import Vehicle
@@ -58,6 +59,8 @@ class CoreOptions:
     step_hz: float = 20.0
     record: str | None = None  #: ground-truth recording file (see :mod:`sitl._record`)
     record_every: float = 0.2  #: simulated seconds between samples
+    #: the radios between the vehicles' GCS links and the ground (default: one, loopback-fast)
+    radio: RadioPlan = field(default_factory=lambda: RadioPlan(RadioModel()))
 
 
 def _raise_fd_limit(needed: int) -> None:
@@ -96,6 +99,7 @@ class SwarmCore:
         self.by_sysid: dict[int, list[Vehicle]] = {}
         self.endpoints: list[Endpoint] = []
         self.links: dict[tuple[int, str], Channel] = {}
+        self.radios: list[Radio] = []  #: see :mod:`sitl._radio`; vehicle i: radio_of(i)
         self._timers: list[tuple[float, int, Callable[[], None]]] = []
         self._timer_seq = itertools.count()
         self._calls: queue.SimpleQueue[tuple[Callable[[], Any], Future[Any]]] = queue.SimpleQueue()
@@ -125,6 +129,12 @@ class SwarmCore:
     # -------------------------------------------------------------------------- build
     def _build(self) -> None:
         o = self.opts
+        plan = o.radio
+        self.radios = [
+            Radio(plan.model, name=f"radio {r}", speedup=o.speedup, schedule=self.schedule,
+                  seed=o.seed * 1_000_003 + r)
+            for r in range(plan.radios(len(o.configs)))
+        ]  # fmt: skip
         for i, cfg in enumerate(o.configs):
             v = Vehicle(
                 i, cfg, fleet=self.fleet, streams=self.streams, clock=self.clock,
@@ -138,6 +148,8 @@ class SwarmCore:
                 if name == "gcs":
                     ep.outs = list(o.outs)
                 ch = self._channel(v, name, ep, link_id=j)
+                if name == "gcs":  # the companion's link is a wire on board, never a radio
+                    ch.radio = self.radio_of(i)
                 ep.on_datagram = self._direct_handler(ep, ch)
         if o.shared_gcs_port is not None:
             shared_ids = [v.sysid for v in self.vehicles]
@@ -147,7 +159,7 @@ class SwarmCore:
                 )
             self.shared = self._endpoint(o.shared_gcs_port, "shared GCS port")
             for v in self.vehicles:
-                self._channel(v, "shared", self.shared, link_id=2)
+                self._channel(v, "shared", self.shared, link_id=2).radio = self.radio_of(v.i)
             self.shared.on_datagram = self._shared_datagram
         if o.control_port is not None:
             from sitl._control import ControlServer
@@ -187,15 +199,31 @@ class SwarmCore:
         else:
             self._uploads.discard(v)
 
+    def radio_of(self, i: int) -> Radio:
+        """The radio vehicle ``i``'s GCS links are behind."""
+        return self.radios[self.opts.radio.radio_of(i)]
+
     @staticmethod
     def _direct_handler(ep: Endpoint, ch: Channel) -> Callable[[bytes, Addr], None]:
-        def handle(data: bytes, addr: Addr) -> None:
-            ep.note_peer(addr)
-            ch.receive(data)
+        radio = ch.radio
+        if radio is None:
+
+            def handle(data: bytes, addr: Addr) -> None:
+                ep.note_peer(addr)
+                ch.receive(data)
+
+        else:
+            receive = ch.receive
+
+            def handle(data: bytes, addr: Addr) -> None:
+                ep.note_peer(addr)
+                radio.carry(data, receive)
 
         return handle
 
     def _shared_datagram(self, data: bytes, addr: Addr) -> None:
+        """Frames for the shared port, routed by target system. On the air a frame is sent
+        once per radio, however many of the vehicles behind it it is for (a broadcast)."""
         assert self.shared is not None
         self.shared.note_peer(addr)
         for frame in split_frames(data):
@@ -204,12 +232,21 @@ class SwarmCore:
             except Exception:
                 continue
             target = getattr(msg, "target_system", 0)
-            if target > 0:
-                for v in self.by_sysid.get(target, ()):
-                    self.links[(v.i, "shared")].receive(frame)
-            else:
-                for v in self.vehicles:
-                    self.links[(v.i, "shared")].receive(frame)
+            vs = self.by_sysid.get(target, []) if target > 0 else self.vehicles
+            by_radio: dict[int, list[Channel]] = {}
+            for v in vs:
+                ch = self.links[(v.i, "shared")]
+                assert ch.radio is not None
+                by_radio.setdefault(id(ch.radio), []).append(ch)
+            for chans in by_radio.values():
+
+                def arrive(f: bytes, chans: list[Channel] = chans) -> None:
+                    for ch in chans:
+                        ch.receive(f)
+
+                radio = chans[0].radio
+                assert radio is not None
+                radio.carry(frame, arrive)
 
     # ------------------------------------------------------------------------ services
     def schedule(self, delay: float, fn: Callable[[], None]) -> None:

@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl._errors import SitlError
 from sitl._faults import FaultInjector, LinkFaults
+from sitl._radio import Radio
 
 Addr = tuple[str, int]
 Scheduler = Callable[[float, Callable[[], None]], None]
@@ -179,6 +180,7 @@ class Channel:
         self._schedule = schedule
         self.deliver: Deliver | None = None
         self.stream_row = -1  #: this link's row in :class:`sitl._streams.Streams`
+        self.radio: Radio | None = None  #: the radio this link's bytes cross (GCS links)
         self.rx_messages = 0
         self.rx_errors = 0
 
@@ -201,15 +203,20 @@ class Channel:
             self.transmit(self.encode(msg))
 
     def transmit(self, data: bytes) -> None:
-        """Send already-encoded bytes through the link's faults."""
+        """Send already-encoded bytes through the link's faults and its radio."""
+        air = self.endpoint.transmit if self.radio is None else self._on_air
         if not self.faults.active:
-            self.endpoint.transmit(data)
+            air(data)
             return
         for delay, out in self.injector.apply(data):
             if delay > 0:
-                self._schedule(delay, lambda out=out: self.endpoint.transmit(out))  # type: ignore[misc]
+                self._schedule(delay, lambda out=out: air(out))  # type: ignore[misc]
             else:
-                self.endpoint.transmit(out)
+                air(out)
+
+    def _on_air(self, data: bytes) -> None:
+        assert self.radio is not None
+        self.radio.carry(data, self.endpoint.transmit)
 
     # ---------------------------------------------------------------------------- in
     def receive(self, data: bytes) -> None:

@@ -27,6 +27,7 @@ from sitl._control import Controls
 from sitl._core import CoreOptions, SwarmCore
 from sitl._errors import ConfigError, SitlError
 from sitl._link import Addr
+from sitl._radio import RadioModel, RadioPlan, parse_radio
 from sitl._vehicle import Vehicle
 
 T = TypeVar("T")
@@ -88,6 +89,9 @@ class Swarm:
     - ``seed``: seeds wind, GPS noise, packet faults and stream phases
     - ``record``: append every vehicle's true position to this file every ``record_every``
       simulated seconds (ground truth for soak tests; format in :mod:`sitl._record`)
+    - ``radio``: the link model between the GCS links and the ground (:mod:`sitl._radio`): a
+      mapping like the config's ``[radio]`` table, or ``"latency_ms=20,bytes_per_s=7200"``;
+      default: the config's ``[radio]``, else loopback-fast
     """
 
     def __init__(
@@ -107,13 +111,24 @@ class Swarm:
         step_hz: float = 20.0,
         record: str | Path | None = None,
         record_every: float = 0.2,
+        radio: str | Mapping[str, Any] | RadioPlan | None = None,
     ) -> None:
+        data: Mapping[str, Any] | None = None
         if vehicle_configs is not None:
             configs = list(vehicle_configs)
         else:
             data = load_config_file(config) if isinstance(config, str | Path) else config
             home_t = parse_home(home) if home is not None else None
             configs = build_vehicle_configs(vehicles=vehicles, home=home_t, config=data, seed=seed)
+        if radio is None and data is not None and "radio" in data:
+            radio = data["radio"]
+        if radio is None:
+            radio_plan = RadioPlan(RadioModel())
+        elif isinstance(radio, RadioPlan):
+            radio_plan = radio
+        else:
+            where = "radio" if data is None or "radio" not in data else "config [radio]"
+            radio_plan = parse_radio(dict(radio) if isinstance(radio, Mapping) else radio, where)
         if not 0 <= base_port < 65536:
             raise ConfigError(f"base port out of range: {base_port}")
         if not (isinstance(speedup, int | float) and speedup > 0):
@@ -125,6 +140,7 @@ class Swarm:
             outs=[parse_addr(o) for o in out], shared_gcs_port=shared_gcs_port,
             control_port=control_port, seed=seed, step_hz=step_hz,
             record=None if record is None else str(record), record_every=record_every,
+            radio=radio_plan,
         )  # fmt: skip
         self._core: SwarmCore | None = None
         self._thread: threading.Thread | None = None
@@ -297,6 +313,21 @@ class Swarm:
         time); only while disarmed on the ground (else :class:`ControlError`)."""
         _, c = self._need()
         self._on(sysid, index, lambda v: c.recharge(v, seconds))
+
+    def set_radio(
+        self, sysid: int | None = None, *, index: int | None = None, radio: int | None = None,
+        **values: float,
+    ) -> list[dict[str, Any]]:  # fmt: skip
+        """Change the link model (:class:`sitl._radio.RadioModel` figures, e.g.
+        ``latency_ms=20``) of every radio, or of the one behind a vehicle, or radio number
+        ``radio``. Returns the radios' states (figures and counters)."""
+        _, c = self._need()
+        return self._need()[0].call(lambda: c.set_radio(sysid, index, radio, values))
+
+    def radios(self) -> list[dict[str, Any]]:
+        """Every radio's model and counters (packets, bytes, air time, load, drops)."""
+        core, c = self._need()
+        return core.call(c.radios)
 
     def clear_faults(self, sysid: int | None = None, *, index: int | None = None) -> None:
         """Clear every fault of one vehicle, or of all vehicles when none is given."""
