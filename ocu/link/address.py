@@ -7,6 +7,8 @@ A MAVLink system id is 8 bits, so one radio network holds at most 254 vehicles. 
 A link is given as its connection string with an optional offset::
 
     udpin:127.0.0.1:14551?id_offset=1000      # system 17 on it is airframe 1017
+    udpin:127.0.0.1:14552?budget=7200         # a radio of 7 200 B/s (ocu/link/budget.py)
+    udpin:127.0.0.1:14553?id_offset=1000&budget=7200
 
 Links without an offset share the system ids 1..255 (redundant radios to the same vehicles: a
 system is reached on the link it was last heard on). Two links with different offsets must
@@ -18,6 +20,7 @@ link with ``target_system`` set back to its system id.
 from __future__ import annotations
 
 import itertools
+import math
 
 from ocu.errors import ConfigError
 
@@ -25,20 +28,46 @@ SYSTEM_IDS = 255  #: system ids 1..255 on one link
 MAX_ID_OFFSET = 1_000_000
 
 
-def parse_link(spec: str) -> tuple[str, int]:
-    """``(connection string, id offset)`` of ``URL`` or ``URL?id_offset=N``."""
+LINK_OPTIONS = "?id_offset=N and budget=B (B/s), joined with '&'"
+
+
+def link_options(spec: str) -> tuple[str, int, float | None]:
+    """``(connection string, id offset, budget in bytes/s or None)`` of ``URL`` or
+    ``URL?id_offset=N&budget=B``. ``budget``: what the link's radio carries per second of
+    autopilot time, both directions together (the OCU fits its telemetry requests to it)."""
     url, sep, query = spec.partition("?")
     if not sep:
-        return spec, 0
-    key, eq, value = query.partition("=")
-    if key != "id_offset" or not eq:
-        raise ConfigError(f"{spec!r}: the only link option is ?id_offset=N (N a whole number)")
-    try:
-        offset = int(value)
-    except ValueError:
-        raise ConfigError(f"{spec!r}: id_offset must be a whole number, not {value!r}") from None
-    if not 0 <= offset <= MAX_ID_OFFSET:
-        raise ConfigError(f"{spec!r}: id_offset must be within 0..{MAX_ID_OFFSET}")
+        return spec, 0, None
+    offset, budget = 0, None
+    for part in query.split("&"):
+        key, eq, value = part.partition("=")
+        if key not in ("id_offset", "budget") or not eq:
+            raise ConfigError(f"{spec!r}: the link options are {LINK_OPTIONS}, got {part!r}")
+        if key == "id_offset":
+            try:
+                offset = int(value)
+            except ValueError:
+                raise ConfigError(
+                    f"{spec!r}: id_offset must be a whole number, not {value!r}"
+                ) from None
+            if not 0 <= offset <= MAX_ID_OFFSET:
+                raise ConfigError(f"{spec!r}: id_offset must be within 0..{MAX_ID_OFFSET}")
+        else:
+            try:
+                budget = float(value)
+            except ValueError:
+                budget = math.nan
+            if not (math.isfinite(budget) and budget >= 100.0):
+                raise ConfigError(
+                    f"{spec!r}: budget is the link's bytes per second (a number >= 100, e.g. "
+                    f"7200 for a 57.6 kbit/s radio), not {value!r}"
+                )
+    return url, offset, budget
+
+
+def parse_link(spec: str) -> tuple[str, int]:
+    """``(connection string, id offset)`` of ``URL`` or ``URL?id_offset=N[&budget=B]``."""
+    url, offset, _ = link_options(spec)
     return url, offset
 
 

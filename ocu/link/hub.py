@@ -20,8 +20,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ocu.link.address import SYSTEM_IDS, check_offsets
+from ocu.link.address import SYSTEM_IDS, check_offsets, link_options
 from ocu.link.endpoint import Endpoint, Message
+from ocu.link.load import LinkLoad
 from ocu.link.signing import Signing
 from ocu.link.tlog import TlogWriter
 
@@ -41,6 +42,12 @@ class _Waiter:
     types: frozenset[str]
     callback: Callable[[Message], None] | None = None
     q: queue.Queue[Message] = field(default_factory=queue.Queue)
+
+
+def _peer_count(ep: Endpoint) -> int:
+    """How many addresses a send to everyone on ``ep`` goes to (its UDP peers; 1 otherwise)."""
+    peers = getattr(ep, "_peers", None)
+    return max(1, len(set(peers.values()))) if peers else 1
 
 
 class LinkHub:
@@ -83,6 +90,11 @@ class LinkHub:
         self._stop = threading.Event()
         self._hb_thread: threading.Thread | None = None
         self.mav = self.endpoints[0].mav  # a packer for building messages
+        #: per endpoint: its radio's budget (bytes/s of autopilot time, ?budget=B) and load
+        self.budgets: dict[Endpoint, float | None] = {
+            ep: link_options(u)[2] for ep, u in zip(self.endpoints, urls, strict=True)
+        }
+        self.loads: dict[Endpoint, LinkLoad] = {ep: LinkLoad() for ep in self.endpoints}
 
     def start(self) -> LinkHub:
         for ep in self.endpoints:
@@ -119,6 +131,7 @@ class LinkHub:
 
     # -- routing -----------------------------------------------------------------------------
     def _on_message(self, msg: Message, ep: Endpoint) -> None:
+        self.loads[ep].heard(len(msg.get_msgbuf()))
         wire = msg.get_srcSystem()
         src = wire + ep.id_offset if wire else 0  # system 0 (an agent not yet told its id)
         if self._route.get(src) is not ep:
@@ -140,6 +153,10 @@ class LinkHub:
         """The airframe ids heard so far."""
         return sorted(self._route)
 
+    def link_of(self, sysid: int) -> Endpoint | None:
+        """The endpoint airframe ``sysid`` was last heard on (None: not heard yet)."""
+        return self._route.get(sysid)
+
     def send(self, msg: Message, sysid: int | None = None) -> bool:
         """Send to one airframe id (on the link it was last heard on; not heard yet: on every
         link whose ids hold it), or with None to every endpoint. A ``target_system`` equal to
@@ -147,7 +164,9 @@ class LinkHub:
         if sysid is None:
             sent = False
             for ep in self.endpoints:
-                sent = ep.send(msg, None) or sent
+                if ep.send(msg, None):
+                    sent = True
+                    self.loads[ep].sent(len(msg.get_msgbuf()))
             return sent
         last = self._route.get(sysid)
         eps = [last] if last is not None else [
@@ -159,7 +178,9 @@ class LinkHub:
             if wire != sysid and getattr(msg, "target_system", None) == sysid:
                 out = copy.copy(msg)  # the caller's message may be sent again (a retry)
                 out.target_system = wire
-            sent = e.send(out, wire) or sent
+            if e.send(out, wire):
+                sent = True
+                self.loads[e].sent(len(out.get_msgbuf()))
         return sent
 
     def _heartbeats(self) -> None:
@@ -168,7 +189,8 @@ class LinkHub:
                 mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
             )
             for ep in self.endpoints:
-                ep.send(hb, None)
+                if ep.send(hb, None):
+                    self.loads[ep].sent(len(hb.get_msgbuf()) * _peer_count(ep))
 
     # -- waiting -----------------------------------------------------------------------------
     def waiter(

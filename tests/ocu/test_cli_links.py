@@ -18,7 +18,9 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
     [
         ("udpin:127.0.0.1:0?id_offset=100", "would give the same airframe ids"),
         ("udpin:127.0.0.1:0?id_offset=x", "id_offset must be a whole number"),
-        ("udpin:127.0.0.1:0?offset=1000", "the only link option is ?id_offset=N"),
+        ("udpin:127.0.0.1:0?offset=1000", "the link options are ?id_offset=N and budget=B"),
+        ("udpin:127.0.0.1:0?budget=fast", "budget is the link's bytes per second"),
+        ("udpin:127.0.0.1:0?id_offset=1000&budget=50", "a number >= 100"),
     ],
 )
 def test_serve_refuses_links_with_clashing_or_bad_id_offsets(

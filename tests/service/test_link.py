@@ -281,5 +281,5 @@ def test_links_with_their_own_system_ids_give_distinct_airframes() -> None:
 def test_link_offsets_that_would_share_airframe_ids_are_refused() -> None:
     with pytest.raises(ConfigError, match="same airframe ids"):
         LinkHub(["memory:a", "memory:b?id_offset=100"])
-    with pytest.raises(ConfigError, match="only link option"):
+    with pytest.raises(ConfigError, match="the link options are"):
         LinkHub(["memory:a?offset=1000"])
