@@ -27,6 +27,8 @@ from firmware_rules._energy import (
 from firmware_rules._errors import AgentConfigError, FirmwareError, LinkError, RuleError
 from firmware_rules._params import SPECS as PARAMETERS
 from firmware_rules._params import ParamSpec
+from firmware_rules._report import FLOAT_EVERY_S as REPORT_FLOAT_EVERY_S
+from firmware_rules._report import REFRESH_S as REPORT_REFRESH_S
 from firmware_rules._report import TEXT_BYTES as STATUSTEXT_BYTES
 from firmware_rules._report import Status
 from firmware_rules._rules import (
@@ -59,6 +61,8 @@ __all__ = [
     "LAUNCH",
     "MIN_TRACK_SPEED",
     "PARAMETERS",
+    "REPORT_FLOAT_EVERY_S",
+    "REPORT_REFRESH_S",
     "RETURN_NOW",
     "STATUSTEXT_BYTES",
     "STOP",

@@ -57,7 +57,7 @@ from firmware_rules._flight import Flight
 from firmware_rules._link import COMPID, Link
 from firmware_rules._mission_server import MissionServer
 from firmware_rules._params import Params, ParamServer
-from firmware_rules._report import Status, heartbeat, report, statustext
+from firmware_rules._report import Reporter, Status, heartbeat, statustext
 from firmware_rules._state import AgentState
 from firmware_rules._table import Table
 
@@ -122,6 +122,7 @@ class Agent:
         self._period = 1.0 / report_hz
         self._next_report = 0.0
         self._report_now = False
+        self._reporter = Reporter()
         self._texts = 0  #: STATUSTEXTs sent: the id of a text sent in chunks
         self._refused, self._refused_noted = 0, 0.0
         self._lock = threading.Lock()
@@ -239,8 +240,9 @@ class Agent:
 
     def _command(self, msg: mavlink.MAVLink_message, now: float) -> None:
         result, reason = commands.dispatch(
-            int(msg.command), float(msg.param1), now, self._actions, self._send_report
-        )
+            int(msg.command), float(msg.param1), now, self._actions,
+            lambda: self._send_report(whole=True),
+        )  # fmt: skip
         self._send(commands.ack(msg, result))
         self._emit("command", command=int(msg.command), result=result, reason=reason)
         if result not in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_UNSUPPORTED) and reason:
@@ -268,12 +270,15 @@ class Agent:
             self._refused, self._refused_noted = refused, now
             self._emit("refused", count=refused)
 
-    def _send_report(self) -> None:
+    def _send_report(self, *, whole: bool = False) -> None:
+        """The report's changes (``whole``: every message), see :mod:`firmware_rules._report`."""
         status = self._status()
         if self.sysid is None:
             self._send(heartbeat(status))  # as system 0: opens UDP links, poisons no route
             return
-        for m in report(status, int((time.monotonic() - self._boot) * 1000) & 0xFFFFFFFF):
+        now = time.monotonic()
+        boot_ms = int((now - self._boot) * 1000) & 0xFFFFFFFF
+        for m in self._reporter.report(status, boot_ms, now, whole=whole):
             self._send(m)
 
     # --------------------------------------------------------------------------- output

@@ -1,6 +1,11 @@
 """The agent's state report: what it sends, from compid 191, so the OCU can show it.
 
-Once a second (and at once on every state change), broadcast:
+Once a second (and at once on every state change and new leg), broadcast the HEARTBEAT, and
+with it each of the other messages below **that changed** since it was last sent (a float: by
+:data:`FLOAT_STEP`, or at all after :data:`FLOAT_EVERY_S`); every message every
+:data:`REFRESH_S` (a lost one heals, an OCU that restarts learns everything), and all at once on
+MAV_CMD_REQUEST_MESSAGE (0 or 42). A telemetry radio carries a few kB/s: the whole report every
+second is ~400 bytes a drone, the changes ~100 (:class:`Reporter`).
 
 - ``HEARTBEAT``: type ``MAV_TYPE_ONBOARD_CONTROLLER``, autopilot ``MAV_AUTOPILOT_INVALID``,
   base_mode ``MAV_MODE_FLAG_CUSTOM_MODE_ENABLED``, **custom_mode = AgentState** (0 idle,
@@ -92,30 +97,83 @@ def heartbeat(s: Status) -> mavlink.MAVLink_message:
     )  # fmt: skip
 
 
-def report(s: Status, boot_ms: int) -> list[mavlink.MAVLink_message]:
-    """The full 1 Hz report."""
+REFRESH_S = 10.0  #: every message of the report is sent at least this often
+FLOAT_EVERY_S = 5.0  #: a float that moved at all is sent at most this late ...
+FLOAT_STEP = 0.005  #: ... and at once when it moved this much (half a per cent of capacity)
+
+
+def _values(s: Status) -> tuple[tuple[int, int, int, int], dict[str, int], dict[str, float]]:
+    """MISSION_CURRENT's fields, the NAMED_VALUE_INTs and the NAMED_VALUE_FLOATs of ``s``."""
     total = s.table_items - 1 if s.table_items > 0 else 0xFFFF
     cycling = s.state is AgentState.FLYING and s.leg_kind == "cycle"
+    current = (max(s.leg_to, 0), total, _mission_state(s), int(cycling))
     ints = {
         "SWARM_ID": s.swarm_id, "LEG_FROM": s.leg_from, "LEG_TO": s.leg_to,
         "LEG_RULE": s.leg_rule, "ROUNDS": s.rounds, "TABLE_CRC": _signed(s.table_crc),
         "TABLE_NEW": int(s.table_pending), "STOP_PEND": int(s.stop_pending),
     }  # fmt: skip
     floats = {
-        "E_LEFT": s.energy_left,
-        "E_ROUND": s.round_cost,
-        "E_BACK": s.back_cost,
-        "E_NEED": s.need,
+        "E_LEFT": _f(s.energy_left),
+        "E_ROUND": _f(s.round_cost),
+        "E_BACK": _f(s.back_cost),
+        "E_NEED": _f(s.need),
     }
-    out = [
-        heartbeat(s),
-        M.MAVLink_mission_current_message(max(s.leg_to, 0), total, _mission_state(s), int(cycling)),
-    ]
+    return current, ints, floats
+
+
+def report(s: Status, boot_ms: int) -> list[mavlink.MAVLink_message]:
+    """The whole report: every message."""
+    current, ints, floats = _values(s)
+    out = [heartbeat(s), M.MAVLink_mission_current_message(*current)]
     out += [M.MAVLink_named_value_int_message(boot_ms, k.encode(), v) for k, v in ints.items()]
-    out += [
-        M.MAVLink_named_value_float_message(boot_ms, k.encode(), _f(v)) for k, v in floats.items()
-    ]
+    out += [M.MAVLink_named_value_float_message(boot_ms, k.encode(), v) for k, v in floats.items()]
     return out
+
+
+def _moved(old: float, new: float) -> bool:
+    if math.isnan(old) or math.isnan(new):
+        return math.isnan(old) != math.isnan(new)
+    return old != new
+
+
+class Reporter:
+    """The report as changes (see the module docstring). ``now``: seconds, any monotonic
+    clock (the agent's wall clock)."""
+
+    def __init__(self) -> None:
+        self._sent: dict[str, tuple[object, float]] = {}  #: message key -> (value, when)
+        self._whole_at = -math.inf
+
+    def report(
+        self, s: Status, boot_ms: int, now: float, *, whole: bool = False
+    ) -> list[mavlink.MAVLink_message]:
+        whole = whole or now - self._whole_at >= REFRESH_S
+        if whole:
+            self._whole_at = now
+        current, ints, floats = _values(s)
+        out = [heartbeat(s)]
+        sent = self._sent
+        if whole or sent.get("MISSION_CURRENT", (None, 0.0))[0] != current:
+            sent["MISSION_CURRENT"] = (current, now)
+            out.append(M.MAVLink_mission_current_message(*current))
+        for k, v in ints.items():
+            if whole or k not in sent or sent[k][0] != v:
+                sent[k] = (v, now)
+                out.append(M.MAVLink_named_value_int_message(boot_ms, k.encode(), v))
+        for k, f in floats.items():
+            last = sent.get(k)
+            due = whole or last is None
+            if not due and last is not None:
+                old = float(last[0])  # type: ignore[arg-type]
+                moved = _moved(old, f)
+                due = moved and (
+                    math.isnan(old) or math.isnan(f) or abs(f - old) >= FLOAT_STEP
+                    or now - last[1] >= FLOAT_EVERY_S
+                )  # fmt: skip
+            if due:
+                sent[k] = (f, now)
+                out.append(M.MAVLink_named_value_float_message(boot_ms, k.encode(), f))
+        return out
 
 
 #: STATUSTEXT carries 50 bytes; a longer text goes in chunks (MAVLink 2: one ``id``,

@@ -111,6 +111,8 @@ class AgentDecoder:
             attr = _INTS.get(_name(msg.name))
             if attr is not None:
                 value = int(msg.value)
+                if attr == "swarm_id":
+                    a.identified = now
                 if attr in ("leg_from", "leg_to", "swarm_id") and value < 0:
                     setattr(a, attr, None)
                 elif attr in ("table_pending", "stop_pending"):

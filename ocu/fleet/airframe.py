@@ -32,6 +32,8 @@ class AgentStatus:
     energy_back: float | None = None  #: cost of the way back and landing, fraction
     energy_need: float | None = None  #: what continuing at i^1 needs, fraction
     last_seen: float = 0.0
+    #: when its SWARM_ID was last heard (0: never; the report's values come when they change)
+    identified: float = 0.0
 
     @property
     def label(self) -> str:

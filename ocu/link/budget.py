@@ -27,6 +27,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from firmware_rules import REPORT_FLOAT_EVERY_S as FLOAT_EVERY_S
+from firmware_rules import REPORT_REFRESH_S as REFRESH_S
+
 M = mavlink
 HEADER_BYTES = 12  #: MAVLink 2: 10 bytes of header, 2 of CRC
 SIGNATURE_BYTES = 13
@@ -60,18 +63,38 @@ FIXED_PER_AIRFRAME: tuple[tuple[int, float], ...] = (
     (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0),  # the OCU's, to it (uplink: the same air time)
     (M.MAVLINK_MSG_ID_TIMESYNC, 0.1),  # ArduPilot's own, every 10 s
 )
-#: the onboard agent's report (firmware_rules/_report.py): HEARTBEAT, MISSION_CURRENT, 8
-#: NAMED_VALUE_INT and 4 NAMED_VALUE_FLOAT, once per report interval
+#: the onboard agent's whole report (firmware_rules/_report.py): HEARTBEAT, MISSION_CURRENT,
+#: 8 NAMED_VALUE_INT and 4 NAMED_VALUE_FLOAT
 AGENT_REPORT: tuple[tuple[int, int], ...] = (
     (M.MAVLINK_MSG_ID_HEARTBEAT, 1),
     (M.MAVLINK_MSG_ID_MISSION_CURRENT, 1),
     (M.MAVLINK_MSG_ID_NAMED_VALUE_INT, 8),
     (M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, 4),
 )
+LEG_S = 10.0  #: a drone starts a new leg about this often (a leg of ~100 m at 8-10 m/s)
+#: what a new leg changes in the report: MISSION_CURRENT, LEG_FROM, LEG_TO, LEG_RULE
+LEG_CHANGE: tuple[tuple[int, int], ...] = (
+    (M.MAVLINK_MSG_ID_MISSION_CURRENT, 1),
+    (M.MAVLINK_MSG_ID_NAMED_VALUE_INT, 3),
+)
 
 
 def agent_report_bytes(*, signed: bool = False) -> int:
+    """The agent's whole report, bytes."""
     return sum(n * wire_bytes(m, signed=signed) for m, n in AGENT_REPORT)
+
+
+def agent_bps(report_s: float = 1.0, *, signed: bool = False) -> float:
+    """What an agent in flight sends a second: its HEARTBEAT every ``report_s``, the whole
+    report every ``REFRESH_S``, each new leg's values, and its 4 energy figures each
+    ``FLOAT_EVERY_S`` (they move all the time)."""
+    leg = sum(n * wire_bytes(m, signed=signed) for m, n in LEG_CHANGE)
+    return (
+        wire_bytes(M.MAVLINK_MSG_ID_HEARTBEAT, signed=signed) / report_s
+        + agent_report_bytes(signed=signed) / REFRESH_S
+        + leg / LEG_S
+        + 4 * wire_bytes(M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, signed=signed) / FLOAT_EVERY_S
+    )
 
 
 def fixed_bps(*, signed: bool = False, agent_report_s: float | None = 1.0) -> float:
@@ -80,7 +103,7 @@ def fixed_bps(*, signed: bool = False, agent_report_s: float | None = 1.0) -> fl
     base = sum(rate * wire_bytes(m, signed=signed) for m, rate in FIXED_PER_AIRFRAME)
     if agent_report_s is None:
         return base
-    return base + agent_report_bytes(signed=signed) / agent_report_s
+    return base + agent_bps(agent_report_s, signed=signed)
 
 
 @dataclass(frozen=True, slots=True)

@@ -42,6 +42,8 @@ ASK_MAX_S = 60.0  #: ... doubling up to this while the message still does not co
 STALE_S = 3.0  #: a message not heard for this many wall seconds (or 3 intervals) is asked again
 CHECK_S = 10.0  #: wall seconds between two checks that each stream comes at the rate asked
 FAST_BY = 1.2  #: a stream this much faster than asked (+2) was not slowed: it is asked again
+AGENT = M.MAV_COMP_ID_ONBOARD_COMPUTER
+AGENT_REPORT = -1  #: the key of the agent's report among the streams' asks
 SATURATED = 0.9  #: measured load (share of the budget) that raises the link alarm
 CLEARED = 0.8  #: ... and below which it clears
 
@@ -130,6 +132,8 @@ class TelemetryRates:
                 intervals = plan.intervals
             for af in afs:
                 sent += self._keep(af, intervals, now, budgeted=plan is not None)
+                if self.wants:
+                    sent += self._know_agent(af, now)
         self._judge()
         return sent
 
@@ -182,6 +186,27 @@ class TelemetryRates:
             )  # fmt: skip
             sent += 1
         return sent
+
+    def _know_agent(self, af: Airframe, now: float) -> int:
+        """An agent sends its report's values when they change (and all every 10 s): one heard
+        whose report this OCU has not heard yet (it restarted, or just met the agent) is asked
+        for the whole report, with the streams' backoff."""
+        if af.agent.last_seen <= 0.0 or af.agent.identified > 0.0:
+            self._asked.pop((af.sysid, AGENT_REPORT), None)
+            return 0
+        key = (af.sysid, AGENT_REPORT)
+        asked, wait = self._asked.get(key, (-math.inf, ASK_EVERY_S / 2))
+        if now - asked < wait:
+            return 0
+        self._asked[key] = (now, min(2.0 * wait, ASK_MAX_S))
+        self.hub.send(
+            self.hub.encode(
+                "command_long", af.sysid, AGENT, M.MAV_CMD_REQUEST_MESSAGE, 0,
+                0.0, 0, 0, 0, 0, 0, 0,
+            ),
+            af.sysid,
+        )  # fmt: skip
+        return 1
 
     # -- load --------------------------------------------------------------------------------
     def _judge(self) -> None:

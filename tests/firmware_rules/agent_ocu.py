@@ -153,8 +153,14 @@ class TinyOcu:
         return None if got is None else int(got[1].custom_mode)
 
     def named(self, name: str, timeout: float = 3.0) -> float | None:
+        """The agent's value of ``name`` now: the agent sends its report's values when they
+        change, so (as an OCU that wants them all at once) ask for the whole report first."""
+        since = self.mark()
+        self.send(M.MAVLink_command_long_message(
+            self.target, AGENT, M.MAV_CMD_REQUEST_MESSAGE, 0, 0, 0, 0, 0, 0, 0, 0
+        ))  # fmt: skip
         got = self.expect(
-            ["NAMED_VALUE_INT", "NAMED_VALUE_FLOAT"], since=self.mark(), timeout=timeout,
+            ["NAMED_VALUE_INT", "NAMED_VALUE_FLOAT"], since=since, timeout=timeout,
             cond=lambda m: m.name == name,
         )  # fmt: skip
         return None if got is None else float(got[1].value)

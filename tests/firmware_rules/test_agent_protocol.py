@@ -113,9 +113,10 @@ def test_table_upload_read_back_and_checksum(rig: tuple[Sitl, Agent, TinyOcu]) -
         assert got.z == pytest.approx(sent.z)  # type: ignore[attr-defined]
     crc = table_crc(tuple(Item(m.seq, m.frame, m.command, m.x, m.y, m.z) for m in back))
     assert agent.status().table_crc == crc
-    reported = ocu.named("TABLE_CRC")
+    since = ocu.mark()
+    reported = ocu.named("TABLE_CRC")  # (asks for the whole report)
     assert reported is not None and int(reported) & 0xFFFFFFFF == crc
-    got = ocu.expect("MISSION_CURRENT", since=ocu.mark(), timeout=2.0)
+    got = ocu.expect("MISSION_CURRENT", since=since, timeout=2.0)
     assert got is not None and got[1].total == len(items) - 1
 
 

@@ -102,6 +102,9 @@ class MemoryDrone:
                    autopilot=True)  # fmt: skip
         self._send(M.MAVLink_heartbeat_message(M.MAV_TYPE_ONBOARD_CONTROLLER,
                    M.MAV_AUTOPILOT_INVALID, 0, int(self.state), M.MAV_STATE_ACTIVE, 3))  # fmt: skip
+        self._send(M.MAVLink_named_value_int_message(
+            0, b"SWARM_ID", int(self.params.get("SWARM_ID", -1))
+        ))  # fmt: skip
 
     def _run(self) -> None:
         last = 0.0
@@ -146,7 +149,8 @@ class MemoryDrone:
             self._send(M.MAVLink_param_value_message(name.encode(), msg.param_value,
                        M.MAV_PARAM_TYPE_REAL32, len(self.params), 0))  # fmt: skip
         elif kind == "COMMAND_LONG":
-            self.commands.append(int(msg.command))
+            if msg.command != M.MAV_CMD_REQUEST_MESSAGE:  # (a request for its report: no act)
+                self.commands.append(int(msg.command))
             result = self.results.get(int(msg.command), M.MAV_RESULT_ACCEPTED)
             if result == M.MAV_RESULT_ACCEPTED and msg.command in NEXT_STATE:
                 self.state = NEXT_STATE[msg.command]
