@@ -16,6 +16,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from ocu.bus import (
     AgentSaid,
     AirframeLost,
@@ -53,9 +55,9 @@ from ocu.service.recharge import RechargePolicy
 from ocu.service.recovery import Recovery
 from ocu.service.safety import SafetyWatch
 from ocu.service.snapshot import Snapshot
-from ocu.service.telemetry import STATUS_STREAMS, TelemetryRates
+from ocu.service.telemetry import STATUS_STREAMS, STATUS_WANTS, TelemetryRates
 from ocu.service.visits import Visits
-from ocu.service.wind import WindWatch
+from ocu.service.wind import WIND_INTERVAL_S, WindWatch
 from ocu.settings import ServiceSettings
 from ocu.store import Database
 
@@ -148,8 +150,12 @@ class OcuService:
                 target=self.operator.return_now, name="ocu wind return", daemon=True
             ).start(),
         )  # fmt: skip
-        self.telemetry = TelemetryRates(hub=self.hub, fleet=self.fleet, streams=STATUS_STREAMS)
-        self.safety = SafetyWatch(plan, self.events, self.bindings)
+        self.telemetry = TelemetryRates(
+            hub=self.hub, fleet=self.fleet, streams=STATUS_STREAMS, wants=STATUS_WANTS,
+            extra={mavlink.MAVLINK_MSG_ID_WIND: WIND_INTERVAL_S},
+            time_scale=settings.time_scale, events=self.events,
+        )  # fmt: skip
+        self.safety = SafetyWatch(plan, self.events, self.bindings, time_scale=settings.time_scale)
         self.journal = Journal(self.events, self.bindings)
         self.snapshot = Snapshot(
             drones=self.drones_json, coverage=lambda: self.coverage.json(time.time())
@@ -249,6 +255,7 @@ class OcuService:
             "min_clearance_m": report.min_m, "airframes": len(self.fleet.airframes),
             "links": [ep.url for ep in self.hub.endpoints], "messages": self.fleet.messages,
             "telemetry_hz": self.telemetry.json(), "link": self.hub.auth(),
+            "telemetry_links": self.telemetry.links(),
         }  # fmt: skip
 
     def drones_json(self) -> dict[str, Any]:

@@ -52,11 +52,15 @@ def in_air(af: Airframe) -> bool:
 class SafetyWatch:
     """One monitor per plan version, fed from the fleet (any link thread)."""
 
-    def __init__(self, plan: Plan, events: EventLog, bindings: Bindings) -> None:
+    def __init__(
+        self, plan: Plan, events: EventLog, bindings: Bindings, *, time_scale: float = 1.0
+    ) -> None:
+        """``time_scale``: mission seconds per wall second (the fleet's clock is the wall's),
+        what a drone's age is multiplied by to say how far it could have flown since."""
         self._events = events
         self._bindings = bindings
         self._lock = threading.Lock()
-        self.monitor = Monitor(plan)
+        self.monitor = Monitor(plan, time_scale=time_scale)
 
     def on_plan(self, event: PlanChanged) -> None:
         with self._lock:
@@ -90,6 +94,7 @@ class SafetyWatch:
                     af.sysid, af.lat, af.lon, af.alt_rel_m,
                     leg_from=a.leg_from, leg_to=a.leg_to, leg_rule=a.leg_rule,
                     table_crc=a.table_crc, cell=self._cell_of(af.sysid), now=now,
+                    velocity=af.velocity_mps,
                 )  # fmt: skip
             self._emit(alarms)
 
@@ -124,8 +129,15 @@ class SafetyWatch:
             }
             if al.pair is not None:
                 a, b = al.pair
-                data |= {"sysids": [a, b], "drones": [drone_of(a), drone_of(b)]}
+                data |= {
+                    "sysids": [a, b], "drones": [drone_of(a), drone_of(b)],
+                    "measured_m": al.measured_m, "stale_s": al.stale_s,
+                }  # fmt: skip
                 what = f"{who(a)} and {who(b)} {al.value_m:.2f} m apart"
+                if al.measured_m is not None and al.measured_m - al.value_m >= 0.005:
+                    # widened: the older position may be that far behind its drone
+                    age = al.stale_s or 0.0
+                    what += f" ({al.measured_m:.2f} m measured, positions {age:.1f} s old)"
                 drone, sysid = drone_of(a), a
             else:
                 assert al.key is not None

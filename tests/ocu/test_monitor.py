@@ -78,6 +78,8 @@ def test_spatial_hash_alarms_exactly_the_pairs_brute_force_finds(
 
 
 def test_all_time_and_per_pair_minimum() -> None:
+    # (drone 1's position ages as drone 2 moves: its alarms widen by that, but the figures
+    # here are the measured distances, as the operator reads them, and stay so)
     mon = Monitor(PLAN)
     mon.update_enu(1, (0.0, 0.0, 30.0), now=1.0)
     mon.update_enu(2, (6.0, 0.0, 30.0), now=1.0)
@@ -99,7 +101,11 @@ def test_separation_alarm_fires_and_clears_with_hysteresis() -> None:
     assert mon.update_enu(2, (5.2, 0.0, 30.0)) == []
     (a,) = mon.update_enu(2, (4.9, 0.0, 30.0), now=7.0)
     assert a.kind == "separation" and a.raised and a.pair == (1, 2)
-    assert math.isclose(a.value_m, 4.9) and a.at == 7.0
+    # drone 1 was last heard at 0, 7 s before: it could have flown onto drone 2 since, so the
+    # distance checked is 0 (what a safety engineer wants: the alarm fires, as it did, and says
+    # the worst case), and the 4.9 m measured and the position's age come with it
+    assert a.value_m == 0.0 and a.at == 7.0
+    assert math.isclose(a.measured_m or 0.0, 4.9) and a.stale_s == 7.0
     assert mon.update_enu(2, (5.3, 0.0, 30.0)) == []  # inside the hysteresis band: no chatter
     assert mon.update_enu(1, (-0.1, 0.0, 30.0)) == []
     assert [x["pair"] for x in mon.active_alarms()] == [[1, 2]]

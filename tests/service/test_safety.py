@@ -119,7 +119,10 @@ def test_two_drones_put_close_raise_and_clear_a_separation_alarm(
     assert feed.kinds() == [("alarm", "separation")]
     (ev,) = [e for e in feed.events.recent() if e.kind == "separation"]
     assert ev.data is not None and ev.data["drones"] == [0, 1] and ev.data["raised"]
-    assert ev.data["value_m"] == pytest.approx(np.hypot(0.5 * sep, 1.0), abs=0.05)
+    # measured as placed; the checked value is that less how far drone 1 could have flown
+    # since its position (milliseconds here: a busy machine makes it a little more)
+    assert ev.data["measured_m"] == pytest.approx(np.hypot(0.5 * sep, 1.0), abs=0.05)
+    assert ev.data["value_m"] <= ev.data["measured_m"]
     s = feed.watch.json()
     assert [a["sysids"] for a in s["alarms"]] == [[1, 2]]
     feed.send(_vehicle(2, *_latlon(plan, 100.0 + 1.05 * sep, 50.0), 30.0))  # hysteresis band
