@@ -72,6 +72,11 @@ def tracks(
     return ll, seqs, orders
 
 
+#: a round's updates are this far apart (mission s): 0.8 m a round is the plan's 8 m/s, so the
+#: monitor's widening of a position one round old is what it is in flight
+ROUND_S = 0.1
+
+
 def run_monitor(plan: Plan, ll: Any, seqs: list[tuple[int, int]], orders: Any) -> float:
     mon = Monitor(plan)
     rows = [[(float(a), float(b), float(c)) for a, b, c in r] for r in ll]
@@ -84,7 +89,7 @@ def run_monitor(plan: Plan, ll: Any, seqs: list[tuple[int, int]], orders: Any) -
         for g in orders[r].tolist():
             lat, lon, alt = row[g]
             f, t = seqs[g]
-            mon.update(g, lat, lon, alt, leg_from=f, leg_to=t, leg_rule=2, now=float(r))
+            mon.update(g, lat, lon, alt, leg_from=f, leg_to=t, leg_rule=2, now=r * ROUND_S)
             count += 1
     return count / (time.perf_counter() - start)
 
@@ -174,7 +179,8 @@ def main() -> None:
     brute = plan.drones / (time.perf_counter() - start)
     print(
         f"k = {plan.drones} airborne drones, n = {args.n}, separation {args.separation:g} m "
-        f"(grid cell {probe.reach_m:g} m), {args.rounds} rounds x {args.repeat} runs"
+        f"(grid cell {probe.cell_m:.1f} m, watch {probe.reach_m:g} m), {args.rounds} rounds x "
+        f"{args.repeat} runs"
     )
     print(f"pairs within reach (mean per drone): {2 * near / plan.drones:.2f}")
     print(f"projection error (vs pymap3d, measured): {probe.projection.max_error_m:.2e} m")

@@ -12,8 +12,11 @@ fills the object's ``__dict__`` in one step.
 What comes out is the object pymavlink's decode gives: the same class, fields, header, buffer,
 payload, CRC and flags (the property test ``tests/ocu/test_decode.py`` compares them across
 the dialect's messages). Frames it does not take go to ``MAVLink.decode`` unchanged: signed
-frames, MAVLink 1, unknown ids, any endpoint with a signing key, and pymavlink without its C
-CRC. A bad CRC raises ``MAVError`` as pymavlink's does.
+frames, MAVLink 1, unknown ids and any endpoint with a signing key -- except a frame the
+endpoint has verified itself, CRC and signature (``verified=True``, its fast path for mission
+requests): checking that signature again would reject the frame as a replay of itself. The CRC
+is :func:`ocu.link.frames.frame_crc` (C with or without ``fastcrc``). A bad CRC raises
+``MAVError`` as pymavlink's does.
 """
 
 from __future__ import annotations
@@ -24,10 +27,10 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ocu.link.frames import MAGIC_V2
+from ocu.link.frames import MAGIC_V2, SIGNED, frame_crc
 
 Buffer = bytes | bytearray | memoryview
-_crc16: Callable[[Buffer, int], int] | None = getattr(mavlink, "mcrf4xx", None)
+_SIGNATURE = 13
 _new = object.__new__
 _Header = mavlink.MAVLink_header
 #: the attributes of a decoded message that are the frame's, not the message kind's
@@ -41,7 +44,7 @@ class _Kind:
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
-        self.extra = bytes([cls.crc_extra])
+        self.extra: int = cls.crc_extra
         self.size: int = cls.unpacker.size
         self.unpack: Callable[[Buffer], tuple[Any, ...]] = cls.unpacker.unpack
         self.names: list[str] = list(cls.fieldnames)
@@ -105,29 +108,31 @@ class Decoder:
             self._kinds[msgid] = made
             return made
 
-    def decode(self, frame: bytearray) -> Any:
-        """The message in ``frame`` (one whole frame), as ``MAVLink.decode`` gives it."""
-        if (
-            frame[0] != MAGIC_V2
-            or frame[2]  # signed (or a flag the splitter let through): pymavlink's checks
-            or _crc16 is None
-            or self.mav.signing.secret_key is not None
-        ):
-            return self.mav.decode(frame)
+    def decode(self, frame: bytearray, *, verified: bool = False) -> Any:
+        """The message in ``frame`` (one whole frame), as ``MAVLink.decode`` gives it.
+
+        ``verified``: the caller has checked this frame's CRC and, on a link with a signing
+        key, its signature (recording the stream's timestamp as ``MAVLink.decode`` would)."""
+        flags = frame[2]
+        keyed = self.mav.signing.secret_key is not None
+        signed = keyed and verified and flags == SIGNED
+        if frame[0] != MAGIC_V2 or flags != (SIGNED if signed else 0) or (keyed and not signed):
+            return self.mav.decode(frame)  # pymavlink's checks: signature, flags, MAVLink 1
         mlen = frame[1]
         msgid = frame[7] | frame[8] << 8 | frame[9] << 16
         kind = self.kind(msgid)
-        if kind is None or mlen != len(frame) - 12:
+        end = len(frame) - _SIGNATURE if signed else len(frame)  # where the CRC field ends
+        if kind is None or mlen != end - 12:
             return self.mav.decode(frame)  # unknown id or a bad length: its own answer
-        crc = frame[-2] | frame[-1] << 8
-        view = memoryview(frame)  # no copies: the CRC routine and struct read buffers
+        crc = frame[end - 2] | frame[end - 1] << 8
+        if frame_crc(frame, end - 2, kind.extra) != crc:
+            raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {msgid} 0x{crc:04x}")
+        view = memoryview(frame)  # no copies: struct reads buffers
         try:
-            if _crc16(kind.extra, _crc16(view[1:-2], 0xFFFF)) != crc:
-                raise mavlink.MAVError(f"invalid MAVLink CRC in msgID {msgid} 0x{crc:04x}")
             if mlen == kind.size:
-                unpacked = kind.unpack(view[10:-2])
+                unpacked = kind.unpack(view[10 : end - 2])
             elif mlen < kind.size:  # MAVLink 2 trims trailing zeros
-                unpacked = kind.unpack(bytes(view[10:-2]) + bytes(kind.size - mlen))
+                unpacked = kind.unpack(bytes(view[10 : end - 2]) + bytes(kind.size - mlen))
             else:
                 unpacked = kind.unpack(view[10 : 10 + kind.size])
         finally:
@@ -138,7 +143,7 @@ class Decoder:
         header = _new(_Header)
         header.__dict__ = {
             "mlen": mlen, "seq": frame[4], "srcSystem": frame[5], "srcComponent": frame[6],
-            "msgId": msgid, "incompat_flags": 0, "compat_flags": frame[3],
+            "msgId": msgid, "incompat_flags": flags, "compat_flags": frame[3],
         }  # fmt: skip
         if kind.plain:
             msg = _new(kind.cls)
@@ -148,8 +153,10 @@ class Decoder:
         else:
             msg = kind.cls(*values)
             msg._signed, msg._link_id = False, None
+        if signed:
+            msg._signed, msg._link_id = True, frame[-_SIGNATURE]
         msg._header = header
         msg._msgbuf = frame
-        msg._payload = frame[6:-2]  # sic: pymavlink's offset, for MAVLink 1 and 2 alike
+        msg._payload = frame[6 : end - 2]  # sic: pymavlink's offset, for MAVLink 1 and 2 alike
         msg._crc = crc
         return msg

@@ -9,15 +9,27 @@ and tools (like httpx's MockTransport): what the endpoint sends goes to the func
 endpoint's own thread. Other schemes (``tcp:``, serial devices) go through pymavlink's own
 connections. Each endpoint has its own MAVLink state (sequence numbers,
 signing) and may write every packet to a tlog.
+
+Mission requests of an upload in progress are answered on the receiving thread from the bytes,
+before any pymavlink object is built (:meth:`Endpoint.answer`): the frame's CRC and, on a
+signed link, its signature are checked first, the answer is a frame packed once
+(:class:`~ocu.link.frames.Packed`), and the request is then decoded and delivered like any
+other message (listeners, waiters, the tlog). After each answer a socket endpoint reads
+without sleeping for up to :data:`SPIN_S`: the next request comes within a fraction of a
+millisecond, and waking a sleeping thread costs about as long as answering it. The spin gives
+way (and the next answers skip it) when nothing comes in time or anything else wants the CPU
+or the GIL meanwhile.
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import queue
 import socket
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -28,7 +40,7 @@ from firmware_rules import advance_signing
 from ocu.errors import ConfigError
 from ocu.link.address import parse_link
 from ocu.link.decode import Decoder
-from ocu.link.frames import split
+from ocu.link.frames import MAGIC_V2, SIGNED, Packed, frame_crc, sign, split
 from ocu.link.signing import Signing
 from ocu.link.tlog import TlogWriter
 
@@ -36,6 +48,41 @@ log = logging.getLogger("ocu.link")
 
 Message = Any  # pymavlink MAVLink_message (untyped library)
 Handler = Callable[[Message, "Endpoint"], None]
+#: answers a mission request (its ``seq``) of an upload: the frame to send, or None to leave it
+#: to the message's ordinary delivery
+Answer = Callable[[int], Packed | None]
+Sent = Callable[[int], None]  #: told the size of each answer sent
+
+#: the requests :meth:`Endpoint.answer` takes: message id -> CRC_EXTRA (same payload layout:
+#: seq uint16, target system, target component, mission type)
+_REQUESTS = {
+    cls.id: cls.crc_extra
+    for cls in (
+        mavlink.MAVLink_mission_request_int_message,
+        mavlink.MAVLink_mission_request_message,
+    )
+}
+_SIGNATURE = 13
+#: seconds a socket endpoint keeps reading without sleeping after it answered a request (0:
+#: never). On an idle machine waking a sleeping thread costs more than answering (~50 µs a
+#: side on a 2-core VM): 501 items to the stand-in took ~60 ms with it, ~100 ms without
+SPIN_S = 0.001
+#: a pause this long inside the spin means another thread (the GIL) or process (the CPU) was
+#: let run: unless that was the other end and its datagram is here, the spin gives way, as it
+#: does when nothing came within SPIN_S (a slow link)
+SPIN_PREEMPTED_S = 0.0002
+#: answers sent without spinning after a spin that gave way, doubling while it keeps giving way
+#: (up to SPIN_BACKOFF_MAX), back to SPIN_BACKOFF after SPIN_STREAK spins that did not
+SPIN_BACKOFF = 16
+SPIN_BACKOFF_MAX = 4096
+SPIN_STREAK = 64
+#: set on a request the endpoint answered itself (see :func:`answered`)
+_ANSWERED = "_ocu_answered"
+
+
+def answered(msg: Message) -> bool:
+    """Was this mission request already answered by the endpoint it came in on?"""
+    return bool(getattr(msg, _ANSWERED, False))
 
 
 def new_mavlink(source_system: int, source_component: int) -> Any:
@@ -79,6 +126,15 @@ class Endpoint:
         self._peer: Callable[[bytes], None] | None = None  #: memory: where sends go
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        #: (wire system id, component, mission type) -> the upload answering its requests;
+        #: replaced whole, never changed in place (the receiving thread reads it unlocked)
+        self._answers: dict[tuple[int, int, int], tuple[Answer, Sent | None]] = {}
+        self._spin_until = 0.0  #: perf_counter time to read without sleeping until
+        self._spin_skip = 0  #: answers still to send without spinning (SPIN_BACKOFF)
+        self._spin_backoff = SPIN_BACKOFF  #: what the next spin that gives way skips
+        self._spin_streak = 0  #: spins in a row that heard their datagram in time
+        self._nb: socket.socket | None = None  #: the socket again, without a timeout
+        self._rxbuf = bytearray()  #: what the spin reads into (sockets: 64 KiB)
         self.rx_packets = 0
         self.rx_bad = 0
         self.rx_unsigned = 0  #: unsigned frames a signed link let through the parser, dropped
@@ -105,6 +161,9 @@ class Endpoint:
             # keep the GIL from the API: REST p99 went from 37-86 ms to 0.14-3.1 s with 1000
             # drones, bench/README.md; the poll this timeout makes per read is the API's turn)
             self._sock.settimeout(0.2)
+            self._nb = self._sock.dup()  # the same socket: reads that never wait (spinning)
+            self._nb.settimeout(0.0)
+            self._rxbuf = bytearray(65535)
         else:
             try:
                 self._conn = mavutil.mavlink_connection(
@@ -160,6 +219,23 @@ class Endpoint:
             raise ConfigError(f"{self.url}: only a memory: endpoint receives by hand")
         self._inbox.put(data)
 
+    def answer(
+        self, sysid: int, compid: int, mission_type: int, fn: Answer, sent: Sent | None = None
+    ) -> None:
+        """Answer the MISSION_REQUEST_INT / MISSION_REQUEST of (``sysid`` as on the wire,
+        ``compid``) for ``mission_type`` with what ``fn`` gives, the moment the request is
+        verified; ``sent`` is told the size of every answer that went out."""
+        with self._lock:
+            self._answers = {**self._answers, (sysid, compid, mission_type): (fn, sent)}
+
+    def stop_answering(self, sysid: int, compid: int, mission_type: int, fn: Answer) -> None:
+        """Undo :meth:`answer` (if ``fn`` is still the one answering)."""
+        key = (sysid, compid, mission_type)
+        with self._lock:
+            got = self._answers.get(key)
+            if got is not None and got[0] is fn:
+                self._answers = {k: v for k, v in self._answers.items() if k != key}
+
     def start(self) -> Endpoint:
         self._thread = threading.Thread(target=self._run, name=f"mav {self.url}", daemon=True)
         self._thread.start()
@@ -171,6 +247,8 @@ class Endpoint:
             self._thread.join(timeout=2.0)
         if self._sock is not None:
             self._sock.close()
+        if self._nb is not None:
+            self._nb.close()
         if self._conn is not None:
             self._conn.close()
 
@@ -182,6 +260,11 @@ class Endpoint:
                     with contextlib.suppress(queue.Empty):
                         self.feed(self._inbox.get(timeout=0.2), None)
                 elif self._sock is not None:
+                    if self._spin_until:
+                        got = self._spin()
+                        if got is not None:
+                            self.feed(*got)
+                        continue
                     try:
                         data, addr = self._sock.recvfrom(65535)
                     except TimeoutError:
@@ -202,6 +285,38 @@ class Endpoint:
             except Exception:  # one bad packet must never stop the link
                 log.exception("error handling MAVLink input on %s", self.url)
 
+    def _spin(self) -> tuple[bytes, tuple[str, int]] | None:
+        """Read without sleeping until a datagram comes (it is returned) or the spin gives way:
+        :attr:`_spin_until` passed, or the spin was paused (SPIN_PREEMPTED_S) -- then None,
+        and the next answers go out without spinning (SPIN_BACKOFF)."""
+        assert self._nb is not None
+        recv, buf, deadline = self._nb.recvfrom_into, self._rxbuf, self._spin_until
+        clock, pause = time.perf_counter, os.sched_yield
+        self._spin_until = 0.0
+        last = clock()
+        paused = False
+        while True:
+            try:
+                n, addr = recv(buf)
+            except BlockingIOError:
+                now = clock()
+                if paused or now >= deadline:
+                    self._spin_skip = self._spin_backoff
+                    self._spin_backoff = min(2 * self._spin_backoff, SPIN_BACKOFF_MAX)
+                    self._spin_streak = 0
+                    return None
+                # paused: something else ran here meanwhile. The other end, woken on this
+                # CPU, has sent its datagram by now (read once more); anyone else needs the CPU
+                paused = now - last > SPIN_PREEMPTED_S
+                last = now
+                if not paused:
+                    pause()  # a task waiting for this CPU (the other end?) runs first
+                continue
+            self._spin_streak += 1
+            if self._spin_streak >= SPIN_STREAK:
+                self._spin_backoff = SPIN_BACKOFF
+            return bytes(memoryview(buf)[:n]), addr
+
     def feed(self, data: bytes, addr: tuple[str, int] | None) -> None:
         """Parse one datagram and deliver its messages (also the ingest benchmark's entry).
 
@@ -213,8 +328,16 @@ class Endpoint:
             _reset_parser(self.mav)
         frames = split(data)
         if frames is not None:
-            msgs = []
+            answers = self._answers
+            msgs: list[Message] = []
             for frame in frames:
+                if answers and frame[0] == MAGIC_V2 and frame[7] in _REQUESTS:
+                    how = self._answerer(frame, answers)
+                    if how is not None:  # verified: answered now, then delivered as usual
+                        self._deliver(msgs, addr)
+                        msgs = []
+                        self._answer_now(frame, *how, addr)
+                        continue
                 try:
                     msgs.append(self._decoder.decode(frame))
                 except mavlink.MAVError:
@@ -228,6 +351,60 @@ class Endpoint:
             return
         if msgs:
             self._deliver(msgs, addr)
+
+    def _answerer(
+        self, frame: bytearray, answers: dict[tuple[int, int, int], tuple[Answer, Sent | None]]
+    ) -> tuple[Answer, Sent | None] | None:
+        """The upload a mission request frame is for, if its CRC (and on a signed link its
+        signature) is right; None leaves the frame to the ordinary path, which reports it."""
+        if frame[8] or frame[9]:
+            return None  # a message id above 255
+        mlen, flags = frame[1], frame[2]
+        mission_type = frame[14] if mlen >= 5 else 0  # trailing zeros trimmed
+        how = answers.get((frame[5], frame[6], mission_type))
+        if how is None:
+            return None
+        signing = self.mav.signing
+        keyed = signing.secret_key is not None
+        if flags != (SIGNED if keyed else 0):
+            return None  # unsigned on a signed link (or the reverse): pymavlink's rules
+        end = len(frame) - (_SIGNATURE if keyed else 0) - 2  # where the CRC field starts
+        if frame_crc(frame, end, _REQUESTS[frame[7]]) != frame[end] | frame[end + 1] << 8:
+            return None
+        if keyed:
+            if not self.mav.check_signature(frame, frame[5], frame[6]):
+                return None  # (firmware_rules' check records a stream only when it passes)
+            signing.sig_count += 1  # what MAVLink.decode counts for a good signature
+            signing.goodsig_count += 1
+        return how
+
+    def _answer_now(
+        self, frame: bytearray, fn: Answer, sent: Sent | None, addr: tuple[str, int] | None
+    ) -> None:
+        """A verified request: in the tlog, answered, then decoded and delivered."""
+        sysid = frame[5]
+        if addr is not None and self._peers.get(sysid) != addr:
+            self._peers[sysid] = addr  # as delivery does: the answer goes where it came from
+        if self._tlog is not None:
+            self._tlog.write(bytes(frame))
+        mlen = frame[1]
+        seq = (frame[10] if mlen >= 1 else 0) | (frame[11] << 8 if mlen >= 2 else 0)
+        packed = fn(seq)
+        if packed is not None:
+            buf = self._frame(packed)
+            if self._transmit(buf, sysid):
+                if self._nb is not None and SPIN_S > 0:
+                    if self._spin_skip:
+                        self._spin_skip -= 1
+                    else:  # the next request is close
+                        self._spin_until = time.perf_counter() + SPIN_S
+                if sent is not None:
+                    sent(len(buf))
+        msg = self._decoder.decode(frame, verified=True)
+        if packed is not None:
+            setattr(msg, _ANSWERED, True)
+        self.rx_packets += 1
+        self._handler(msg, self)
 
     def _deliver(self, msgs: list[Message], addr: tuple[str, int] | None) -> None:
         for msg in msgs:
@@ -259,6 +436,27 @@ class Endpoint:
             if self._signing:  # the timestamp follows the wall clock: a restarted peer, whose
                 advance_signing(self.mav)  # window opens at its own clock, must accept us
             buf = msg.pack(self.mav)
+        return self._transmit(buf, sysid)
+
+    def send_packed(self, packed: Packed, sysid: int | None = None) -> bool:
+        """:meth:`send` for a message packed once: the same bytes ``msg.pack`` would give."""
+        return self._transmit(self._frame(packed), sysid)
+
+    def _frame(self, packed: Packed) -> bytes:
+        """``packed`` framed as this endpoint's ``msg.pack(self.mav)`` frames a message."""
+        mav = self.mav
+        with self._lock:
+            signing = mav.signing
+            if self._signing:
+                advance_signing(mav)
+            if not signing.sign_outgoing:
+                return packed.frame(mav.seq, mav.srcSystem, mav.srcComponent, 0)
+            core = packed.frame(mav.seq, mav.srcSystem, mav.srcComponent, SIGNED)
+            buf = sign(core, signing.secret_key, signing.link_id, signing.timestamp)
+            signing.timestamp += 1
+            return buf
+
+    def _transmit(self, buf: bytes, sysid: int | None) -> bool:
         if self._tlog is not None:
             self._tlog.write(bytes(buf))
         if self._conn is not None:

@@ -5,18 +5,26 @@ MISSION_REQUEST_INT, we answer with MISSION_ITEM_INT, it ends with MISSION_ACK. 
 the spec's reference implementation: 1.5 s waiting for the first request or the ack, 250 ms
 per item after that, five retries. Verification downloads the table again and compares every
 item, so a wrong table is never taken for a right one.
+
+An upload answers each request on the receiving thread: the endpoint the request came in on
+checks its CRC (and signature), and sends the item at once, packed once for the table
+(:meth:`ocu.link.endpoint.Endpoint.answer`); only what that fast path does not take (a link
+without whole datagrams, an unknown sequence number) comes through the hub as a message.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.errors import MissionPushError
-from ocu.link.endpoint import Message
+from ocu.link.address import SYSTEM_IDS
+from ocu.link.endpoint import Endpoint, Message, answered
+from ocu.link.frames import Packed
 from ocu.link.hub import LinkHub
 
 TIMEOUT_S = 1.5
@@ -62,6 +70,23 @@ class Item:
         )
 
 
+_ITEM = mavlink.MAVLink_mission_item_int_message
+_pack_item: Callable[..., bytes] = _ITEM.unpacker.pack
+
+
+def _item_payload(it: Item, target_system: int, compid: int, mission_type: int) -> bytes:
+    """The MISSION_ITEM_INT payload :func:`_item_msg` packs (pymavlink's wire order)."""
+    return _pack_item(
+        it.param1, 0, 0, 0, round(it.lat * 1e7), round(it.lon * 1e7), float(it.alt),
+        it.seq, it.command, target_system, compid, it.frame, 0, 1, mission_type,
+    )  # fmt: skip
+
+
+def packed_item(it: Item, target_system: int, compid: int, mission_type: int) -> Packed:
+    """A mission item packed once: its frames are those of :func:`_item_msg`'s message."""
+    return Packed(_ITEM.id, _ITEM.crc_extra, _item_payload(it, target_system, compid, mission_type))
+
+
 def _item_msg(hub: LinkHub, sysid: int, compid: int, it: Item, mission_type: int) -> object:
     return hub.encode(
         "mission_item_int",
@@ -92,11 +117,37 @@ class _Upload:
     ) -> None:
         self.hub, self.sysid, self.compid, self.items = hub, sysid, compid, items
         self.mission_type = mission_type
-        self.msgs = [_item_msg(hub, sysid, compid, it, mission_type) for it in items]
+        self._msgs: list[object | None] = [None] * len(items)  #: for the hub, made when needed
         self.done = threading.Event()
         self.error: MissionPushError | None = None
         self.highest = -1
-        self.activity = threading.Event()
+        self.progress = 0  #: items sent so far (the caller's retry clock restarts on a change)
+
+    def msg(self, seq: int) -> object:
+        m = self._msgs[seq]
+        if m is None:
+            m = _item_msg(self.hub, self.sysid, self.compid, self.items[seq], self.mission_type)
+            self._msgs[seq] = m
+        return m
+
+    def answerer(self, wire: int) -> Callable[[int], Packed | None]:
+        """What an endpoint whose system id for this airframe is ``wire`` answers with (the
+        hub's ``target_system`` rewrite for a link with an id offset, done at packing)."""
+        items, mission_type, compid = self.items, self.mission_type, self.compid
+        packs: list[Packed | None] = [None] * len(items)
+
+        def answer(seq: int) -> Packed | None:
+            if not 0 <= seq < len(packs):
+                return None  # the message's delivery reports it (on_message)
+            p = packs[seq]
+            if p is None:
+                p = packs[seq] = packed_item(items[seq], wire, compid, mission_type)
+            if seq > self.highest:
+                self.highest = seq
+            self.progress += 1
+            return p
+
+        return answer
 
     def on_message(self, msg: Message) -> None:
         if getattr(msg, "mission_type", 0) != self.mission_type:
@@ -118,6 +169,8 @@ class _Upload:
                 )
             self.done.set()
             return
+        if answered(msg):
+            return  # the endpoint it came in on has sent the item (Endpoint.answer)
         seq = int(msg.seq)
         if not 0 <= seq < len(self.items):
             self.error = MissionPushError(
@@ -129,9 +182,14 @@ class _Upload:
             )
             self.done.set()
             return
-        self.hub.send(self.msgs[seq], self.sysid)
+        self.hub.send(self.msg(seq), self.sysid)
         self.highest = max(self.highest, seq)
-        self.activity.set()
+        self.progress += 1
+
+
+def _links(hub: LinkHub, sysid: int) -> list[Endpoint]:
+    """The endpoints whose system ids hold airframe ``sysid`` (where its requests may come)."""
+    return [e for e in hub.endpoints if 0 < sysid - e.id_offset <= SYSTEM_IDS]
 
 
 def upload(
@@ -147,13 +205,20 @@ def upload(
         "MISSION_ACK",
         callback=up.on_message,
     )
+    fast: list[tuple[Endpoint, int, Callable[[int], Packed | None]]] = []
     try:
+        for ep in _links(hub, sysid):
+            wire = sysid - ep.id_offset
+            fn = up.answerer(wire)
+            ep.answer(wire, compid, mission_type, fn, hub.loads[ep].sent)  # the link's load
+            fast.append((ep, wire, fn))
         count = hub.encode("mission_count", sysid, compid, len(items), mission_type)
         hub.send(count, sysid)
         silent = 0
+        seen = 0
         while not up.done.wait(TIMEOUT_S if up.highest < 0 else ITEM_TIMEOUT_S):
-            if up.activity.is_set():
-                up.activity.clear()
+            if up.progress != seen:
+                seen = up.progress
                 silent = 0
                 continue
             silent += 1
@@ -169,10 +234,12 @@ def upload(
             if up.highest < 0:
                 hub.send(count, sysid)
             else:  # our item or its answer was lost: resend it (a lost final ACK comes again)
-                hub.send(up.msgs[up.highest], sysid)
+                hub.send(up.msg(up.highest), sysid)
         if up.error is not None:
             raise up.error
     finally:
+        for ep, wire, fn in fast:
+            ep.stop_answering(wire, compid, mission_type, fn)
         hub.drop(w)
 
 
