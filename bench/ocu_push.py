@@ -1,11 +1,13 @@
 """Benchmark: waypoint-table push (issue 5).
 
-    .venv/bin/python bench/ocu_push.py [--drones 100] [--repeat 5]
+    .venv/bin/python bench/ocu_push.py [--drones 100] [--repeat 5] [--latency-ms 20]
 
 1. The plan's table to one stub vehicle: the OCU's upload, and upload + read-back verification,
    against MAVSDK's ``mission_raw.upload_mission`` of the same items to the same vehicle.
 2. The same table to ``--drones`` stub vehicles at once (one thread per drone, as the service
-   does), against the time for one.
+   does), against the time for one; with ``--latency-ms``, each vehicle behind a radio of its
+   own with that one-way latency (the stand-in's link model, ``sitl/_radio.py``): a push is
+   then latency-bound, as over a real radio, and pushes to many vehicles should overlap.
 Tables: the example plan (k=4, n=8: 21 items) and a k=100, n=200 plan (501 items).
 """
 
@@ -118,9 +120,18 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--drones", type=int, default=100)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--latency-ms", type=float, default=0.0, help="one-way, part 2 only")
+    ap.add_argument("--skip-mavsdk", action="store_true", help="part 2 only")
     args = ap.parse_args()
     small, large = table(4, 8, 250.0), table(100, 200, 2000.0)
     result: dict[str, Any] = {"items_small": len(small), "items_large": len(large)}
+    if not args.skip_mavsdk:
+        part_one(args, small, large, result)
+    part_two(args, small, result)
+    print(json.dumps(result, indent=2))
+
+
+def part_one(args: Any, small: list[Item], large: list[Item], result: dict[str, Any]) -> None:
     base = free_block(20)
     with sitl_process(["--vehicles", "2", "--home", "40.0,-74.0", "--base-port", str(base)], 2):
         hub = LinkHub([f"udpout:127.0.0.1:{base}"]).start()
@@ -138,10 +149,17 @@ def main() -> None:
                 )
         finally:
             hub.close()
+
+
+def part_two(args: Any, small: list[Item], result: dict[str, Any]) -> None:
     (out,) = free_udp_ports(1)
     base = free_block(10 * args.drones)
+    radio = (
+        [] if not args.latency_ms else ["--radio", f"latency_ms={args.latency_ms:g},per_radio=1"]
+    )
     with sitl_process(
         [
+            *radio,
             "--vehicles",
             str(args.drones),
             "--home",
@@ -174,6 +192,7 @@ def main() -> None:
                 many = median_time(all_at_once, max(2, args.repeat // 2))
             result.update(
                 {
+                    "latency_ms": args.latency_ms,
                     "drones": len(sysids),
                     "push_verify_one_s": one,
                     f"push_verify_{len(sysids)}_at_once_s": many,
@@ -182,7 +201,6 @@ def main() -> None:
             )
         finally:
             hub.close()
-    print(json.dumps(result, indent=2))
 
 
 if __name__ == "__main__":
