@@ -321,8 +321,8 @@ class Swarm:
         """Change the link model (:class:`sitl._radio.RadioModel` figures, e.g.
         ``latency_ms=20``) of every radio, or of the one behind a vehicle, or radio number
         ``radio``. Returns the radios' states (figures and counters)."""
-        _, c = self._need()
-        return self._need()[0].call(lambda: c.set_radio(sysid, index, radio, values))
+        core, c = self._need()
+        return core.call(lambda: c.set_radio(sysid, index, radio, values))
 
     def radios(self) -> list[dict[str, Any]]:
         """Every radio's model and counters (packets, bytes, air time, load, drops)."""
