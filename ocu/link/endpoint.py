@@ -199,6 +199,11 @@ class Endpoint:
     def local_port(self) -> int | None:
         return self._sock.getsockname()[1] if self._sock is not None else None
 
+    @property
+    def peer_count(self) -> int:
+        """How many addresses a send to every peer goes to (1 for a fixed or non-UDP peer)."""
+        return max(1, len(set(self._peers.values()))) if self._fixed is None else 1
+
     def knows(self, sysid: int) -> bool:
         return (
             sysid in self._peers

@@ -44,12 +44,6 @@ class _Waiter:
     q: queue.Queue[Message] = field(default_factory=queue.Queue)
 
 
-def _peer_count(ep: Endpoint) -> int:
-    """How many addresses a send to everyone on ``ep`` goes to (its UDP peers; 1 otherwise)."""
-    peers = getattr(ep, "_peers", None)
-    return max(1, len(set(peers.values()))) if peers else 1
-
-
 class LinkHub:
     """All MAVLink endpoints of one OCU."""
 
@@ -190,7 +184,7 @@ class LinkHub:
             )
             for ep in self.endpoints:
                 if ep.send(hb, None):
-                    self.loads[ep].sent(len(hb.get_msgbuf()) * _peer_count(ep))
+                    self.loads[ep].sent(len(hb.get_msgbuf()) * ep.peer_count)
 
     # -- waiting -----------------------------------------------------------------------------
     def waiter(

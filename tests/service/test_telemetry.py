@@ -14,14 +14,22 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ocu.fleet.fleet import Fleet
 from ocu.link.hub import LinkHub
-from ocu.service.telemetry import ASK_EVERY_S, ASK_MAX_S, STALE_S, STATUS_STREAMS, TelemetryRates
+from ocu.service.telemetry import (
+    AGENT,
+    ASK_EVERY_S,
+    ASK_MAX_S,
+    STALE_S,
+    STATUS_STREAMS,
+    STATUS_WANTS,
+    TelemetryRates,
+)
 from tests.service.ocu_process import free_udp_port, wait_for
 
 
 class Rig:
     def __init__(self) -> None:
         self.clock = [1000.0]
-        port = free_udp_port()
+        self.port = port = free_udp_port()
         self.hub = LinkHub([f"udpin:127.0.0.1:{port}"]).start()
         self.fleet = Fleet(lost_after_s=1e9, clock=lambda: self.clock[0])
         self.hub.add_listener(self.fleet.handle)
@@ -93,3 +101,32 @@ def test_a_stream_that_never_comes_is_asked_for_less_and_less_often(rig: Rig) ->
     assert gaps[0] == pytest.approx(ASK_EVERY_S, abs=1.0)
     assert all(b >= a for a, b in itertools.pairwise(gaps))  # never more often
     assert max(gaps) == pytest.approx(ASK_MAX_S, abs=1.0)
+
+
+def test_an_agent_whose_report_was_never_heard_is_asked_for_it_once_it_is(rig: Rig) -> None:
+    """Agents send their report's values when they change: an OCU that restarts (or meets an
+    agent) asks for the whole report, until it has heard the agent's SWARM_ID."""
+    rates = TelemetryRates(
+        hub=rig.hub, fleet=rig.fleet, streams=STATUS_STREAMS, wants=STATUS_WANTS,
+        clock=lambda: rig.clock[0],
+    )  # fmt: skip
+    agent: Any = mavutil.mavlink_connection(f"udpout:127.0.0.1:{rig.port}", source_system=3)
+    agent.mav = mavlink.MAVLink(agent, srcSystem=3, srcComponent=AGENT)
+    try:
+        agent.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, 3, 3)
+        wait_for("the agent heard", lambda: rig.fleet.get(3).agent.last_seen > 0, 5.0)  # type: ignore[union-attr]
+
+        def asked() -> bool:
+            rates.tick()  # (the streams' asks come to this socket too: the last one heard)
+            while m := agent.recv_match(type="COMMAND_LONG", blocking=True, timeout=0.5):
+                if m.command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+                    return bool(m.target_component == AGENT)
+            return False
+
+        assert asked(), "the agent was not asked for its report"
+        agent.mav.named_value_int_send(0, b"SWARM_ID", -1)  # (a spare: no ID yet, but heard)
+        wait_for("its report heard", lambda: rig.fleet.get(3).agent.identified > 0, 5.0)  # type: ignore[union-attr]
+        rig.clock[0] += ASK_MAX_S
+        assert not asked(), "asked again after its report was heard"
+    finally:
+        agent.close()
