@@ -25,6 +25,9 @@ from pathlib import Path
 from ocu.config import MissionConfig
 from ocu.errors import ConfigError
 from ocu.planning.plan import build_plan
+from ocu.ports import PortBlock, free_block, reserve_block
+
+__all__ = ["DemoStack", "free_block", "free_udp_ports"]
 
 
 def free_udp_ports(count: int) -> list[int]:
@@ -37,22 +40,6 @@ def free_udp_ports(count: int) -> list[int]:
     for s in socks:
         s.close()
     return ports
-
-
-def free_block(width: int) -> int:
-    """A base port whose next ``width`` UDP ports are free (for sitl's P + 10 i layout)."""
-    for base in range(20000, 60000, 97):
-        ok = True
-        for p in range(base, base + width):
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                try:
-                    s.bind(("127.0.0.1", p))
-                except OSError:
-                    ok = False
-                    break
-        if ok:
-            return base
-    raise RuntimeError("no free block of UDP ports on 127.0.0.1")
 
 
 def _write_private(path: Path, text: str) -> None:
@@ -98,6 +85,8 @@ class DemoStack:
     mavlink_port: int = 0
     control_port: int = 0
     base_port: int = 0
+    #: the ports this stack holds while it runs (vehicles, then the OCU's and the control's)
+    ports: PortBlock | None = field(default=None, repr=False)
 
     @property
     def vehicles(self) -> int:
@@ -161,8 +150,11 @@ class DemoStack:
             _write_private(self.signing_key_file, self.signing_key.hex() + "\n")
             signed = ["--signing-key", str(self.signing_key_file)]
         _write_private(cfg, json.dumps(self.sitl_config(), indent=1))  # may hold the key
-        self.mavlink_port, self.control_port = free_udp_ports(2)
-        self.base_port = free_block(10 * self.vehicles)
+        # reserved, so a stack starting beside this one (a campaign's other soak) takes others
+        self.ports = reserve_block(10 * self.vehicles + 2)
+        self.base_port = self.ports.base
+        self.mavlink_port = self.control_port = self.base_port + 10 * self.vehicles
+        self.control_port += 1
         log = (self.workdir / "sitl.log").open("ab")
         self.procs["sitl"] = subprocess.Popen(
             [
@@ -255,3 +247,6 @@ class DemoStack:
                 proc.kill()
                 proc.wait()
         self.procs.clear()
+        if self.ports is not None:
+            self.ports.release()
+            self.ports = None
