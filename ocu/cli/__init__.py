@@ -6,6 +6,7 @@ import sys
 
 import typer
 
+from ocu.cli.campaign import campaign_command
 from ocu.cli.demo import demo_command
 from ocu.cli.envelope import envelope_command
 from ocu.cli.plan import plan_command
@@ -25,6 +26,7 @@ app.command("serve")(serve_command)
 app.command("demo")(demo_command)
 app.command("soak")(soak_command)
 app.command("envelope")(envelope_command)
+app.command("campaign")(campaign_command)
 
 
 @app.callback()

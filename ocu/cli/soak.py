@@ -14,6 +14,9 @@ import typer
 from ocu.errors import OcuError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "example.toml"
+WIND_MPS = 5.0  #: --wind's default (a campaign's envelope reads it for runs that leave it)
+GUST_MPS = 1.0  #: --gust's default
+GPS_NOISE_M = (0.1, 0.3)  #: --gps-noise's default
 
 
 def need_soak_extra(command: str) -> None:
@@ -61,7 +64,7 @@ def soak_command(
             "airframe.battery_wh, +-15 %)"
         ),
     ] = None,
-    wind: Annotated[float, typer.Option(help="steady wind up to this speed, m/s")] = 5.0,
+    wind: Annotated[float, typer.Option(help="steady wind up to this speed, m/s")] = WIND_MPS,
     signing: Annotated[bool, typer.Option(help="MAVLink 2 signing on every link")] = True,
     rotation: Annotated[
         bool,
@@ -70,10 +73,10 @@ def soak_command(
             "drone stays down (the launch schedule's whole-fleet figure)"
         ),
     ] = True,
-    gust: Annotated[float, typer.Option(help="gusts, 1-sigma m/s")] = 1.0,
+    gust: Annotated[float, typer.Option(help="gusts, 1-sigma m/s")] = GUST_MPS,
     gps_noise: Annotated[
         tuple[float, float], typer.Option(help="GPS error, 1-sigma m, uniform in MIN MAX")
-    ] = (0.1, 0.3),
+    ] = GPS_NOISE_M,
 ) -> None:
     """Fly sitl + agents + `ocu serve` with random launches and faults; report from the recording.
 
@@ -106,7 +109,7 @@ def soak_command(
         )
     if not 0 < battery_wh[0] <= battery_wh[1]:
         raise OcuError(f"--battery-wh needs 0 < MIN <= MAX, got {battery_wh[0]} {battery_wh[1]}")
-    _flies_a_round(build_plan(mission), battery_wh[0])
+    flies_a_round(build_plan(mission), battery_wh[0])
     from ocu.soak.faults import FaultRates
     from ocu.soak.harness import SoakOptions
     from ocu.soak.report import render, run_soak
@@ -143,7 +146,7 @@ def soak_command(
         raise typer.Exit(1)
 
 
-def _flies_a_round(plan: object, battery_wh: float) -> None:
+def flies_a_round(plan: object, battery_wh: float) -> None:
     """The smallest battery must fly one round with the reserve, or every airframe that gets it
     is refused at its first landing: said before anything starts."""
     from firmware_rules import EnergyPolicy
