@@ -217,7 +217,9 @@ def _outcome(ref: Any, attempt: Attempt, since: float) -> Outcome:
 
 
 def _lost(attempt: Attempt, since: float, reason: str) -> Outcome:
+    wall = time.monotonic() - since
     return Outcome(
         run=attempt.run, number=attempt.number, workdir=attempt.workdir, host="?",
-        started=time.time() - (time.monotonic() - since), wall_s=round(time.monotonic() - since, 2), exit_code=None, reason=reason, sample=None,
+        started=time.time() - wall, wall_s=round(wall, 2), exit_code=None, reason=reason,
+        sample=None,
     )  # fmt: skip

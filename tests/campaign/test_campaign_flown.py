@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -97,7 +98,7 @@ def test_a_small_campaign_on_local_ray_reports_what_every_soak_measured(tmp_path
         for r in report["runs_detail"]
         for a in r["attempts"]
     )
-    assert any(b[0] < a[1] for a, b in zip(spans, spans[1:], strict=False)), spans
+    assert any(b[0] < a[1] for a, b in itertools.pairwise(spans)), spans
     for name in ("min_separation.png", "cross_track.png"):
         assert (wd / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     env = load_envelope(wd / "envelope.json")
