@@ -75,7 +75,12 @@ def sample_of(report: dict[str, Any]) -> dict[str, Any]:
         "p999_cross_track_m": cor["p999_cross_track_m"],
         "fraction_outside_corridor": cor["fraction_outside_corridor"],
         "seconds_tracked": cor["seconds_tracked"],
-        "violation": not (checks["separation"] and checks["inside_corridor"]),
+        # a breach, as flown: two airborne drones closer than the separation, or the soak's
+        # corridor criterion failed (a run with no two drones airborne at once breaches nothing)
+        "separation_breached": sep["min_m"] is not None and sep["min_m"] < plan["separation_m"],
+        "corridor_breached": not checks["inside_corridor"],
+        "violation": (sep["min_m"] is not None and sep["min_m"] < plan["separation_m"])
+        or not checks["inside_corridor"],
         "failed_checks": sorted(k for k, ok in checks.items() if not ok),
         "passed": bool(report["passed"]),
         "sim_s": run["sim_s"],

@@ -20,6 +20,7 @@ import json
 import logging
 import math
 import os
+import socket
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -51,14 +52,15 @@ class Progress:
         ended = self.done + self.failed
         if not ended:
             return None
-        elapsed = (now or time.monotonic()) - self.started
+        elapsed = (time.monotonic() if now is None else now) - self.started
         return elapsed / ended * (self.total - ended)
 
     def line(self, now: float | None = None) -> str:
         eta = self.eta_s(now)
         left = "ETA after the first run" if eta is None else f"ETA {_duration(eta)}"
         if self.done + self.failed == self.total:
-            left = f"took {_duration((now or time.monotonic()) - self.started)}"
+            took = (time.monotonic() if now is None else now) - self.started
+            left = f"took {_duration(took)}"
         return (
             f"runs: {self.done}/{self.total} done, {self.running} running, {self.failed} failed"
             f" ({self.retried} retried); {left}"
@@ -91,14 +93,40 @@ def _loopback(address: str) -> bool:
         return False
 
 
+def import_ray(address: str | None) -> Any:
+    """The ``ray`` module, imported with the switches this campaign needs: Ray reads them at
+    import, so every use of Ray here goes through this."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    if address is None or _loopback(address):
+        # Ray's node address becomes 127.0.0.1 and it binds nothing else
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    import ray
+
+    return ray
+
+
+def _answers(address: str) -> None:
+    """Ray retries an address that does not answer for minutes, deaf to signals: ask first."""
+    if address == "auto" or "://" in address:
+        return
+    host, _, port = address.rpartition(":")
+    if not port.isdigit():
+        raise ConfigError(f"--address is HOST:PORT (ray start's) or 'auto', got {address!r}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=5.0).close()
+    except OSError as exc:
+        raise ConfigError(
+            f"no Ray cluster answers at {address} ({exc}): start one with `ray start --head`, "
+            "or leave --address out to run on this machine"
+        ) from None
+
+
 @contextmanager
 def ray_session(address: str | None, workers: int | None) -> Iterator[str]:
     """Ray, embedded or joined; yields what it is, for the report."""
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    if address is None or _loopback(address):
-        # Ray's node address becomes 127.0.0.1 and it binds nothing else (set before import)
-        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
-    import ray
+    if address is not None:
+        _answers(address)
+    ray = import_ray(address)
 
     quiet: dict[str, Any] = {"log_to_driver": False, "logging_level": logging.WARNING}
     try:
@@ -109,7 +137,7 @@ def ray_session(address: str | None, workers: int | None) -> Iterator[str]:
         else:
             ray.init(address=address, **quiet)
             cpus = int(ray.cluster_resources().get("CPU", 0))
-            nodes = len([n for n in ray.nodes() if n.get("Alive")])  # type: ignore[no-untyped-call]
+            nodes = len([n for n in ray.nodes() if n.get("Alive")])
             what = f"Ray {ray.__version__} cluster at {address} ({nodes} nodes, {cpus} CPUs)"
     except ConnectionError as exc:
         raise ConfigError(
@@ -145,7 +173,7 @@ def fly_campaign(
     said: Callable[[str], None] = log.info,
 ) -> Results:
     """Fly every run of ``campaign`` on Ray, writing under ``workdir``."""
-    import ray
+    ray = import_ray(address)
 
     workdir.mkdir(parents=True, exist_ok=True)
     journal = (workdir / "attempts.jsonl").open("a", encoding="utf-8")

@@ -48,20 +48,22 @@ def plot_campaign(report: dict[str, Any], workdir: Path) -> list[Path]:
     if not rows:
         return []
     cert = report["certificate"]
-    seps = [float(r["min_separation_m"]) for r in rows]
+    # (a run that never had two drones airborne at once has no closest approach)
+    seps = [float(r["min_separation_m"]) for r in rows if r["min_separation_m"] is not None]
     xts = [float(r["max_cross_track_m"]) for r in rows]
     sep_marks = [
         (cert["separation_m"], "separation", "tab:red"),
         (cert["certified_clearance_m"], "certified clearance", "tab:green"),
     ]
-    return [
-        _plot(
+    plots = []
+    if seps:
+        plots.append(_plot(
             seps, sep_marks, title="closest approach of two airborne drones, per run",
             xlabel="minimum 3-D separation flown (m)", path=workdir / "min_separation.png",
-        ),
-        _plot(
-            xts, [(cert["corridor_m"], "corridor", "tab:red")],
-            title="largest distance from the planned leg, per run",
-            xlabel="max cross-track (m)", path=workdir / "cross_track.png",
-        ),
-    ]  # fmt: skip
+        ))  # fmt: skip
+    plots.append(_plot(
+        xts, [(cert["corridor_m"], "corridor", "tab:red")],
+        title="largest distance from the planned leg, per run",
+        xlabel="max cross-track (m)", path=workdir / "cross_track.png",
+    ))  # fmt: skip
+    return plots

@@ -79,10 +79,15 @@ def build_report(campaign: Campaign, results: Results, cert: Certificate) -> dic
     ]
     measured = [r for r in rows if r["status"] == "measured"]
     failed = [r for r in rows if r["status"] == "failed"]
-    seps = [float(r["min_separation_m"]) for r in measured]
+    # a soak in which no two drones were ever airborne together has no minimum (None): no
+    # close approach, and no breach (its soak criterion fails: it measured nothing)
+    seps = [float(r["min_separation_m"]) for r in measured if r["min_separation_m"] is not None]
     xts = [float(r["max_cross_track_m"]) for r in measured]
     bad = [r for r in measured if r["violation"]]
-    closest = sorted(measured, key=lambda r: float(r["min_separation_m"]))
+    closest = sorted(
+        (r for r in measured if r["min_separation_m"] is not None),
+        key=lambda r: float(r["min_separation_m"]),
+    )
     widest = sorted(measured, key=lambda r: -float(r["max_cross_track_m"]))
     n, x = len(measured), len(bad)
     interval = rate_interval(x, n) if n else (0.0, 1.0)
@@ -132,8 +137,9 @@ def build_report(campaign: Campaign, results: Results, cert: Certificate) -> dic
             "confidence": CONFIDENCE,
             "interval": [round(v, 4) for v in interval],
             "interval_if_failed_runs_violated": [round(v, 4) for v in worst_case],
-            "separation": sum(1 for r in measured if "separation" in r["failed_checks"]),
-            "corridor": sum(1 for r in measured if "inside_corridor" in r["failed_checks"]),
+            "separation": sum(1 for r in measured if r["separation_breached"]),
+            "corridor": sum(1 for r in measured if r["corridor_breached"]),
+            "runs_without_two_airborne": sum(1 for r in measured if r["min_separation_m"] is None),
             "which": [r["run"] for r in bad],
         },
         "soak_criteria_failed": dict(
@@ -175,6 +181,11 @@ def render(report: dict[str, Any]) -> str:
             f"runs with a violation: {v['runs']} of {v['of']} ({100 * v['fraction']:.1f} %; "
             f"{100 * v['confidence']:.0f} % interval {100 * lo:.2f}..{100 * hi:.2f} %): "
             f"separation {v['separation']}, corridor {v['corridor']}"
+            + (
+                f"; {v['runs_without_two_airborne']} runs never had two drones airborne at once"
+                if v["runs_without_two_airborne"]
+                else ""
+            )
         )
     crit = report["soak_criteria_failed"]
     lines.append(

@@ -22,6 +22,7 @@ seed and its index alone, so a campaign of 100 runs starts with the 10 of a camp
 
 from __future__ import annotations
 
+import difflib
 import math
 import random
 import shlex
@@ -30,7 +31,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+from pydantic_core import ErrorDetails
 
 from ocu.errors import ConfigError
 
@@ -60,6 +69,13 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
+def _is_number(x: object) -> bool:
+    """A finite TOML number (not a boolean, not a string)."""
+    if isinstance(x, bool):
+        return False
+    return (isinstance(x, float) and math.isfinite(x)) or (isinstance(x, int) and abs(x) < 2**63)
+
+
 class SoakRanges(_Model):
     """The ``[soak]`` table."""
 
@@ -78,6 +94,34 @@ class SoakRanges(_Model):
     launch: str | tuple[str, ...] | None = None
     signing: bool | None = None
     rotation: bool | None = None
+
+    @field_validator(*FIGURES, mode="before")
+    @classmethod
+    def _drawn_shape(cls, value: Any, info: Any) -> Any:
+        if value is None or _is_number(value):
+            return value
+        if isinstance(value, list | tuple) and len(value) == 2 and all(map(_is_number, value)):
+            return value
+        kind = "a whole number" if FIGURES[info.field_name][2] else "a finite number"
+        raise ValueError(f"is {kind} or a [MIN, MAX] pair of them, got {value!r}")
+
+    @field_validator(*PAIRS, mode="before")
+    @classmethod
+    def _pair_shape(cls, value: Any) -> Any:
+        if value is None or (
+            isinstance(value, list | tuple) and len(value) == 2 and all(map(_is_number, value))
+        ):
+            return value
+        raise ValueError(f"is the per-airframe [MIN, MAX] pair of numbers, got {value!r}")
+
+    @field_validator("launch", mode="before")
+    @classmethod
+    def _launch_shape(cls, value: Any) -> Any:
+        if value is None or isinstance(value, str):
+            return value
+        if isinstance(value, list | tuple) and all(isinstance(w, str) for w in value):
+            return value
+        raise ValueError(f"is 'schedule' or 'random' (or a list of them), got {value!r}")
 
     @field_validator(*FIGURES, mode="after")
     @classmethod
@@ -100,9 +144,9 @@ class SoakRanges(_Model):
     @classmethod
     def _pair(cls, value: tuple[float, float] | None, info: Any) -> tuple[float, float] | None:
         if value is not None and not PAIRS[info.field_name] <= value[0] <= value[1]:
+            least = "0 <= MIN" if PAIRS[info.field_name] == 0 else "0 < MIN"
             raise ValueError(
-                f"is the per-airframe [MIN, MAX] (0 <= MIN <= MAX; > 0 for batteries), "
-                f"got {list(value)}"
+                f"is the per-airframe [MIN, MAX] with {least} <= MAX, got {list(value)}"
             )
         return value
 
@@ -116,6 +160,22 @@ class SoakRanges(_Model):
             if w not in CHOICES["launch"]:
                 raise ValueError(f"is 'schedule' or 'random' (or a list of them), got {w!r}")
         return value
+
+    @model_validator(mode="after")
+    def _a_spare_per_kill(self) -> SoakRanges:
+        """`ocu soak` refuses fewer spares than kills: no run may draw that."""
+        if self.spares is None:
+            return self
+        kills = self.kills if self.kills is not None else 1  # `ocu soak --kills`'s default
+        most = max(kills) if isinstance(kills, tuple) else kills
+        least = min(self.spares) if isinstance(self.spares, tuple) else self.spares
+        if least < most:
+            raise ValueError(
+                f"spares (at least {least:g}) must be at least kills (up to {most:g}"
+                f"{'' if self.kills is not None else ', `ocu soak` default'}): every loss "
+                "needs a spare to replace it; raise spares' MIN or lower kills' MAX"
+            )
+        return self
 
 
 class CampaignTable(_Model):
@@ -156,8 +216,11 @@ class Campaign:
                 whole = FIGURES[name][2]
                 if isinstance(value, tuple):
                     lo, hi = value
+                    # to 3 decimals, but never rounded out of the range
                     value = (
-                        rng.randint(int(lo), int(hi)) if whole else round(rng.uniform(lo, hi), 3)
+                        rng.randint(int(lo), int(hi))
+                        if whole
+                        else min(max(round(rng.uniform(lo, hi), 3), lo), hi)
                     )
                 options[name] = int(value) if whole else float(value)
             elif name == "launch":
@@ -191,7 +254,7 @@ class RunSpec:
             if isinstance(value, bool):
                 args.append(flag if value else "--no-" + name.replace("_", "-"))
             elif isinstance(value, tuple | list):
-                args += [flag, *(f"{x:g}" for x in value)]
+                args += [flag, *(repr(float(x)) for x in value)]  # exactly: no :g rounding
             elif isinstance(value, float):
                 args += [flag, repr(value)]
             else:
@@ -223,18 +286,43 @@ def load_campaign(path: Path) -> Campaign:
     try:
         spec = CampaignFile.model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(x) for x in first["loc"] if not isinstance(x, int)) or "the file"
-        where = where.replace(".function-after[_in_bounds(), ", ".").split(".function")[0]
-        raise ConfigError(f"{path}: {where}: {first['msg']} (see configs/campaign.toml)") from None
+        raise ConfigError(f"{path}: {_say(exc.errors()[0])} (see configs/campaign.toml)") from None
     c = spec.campaign
     mission = c.mission if c.mission.is_absolute() else (path.parent / c.mission)
     mission = mission.resolve()
     if not mission.is_file():
-        raise ConfigError(f"{path}: campaign.mission {mission} does not exist")
+        raise ConfigError(
+            f"{path}: campaign.mission {mission} does not exist (a mission TOML, absolute or "
+            "relative to the campaign file)"
+        )
     # bounded: three times the longest flight, plus start-up and the report, per attempt
     timeout = c.timeout_s or 3.0 * expected_wall_s(spec.soak) + 300.0
     return Campaign(
         path=path, mission=mission, runs=c.runs, seed=c.seed, timeout_s=timeout,
         retries=c.retries, cpus_per_run=c.cpus_per_run, ranges=spec.soak,
     )  # fmt: skip
+
+
+_TABLES: dict[str, type[_Model]] = {"campaign": CampaignTable, "soak": SoakRanges}
+
+
+def _say(error: ErrorDetails) -> str:
+    """One validation error as ``table.key: what is wrong``."""
+    # table and key only: deeper parts are list indices or pydantic's union branches
+    loc = [str(x) for x in error["loc"] if not isinstance(x, int)][:2]
+    where = ".".join(loc)
+    if error["type"] == "missing":
+        if len(loc) == 1:
+            return f"the [{loc[0]}] table is missing"
+        return f"{where} is missing: [{loc[0]}] needs {loc[1]}"
+    if error["type"] == "extra_forbidden":
+        table = _TABLES.get(loc[0]) if len(loc) == 2 else None
+        known = list(table.model_fields) if table is not None else list(_TABLES)
+        near = difflib.get_close_matches(loc[-1], known, n=1)
+        hint = f"did you mean {near[0]!r}? " if near else ""
+        inside = f"[{loc[0]}]" if len(loc) == 2 else "a campaign file"
+        return f"{where}: unknown key ({hint}{inside} takes {', '.join(known)})"
+    if error["type"] in ("model_type", "model_attributes_type", "dict_type"):
+        return f"{where or 'the file'}: is a table ([{where}]), got {error['input']!r}"
+    msg = error["msg"].removeprefix("Value error, ")
+    return f"{where or 'the file'}: {msg}"

@@ -32,6 +32,8 @@ def rate_interval(x: int, n: int, confidence: float = CONFIDENCE) -> tuple[float
     """The exact (Clopper-Pearson) two-sided interval of a rate seen x times in n."""
     if not 0 <= x <= n or n < 1:
         raise ValueError(f"a rate needs 0 <= x <= n and n >= 1, got x={x}, n={n}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"a confidence is within 0..1 (both excluded), got {confidence}")
     from scipy.stats import binomtest
 
     ci = binomtest(x, n).proportion_ci(confidence_level=confidence, method="exact")

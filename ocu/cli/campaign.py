@@ -17,12 +17,10 @@ DEFAULT_CAMPAIGN = Path(__file__).resolve().parents[2] / "configs" / "campaign.t
 
 def need_campaign_extra() -> None:
     """Ray, scipy (and the soak's httpx) are the campaign extra: say how to get them."""
-    missing = []
-    for module in ("ray", "scipy", "httpx"):
-        try:
-            __import__(module)
-        except ModuleNotFoundError:
-            missing.append(module)
+    from importlib.util import find_spec
+
+    # looked up, not imported: Ray reads its loopback switch at import (ocu.campaign.engine)
+    missing = [m for m in ("ray", "scipy", "httpx") if find_spec(m) is None]
     if missing:
         raise OcuError(
             f"ocu campaign needs {', '.join(missing)}: pip install "
