@@ -132,7 +132,8 @@ def ray_session(address: str | None, workers: int | None) -> Iterator[str]:
     try:
         if address is None:
             cpus = workers or os.cpu_count() or 1
-            ray.init(num_cpus=cpus, include_dashboard=False, **quiet)
+            # "local": a Ray of our own, even when `ray start` runs a cluster on this machine
+            ray.init(address="local", num_cpus=cpus, include_dashboard=False, **quiet)
             what = f"local Ray {ray.__version__} (embedded, {cpus} CPUs)"
         else:
             ray.init(address=address, **quiet)

@@ -34,6 +34,14 @@ def test_a_cluster_started_with_ray_start_serves_the_campaign_unchanged(tmp_path
             capture_output=True, text=True, timeout=900,
         )  # fmt: skip
         assert cluster.proc is not None and cluster.proc.poll() is None  # the cluster stays up
+        # without --address the campaign runs on a Ray of its own, even beside a running cluster
+        alone = subprocess.run(
+            [OCU, "campaign", str(spec), "--runs", "1", "--workdir", str(tmp_path / "alone")],
+            capture_output=True, text=True, timeout=900,
+        )  # fmt: skip
+        assert alone.returncode == 0, alone.stdout[-3000:] + alone.stderr[-2000:]
+        engine = json.loads((tmp_path / "alone" / "campaign-report.json").read_text())
+        assert engine["campaign"]["engine"].startswith("local Ray")
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
     report = json.loads((tmp_path / "out" / "campaign-report.json").read_text())
     assert report["campaign"]["engine"].startswith("Ray ")
