@@ -126,6 +126,8 @@ def build_report(campaign: Campaign, results: Results, cert: Certificate) -> dic
             "retried": sum(1 for r in rows if len(r["attempts"]) > 1),
             "attempts": len(results.attempts),
         },
+        # below the asked speedup, the machine was short of CPU for this many runs at once
+        "speedup_achieved": quantiles([float(r["speedup_achieved"]) for r in measured]),
         "min_separation_m": quantiles(seps),
         "max_cross_track_m": quantiles(xts),
         "worst_separation": [brief(r) for r in closest[:WORST]],
@@ -166,6 +168,11 @@ def render(report: dict[str, Any]) -> str:
         f"certificate: clearance {cert['certified_clearance_m']} m between legs; separation "
         f"{cert['separation_m']} m; corridor {cert['corridor_m']} m",
     ]
+    sp = report.get("speedup_achieved")
+    if sp:
+        lines.append(
+            f"soaks flew at x{sp['min']}..x{sp['max']} (median x{sp['p50']}) of the speedup asked"
+        )
     if s:
         lines.append(
             f"min separation flown per run: min {s['min']} m, p1 {s['p1']}, p5 {s['p5']}, "
