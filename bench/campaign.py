@@ -1,7 +1,7 @@
 """Campaign throughput: the same soaks one after another, on the embedded local Ray, and on a
 cluster started with `ray start` (issue 18).
 
-    .venv/bin/python bench/campaign.py --runs 8 --minutes 5 [--cluster] [--campaign FILE]
+    .venv/bin/python bench/campaign.py --runs 8 --minutes 5 [--modes embedded,cluster,one]
 
 The campaign file (default configs/campaign.toml) is rewritten with --runs and --minutes; run i
 is the same draw in every mode. "Sequential" runs each run's `ocu soak` command (the report's
@@ -65,10 +65,8 @@ def sequential(spec: Path, workdir: Path) -> tuple[float, list[float], int]:
     return time.monotonic() - start, walls, reports
 
 
-def campaign_run(spec: Path, workdir: Path, address: str | None) -> tuple[float, dict[str, Any]]:
-    args = [OCU, "campaign", str(spec), "--workdir", str(workdir)]
-    if address:
-        args += ["--address", address]
+def campaign_run(spec: Path, workdir: Path, more: list[str]) -> tuple[float, dict[str, Any]]:
+    args = [OCU, "campaign", str(spec), "--workdir", str(workdir), *more]
     t = time.monotonic()
     done = subprocess.run(args, capture_output=True, text=True, check=False)
     wall = time.monotonic() - t
@@ -86,7 +84,11 @@ def main() -> None:
     p.add_argument("--campaign", type=Path, default=ROOT / "configs" / "campaign.toml")
     p.add_argument("--runs", type=int, default=8)
     p.add_argument("--minutes", type=float, default=5.0)
-    p.add_argument("--cluster", action="store_true", help="also on a `ray start` cluster")
+    p.add_argument(
+        "--modes", default="embedded",
+        help="comma-separated: embedded (local Ray, all cores), cluster (a `ray start` cluster "
+        "of 2 CPUs, started first), one (local Ray, --workers 1: Ray's own overhead)",
+    )  # fmt: skip
     p.add_argument("--skip-sequential", action="store_true")
     a = p.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
@@ -99,27 +101,30 @@ def main() -> None:
             med = statistics.median(walls)
             print(f"sequential: {seq:.1f} s ({reports}/{a.runs} reports; per run median "
                   f"{med:.1f} s, {min(walls):.1f}-{max(walls):.1f})")  # fmt: skip
-        modes = ["embedded local Ray"] + (["`ray start` cluster (2 CPUs)"] if a.cluster else [])
-        cluster = None
-        try:
-            seeds = None
-            for name in modes:
-                address = None
-                if name.startswith("`ray start`"):  # started by hand, before the campaign
-                    cluster = LocalCluster(free_tcp_port(), cpus=2, log=t / "ray.log").start()
-                    address = cluster.address
-                wall, report = campaign_run(spec, t / name.split()[0].strip("`"), address)
-                runs = report["runs"]
-                drawn = [r["seed"] for r in report["runs_detail"]]
-                same = seeds is None or drawn == seeds
-                seeds = drawn
-                ratio = f", throughput {seq / wall:.2f} x sequential" if seq else ""
-                print(f"{name}: {wall:.1f} s ({runs['measured']} measured, {runs['failed']} "
-                      f"failed, {runs['retried']} retried; {report['campaign']['runs_at_once']} "
-                      f"at once; same draws: {same}){ratio}")  # fmt: skip
-        finally:
-            if cluster is not None:
-                cluster.stop()
+        names = {
+            "embedded": "embedded local Ray",
+            "cluster": "`ray start` cluster (2 CPUs)",
+            "one": "embedded local Ray, --workers 1",
+        }
+        modes = [m.strip() for m in a.modes.split(",")]
+        if unknown := [m for m in modes if m not in names]:
+            raise SystemExit(f"--modes: unknown {unknown}; choose from {list(names)}")
+        seeds = None
+        for i, mode in enumerate(modes):
+            name, wd = names[mode], t / f"mode-{i}"
+            if mode == "cluster":  # started by hand, before the campaign; stopped after it
+                with LocalCluster(free_tcp_port(), cpus=2, log=t / "ray.log") as cluster:
+                    wall, report = campaign_run(spec, wd, ["--address", cluster.address])
+            else:
+                wall, report = campaign_run(spec, wd, ["--workers", "1"] if mode == "one" else [])
+            runs = report["runs"]
+            drawn = [r["seed"] for r in report["runs_detail"]]
+            same = seeds is None or drawn == seeds
+            seeds = drawn
+            ratio = f", throughput {seq / wall:.2f} x sequential" if seq else ""
+            print(f"{name}: {wall:.1f} s ({runs['measured']} measured, {runs['failed']} "
+                  f"failed, {runs['retried']} retried; {report['campaign']['runs_at_once']} "
+                  f"at once; same draws: {same}){ratio}")  # fmt: skip
 
 
 if __name__ == "__main__":
