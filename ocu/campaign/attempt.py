@@ -106,7 +106,7 @@ def fly(attempt: Attempt) -> Outcome:
     report_path = wd / "soak-report.json"
     report_path.unlink(missing_ok=True)  # a report left by an earlier attempt is not this one's
     started, epoch = time.monotonic(), time.time()
-    timed_out = False
+    timed_out, ended_by = False, "SIGTERM"
     with (wd / OUTPUT).open("wb") as out:
         proc = subprocess.Popen(
             [OCU, *attempt.args], stdout=out, stderr=subprocess.STDOUT, cwd=wd,
@@ -123,12 +123,13 @@ def fly(attempt: Attempt) -> Outcome:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+                ended_by = f"SIGKILL, {TERM_GRACE_S:g} s after SIGTERM"
             code = None
     (wd / PID_FILE).unlink(missing_ok=True)
     wall = round(time.monotonic() - started, 2)
     sample, reason = None, None
     if timed_out:
-        reason = f"timed out after {attempt.timeout_s:g} s (ended with SIGTERM)"
+        reason = f"timed out after {attempt.timeout_s:g} s (ended with {ended_by})"
     elif code is not None and code < 0:
         reason = f"killed by {signal.Signals(-code).name}"
     elif code not in (0, 1):  # 1 is a soak that flew and failed a criterion: a sample
