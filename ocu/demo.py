@@ -153,8 +153,8 @@ class DemoStack:
         # reserved, so a stack starting beside this one (a campaign's other soak) takes others
         self.ports = reserve_block(10 * self.vehicles + 2)
         self.base_port = self.ports.base
-        self.mavlink_port = self.control_port = self.base_port + 10 * self.vehicles
-        self.control_port += 1
+        self.mavlink_port = self.base_port + 10 * self.vehicles  # after the vehicles' ports
+        self.control_port = self.mavlink_port + 1
         log = (self.workdir / "sitl.log").open("ab")
         self.procs["sitl"] = subprocess.Popen(
             [

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import httpx
 
-from ocu.demo import DemoStack
+from ocu.demo import DemoStack, die_with_parent
 
 OCU = str(Path(sys.executable).parent / "ocu")
 
@@ -82,6 +82,7 @@ class ServiceProcess:
                 stdout=out,
                 stderr=subprocess.STDOUT,
                 env={**os.environ, "PYTHONUNBUFFERED": "1", **self.env},
+                preexec_fn=die_with_parent,  # a soak killed -9 leaves no OCU behind
             )
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

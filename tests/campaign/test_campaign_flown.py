@@ -107,18 +107,39 @@ def test_a_small_campaign_on_local_ray_reports_what_every_soak_measured(tmp_path
     assert len((wd / "attempts.jsonl").read_text().splitlines()) == 4
 
 
+def _left_behind(attempt_dir: Path) -> list[str]:
+    """Command lines of live processes that belong to ``attempt_dir`` (its soak's children)."""
+    found = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            text = cmdline.read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue  # ended while we looked
+        if str(attempt_dir) in text:
+            found.append(text[:200])
+    return found
+
+
 def _kill_when_flying(attempt_dir: Path, deadline: float) -> None:
-    """SIGKILL the soak of ``attempt_dir`` once it is recording its flight."""
+    """SIGKILL the soak of ``attempt_dir`` once it flies (recording, its `ocu serve` up), then
+    wait until nothing it started lives on (the kernel ends them: PDEATHSIG)."""
     while time.monotonic() < deadline:
         pid_file, truth = attempt_dir / PID_FILE, attempt_dir / "truth.f8"
-        if pid_file.exists() and truth.exists() and truth.stat().st_size > 0:
+        flying = truth.exists() and truth.stat().st_size > 0
+        if pid_file.exists() and flying and (attempt_dir / "ocu.sqlite.token").exists():
             try:
                 os.kill(int(pid_file.read_text()), signal.SIGKILL)
-                return
+                break
             except (ValueError, ProcessLookupError):
                 pass  # written but not yet filled, or just ended: look again
         time.sleep(0.1)
-    pytest.fail(f"{attempt_dir} never flew")
+    else:
+        pytest.fail(f"{attempt_dir} never flew")
+    gone_by = time.monotonic() + 60.0
+    while _left_behind(attempt_dir):
+        if time.monotonic() > gone_by:
+            pytest.fail(f"left behind by a killed soak: {_left_behind(attempt_dir)}")
+        time.sleep(0.2)
 
 
 def test_a_soak_killed_mid_way_is_retried_once_and_then_reported_failed(tmp_path: Path) -> None:
